@@ -1,0 +1,3 @@
+from catbench.cli import main
+
+raise SystemExit(main())

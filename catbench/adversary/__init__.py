@@ -1,0 +1,1 @@
+"""Stage 5: adversarial generators and the ego rollout buffer."""

@@ -1,0 +1,1 @@
+"""Stage 8: metrics, benchmarks and tables."""
