@@ -171,7 +171,9 @@ class RoadMap:
 
     def validate(self) -> None:
         n_f, n_p = self.n_features, self.points.shape[0]
-        _check(self.points.dtype == np.float32 and self.points.shape == (n_p, 2), "map.points", "must be [P, 2] float32")
+        _check(
+            self.points.dtype == np.float32 and self.points.shape == (n_p, 2), "map.points", "must be [P, 2] float32"
+        )
         _check(bool(np.all(np.isfinite(self.points))), "map.points", "must be finite")
         _check(self.feature_start.shape == (n_f + 1,), "map.feature_start", "must be [F + 1]")
         _check(
@@ -181,10 +183,16 @@ class RoadMap:
         )
         _check(bool(np.all(np.diff(self.feature_start) >= 1)), "map.feature_start", "every feature needs a point")
         _check(self.feature_id.shape == (n_f,), "map.feature_id", "must be [F]")
-        _check(bool(np.all(np.isin(self.feature_type, [t.value for t in MapFeatureType]))), "map.feature_type",
-               "unknown MapFeatureType value")
-        _check(self.lane_width.shape == (n_p, 2) and self.lane_width.dtype == np.float32, "map.lane_width",
-               "must be [P, 2] float32")
+        _check(
+            bool(np.all(np.isin(self.feature_type, [t.value for t in MapFeatureType]))),
+            "map.feature_type",
+            "unknown MapFeatureType value",
+        )
+        _check(
+            self.lane_width.shape == (n_p, 2) and self.lane_width.dtype == np.float32,
+            "map.lane_width",
+            "must be [P, 2] float32",
+        )
         _check(self.speed_limit.shape == (n_f,), "map.speed_limit", "must be [F]")
         for kind in self.LINKS:
             _check(
