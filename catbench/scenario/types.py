@@ -247,9 +247,11 @@ class Scenario:
       track_id: [N] str, the source's track id.
       sdc: index of the self-driving car (the ego); valid at the current frame.
       adversary: index of the opponent, a vehicle other than the SDC valid at the current frame.
-      adversary_rule: how `adversary` was chosen: "objects_of_interest" (the source's labelled pair) or
-        "closest_to_sdc_path" (the vehicle valid at the current frame whose valid positions come closest to
-        the SDC's logged positions; ties go to the lower index).
+      adversary_rule: how `adversary` was chosen: "objects_of_interest" (the first of the source's labelled
+        objects of interest, other than the SDC, that is a vehicle valid at the current frame) or
+        "closest_to_sdc_path" (where there is none: the vehicle valid at the current frame whose valid positions
+        come closest to any valid SDC position of the scenario, a path distance over all pairs of frames, not a
+        time-aligned one; ties go to the lower index).
       road_map: the map.
       traffic_lights: the signal states.
     """

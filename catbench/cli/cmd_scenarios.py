@@ -1,0 +1,118 @@
+"""`python -m catbench scenarios {import,info,synth}`: build and inspect scenario banks."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from catbench.cli.common import add_seed, print_json
+from catbench.constants import DEFAULT_TEST_FRACTION, N_FRAMES, SCENARIOS_ENV_VAR
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import ScenarioError
+
+SHOWN_SKIPPED = 10
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("scenarios", help="import, inspect or synthesise scenario banks")
+    commands = parser.add_subparsers(dest="scenarios_command", required=True, metavar="SUBCOMMAND")
+
+    imp = commands.add_parser(
+        "import",
+        help="import ScenarioNet/WOMD scene pickles (folder, dataset folder, .tar.xz/.tar.gz/.zip) into a bank",
+        description="Import ScenarioNet / MetaDrive scene pickles into a bank; bad files are skipped and listed.",
+    )
+    imp.add_argument(
+        "--src",
+        default=os.environ.get(SCENARIOS_ENV_VAR),
+        help="scene source: folder, ScenarioNet dataset folder, .pkl, .tar[.xz|.gz] or .zip "
+        f"(default ${SCENARIOS_ENV_VAR})",
+    )
+    imp.add_argument("--out", required=True, help="bank folder to write (replaced atomically if it exists)")
+    imp.add_argument(
+        "--test-fraction",
+        type=float,
+        default=DEFAULT_TEST_FRACTION,
+        help=f"held-out fraction of the hash split (sources other than the CAT 500; default {DEFAULT_TEST_FRACTION})",
+    )
+    imp.add_argument(
+        "--window-stride",
+        type=int,
+        default=None,
+        help=f"frames between the starts of {N_FRAMES}-frame windows of longer scenes (default {N_FRAMES}: no overlap)",
+    )
+    imp.add_argument(
+        "--split-rule",
+        choices=("auto", "cat500", "hash"),
+        default="auto",
+        help="auto: cat500 for files 0.pkl..499.pkl (CAT's leak-free 399/98 split), else hash (default auto)",
+    )
+    imp.add_argument("--quiet", action="store_true", help="no progress bar")
+    imp.set_defaults(func=run_import)
+
+    info = commands.add_parser("info", help="print a bank's size, splits, skipped files and duplicates")
+    info.add_argument("bank", help="bank folder")
+    info.add_argument("--json", action="store_true", help="print the record as JSON")
+    info.set_defaults(func=run_info)
+
+    synth = commands.add_parser("synth", help="build a synthetic bank (five road layouts, deterministic per seed)")
+    synth.add_argument("--out", required=True, help="bank folder to write")
+    synth.add_argument("--n", type=int, default=40, help="number of scenarios (default 40)")
+    add_seed(synth)
+    synth.set_defaults(func=run_synth)
+
+
+def _summary(bank: Bank) -> str:
+    info = bank.info()
+    splits = info["splits"]
+    lines = [
+        f"bank {bank.path}: {info['n_scenarios']} scenarios (train {splits['train']}, test {splits['test']}), "
+        f"split rule {bank.manifest.get('split_rule', '?')}, sha256 {info['sha256']}",
+        f"  source: {info['source']}",
+        f"  skipped: {len(info['skipped'])}, duplicate scene ids: {len(info['duplicates'])}",
+    ]
+    lines += [f"    skipped {s['file']}: {s['reason']}" for s in info["skipped"][:SHOWN_SKIPPED]]
+    if len(info["skipped"]) > SHOWN_SKIPPED:
+        lines.append(f"    ... {len(info['skipped']) - SHOWN_SKIPPED} more (scenarios info --json lists all)")
+    lines += [f"    duplicate {d['scene_id']}: {', '.join(d['files'])} (kept {d['kept']})" for d in info["duplicates"]]
+    return "\n".join(lines)
+
+
+def run_import(args: argparse.Namespace) -> int:
+    from catbench.scenario.importer import import_scenes
+
+    if not args.src:
+        raise ScenarioError(f"no scene source: pass --src PATH or set ${SCENARIOS_ENV_VAR}")
+    start = time.perf_counter()
+    out = import_scenes(
+        args.src,
+        args.out,
+        test_fraction=args.test_fraction,
+        window_stride=args.window_stride,
+        progress=not args.quiet and sys.stderr.isatty(),
+        split_rule=args.split_rule,
+    )
+    print(_summary(Bank(out)))
+    print(f"  imported in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def run_info(args: argparse.Namespace) -> int:
+    bank = Bank(args.bank)
+    if args.json:
+        print_json(bank.info())
+    else:
+        print(_summary(bank))
+    return 0
+
+
+def run_synth(args: argparse.Namespace) -> int:
+    from catbench.scenario.synth import build_synthetic_bank
+
+    if args.n < 1:
+        raise ScenarioError(f"--n must be >= 1, got {args.n}")
+    out = build_synthetic_bank(args.out, n=args.n, seed=args.seed)
+    print(_summary(Bank(out)))
+    return 0
