@@ -1,0 +1,116 @@
+"""`m2i`: the M2I (adv) baseline — the ego's reaction comes from a conditional motion predictor, not from rollouts.
+
+For each of the opponent's M prior candidates, the prior's conditional head predicts the ego's future given that
+candidate as the influencer's future (all M in one batched network call); the most probable predicted ego mode is
+the ego's assumed reaction. The chosen candidate is the one whose box overlaps its predicted ego earliest (ties:
+the higher prior probability). The self-collision rule, the blocker removal and the closest-approach fallback are
+CAT's (`catbench.adversary.cat.select_candidate`), so the two differ only in where the ego's future comes from.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from catbench.adversary.buffer import EgoRolloutBuffer
+from catbench.adversary.cat import candidate_poses, opponent_probs, select_candidate
+from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, closest_approach, first_overlap_checks
+from catbench.adversary.kinematics import future_kinematics, logged_context
+from catbench.adversary.plan import AdversarialPlan, plan_from_positions
+from catbench.adversary.prior import ConditionalPrior, default_prior
+from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.scenario.types import Scenario
+
+
+@dataclass(frozen=True)
+class M2IConfig:
+    """Options of the `m2i` generator.
+
+    Attributes:
+      num_modes: M, opponent candidates from the marginal prior (32).
+      ego_modes: modes of each conditional ego prediction; the most probable is used (6).
+      check_every: frames between overlap checks (1).
+      clamp_modes: clamp the opponent's probabilities as CAT's release does, for the tie-break (on).
+      self_collision, allow_removal, tolerance: CAT's self-collision rule.
+    """
+
+    num_modes: int = 32
+    ego_modes: int = 6
+    check_every: int = 1
+    clamp_modes: bool = True
+    self_collision: bool = True
+    allow_removal: bool = True
+    tolerance: float = SELF_COLLISION_TOLERANCE
+
+
+def default_config() -> dict[str, Any]:
+    return asdict(M2IConfig())
+
+
+class M2IGenerator:
+    """The `m2i` generator; `prior` must offer conditional prediction (`predict_batch` with influencer requests)."""
+
+    def __init__(self, prior: ConditionalPrior | None = None, name: str = "m2i", **options: Any):
+        self.config = M2IConfig(**options)
+        self.prior = prior if prior is not None else default_prior()
+        self.name = name
+
+    def generate(
+        self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
+    ) -> AdversarialPlan:
+        from catbench.prior.predictor import Request
+
+        start = time.perf_counter()
+        cfg = self.config
+        opp, sdc = scenario.adversary, scenario.sdc
+        trajectories, probs = self.prior.predict(scenario, opp, num_modes=cfg.num_modes)
+        cand = candidate_poses(scenario, opp, trajectories)
+        p_op = opponent_probs(probs, cfg.clamp_modes)
+        requests = [Request(scenario, sdc, opp, cand[i, :, :2].astype(np.float64)) for i in range(cand.shape[0])]
+        answers = self.prior.predict_batch(requests, num_modes=cfg.ego_modes)
+        ego_xy = np.stack([traj[int(np.argmax(p)), :, :2] for traj, p in answers])  # [M, F, 2]
+        context_xy, context_yaw = logged_context(scenario, sdc)
+        ego_yaw = future_kinematics(context_xy, context_yaw, ego_xy, scenario.dt).yaw[:, 1:]
+        ego = np.concatenate([ego_xy, ego_yaw[..., None]], axis=-1).astype(np.float32)  # [M, F, 3]
+        cand_size = np.array([scenario.length[opp], scenario.width[opp]], np.float32)
+        ego_size = np.array([scenario.length[sdc], scenario.width[sdc]], np.float32)
+        valid = np.ones(ego.shape[:2], np.bool_)
+        first = first_overlap_checks(cand, cand_size, ego, valid, ego_size, cfg.check_every, paired=True)  # [M]
+        n_checks = -(-N_FUTURE // cfg.check_every)
+        scores = np.where(first > 0, (n_checks + 1 - first) + p_op, 0.0)
+        first_sample = np.where(first > 0, (first - 1) * cfg.check_every, N_FUTURE)
+        dist = closest_approach(cand, ego, valid, cfg.check_every, paired=True)
+        sel = select_candidate(
+            scenario,
+            cand,
+            cand_size,
+            scores,
+            first_sample,
+            dist,
+            self_collision=cfg.self_collision,
+            allow_removal=cfg.allow_removal,
+            tolerance=cfg.tolerance,
+        )
+        i = sel.index
+        extra = {
+            "fallback": sel.fallback,
+            "n_candidates": int(cand.shape[0]),
+            "n_colliding": int((first > 0).sum()),
+            "n_discarded": sel.n_discarded,
+            "first_overlap_frame": int(CURRENT_INDEX + 1 + first_sample[i]) if first[i] > 0 else -1,
+            "prior_prob": float(np.asarray(probs)[i]),
+        }
+        plan = plan_from_positions(
+            scenario,
+            opp,
+            cand[i, :, :2],
+            method=self.name,
+            candidate=i,
+            score=float(p_op[i]) if first[i] > 0 else 0.0,
+            removed=sel.removed,
+            extra=extra,
+        )
+        return plan.replace(wall_time_s=time.perf_counter() - start)

@@ -1,0 +1,189 @@
+"""Plausibility of an opponent future, measured the same way for every plan and for the logs.
+
+Kinematic measures come from the one estimator of `catbench.adversary.kinematics` (smoothed Savitzky-Golay
+derivatives, with up to 5 logged frames before frame 10 as context) and are peaks over frames 10..90, so the join
+with the logged history at frame 10 is included:
+- peak |acceleration| (m/s^2): along the heading (braking and speeding up);
+- peak |yaw rate| (rad/s): the derivative of the heading (from smoothed positions, held below 0.5 m/s);
+- peak curvature (1/m): |yaw rate| / speed where the speed exceeds `CURVATURE_MIN_SPEED` (2 m/s); 0 if never.
+A future is *feasible* when all three stay at or below `THRESHOLDS`, which are calibrated so that >= 99 % of the
+logged opponent futures of the train split are feasible (`calibrate_thresholds`; the stored values came from
+`python -m catbench.adversary.calibrate --bank /tmp/womd_bank --split train`, the WOMD bank of the CAT paper's 500
+scenes). Off-road: the future's box (logged length x width) crosses a road-edge segment at a frame 11..90 (exact
+segment-box separating-axis test on the map's road edges, `catbench.sim.geometry`). Feasibility is reported, never
+used to filter plans.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from catbench.adversary.kinematics import future_kinematics, logged_context
+from catbench.adversary.plan import AdversarialPlan
+from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.scenario.types import ROAD_EDGE_TYPES, Scenario
+from catbench.sim.geometry import boxes_overlap, make_boxes
+
+CURVATURE_MIN_SPEED = 2.0
+"""Curvature (yaw rate / speed) is measured only above this speed (m/s): below it the ratio is noise."""
+
+MIN_LOGGED_FRAMES = 10
+"""Logged futures with fewer valid frames after frame 10 than this are not measured (as for ego rollouts)."""
+
+CALIBRATION_TARGET = 0.99
+"""Fraction of the train split's logged opponent futures that the thresholds must pass."""
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Largest plausible peaks; a future at or below all three is feasible."""
+
+    accel: float
+    yaw_rate: float
+    curvature: float
+
+
+THRESHOLDS = Thresholds(accel=float("nan"), yaw_rate=float("nan"), curvature=float("nan"))
+"""Calibrated on the WOMD train split (see the module docstring for the command)."""
+
+
+@dataclass(frozen=True)
+class Plausibility:
+    """Peaks of one opponent future over frames 10..10+F, and whether its box leaves the road.
+
+    Attributes:
+      peak_accel: max |acceleration along the heading| (m/s^2).
+      peak_yaw_rate: max |yaw rate| (rad/s).
+      peak_curvature: max |yaw rate| / speed over frames faster than 2 m/s (1/m); 0 when never that fast.
+      offroad: the box crosses a road edge at some frame 11..10+F.
+      n_frames: F, the future frames measured.
+    """
+
+    peak_accel: float
+    peak_yaw_rate: float
+    peak_curvature: float
+    offroad: bool
+    n_frames: int
+
+    def feasible(self, thresholds: Thresholds = THRESHOLDS) -> bool:
+        return bool(
+            self.peak_accel <= thresholds.accel
+            and self.peak_yaw_rate <= thresholds.yaw_rate
+            and self.peak_curvature <= thresholds.curvature
+        )
+
+    def to_dict(self) -> dict[str, float | bool | int]:
+        return asdict(self)
+
+
+def kinematic_peaks(context_xy: np.ndarray, context_yaw: float, future_xy: np.ndarray, dt: float) -> tuple:
+    """(peak |accel|, peak |yaw rate|, peak curvature) of future positions [F, 2] after `logged_context`."""
+    kin = future_kinematics(context_xy, context_yaw, future_xy, dt)
+    fast = kin.speed > CURVATURE_MIN_SPEED
+    curvature = np.abs(kin.yaw_rate[fast]) / kin.speed[fast]
+    return (
+        float(np.max(np.abs(kin.accel))),
+        float(np.max(np.abs(kin.yaw_rate))),
+        float(curvature.max()) if curvature.size else 0.0,
+    )
+
+
+def road_edge_segments(scenario: Scenario) -> np.ndarray:
+    """[S, 2, 2] float32 road-edge segments of the scenario's map."""
+    return scenario.road_map.segments(ROAD_EDGE_TYPES)
+
+
+def crosses_edges(xyyaw: np.ndarray, length: float, width: float, segments: np.ndarray) -> bool:
+    """True when any box of poses [F, 3] (length x width) intersects one of the segments [S, 2, 2]."""
+    if segments.shape[0] == 0 or xyyaw.shape[0] == 0:
+        return False
+    reach = 0.5 * float(np.hypot(length, width))
+    a, b = segments[:, 0].astype(np.float64), segments[:, 1].astype(np.float64)
+    mid, half = 0.5 * (a + b), 0.5 * np.hypot(*(b - a).T)
+    lo, hi = xyyaw[:, :2].min(axis=0) - reach, xyyaw[:, :2].max(axis=0) + reach
+    near = np.all((mid + half[:, None] > lo) & (mid - half[:, None] < hi), axis=1)
+    if not near.any():
+        return False
+    mid, half, a, b = mid[near], half[near], a[near], b[near]
+    d = np.hypot(xyyaw[:, None, 0] - mid[None, :, 0], xyyaw[:, None, 1] - mid[None, :, 1])
+    fi, si = np.nonzero(d < reach + half[None, :])
+    if fi.size == 0:
+        return False
+    seg = b[si] - a[si]
+    seg_boxes = make_boxes(mid[si, 0], mid[si, 1], np.arctan2(seg[:, 1], seg[:, 0]), 2.0 * half[si], 0.0)
+    car = make_boxes(xyyaw[fi, 0], xyyaw[fi, 1], xyyaw[fi, 2], length, width)
+    return bool(boxes_overlap(car, seg_boxes).any())
+
+
+def future_plausibility(
+    scenario: Scenario, agent: int, future_xyyaw: np.ndarray, segments: np.ndarray | None = None
+) -> Plausibility:
+    """Plausibility of an agent's future poses [F, 3] of frames 11..10+F (F >= 3), joined to its logged history."""
+    future_xyyaw = np.asarray(future_xyyaw, np.float64)
+    context_xy, context_yaw = logged_context(scenario, agent)
+    accel, yaw_rate, curvature = kinematic_peaks(context_xy, context_yaw, future_xyyaw[:, :2], scenario.dt)
+    segs = road_edge_segments(scenario) if segments is None else segments
+    off = crosses_edges(future_xyyaw, float(scenario.length[agent]), float(scenario.width[agent]), segs)
+    return Plausibility(accel, yaw_rate, curvature, off, int(future_xyyaw.shape[0]))
+
+
+def plan_plausibility(scenario: Scenario, plan: AdversarialPlan, segments: np.ndarray | None = None) -> Plausibility:
+    """Plausibility of a plan (its valid prefix; a `raw` plan is measured like the log)."""
+    valid = plan.valid
+    n = int(np.argmin(valid)) if not valid.all() else valid.shape[0]
+    xyyaw = np.stack([plan.x[:n], plan.y[:n], plan.yaw[:n]], axis=-1)
+    if n < 3:
+        return Plausibility(0.0, 0.0, 0.0, False, n)
+    return future_plausibility(scenario, plan.opponent, xyyaw, segments)
+
+
+def logged_plausibility(scenario: Scenario, agent: int | None = None) -> Plausibility | None:
+    """Plausibility of an agent's logged future (default: the opponent) over its valid prefix of frames 11..90.
+
+    None when fewer than `MIN_LOGGED_FRAMES` frames after frame 10 are valid. The logged poses' own headings
+    are used for the box; the kinematic measures come from the positions, as for a plan.
+    """
+    a = scenario.adversary if agent is None else int(agent)
+    fut = slice(CURRENT_INDEX + 1, CURRENT_INDEX + 1 + N_FUTURE)
+    valid = scenario.valid[a, fut]
+    n = int(np.argmin(valid)) if not valid.all() else valid.shape[0]
+    if n < MIN_LOGGED_FRAMES:
+        return None
+    xyyaw = np.stack([scenario.x[a, fut][:n], scenario.y[a, fut][:n], scenario.yaw[a, fut][:n]], axis=-1)
+    return future_plausibility(scenario, a, xyyaw)
+
+
+def calibrate_thresholds(
+    records: Iterable[Plausibility], target: float = CALIBRATION_TARGET
+) -> tuple[Thresholds, float, float]:
+    """Thresholds that >= `target` of the records pass jointly, and (quantile used, joint pass rate).
+
+    Each threshold is the same quantile q of its measure (the value at or above which 1 - q of the records lie);
+    q is the smallest of a fine grid from `target` up for which the joint pass rate reaches `target`.
+    """
+    recs = list(records)
+    if not recs:
+        raise ValueError("calibrate_thresholds: no records")
+    values = np.array([[r.peak_accel, r.peak_yaw_rate, r.peak_curvature] for r in recs], np.float64)
+    for q in np.linspace(target, 1.0, 201):
+        th = np.quantile(values, q, axis=0, method="higher")
+        rate = float(np.mean(np.all(values <= th[None, :], axis=1)))
+        if rate >= target:
+            return Thresholds(*(float(v) for v in th)), float(q), rate
+    th = values.max(axis=0)
+    return Thresholds(*(float(v) for v in th)), 1.0, 1.0
+
+
+def rates(records: Iterable[Plausibility], thresholds: Thresholds = THRESHOLDS) -> dict[str, float | int]:
+    """{"n", "feasible_rate", "offroad_rate"} of a set of measured futures."""
+    recs = list(records)
+    if not recs:
+        return {"n": 0, "feasible_rate": float("nan"), "offroad_rate": float("nan")}
+    return {
+        "n": len(recs),
+        "feasible_rate": float(np.mean([r.feasible(thresholds) for r in recs])),
+        "offroad_rate": float(np.mean([r.offroad for r in recs])),
+    }

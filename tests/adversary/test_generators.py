@@ -1,0 +1,93 @@
+"""The registry and each generator's contract: rule path geometry, raw = log, open-loop, M2I, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from catbench.adversary import GENERATORS, EgoRolloutBuffer, get_generator
+from catbench.adversary.rule import bezier, rule_positions
+
+T = np.arange(91) * 0.1
+
+
+def crossing_scene(scene):
+    """Ego east along y = 0 at 10 m/s; opponent south-bound at 8 m/s, 30 m north of the ego's path at x = 40."""
+    return scene([{"x": 10.0 * (T - 1.0), "y": 0.0}, {"x": 40.0, "y": 30.0 - 8.0 * (T - 1.0)}])
+
+
+def test_registry_names_and_errors():
+    assert set(GENERATORS) >= {"raw", "cat", "open_loop", "rule", "m2i"}
+    with pytest.raises(ValueError, match="known: "):
+        get_generator("nope")
+    with pytest.raises(ValueError, match="ego_weighting"):
+        get_generator("cat", prior=object(), ego_weighting="paper")
+
+
+def test_raw_is_the_log(scene):
+    s = crossing_scene(scene)
+    plan = get_generator("raw").generate(s, None, np.random.default_rng(0))
+    np.testing.assert_array_equal(plan.y, s.y[1, 11:])
+    assert plan.to_traffic(s) == {"futures": {}, "remove": []}
+    assert plan.wall_time_s >= 0 and plan.method == "raw"
+
+
+def test_rule_bezier_passes_through_its_end_points(scene):
+    s = crossing_scene(scene)
+    buf = EgoRolloutBuffer()
+    buf.seed_with_log(s)
+    latest = buf.latest(s.scenario_id)
+    positions, control, horizon = rule_positions(s, latest.xyyaw[:, :2].astype(float), latest.length)
+    assert horizon == 60
+    np.testing.assert_allclose(control[0], [s.x[1, 10], s.y[1, 10]])
+    np.testing.assert_allclose(bezier(control, np.array([0.0, 1.0])), control[[0, 3]], atol=1e-12)
+    np.testing.assert_allclose(control[3], latest.xyyaw[horizon - 1, :2], atol=1e-6)  # the ego at frame 70
+    np.testing.assert_allclose(positions[horizon - 1], control[3], atol=1e-6)
+    np.testing.assert_allclose(positions[horizon:], latest.xyyaw[horizon:, :2], atol=1e-5)  # then tails the ego
+    # The speed profile starts at the opponent's logged 8 m/s and meets the ego's 10 m/s.
+    plan = get_generator("rule").generate(s, buf, np.random.default_rng(0))
+    assert plan.speed[0] == pytest.approx(8.0, abs=0.5)
+    assert plan.speed[horizon - 1] == pytest.approx(10.0, abs=0.5)
+    plan.validate(s)
+
+
+def test_cat_and_open_loop(scene, fixed_prior):
+    s = crossing_scene(scene)
+    # Candidate 0 keeps the opponent north of the road; 1 crosses at the ego's arrival (t = 4 s after frame 10).
+    stay = np.stack([np.full(80, 40.0), np.full(80, 30.0)], -1)
+    cross = np.stack([np.full(80, 40.0), 30.0 - 7.5 * T[11:] + 7.5 * T[10]], -1)
+    prior = fixed_prior(np.stack([stay, cross]), np.array([0.9, 0.1]))
+    buf = EgoRolloutBuffer()
+    buf.seed_with_log(s)
+    gen = get_generator("cat", prior=prior)
+    plan = gen.generate(s, buf, np.random.default_rng(0))
+    again = gen.generate(s, buf, np.random.default_rng(1))
+    assert plan.candidate == 1 and plan.score > 0 and not plan.extra["fallback"]
+    np.testing.assert_array_equal(plan.xy(), again.xy())
+    assert prior.calls == 2  # no caching across calls
+    # A buffer whose only rollout stays clear of the crossing: closed-loop CAT falls back; open-loop attacks the log.
+    other = EgoRolloutBuffer()
+    other.add(s.scenario_id, np.column_stack([np.zeros(80), -20.0 - T[11:], np.zeros(80)]))
+    assert get_generator("cat", prior=prior).generate(s, other, np.random.default_rng(0)).extra["fallback"]
+    ol = get_generator("open_loop", prior=prior).generate(s, other, np.random.default_rng(0))
+    assert ol.candidate == 1 and ol.extra["ego_source"] == "log" and ol.method == "open_loop"
+    traffic = plan.to_traffic(s)
+    np.testing.assert_array_equal(traffic["futures"][1]["x"], plan.x)
+
+
+def test_m2i_uses_the_predicted_ego(scene, fixed_prior):
+    s = crossing_scene(scene)
+    early = np.stack([np.full(80, 40.0), 30.0 - 7.5 * (T[11:] - 1.0)], -1)  # meets the logged ego at ~4 s
+    late = np.stack([np.full(80, 60.0), 30.0 - 5.0 * (T[11:] - 1.0)], -1)  # meets it at ~6 s
+
+    def ego_yields_to(future):  # the predicted ego stops 15 m short of wherever the candidate crosses y = 0
+        x_cross = future[0, 0]
+        return np.stack([np.minimum(10.0 * (T[11:] - 1.0), x_cross - 15.0), np.zeros(80)], -1)
+
+    plan = get_generator("m2i", prior=fixed_prior(np.stack([early, late]), np.array([0.5, 0.5]))).generate(
+        s, None, np.random.default_rng(0)
+    )
+    assert plan.candidate == 0  # with the logged ego as the reaction, the earlier collision wins
+    yielding = fixed_prior(np.stack([early, late]), np.array([0.5, 0.5]), ego_reaction=ego_yields_to)
+    plan = get_generator("m2i", prior=yielding).generate(s, None, np.random.default_rng(0))
+    assert plan.extra["fallback"]  # a yielding prediction collides with neither candidate
