@@ -771,7 +771,8 @@ def import_scenes(
             failures[missing] = f"listed in {SUMMARY_FILE} but not found in the source"
     files = sorted(set(results) | set(failures), key=natural_key)
     if not files:
-        raise ScenarioError(f"{source.path}: no scene pickles (*.pkl) found (empty archive or folder?)")
+        problems = "".join(f"; {p['reason']}" for p in source.problems)
+        raise ScenarioError(f"{source.path}: no scene pickles (*.pkl) found (empty archive or folder?){problems}")
     rule = resolve_split_rule(split_rule, files)
 
     skipped = list(source.problems)

@@ -13,6 +13,7 @@ argument (which would allocate that many bytes).
 
 from __future__ import annotations
 
+import _compat_pickle
 import builtins
 import codecs
 import collections
@@ -75,7 +76,8 @@ def _allowlist() -> dict[tuple[str, str], object]:
         cls = getattr(np.dtypes, name)
         if isinstance(cls, type) and issubclass(cls, np.dtype):
             allowed[("numpy.dtypes", name)] = cls
-    for name in ("set", "frozenset", "complex"):
+    # Plain types: pickle writes most of them inline, but names them as e.g. a defaultdict's factory.
+    for name in ("set", "frozenset", "complex", "int", "float", "str", "bool", "list", "dict", "tuple"):
         allowed[("builtins", name)] = getattr(builtins, name)
     allowed[("builtins", "bytearray")] = _no_int_size(bytearray)
     allowed[("builtins", "bytes")] = _no_int_size(bytes)
@@ -88,8 +90,6 @@ def _allowlist() -> dict[tuple[str, str], object]:
 ALLOWED_GLOBALS = _allowlist()
 """(module, name) -> the object it resolves to; the only globals a scene pickle may name."""
 
-_PY2_MODULES = {"__builtin__": "builtins", "copy_reg": "copyreg"}
-
 
 class RestrictedUnpickler(pickle.Unpickler):
     """A `pickle.Unpickler` whose `find_class` resolves only `ALLOWED_GLOBALS`; `origin` names the file in errors."""
@@ -99,7 +99,9 @@ class RestrictedUnpickler(pickle.Unpickler):
         self.origin = origin
 
     def find_class(self, module: str, name: str) -> object:
-        module = _PY2_MODULES.get(module, module)
+        # Protocol-2 pickles name Python 2 modules (`__builtin__.long` for int); map them as pickle itself does.
+        module, name = _compat_pickle.NAME_MAPPING.get((module, name), (module, name))
+        module = _compat_pickle.IMPORT_MAPPING.get(module, module)
         try:
             return ALLOWED_GLOBALS[(module, name)]
         except KeyError:
@@ -126,10 +128,12 @@ def safe_loads(data: bytes, origin: str = "<bytes>") -> object:
         return RestrictedUnpickler(io.BytesIO(data), origin).load()
     except PickleRefusedError:
         raise
-    except EOFError:
-        raise ScenarioError(f"{origin}: truncated pickle (ends before its STOP opcode)") from None
-    except (pickle.UnpicklingError, ValueError, TypeError, KeyError, IndexError, AttributeError, MemoryError) as err:
+    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, KeyError, IndexError, AttributeError) as err:
+        if isinstance(err, EOFError) or "truncated" in str(err):
+            raise ScenarioError(f"{origin}: truncated pickle (data ends before its STOP opcode)") from None
         raise ScenarioError(f"{origin}: corrupt pickle ({type(err).__name__}: {err})") from None
+    except MemoryError:
+        raise ScenarioError(f"{origin}: corrupt pickle (it asks for more memory than there is)") from None
 
 
 def safe_load(path: str, data: bytes | None = None) -> object:
