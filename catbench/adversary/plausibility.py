@@ -46,8 +46,11 @@ class Thresholds:
     curvature: float
 
 
-THRESHOLDS = Thresholds(accel=float("nan"), yaw_rate=float("nan"), curvature=float("nan"))
-"""Calibrated on the WOMD train split (see the module docstring for the command)."""
+THRESHOLDS = Thresholds(accel=8.240, yaw_rate=0.908, curvature=0.322)
+"""Calibrated on the WOMD train split (396 measurable opponents of bank sha256 fb76951bc6ad...), rounded up:
+`python -m catbench.adversary.calibrate --bank /tmp/womd_bank --split train` printed accel 8.2397 m/s^2,
+yaw rate 0.9078 rad/s, curvature 0.3216 1/m (quantile 0.995; joint pass 99.2 % on train, 100 % on test, whose
+logs are off-road in 6.3 % / 4.1 % of the opponents)."""
 
 
 @dataclass(frozen=True)
