@@ -1,0 +1,433 @@
+"""Scenario -> MuJoCo model, compiled once per scene and cached.
+
+What the model holds:
+- a ground plane and, in geom group `GROUP_VISUAL`, the painted road lines and crosswalks as three thin meshes
+  (white lines, yellow lines, crosswalks): one geom each, so that thousands of line segments cost nothing in
+  `mj_kinematics`; contype = conaffinity = 0, they never collide;
+- road edges as thin static curb boxes (group `GROUP_CURB`), simplified with Douglas-Peucker and culled to the
+  region the ego can reach (below);
+- every agent the ego can reach as a mocap box body (group `GROUP_AGENT`), logged length x width x height;
+- the ego, a box of the SDC's logged size (group `GROUP_EGO`), as one of two variants:
+  `"free"` (default): a free-joint body whose pose is written into qpos each substep; contype/conaffinity bits
+  make it the only geom that collides (curbs and agents have contype 0, conaffinity 1, so they never collide with
+  each other). `"mocap_pairs"`: a mocap body with an explicit <pair> to every curb and agent (two mocap bodies
+  never collide through bits, MuJoCo treats them as static). On the test scenes the free joint is ~1.4x faster
+  (see `catbench.sim.timing`), hence the default.
+
+Reach. The simulation ends an episode once the ego centre is more than `lateral_limit` from the route (checked at
+every decision step, between which the ego moves at most `max_speed * dt`), so the ego's box never gets farther
+than `reach = lateral_limit + max_speed * dt + margin` plus its half-diagonal from the route polyline. A curb
+segment or an agent that never comes that close cannot be touched and is left out of the model; the test is
+conservative (sampled at `CULL_SPACING`, with the sampling slack added). Agents left out of the collision model
+still exist for the lidar, which is computed outside MuJoCo (`catbench.sim.lidar`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from catbench.scenario.types import ROAD_EDGE_TYPES, MapFeatureType, Scenario
+from catbench.sim.geometry import douglas_peucker, min_distance_to_points, resample_segments, segments_to_boxes
+from catbench.sim.route import Route
+
+GROUP_CURB = 0
+GROUP_AGENT = 1
+GROUP_VISUAL = 2
+GROUP_EGO = 3
+
+GEOM_EGO = -2
+GEOM_CURB = -1
+GEOM_OTHER = -3
+"""`CompiledScene.geom_agent` codes for geoms that are not agents (agent geoms hold the scenario agent index)."""
+
+PARK_Z = -100.0
+"""Depth (m) at which invalid agents are parked: far below the ego, so they can never touch it."""
+
+CULL_SPACING = 2.0
+"""Spacing (m) of the route and curb samples used by the reach test; 2 x spacing is added as slack."""
+
+EGO_VARIANTS = ("free", "mocap_pairs")
+
+_WHITE_LINES = {
+    MapFeatureType.ROAD_LINE_BROKEN_SINGLE_WHITE,
+    MapFeatureType.ROAD_LINE_SOLID_SINGLE_WHITE,
+    MapFeatureType.ROAD_LINE_SOLID_DOUBLE_WHITE,
+    MapFeatureType.ROAD_LINE_UNKNOWN,
+}
+_YELLOW_LINES = {
+    MapFeatureType.ROAD_LINE_BROKEN_SINGLE_YELLOW,
+    MapFeatureType.ROAD_LINE_BROKEN_DOUBLE_YELLOW,
+    MapFeatureType.ROAD_LINE_SOLID_SINGLE_YELLOW,
+    MapFeatureType.ROAD_LINE_SOLID_DOUBLE_YELLOW,
+    MapFeatureType.ROAD_LINE_PASSING_DOUBLE_YELLOW,
+}
+
+
+@dataclass(frozen=True)
+class CompilerConfig:
+    """How a scenario becomes a model.
+
+    Attributes:
+      edge_tolerance: Douglas-Peucker tolerance for road edges and road lines (m).
+      curb_thickness: width of a curb box, centred on the edge line (m).
+      curb_height: height of a curb box (m); any positive height overlaps every box standing on the ground.
+      reach_margin: slack added to `lateral_limit + max_speed * dt` in the reach test (m).
+      ego_variant: "free" or "mocap_pairs" (module docstring).
+      visual: add the ground plane, road lines and crosswalks (visual only; they never change a result).
+      visual_radius: road lines and crosswalks farther than this from the route are left out (m).
+      line_width: width of a painted line in the visual mesh (m).
+    """
+
+    edge_tolerance: float = 0.1
+    curb_thickness: float = 0.1
+    curb_height: float = 0.3
+    reach_margin: float = 1.0
+    ego_variant: str = "free"
+    visual: bool = True
+    visual_radius: float = 80.0
+    line_width: float = 0.15
+
+    def __post_init__(self) -> None:
+        if self.ego_variant not in EGO_VARIANTS:
+            raise ValueError(f"ego_variant must be one of {EGO_VARIANTS}, got {self.ego_variant!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledScene:
+    """A compiled scene and the maps from MuJoCo ids back to the scenario (A agents in the model, C curbs).
+
+    Attributes:
+      model: the MuJoCo model (never mutated after compilation; share it, give each user its own MjData).
+      key: the cache key it was compiled under.
+      agents: [A] int64 scenario indices of the agents in the model; agent j is mocap body j.
+      geom_agent: [ngeom] int64 scenario agent index of each agent geom; `GEOM_EGO`, `GEOM_CURB` or `GEOM_OTHER`.
+      ego_geom: geom id of the ego's box.
+      ego_qpos: qpos address of the ego's free joint (-1 for the mocap variant).
+      ego_mocap: mocap index of the ego (-1 for the free variant).
+      curb_segments: [C, 2, 2] float32 simplified, culled road-edge segments, one per curb box.
+      reach: the reach distance (m) the model was culled with.
+      stats: edge and agent counts before / after simplification and culling, and the compile time (s).
+    """
+
+    model: mujoco.MjModel
+    key: tuple
+    agents: np.ndarray
+    geom_agent: np.ndarray
+    ego_geom: int
+    ego_qpos: int
+    ego_mocap: int
+    curb_segments: np.ndarray
+    reach: float
+    stats: dict[str, float] = field(default_factory=dict)
+
+
+def _polylines(scenario: Scenario, types) -> list[np.ndarray]:
+    road_map = scenario.road_map
+    out = []
+    for f in road_map.features_of(np.asarray(sorted(int(t) for t in types), np.int16)):
+        line = road_map.polyline(int(f))
+        if len(line) >= 2:
+            out.append(line)
+    return out
+
+
+def _segments(polylines: list[np.ndarray], tolerance: float | None) -> np.ndarray:
+    parts = []
+    for line in polylines:
+        if tolerance is not None:
+            line = douglas_peucker(line, tolerance)
+        parts.append(np.stack([line[:-1], line[1:]], axis=1))
+    return np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 2, 2), np.float32)
+
+
+def _segment_distances(segments: np.ndarray, route_pts: np.ndarray) -> np.ndarray:
+    """[S] lower-bound-safe distance of each segment to the route: min over samples, minus nothing (the caller
+    adds the sampling slack)."""
+    if len(segments) == 0:
+        return np.zeros(0)
+    pts, owner = resample_segments(segments, CULL_SPACING)
+    d = min_distance_to_points(pts, route_pts)
+    out = np.full(len(segments), np.inf)
+    np.minimum.at(out, owner, d)
+    return out
+
+
+def route_samples(route: Route) -> np.ndarray:
+    """[K, 2] route points `CULL_SPACING` apart, the reach test's reference."""
+    s = np.arange(0.0, route.s[-1] + CULL_SPACING, CULL_SPACING)
+    return route.point_at(np.minimum(s, route.s[-1]))
+
+
+def half_diagonal(length, width) -> np.ndarray:
+    return 0.5 * np.hypot(np.asarray(length, np.float64), np.asarray(width, np.float64))
+
+
+def reachable_mask(
+    x: np.ndarray,
+    y: np.ndarray,
+    valid: np.ndarray,
+    length: np.ndarray,
+    width: np.ndarray,
+    ego_size: tuple[float, float],
+    route: Route,
+    reach: float,
+) -> np.ndarray:
+    """[M] bool: which of M tracks (`x, y, valid [M, T]`, box sizes `[M]`) can touch an ego box of `ego_size`
+    (length, width) whose centre stays within `reach` of the route. An interpolated position lies within half a
+    frame's displacement of a logged one, which is added to each track's radius."""
+    route_pts = route_samples(route)
+    step = np.hypot(np.diff(x, axis=1), np.diff(y, axis=1))
+    step = np.where(valid[:, 1:] & valid[:, :-1], step, 0.0)
+    radius = (
+        reach
+        + half_diagonal(*ego_size)
+        + half_diagonal(length, width)
+        + 0.5 * step.max(axis=1, initial=0.0)
+        + 2 * CULL_SPACING
+    )
+    hit = np.zeros(len(x), bool)
+    if len(x) == 0:
+        return hit
+    lo, hi = route_pts.min(axis=0) - radius.max(), route_pts.max(axis=0) + radius.max()
+    track, frame = np.nonzero(valid)
+    px, py = x[track, frame].astype(np.float64), y[track, frame].astype(np.float64)
+    near = (px >= lo[0]) & (px <= hi[0]) & (py >= lo[1]) & (py <= hi[1])
+    track, px, py = track[near], px[near], py[near]
+    d = min_distance_to_points(np.stack([px, py], axis=1), route_pts)
+    hit[track[d <= radius[track]]] = True
+    return hit
+
+
+def _quad_mesh(spec: mujoco.MjSpec, name: str, segments: np.ndarray, width: float, z: float) -> bool:
+    """A flat mesh of one quad per segment; False (nothing added) when there are none."""
+    seg = segments.astype(np.float64)
+    d = seg[:, 1] - seg[:, 0]
+    length = np.linalg.norm(d, axis=1)
+    seg, d, length = seg[length > 1e-6], d[length > 1e-6], length[length > 1e-6]
+    if len(seg) == 0:
+        return False
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1) / length[:, None] * (0.5 * width)
+    quad = np.stack([seg[:, 0] - n, seg[:, 1] - n, seg[:, 1] + n, seg[:, 0] + n], axis=1)
+    return _add_mesh(spec, name, quad, np.array([[0, 1, 2], [0, 2, 3]]), z)
+
+
+def _polygon_mesh(spec: mujoco.MjSpec, name: str, polygons: list[np.ndarray], z: float) -> bool:
+    verts, faces, base = [], [], 0
+    for poly in polygons:
+        if len(poly) < 3:
+            continue
+        k = len(poly)
+        verts.append(poly.astype(np.float64))
+        faces.append(base + np.stack([np.zeros(k - 2, int), np.arange(1, k - 1), np.arange(2, k)], axis=1))
+        base += k
+    if not verts:
+        return False
+    xy = np.concatenate(verts)
+    vert = np.concatenate([xy, np.full((len(xy), 1), z)], axis=1)
+    mesh = spec.add_mesh(name=name, uservert=vert.ravel().tolist(), userface=np.concatenate(faces).ravel().tolist())
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    return True
+
+
+def _add_mesh(spec: mujoco.MjSpec, name: str, quads: np.ndarray, quad_faces: np.ndarray, z: float) -> bool:
+    n = len(quads)
+    vert = np.concatenate([quads.reshape(-1, 2), np.full((n * 4, 1), z)], axis=1)
+    faces = (np.arange(n)[:, None, None] * 4 + quad_faces[None]).reshape(-1)
+    mesh = spec.add_mesh(name=name, uservert=vert.ravel().tolist(), userface=faces.tolist())
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    return True
+
+
+def _near(segments: np.ndarray, route_pts: np.ndarray, radius: float) -> np.ndarray:
+    return segments[_segment_distances(segments, route_pts) <= radius]
+
+
+def _add_visuals(spec: mujoco.MjSpec, scenario: Scenario, route_pts: np.ndarray, config: CompilerConfig) -> None:
+    world = spec.worldbody
+    world.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], contype=0, conaffinity=0, group=GROUP_VISUAL,
+        rgba=[0.25, 0.25, 0.27, 1],
+    )  # fmt: skip
+    world.add_light(pos=[0, 0, 200], dir=[0, 0, -1], castshadow=False)
+    radius = config.visual_radius
+    for name, types, rgba in (
+        ("lines_white", _WHITE_LINES, [0.9, 0.9, 0.9, 1]),
+        ("lines_yellow", _YELLOW_LINES, [0.95, 0.8, 0.1, 1]),
+    ):
+        segments = _near(_segments(_polylines(scenario, types), config.edge_tolerance), route_pts, radius)
+        if _quad_mesh(spec, name, segments, config.line_width, 0.01):
+            world.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, contype=0, conaffinity=0, group=GROUP_VISUAL,
+                rgba=rgba,
+            )  # fmt: skip
+    crosswalks = [
+        p
+        for p in _polylines(scenario, {MapFeatureType.CROSSWALK})
+        if min_distance_to_points(p, route_pts).min() <= radius
+    ]
+    if _polygon_mesh(spec, "crosswalks", crosswalks, 0.005):
+        world.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_MESH, meshname="crosswalks", contype=0, conaffinity=0, group=GROUP_VISUAL,
+            rgba=[0.6, 0.6, 0.6, 1],
+        )  # fmt: skip
+
+
+def _quat(yaw: float) -> list[float]:
+    return [math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]
+
+
+def compile_scene(
+    scenario: Scenario, route: Route, reach: float, agents: np.ndarray, config: CompilerConfig, key: tuple = ()
+) -> CompiledScene:
+    """Build and compile the model of `scenario` with the given agents (scenario indices) in it."""
+    t0 = time.perf_counter()
+    spec = mujoco.MjSpec()
+    spec.modelname = "catbench_scene"
+    spec.option.timestep = 0.02
+    world = spec.worldbody
+    route_pts = route_samples(route)
+    ego = scenario.sdc
+    ego_hd = float(half_diagonal(scenario.length[ego], scenario.width[ego]))
+
+    edges = _polylines(scenario, ROAD_EDGE_TYPES)
+    raw = _segments(edges, None)
+    simplified = _segments(edges, config.edge_tolerance)
+    curb_radius = reach + ego_hd + 0.5 * config.curb_thickness + 2 * CULL_SPACING
+    curbs = _near(simplified, route_pts, curb_radius)
+    stats: dict[str, float] = {
+        "edge_points": float(sum(len(e) for e in edges)),
+        "edge_segments": float(len(raw)),
+        "edge_segments_50m": float(np.count_nonzero(_segment_distances(raw, route_pts) <= 50.0)),
+        "edge_segments_simplified": float(len(simplified)),
+        "curbs": float(len(curbs)),
+        "agents_total": float(scenario.n_agents - 1),
+        "agents_in_model": float(len(agents)),
+    }
+
+    if config.visual:
+        _add_visuals(spec, scenario, route_pts, config)
+    box = mujoco.mjtGeom.mjGEOM_BOX
+    half_h = 0.5 * config.curb_height
+    for i, (cx, cy, cyaw, clen, cwid) in enumerate(segments_to_boxes(curbs, config.curb_thickness)):
+        world.add_geom(
+            name=f"curb{i}", type=box, size=[0.5 * clen, 0.5 * cwid, half_h], pos=[cx, cy, half_h],
+            quat=_quat(float(cyaw)), contype=0, conaffinity=1, group=GROUP_CURB, rgba=[0.55, 0.5, 0.45, 1],
+        )  # fmt: skip
+    for j, a in enumerate(agents):
+        a = int(a)
+        body = world.add_body(name=f"agent{j}", mocap=True, pos=[0, 0, PARK_Z - j])
+        body.add_geom(
+            name=f"agent{j}", type=box,
+            size=[0.5 * scenario.length[a], 0.5 * scenario.width[a], 0.5 * scenario.height[a]],
+            contype=0, conaffinity=1, group=GROUP_AGENT, rgba=[0.2, 0.4, 0.9, 1],
+        )  # fmt: skip
+    ego_size = [0.5 * scenario.length[ego], 0.5 * scenario.width[ego], 0.5 * scenario.height[ego]]
+    free = config.ego_variant == "free"
+    ego_body = world.add_body(name="ego", mocap=not free, pos=[0, 0, ego_size[2]])
+    if free:
+        ego_body.add_freejoint(name="ego")
+    ego_body.add_geom(
+        name="ego", type=box, size=ego_size, contype=1 if free else 0, conaffinity=1 if free else 0,
+        group=GROUP_EGO, rgba=[0.9, 0.2, 0.2, 1],
+    )  # fmt: skip
+    if not free:
+        for i in range(len(curbs)):
+            spec.add_pair(geomname1="ego", geomname2=f"curb{i}")
+        for j in range(len(agents)):
+            spec.add_pair(geomname1="ego", geomname2=f"agent{j}")
+    model = spec.compile()
+
+    geom_agent = np.full(model.ngeom, GEOM_OTHER, np.int64)
+    geom_agent[model.geom_group == GROUP_CURB] = GEOM_CURB
+    ego_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ego")
+    geom_agent[ego_geom] = GEOM_EGO
+    for j, a in enumerate(agents):
+        geom_agent[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"agent{j}")] = int(a)
+        if int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"agent{j}")]) != j:
+            raise AssertionError("agent mocap ids must follow the agent order")
+    ego_body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ego")
+    stats["compile_s"] = time.perf_counter() - t0
+    return CompiledScene(
+        model=model,
+        key=key,
+        agents=np.asarray(agents, np.int64),
+        geom_agent=geom_agent,
+        ego_geom=int(ego_geom),
+        ego_qpos=int(model.jnt_qposadr[model.body_jntadr[ego_body_id]]) if free else -1,
+        ego_mocap=-1 if free else int(model.body_mocapid[ego_body_id]),
+        curb_segments=curbs,
+        reach=reach,
+        stats=stats,
+    )
+
+
+_CONTENT_HASH: weakref.WeakKeyDictionary[Scenario, str] = weakref.WeakKeyDictionary()
+
+
+def content_hash(scenario: Scenario) -> str:
+    """sha256 of the scenario's arrays (map, tracks, sizes, types, SDC): the cache's content key, so that two
+    different scenes under one id never share a model. Memoised per scenario object."""
+    cached = _CONTENT_HASH.get(scenario)
+    if cached is not None:
+        return cached
+    h = hashlib.sha256()
+    road_map = scenario.road_map
+    for arr in (
+        road_map.points, road_map.feature_start, road_map.feature_type, scenario.length, scenario.width,
+        scenario.height, scenario.agent_type, scenario.x, scenario.y, scenario.yaw, scenario.valid,
+        np.array([scenario.sdc, scenario.adversary]),
+    ):  # fmt: skip
+        a = np.ascontiguousarray(arr)
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    digest = h.hexdigest()
+    _CONTENT_HASH[scenario] = digest
+    return digest
+
+
+class SceneCache:
+    """LRU cache of compiled scenes keyed by scenario id, content hash, route and compiler configs, reach and the
+    set of agents in the model.
+
+    Compiled models are immutable in use, so one cache can serve every env in a process.
+    """
+
+    def __init__(self, maxsize: int = 512):
+        self.maxsize = maxsize
+        self._items: OrderedDict[tuple, CompiledScene] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(
+        self, scenario: Scenario, route: Route, reach: float, agents: np.ndarray, config: CompilerConfig
+    ) -> CompiledScene:
+        key = (
+            scenario.scenario_id, content_hash(scenario), route.config, config, round(reach, 6),
+            tuple(int(a) for a in agents),
+        )  # fmt: skip
+        scene = self._items.get(key)
+        if scene is not None:
+            self.hits += 1
+            self._items.move_to_end(key)
+            return scene
+        self.misses += 1
+        scene = compile_scene(scenario, route, reach, agents, config, key)
+        self._items[key] = scene
+        while len(self._items) > self.maxsize:
+            self._items.popitem(last=False)
+        return scene
+
+
+DEFAULT_CACHE = SceneCache()
+"""The process-wide cache every env uses unless given its own."""

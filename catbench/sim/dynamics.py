@@ -1,0 +1,92 @@
+"""The ego's dynamics: a kinematic bicycle driven by a normalised action.
+
+State: box centre (x, y), heading `yaw`, speed `v` (m/s, along the heading) and the front-wheel angle `steer`.
+The two axles sit symmetrically about the box centre, `wheelbase = wheelbase_fraction * length` apart (0.6 of
+the length: a 4.7 m car gets a 2.82 m wheelbase, typical for sedans). As in every kinematic bicycle the rear
+axle moves along its heading and turns at curvature tan(steer) / wheelbase, so under constant steer the rear axle
+runs on a circle of radius wheelbase / tan(steer) and the box centre on one of radius
+sqrt((wheelbase / tan(steer))^2 + (wheelbase / 2)^2).
+
+Integration per substep is exact for piecewise-constant commands: the speed changes linearly (clamped to
+[0, max_speed]), the rear axle advances by the trapezoidal arc length along a circular arc (a chord of length
+ds * sinc(dpsi / 2) at the mean heading), and the centre is placed half a wheelbase ahead of the rear axle.
+
+Action a in [-1, 1]^2: steer = a0 * max_steer; a1 >= 0 accelerates at a1 * max_accel, a1 < 0 brakes at
+|a1| * max_brake (braking never reverses: the speed stops at 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class BicycleConfig:
+    """Bicycle parameters (the issue's values).
+
+    Attributes:
+      wheelbase_fraction: wheelbase as a fraction of the ego's logged length.
+      max_steer: largest front-wheel angle (rad), 40 degrees.
+      max_accel: throttle at a1 = 1 (m/s^2).
+      max_brake: deceleration at a1 = -1 (m/s^2).
+      max_speed: speed clamp (m/s); the lower clamp is 0 (no reversing).
+    """
+
+    wheelbase_fraction: float = 0.6
+    max_steer: float = math.radians(40.0)
+    max_accel: float = 3.5
+    max_brake: float = 8.0
+    max_speed: float = 35.0
+
+
+@dataclass
+class BicycleState:
+    """Mutable ego state (Python floats, because the hot loop steps one ego at a time).
+
+    Attributes:
+      x, y: box centre (m).
+      yaw: heading (rad, wrapped to [-pi, pi)).
+      speed: m/s along the heading, in [0, max_speed].
+      steer: front-wheel angle (rad).
+      yaw_rate: rad/s over the last substep.
+    """
+
+    x: float
+    y: float
+    yaw: float
+    speed: float
+    steer: float = 0.0
+    yaw_rate: float = 0.0
+
+
+def command(action0: float, action1: float, config: BicycleConfig) -> tuple[float, float]:
+    """(steer angle, longitudinal acceleration) of a normalised action, each component clipped to [-1, 1]."""
+    a0 = min(max(float(action0), -1.0), 1.0)
+    a1 = min(max(float(action1), -1.0), 1.0)
+    accel = a1 * config.max_accel if a1 >= 0.0 else a1 * config.max_brake
+    return a0 * config.max_steer, accel
+
+
+def step_bicycle(
+    state: BicycleState, steer: float, accel: float, wheelbase: float, dt: float, config: BicycleConfig
+) -> None:
+    """Advance `state` in place by `dt` seconds under a constant steer angle and acceleration."""
+    v0 = state.speed
+    v1 = min(max(v0 + accel * dt, 0.0), config.max_speed)
+    ds = 0.5 * (v0 + v1) * dt
+    curvature = math.tan(steer) / wheelbase
+    dpsi = ds * curvature
+    half = 0.5 * dpsi
+    chord = ds * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+    yaw0 = state.yaw
+    back = 0.5 * wheelbase
+    rear_x = state.x - back * math.cos(yaw0) + chord * math.cos(yaw0 + half)
+    rear_y = state.y - back * math.sin(yaw0) + chord * math.sin(yaw0 + half)
+    yaw1 = yaw0 + dpsi
+    state.x = rear_x + back * math.cos(yaw1)
+    state.y = rear_y + back * math.sin(yaw1)
+    state.yaw = (yaw1 + math.pi) % (2.0 * math.pi) - math.pi
+    state.speed = v1
+    state.steer = steer
+    state.yaw_rate = dpsi / dt

@@ -1,0 +1,162 @@
+"""Planar geometry on recentred float32 coordinates: oriented boxes, segments, polylines.
+
+Boxes are `[..., 5]` arrays `(x, y, yaw, length, width)`: centre, heading, full length along the heading and full
+width across it. Every function broadcasts over leading dimensions, so that e.g. 32 candidates x 5 rollouts x 80
+frames of box pairs are one call. The separating-axis check here is the project's exact overlap test: the MuJoCo
+contacts of the simulator are tested against it, and the adversary stage scores candidates with it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+BOX_FIELDS = ("x", "y", "yaw", "length", "width")
+"""Order of the last axis of a box array."""
+
+
+def make_boxes(x, y, yaw, length, width) -> np.ndarray:
+    """Stack broadcastable components into a float32 `[..., 5]` box array."""
+    parts = np.broadcast_arrays(*(np.asarray(v, np.float32) for v in (x, y, yaw, length, width)))
+    return np.stack(parts, axis=-1)
+
+
+def box_corners(boxes: np.ndarray) -> np.ndarray:
+    """[..., 4, 2] corners of `[..., 5]` boxes, counter-clockwise from front-left."""
+    boxes = np.asarray(boxes, np.float32)
+    x, y, yaw, length, width = np.moveaxis(boxes, -1, 0)
+    c, s = np.cos(yaw), np.sin(yaw)
+    hl, hw = 0.5 * length, 0.5 * width
+    signs_l = np.array([1.0, -1.0, -1.0, 1.0], np.float32)
+    signs_w = np.array([1.0, 1.0, -1.0, -1.0], np.float32)
+    lx = hl[..., None] * signs_l
+    wy = hw[..., None] * signs_w
+    cx = x[..., None] + c[..., None] * lx - s[..., None] * wy
+    cy = y[..., None] + s[..., None] * lx + c[..., None] * wy
+    return np.stack([cx, cy], axis=-1)
+
+
+def boxes_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Strict separating-axis overlap of oriented boxes: bool `[...]`, broadcasting `a [..., 5]` with `b [..., 5]`.
+
+    Two rectangles are disjoint iff their projections are disjoint on one of the four edge normals. Projections
+    that only touch (equal extents) count as separated, so boxes that share an edge or a corner do not overlap;
+    one box inside another does. Trigonometry is evaluated on the un-broadcast inputs and the broadcast part runs
+    in place, so [32, 5, 80] pairs take ~0.2 ms.
+    """
+    a = np.asarray(a, np.float32)
+    b = np.asarray(b, np.float32)
+    ax, ay, ayaw, al, aw = (np.ascontiguousarray(a[..., i]) for i in range(5))
+    bx, by, byaw, bl, bw = (np.ascontiguousarray(b[..., i]) for i in range(5))
+    ca, sa = np.cos(ayaw), np.sin(ayaw)
+    cb, sb = np.cos(byaw), np.sin(byaw)
+    hal, haw, hbl, hbw = 0.5 * al, 0.5 * aw, 0.5 * bl, 0.5 * bw
+    dx = bx - ax
+    dy = by - ay
+    cos_rel = ca * cb
+    cos_rel += sa * sb
+    np.abs(cos_rel, out=cos_rel)
+    sin_rel = sa * cb
+    sin_rel -= ca * sb
+    np.abs(sin_rel, out=sin_rel)
+    overlap = _axis_overlap(dx, dy, ca, sa, hal, hbl, cos_rel, hbw, sin_rel)
+    overlap &= _axis_overlap(dy, dx, ca, -sa, haw, hbl, sin_rel, hbw, cos_rel)
+    overlap &= _axis_overlap(dx, dy, cb, sb, hbl, hal, cos_rel, haw, sin_rel)
+    overlap &= _axis_overlap(dy, dx, cb, -sb, hbw, hal, sin_rel, haw, cos_rel)
+    return overlap
+
+
+def _axis_overlap(p, q, cp, sp, h, h1, c1, h2, c2) -> np.ndarray:
+    """|p cp + q sp| < h + h1 c1 + h2 c2: the centre distance along one axis against the summed half extents."""
+    lhs = p * cp
+    lhs += q * sp
+    np.abs(lhs, out=lhs)
+    rhs = h1 * c1
+    rhs += h2 * c2
+    rhs += h
+    return lhs < rhs
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from points `p [..., 2]` to segments `a -> b [..., 2]` and the clamped parameter t in [0, 1]."""
+    ab = b - a
+    ap = p - a
+    denom = np.sum(ab * ab, axis=-1)
+    t = np.where(denom > 0, np.sum(ap * ab, axis=-1) / np.where(denom > 0, denom, 1.0), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    return np.linalg.norm(p - closest, axis=-1), t
+
+
+def polyline_length(points: np.ndarray) -> float:
+    """Total length of a `[K, 2]` polyline (0 for fewer than two points)."""
+    if len(points) < 2:
+        return 0.0
+    return float(np.sum(np.linalg.norm(np.diff(np.asarray(points, np.float64), axis=0), axis=1)))
+
+
+def douglas_peucker(points: np.ndarray, tolerance: float) -> np.ndarray:
+    """Douglas-Peucker simplification of a `[K, 2]` polyline: no dropped point lies farther than `tolerance` (m)
+    from the simplified line. The end points are always kept; returns the kept points in order."""
+    points = np.asarray(points)
+    n = len(points)
+    if n <= 2:
+        return points.copy()
+    work = points.astype(np.float64)
+    keep = np.zeros(n, bool)
+    keep[0] = keep[-1] = True
+    stack = [(0, n - 1)]
+    while stack:
+        lo, hi = stack.pop()
+        if hi - lo < 2:
+            continue
+        inner = work[lo + 1 : hi]
+        dist, _ = point_segment_distance(inner, work[lo], work[hi])
+        k = int(np.argmax(dist))
+        if dist[k] > tolerance:
+            mid = lo + 1 + k
+            keep[mid] = True
+            stack.append((lo, mid))
+            stack.append((mid, hi))
+    return points[keep]
+
+
+def segments_to_boxes(segments: np.ndarray, thickness: float) -> np.ndarray:
+    """[S, 5] boxes centred on `[S, 2, 2]` segments, as long as each segment and `thickness` (m) wide."""
+    segments = np.asarray(segments, np.float64)
+    a, b = segments[:, 0], segments[:, 1]
+    d = b - a
+    mid = 0.5 * (a + b)
+    length = np.linalg.norm(d, axis=1)
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    return make_boxes(mid[:, 0], mid[:, 1], yaw, length, np.full(len(segments), thickness))
+
+
+def resample_segments(segments: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points along `[S, 2, 2]` segments no farther than `spacing` apart (end points included), and the index of
+    the segment each point belongs to. Used to bound segment-to-polyline distances by point distances."""
+    segments = np.asarray(segments, np.float64)
+    if len(segments) == 0:
+        return np.zeros((0, 2)), np.zeros(0, np.int64)
+    length = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
+    counts = np.maximum(np.ceil(length / spacing).astype(np.int64), 1) + 1
+    owner = np.repeat(np.arange(len(segments)), counts)
+    starts = np.cumsum(counts) - counts
+    t = (np.arange(owner.shape[0]) - starts[owner]) / (counts[owner] - 1)
+    pts = segments[owner, 0] + t[:, None] * (segments[owner, 1] - segments[owner, 0])
+    return pts, owner
+
+
+def min_distance_to_points(query: np.ndarray, points: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
+    """[M] distance from each query point `[M, 2]` to the nearest of `points [K, 2]` (inf when K = 0), in chunks
+    of about `chunk` pairs so that memory stays bounded."""
+    query = np.asarray(query, np.float64)
+    points = np.asarray(points, np.float64)
+    out = np.full(len(query), np.inf)
+    if len(points) == 0 or len(query) == 0:
+        return out
+    step = max(1, chunk // len(points))
+    for lo in range(0, len(query), step):
+        q = query[lo : lo + step]
+        d2 = np.sum((q[:, None, :] - points[None, :, :]) ** 2, axis=-1)
+        out[lo : lo + step] = np.sqrt(d2.min(axis=1))
+    return out

@@ -1,0 +1,172 @@
+"""The ego's route and route completion.
+
+The route is the logged SDC path over its valid frames 0..90, resampled by arc length and extended straight past
+its end, so that an ego that drives on a little beyond the logged end still projects onto the route. Route
+completion is the arc-length progress of the ego's projection on the route divided by the logged path's length,
+clipped to [0, 1]; a path shorter than `SHORT_PATH` (a car that barely moves) is completed when the ego ends
+within `SHORT_PATH_RADIUS` of its end. Arrival is completion >= `ARRIVAL_COMPLETION`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from catbench.scenario.types import Scenario, ScenarioError
+
+SHORT_PATH = 5.0
+"""Logged paths shorter than this (m) are judged by the end position, not by progress."""
+
+SHORT_PATH_RADIUS = 2.0
+"""A short path is completed when the ego ends within this distance (m) of the path's end."""
+
+ARRIVAL_COMPLETION = 0.95
+"""Route completion at which the ego has arrived (the episode ends as a success)."""
+
+
+@dataclass(frozen=True)
+class RouteConfig:
+    """How the logged path becomes a route.
+
+    Attributes:
+      spacing: arc-length spacing of the resampled route (m).
+      extension: straight extension past the logged end (m).
+      min_step: logged positions closer than this (m) to the previous kept one are dropped before measuring the
+        path, so that the position jitter of a standing car does not add up to metres of fake path.
+      end_heading_span: the extension follows the chord over the last this-many metres of the path (the logged
+        heading at the last valid frame when the path is shorter).
+      window_back, window_ahead: with a hint, projection searches only this far behind / ahead of the hint (m),
+        which keeps it on the right leg of a route that comes back close to itself; the ego moves at most
+        `max_speed * dt` = 3.5 m between two projections.
+    """
+
+    spacing: float = 1.0
+    extension: float = 50.0
+    min_step: float = 0.2
+    end_heading_span: float = 2.0
+    window_back: float = 5.0
+    window_ahead: float = 10.0
+
+
+@dataclass(frozen=True, eq=False)
+class Projection:
+    """A point projected on the route: arc length `s` (m), signed `lateral` offset (m, positive to the left of the
+    direction of travel) and the route's tangent `heading` (rad) there."""
+
+    s: float
+    lateral: float
+    heading: float
+
+
+@dataclass(frozen=True, eq=False)
+class Route:
+    """The resampled, extended route (K points).
+
+    Attributes:
+      points: [K, 2] float64 route points (recentred m), `spacing` apart along the route (the path's end point
+        is one of them, so the segment before it may be shorter).
+      s: [K] float64 arc length of each point (0 at the path start).
+      path_length: length of the logged path (m); the route is `path_length + extension` long.
+      end: [2] float64, the logged path's last point.
+      config: the `RouteConfig` it was built with.
+    """
+
+    points: np.ndarray
+    s: np.ndarray
+    path_length: float
+    end: np.ndarray
+    config: RouteConfig
+
+    def __post_init__(self) -> None:
+        seg = np.diff(self.points, axis=0)
+        length = np.linalg.norm(seg, axis=1)
+        object.__setattr__(self, "_sx", self.points[:-1, 0].copy())
+        object.__setattr__(self, "_sy", self.points[:-1, 1].copy())
+        object.__setattr__(self, "_ux", seg[:, 0] / length)
+        object.__setattr__(self, "_uy", seg[:, 1] / length)
+        object.__setattr__(self, "_len", length)
+        object.__setattr__(self, "_heading", np.arctan2(seg[:, 1], seg[:, 0]))
+
+    @property
+    def is_short(self) -> bool:
+        return self.path_length < SHORT_PATH
+
+    def project(self, x: float, y: float, s_hint: float | None = None) -> Projection:
+        """Nearest point of the route to (x, y); with `s_hint`, only within the configured window around it."""
+        lo, hi = 0, len(self._len)
+        if s_hint is not None:
+            # Points are `spacing` apart up to the path's end, so the window's indices follow from s directly
+            # (one segment of slack on either side covers the shorter segment at the end of the path).
+            step = self.config.spacing
+            lo = min(max(int((s_hint - self.config.window_back) / step) - 1, 0), hi - 1)
+            hi = min(max(int((s_hint + self.config.window_ahead) / step) + 2, lo + 1), hi)
+        sx, sy = self._sx[lo:hi], self._sy[lo:hi]
+        ux, uy = self._ux[lo:hi], self._uy[lo:hi]
+        wx = x - sx
+        wy = y - sy
+        t = np.minimum(np.maximum(wx * ux + wy * uy, 0.0), self._len[lo:hi])
+        ex = wx - t * ux
+        ey = wy - t * uy
+        i = int(np.argmin(ex * ex + ey * ey))
+        cross = ux[i] * wy[i] - uy[i] * wx[i]
+        return Projection(
+            s=float(self.s[lo + i] + t[i]),
+            lateral=math.copysign(math.hypot(ex[i], ey[i]), cross),
+            heading=float(self._heading[lo + i]),
+        )
+
+    def point_at(self, s: np.ndarray | float) -> np.ndarray:
+        """[..., 2] route points at arc lengths `s` (clamped to the route)."""
+        s = np.asarray(s, np.float64)
+        return np.stack([np.interp(s, self.s, self.points[:, 0]), np.interp(s, self.s, self.points[:, 1])], axis=-1)
+
+    def completion(self, s: float, x: float, y: float) -> float:
+        """Route completion of an ego at (x, y) whose projection is at arc length `s`; see the module docstring."""
+        if self.is_short:
+            return 1.0 if math.hypot(x - self.end[0], y - self.end[1]) <= SHORT_PATH_RADIUS else 0.0
+        return min(max(s / self.path_length, 0.0), 1.0)
+
+
+def logged_path(scenario: Scenario) -> np.ndarray:
+    """[V, 2] float64 positions of the SDC at its valid frames, in frame order."""
+    valid = scenario.valid[scenario.sdc]
+    return np.stack([scenario.x[scenario.sdc, valid], scenario.y[scenario.sdc, valid]], axis=1).astype(np.float64)
+
+
+def _decimate(points: np.ndarray, min_step: float) -> np.ndarray:
+    """Keep a point only when it is at least `min_step` from the last kept one; the last point is always kept."""
+    kept = [points[0]]
+    for p in points[1:]:
+        if math.hypot(p[0] - kept[-1][0], p[1] - kept[-1][1]) >= min_step:
+            kept.append(p)
+    if len(points) > 1 and not np.array_equal(kept[-1], points[-1]):
+        kept.append(points[-1])
+    return np.asarray(kept)
+
+
+def build_route(scenario: Scenario, config: RouteConfig | None = None) -> Route:
+    """The route of a scenario's SDC; see the module docstring."""
+    config = config or RouteConfig()
+    path = logged_path(scenario)
+    if len(path) == 0:
+        raise ScenarioError(f"{scenario.scenario_id}: sdc has no valid frame")
+    path = _decimate(path, config.min_step)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    length = float(arc[-1])
+    end = path[-1]
+    if length >= config.end_heading_span:
+        back = np.array([np.interp(length - config.end_heading_span, arc, path[:, k]) for k in range(2)])
+        heading = math.atan2(end[1] - back[1], end[0] - back[0])
+    else:
+        last = int(np.flatnonzero(scenario.valid[scenario.sdc])[-1])
+        heading = float(scenario.yaw[scenario.sdc, last])
+    grid = np.arange(0.0, length, config.spacing)
+    body = np.stack([np.interp(grid, arc, path[:, 0]), np.interp(grid, arc, path[:, 1])], axis=1)
+    ext_s = np.arange(config.spacing, config.extension + 0.5 * config.spacing, config.spacing)
+    ext = end + ext_s[:, None] * np.array([math.cos(heading), math.sin(heading)])
+    points = np.concatenate([body, end[None], ext])
+    s = np.concatenate([grid, [length], length + ext_s])
+    keep = np.concatenate([[True], np.diff(s) > 1e-9])  # the last grid point may coincide with the end
+    return Route(points=points[keep], s=s[keep], path_length=length, end=end.copy(), config=config)

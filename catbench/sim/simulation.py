@@ -1,0 +1,418 @@
+"""One scene in MuJoCo: the ego driven by the bicycle model (or replaying its log), logged agents replayed as
+mocap boxes, contacts checked at every physics substep.
+
+Time base: 10 Hz decisions (`dt` = 0.1 s), each integrated as `substeps` = 5 physics substeps of 0.02 s. Frame f
+of the log is substep 5 f. Agents are interpolated at substeps between consecutive valid frames (linear position,
+wrapped-yaw heading); a substep between a valid and an invalid frame has the agent parked (far below the ground,
+where it touches nothing), so an agent is never interpolated across an invalid frame. At every substep the ego's
+pose and the agents' poses are written into MjData, `mj_kinematics` and `mj_collision` run (never `mj_step`:
+everything moves kinematically), and a contact counts only where `contact.dist < 0` (penetration; touching is not
+a crash).
+
+Events per step:
+- a crash: a contact between the ego and an agent's box, except a *spawn overlap*: an agent that becomes valid
+  (or is valid at reset) already overlapping the ego is excused until the two separate, since the ego could
+  not have avoided it; each such excuse counts once in `spawn_overlaps`;
+- a curb contact: the ego's box penetrates a curb box (a road edge);
+- the lateral distance of the ego centre from the route, for the caller's off-road test.
+
+With `ego_control="replay"` the ego follows the SDC's log exactly: its pose is interpolated per substep like any
+agent (across the SDC's own invalid frames too, where it holds or interpolates, since the ego cannot vanish).
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from catbench.constants import DT
+from catbench.scenario.types import AgentType, Scenario, ScenarioError, wrap_angle
+from catbench.sim.compiler import (
+    DEFAULT_CACHE,
+    GEOM_CURB,
+    GEOM_EGO,
+    PARK_Z,
+    CompiledScene,
+    CompilerConfig,
+    SceneCache,
+    content_hash,
+    reachable_mask,
+)
+from catbench.sim.dynamics import BicycleConfig, BicycleState, command, step_bicycle
+from catbench.sim.lidar import EdgeSensor, Lidar
+from catbench.sim.route import Projection, Route, RouteConfig, build_route
+
+EGO_CONTROLS = ("policy", "replay")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulation parameters.
+
+    Attributes:
+      dt: seconds per decision step (the log's 10 Hz).
+      substeps: physics substeps per decision; contacts are checked after each.
+      lateral_limit: the ego is off the road once its centre is farther than this from the route (m).
+      lidar_beams, lidar_range: the agent lidar (beams over 360 degrees, range in m).
+      side_range: cap of the left / right road-edge distances (m).
+      dynamics: the ego's bicycle model.
+      compiler: how scenes become MuJoCo models.
+      route: how the logged SDC path becomes the route.
+    """
+
+    dt: float = DT
+    substeps: int = 5
+    lateral_limit: float = 10.0
+    lidar_beams: int = 72
+    lidar_range: float = 50.0
+    side_range: float = 10.0
+    dynamics: BicycleConfig = field(default_factory=BicycleConfig)
+    compiler: CompilerConfig = field(default_factory=CompilerConfig)
+    route: RouteConfig = field(default_factory=RouteConfig)
+
+    @property
+    def substep_dt(self) -> float:
+        return self.dt / self.substeps
+
+    @property
+    def reach(self) -> float:
+        """How far (m) from the route the ego's centre can get before the episode ends (see the compiler)."""
+        return self.lateral_limit + self.dynamics.max_speed * self.dt + self.compiler.reach_margin
+
+
+@dataclass(frozen=True, eq=False)
+class AgentTracks:
+    """The episode's traffic: every agent's poses per frame (N agents, T frames); the SDC's row is ignored.
+
+    Attributes:
+      x, y: [N, T] float32 box centres (m).
+      yaw: [N, T] float32 headings (rad).
+      valid: [N, T] bool.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    valid: np.ndarray
+
+    @classmethod
+    def logged(cls, scenario: Scenario) -> AgentTracks:
+        return cls(scenario.x, scenario.y, scenario.yaw, scenario.valid)
+
+
+def interpolate_tracks(
+    x: np.ndarray, y: np.ndarray, yaw: np.ndarray, valid: np.ndarray, substeps: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Poses at substeps: `[N, T]` frames -> `[S, N]` with S = (T - 1) * substeps + 1 (substep k is at frame
+    k / substeps). A substep strictly between frames f and f + 1 is valid only when both frames are."""
+    n, t = x.shape
+    k = np.arange((t - 1) * substeps + 1)
+    f0 = np.minimum(k // substeps, t - 1)
+    f1 = np.minimum(f0 + 1, t - 1)
+    r = ((k - f0 * substeps) / substeps)[:, None]
+    at_frame = (k % substeps == 0)[:, None]
+    v0, v1 = valid[:, f0].T, valid[:, f1].T
+    ok = np.where(at_frame, v0, v0 & v1)
+    x0, x1 = x[:, f0].T.astype(np.float64), x[:, f1].T.astype(np.float64)
+    y0, y1 = y[:, f0].T.astype(np.float64), y[:, f1].T.astype(np.float64)
+    a0, a1 = yaw[:, f0].T.astype(np.float64), yaw[:, f1].T.astype(np.float64)
+    step = np.where(at_frame, 0.0, r)
+    xs = x0 + step * np.where(ok, x1 - x0, 0.0)
+    ys = y0 + step * np.where(ok, y1 - y0, 0.0)
+    yaws = wrap_angle(a0 + step * np.where(ok, wrap_angle(a1 - a0), 0.0))
+    return xs, ys, yaws, ok
+
+
+def _ego_log(scenario: Scenario, substeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The SDC's substep poses and speeds for replay, bridging its invalid frames (held before the first and after
+    the last valid frame, interpolated between)."""
+    sdc = scenario.sdc
+    valid = np.flatnonzero(scenario.valid[sdc])
+    frames = np.arange(scenario.n_frames)
+    x = np.interp(frames, valid, scenario.x[sdc, valid])
+    y = np.interp(frames, valid, scenario.y[sdc, valid])
+    yaw_unwrapped = np.unwrap(scenario.yaw[sdc, valid].astype(np.float64))
+    yaw = np.interp(frames, valid, yaw_unwrapped)
+    speed = np.interp(frames, valid, np.hypot(scenario.vx[sdc, valid], scenario.vy[sdc, valid]))
+    k = np.arange((scenario.n_frames - 1) * substeps + 1) / substeps
+    return (
+        np.interp(k, frames, x),
+        np.interp(k, frames, y),
+        wrap_angle(np.interp(k, frames, yaw)),
+        np.interp(k, frames, speed),
+    )
+
+
+def _ego_size(scenario: Scenario) -> tuple[float, float]:
+    return float(scenario.length[scenario.sdc]), float(scenario.width[scenario.sdc])
+
+
+@dataclass(frozen=True, eq=False)
+class _SceneAssets:
+    route: Route
+    logged_reach: np.ndarray  # scenario indices reachable with logged traffic
+
+
+@dataclass(frozen=True, eq=False)
+class StepEvents:
+    """What happened during one decision step.
+
+    Attributes:
+      crashed: scenario indices of agents the ego penetrated this step (spawn overlaps excluded), first-hit order.
+      curb: the ego penetrated a curb box this step.
+      new_spawn_overlaps: spawn overlaps that started this step.
+    """
+
+    crashed: tuple[int, ...]
+    curb: bool
+    new_spawn_overlaps: int
+
+
+class Simulation:
+    """A reusable simulator: `reset` loads a scene (compiled models come from a shared cache), `step` advances
+    one decision. After each call, `ego`, `frame`, `projection`, `trajectory` and the counters describe the state.
+    """
+
+    def __init__(self, config: SimConfig | None = None, cache: SceneCache | None = None, assets_size: int = 512):
+        self.config = config or SimConfig()
+        self.cache = cache or DEFAULT_CACHE
+        self.lidar = Lidar(self.config.lidar_beams, self.config.lidar_range)
+        self._assets: OrderedDict[tuple, _SceneAssets] = OrderedDict()
+        self._assets_size = assets_size
+        self._data: weakref.WeakKeyDictionary[mujoco.MjModel, mujoco.MjData] = weakref.WeakKeyDictionary()
+        self.scene: CompiledScene | None = None
+
+    # ------------------------------------------------------------------ reset
+    def _scene_assets(self, scenario: Scenario) -> _SceneAssets:
+        key = (scenario.scenario_id, content_hash(scenario), self.config.route, self.config.reach)
+        assets = self._assets.get(key)
+        if assets is None:
+            route = build_route(scenario, self.config.route)
+            mask = reachable_mask(
+                scenario.x, scenario.y, scenario.valid, scenario.length, scenario.width, _ego_size(scenario), route,
+                self.config.reach,
+            )  # fmt: skip
+            mask[scenario.sdc] = False
+            assets = _SceneAssets(route, np.flatnonzero(mask))
+            self._assets[key] = assets
+            while len(self._assets) > self._assets_size:
+                self._assets.popitem(last=False)
+        else:
+            self._assets.move_to_end(key)
+        return assets
+
+    def reset(
+        self,
+        scenario: Scenario,
+        tracks: AgentTracks | None = None,
+        ego_control: str = "policy",
+        changed: np.ndarray | None = None,
+    ) -> None:
+        """Load `scenario` with the episode's traffic `tracks` (default: the log) at frame 0.
+
+        `changed` lists the agents whose tracks differ from the log (None: compare them); only those are tested
+        for reach again, so that an episode with a generated opponent reuses the scene's compiled model whenever
+        the opponent stays among the agents the model already holds.
+        """
+        if ego_control not in EGO_CONTROLS:
+            raise ValueError(f"ego_control must be one of {EGO_CONTROLS}, got {ego_control!r}")
+        cfg = self.config
+        assets = self._scene_assets(scenario)
+        route = assets.route
+        agents = set(assets.logged_reach.tolist())
+        agents.add(int(scenario.adversary))
+        if tracks is None:
+            tracks = AgentTracks.logged(scenario)
+        else:
+            if tracks.x.shape != scenario.x.shape:
+                raise ScenarioError(f"{scenario.scenario_id}: tracks must be {scenario.x.shape}, got {tracks.x.shape}")
+            if changed is None:
+                changed = np.flatnonzero(
+                    np.any(
+                        (tracks.valid != scenario.valid)
+                        | (tracks.valid & ((tracks.x != scenario.x) | (tracks.y != scenario.y))),
+                        axis=1,
+                    )
+                )
+            changed = np.asarray(changed, np.int64)
+            if len(changed):
+                mask = reachable_mask(
+                    tracks.x[changed], tracks.y[changed], tracks.valid[changed], scenario.length[changed],
+                    scenario.width[changed], _ego_size(scenario), route, cfg.reach,
+                )  # fmt: skip
+                agents.update(int(a) for a in changed[mask])
+        agents.discard(int(scenario.sdc))
+        scene = self.cache.get(scenario, route, cfg.reach, np.array(sorted(agents), np.int64), cfg.compiler)
+        self.scene = scene
+        self.scenario = scenario
+        self.tracks = tracks
+        self.route = route
+        self.ego_control = ego_control
+        model = scene.model
+        data = self._data.get(model)
+        if data is None:
+            data = mujoco.MjData(model)
+            self._data[model] = data
+        self.model, self.data = model, data
+        self.edges = EdgeSensor(scene.curb_segments, cfg.side_range)
+
+        # Substep tables of the agents in the model (mocap order).
+        sub = cfg.substeps
+        a_idx = scene.agents
+        xs, ys, yaws, ok = interpolate_tracks(
+            tracks.x[a_idx], tracks.y[a_idx], tracks.yaw[a_idx], tracks.valid[a_idx], sub
+        )
+        n_sub, n_a = xs.shape
+        pos = np.empty((n_sub, n_a, 3))
+        pos[..., 0] = np.where(ok, xs, 0.0)
+        pos[..., 1] = np.where(ok, ys, 0.0)
+        pos[..., 2] = np.where(ok, 0.5 * scenario.height[a_idx].astype(np.float64), PARK_Z - np.arange(n_a))
+        quat = np.zeros((n_sub, n_a, 4))
+        quat[..., 0] = np.cos(0.5 * yaws)
+        quat[..., 3] = np.sin(0.5 * yaws)
+        self._mocap_pos = pos
+        self._mocap_quat = quat
+        appear = ok.copy()
+        appear[1:] &= ~ok[:-1]
+        self._appear = appear
+        self._col_of = {int(a): j for j, a in enumerate(a_idx)}
+
+        # Frame tables for the lidar: every agent but the SDC.
+        others = np.flatnonzero(np.arange(scenario.n_agents) != scenario.sdc)
+        self._lidar_x = np.ascontiguousarray(tracks.x[others].T, np.float64)
+        self._lidar_y = np.ascontiguousarray(tracks.y[others].T, np.float64)
+        self._lidar_yaw = np.ascontiguousarray(tracks.yaw[others].T, np.float64)
+        self._lidar_valid = np.ascontiguousarray(tracks.valid[others].T)
+        self._lidar_half = 0.5 * np.stack([scenario.length[others], scenario.width[others]], axis=1).astype(np.float64)
+
+        # The ego.
+        sdc = scenario.sdc
+        self.wheelbase = cfg.dynamics.wheelbase_fraction * float(scenario.length[sdc])
+        self._ego_z = 0.5 * float(scenario.height[sdc])
+        if ego_control == "replay":
+            self._ego_table = _ego_log(scenario, sub)
+            ex, ey, eyaw, espeed = (float(v[0]) for v in self._ego_table)
+        else:
+            first = int(np.flatnonzero(scenario.valid[sdc])[0])
+            ex, ey = float(scenario.x[sdc, first]), float(scenario.y[sdc, first])
+            eyaw = float(scenario.yaw[sdc, first])
+            espeed = min(float(math.hypot(scenario.vx[sdc, first], scenario.vy[sdc, first])), cfg.dynamics.max_speed)
+        self.ego = BicycleState(ex, ey, eyaw, espeed)
+        self.frame = 0
+        self._k = 0
+        self.trajectory: list[tuple[float, float, float]] = [(ex, ey, eyaw)]
+        self.speeds: list[float] = [espeed]
+        self.projection: Projection = route.project(ex, ey)
+        self.spawn_overlaps = 0
+        self._excused: set[int] = set()
+        # Overlaps at reset are spawn overlaps: the episode starts with them.
+        touching, _ = self._collide(0)
+        self._excused = set(touching)
+        self.spawn_overlaps = len(touching)
+
+    # ------------------------------------------------------------------ stepping
+    def _collide(self, k: int) -> tuple[list[int], bool]:
+        """Place everything at substep k and run the collision pipeline; (agents penetrated, curb penetrated)."""
+        model, data, ego = self.model, self.data, self.ego
+        half = 0.5 * ego.yaw
+        if self.scene.ego_qpos >= 0:
+            a = self.scene.ego_qpos
+            data.qpos[a : a + 7] = (ego.x, ego.y, self._ego_z, math.cos(half), 0.0, 0.0, math.sin(half))
+            data.mocap_pos[:] = self._mocap_pos[k]
+            data.mocap_quat[:] = self._mocap_quat[k]
+        else:
+            m = self.scene.ego_mocap
+            n_a = len(self.scene.agents)
+            data.mocap_pos[:n_a] = self._mocap_pos[k]
+            data.mocap_quat[:n_a] = self._mocap_quat[k]
+            data.mocap_pos[m] = (ego.x, ego.y, self._ego_z)
+            data.mocap_quat[m] = (math.cos(half), 0.0, 0.0, math.sin(half))
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_collision(model, data)
+        touching: list[int] = []
+        curb = False
+        if data.ncon:
+            contact = data.contact
+            geom_agent = self.scene.geom_agent
+            for c in np.flatnonzero(contact.dist < 0):
+                g1, g2 = contact.geom[c]
+                code = int(geom_agent[g2] if geom_agent[g1] == GEOM_EGO else geom_agent[g1])
+                if code == GEOM_CURB:
+                    curb = True
+                elif code >= 0 and code not in touching:
+                    touching.append(code)
+        return touching, curb
+
+    def step(self, action0: float = 0.0, action1: float = 0.0) -> StepEvents:
+        """One decision: apply the normalised action (ignored under replay) for `substeps` substeps."""
+        cfg = self.config
+        ego = self.ego
+        replay = self.ego_control == "replay"
+        if replay:
+            ex, ey, eyaw, espeed = self._ego_table
+        else:
+            steer, accel = command(action0, action1, cfg.dynamics)
+        crashed: list[int] = []
+        curb_hit = False
+        new_spawn = 0
+        dt = cfg.substep_dt
+        for _ in range(cfg.substeps):
+            self._k += 1
+            k = self._k
+            if replay:
+                prev_yaw = ego.yaw
+                ego.x, ego.y, ego.yaw, ego.speed = float(ex[k]), float(ey[k]), float(eyaw[k]), float(espeed[k])
+                ego.yaw_rate = float(wrap_angle(ego.yaw - prev_yaw)) / dt
+                ego.steer = math.atan(self.wheelbase * ego.yaw_rate / ego.speed) if ego.speed > 0.5 else 0.0
+            else:
+                step_bicycle(ego, steer, accel, self.wheelbase, dt, cfg.dynamics)
+            touching, curb = self._collide(k)
+            curb_hit |= curb
+            excused = self._excused
+            if touching or excused:
+                appear = self._appear[k]
+                col = self._col_of
+                for a in touching:
+                    if a in excused:
+                        continue
+                    if appear[col[a]]:
+                        excused.add(a)
+                        new_spawn += 1
+                    elif a not in crashed:
+                        crashed.append(a)
+                self._excused = excused.intersection(touching)
+        self.frame += 1
+        self.spawn_overlaps += new_spawn
+        self.projection = self.route.project(ego.x, ego.y, self.projection.s)
+        self.trajectory.append((ego.x, ego.y, ego.yaw))
+        self.speeds.append(ego.speed)
+        return StepEvents(tuple(crashed), curb_hit, new_spawn)
+
+    # ------------------------------------------------------------------ sensing
+    def is_vehicle(self, agent: int) -> bool:
+        """Whether a crash with this agent is a vehicle crash (vehicles and "other"), not a VRU crash."""
+        return int(self.scenario.agent_type[agent]) in (AgentType.VEHICLE, AgentType.OTHER)
+
+    def lidar_scan(self) -> np.ndarray:
+        """[B] distances (m) from the ego to the agents valid at the current frame."""
+        f = self.frame
+        valid = self._lidar_valid[f]
+        ego = self.ego
+        return self.lidar.scan(
+            ego.x, ego.y, ego.yaw, self._lidar_x[f][valid], self._lidar_y[f][valid], self._lidar_yaw[f][valid],
+            self._lidar_half[valid],
+        )  # fmt: skip
+
+    def side_distances(self) -> tuple[float, float]:
+        """(left, right) distance (m) from the ego centre to the nearest road edge, capped at `side_range`."""
+        ego = self.ego
+        return self.edges.distances(ego.x, ego.y, ego.yaw)
+
+    def ego_trajectory(self) -> np.ndarray:
+        """[F + 1, 3] float32 (x, y, yaw) of the ego at frames 0..frame."""
+        return np.asarray(self.trajectory, np.float32)
