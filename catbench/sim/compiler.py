@@ -20,6 +20,13 @@ than `reach = lateral_limit + max_speed * dt + margin` plus its half-diagonal fr
 segment or an agent that never comes that close cannot be touched and is left out of the model; the test is
 conservative (sampled at `CULL_SPACING`, with the sampling slack added). Agents left out of the collision model
 still exist for the lidar, which is computed outside MuJoCo (`catbench.sim.lidar`).
+
+Road edges the log drives through. WOMD road-edge polylines are not always barriers: they run unbroken across
+driveway and parking-lot entrances, and a few cut across lanes. On the 98 test scenes one logged SDC path crosses
+such an edge (scene 42e1602896800680: a ROAD_EDGE_BOUNDARY drawn straight across the SDC's lane at x = -33 m),
+which would make the log itself "off road". The log is the ground truth of where a car can drive, so curbs the
+logged SDC box penetrates (at any substep of its replay) are cut into `crossing_piece` pieces and the pieces it
+penetrates are dropped; the rest of the edge stays. Counted in `stats["curb_pieces_dropped"]`.
 """
 
 from __future__ import annotations
@@ -35,8 +42,15 @@ import mujoco
 import numpy as np
 
 from catbench.scenario.types import ROAD_EDGE_TYPES, MapFeatureType, Scenario
-from catbench.sim.geometry import douglas_peucker, min_distance_to_points, resample_segments, segments_to_boxes
-from catbench.sim.route import Route
+from catbench.sim.geometry import (
+    boxes_overlap,
+    douglas_peucker,
+    make_boxes,
+    min_distance_to_points,
+    resample_segments,
+    segments_to_boxes,
+)
+from catbench.sim.route import Route, logged_ego_poses
 
 GROUP_CURB = 0
 GROUP_AGENT = 1
@@ -80,6 +94,8 @@ class CompilerConfig:
       curb_thickness: width of a curb box, centred on the edge line (m).
       curb_height: height of a curb box (m); any positive height overlaps every box standing on the ground.
       reach_margin: slack added to `lateral_limit + max_speed * dt` in the reach test (m).
+      drop_logged_crossings: remove the pieces of curb that the logged SDC box itself penetrates (module docstring).
+      crossing_piece: length (m) of the pieces a crossed curb segment is cut into before the crossed ones go.
       ego_variant: "free" or "mocap_pairs" (module docstring).
       visual: add the ground plane, road lines and crosswalks (visual only; they never change a result).
       visual_radius: road lines and crosswalks farther than this from the route are left out (m).
@@ -90,6 +106,8 @@ class CompilerConfig:
     curb_thickness: float = 0.1
     curb_height: float = 0.3
     reach_margin: float = 1.0
+    drop_logged_crossings: bool = True
+    crossing_piece: float = 1.0
     ego_variant: str = "free"
     visual: bool = True
     visual_radius: float = 80.0
@@ -280,14 +298,46 @@ def _add_visuals(spec: mujoco.MjSpec, scenario: Scenario, route_pts: np.ndarray,
         )  # fmt: skip
 
 
+def drop_logged_crossings(
+    curbs: np.ndarray, scenario: Scenario, substeps: int, config: CompilerConfig
+) -> tuple[np.ndarray, int, int]:
+    """Curb segments without the pieces the logged SDC box penetrates; also (segments crossed, pieces dropped)."""
+    if len(curbs) == 0:
+        return curbs, 0, 0
+    sdc = scenario.sdc
+    x, y, yaw, _ = logged_ego_poses(scenario, substeps)
+    ego = make_boxes(x, y, yaw, scenario.length[sdc], scenario.width[sdc])
+    crossed = boxes_overlap(ego[:, None], segments_to_boxes(curbs, config.curb_thickness)[None]).any(axis=0)
+    if not crossed.any():
+        return curbs, 0, 0
+    kept = [curbs[~crossed]]
+    dropped = 0
+    for seg in curbs[crossed].astype(np.float64):
+        n = max(int(math.ceil(np.linalg.norm(seg[1] - seg[0]) / config.crossing_piece)), 1)
+        t = np.linspace(0.0, 1.0, n + 1)[:, None]
+        pts = seg[0] + t * (seg[1] - seg[0])
+        pieces = np.stack([pts[:-1], pts[1:]], axis=1)
+        hit = boxes_overlap(ego[:, None], segments_to_boxes(pieces, config.curb_thickness)[None]).any(axis=0)
+        dropped += int(hit.sum())
+        kept.append(pieces[~hit].astype(np.float32))
+    return np.concatenate(kept), int(crossed.sum()), dropped
+
+
 def _quat(yaw: float) -> list[float]:
     return [math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]
 
 
 def compile_scene(
-    scenario: Scenario, route: Route, reach: float, agents: np.ndarray, config: CompilerConfig, key: tuple = ()
+    scenario: Scenario,
+    route: Route,
+    reach: float,
+    agents: np.ndarray,
+    config: CompilerConfig,
+    substeps: int,
+    key: tuple = (),
 ) -> CompiledScene:
-    """Build and compile the model of `scenario` with the given agents (scenario indices) in it."""
+    """Build and compile the model of `scenario` with the given agents (scenario indices) in it; `substeps` per
+    frame is the resolution at which the logged SDC is replayed (for `drop_logged_crossings`)."""
     t0 = time.perf_counter()
     spec = mujoco.MjSpec()
     spec.modelname = "catbench_scene"
@@ -302,11 +352,18 @@ def compile_scene(
     simplified = _segments(edges, config.edge_tolerance)
     curb_radius = reach + ego_hd + 0.5 * config.curb_thickness + 2 * CULL_SPACING
     curbs = _near(simplified, route_pts, curb_radius)
+    culled = len(curbs)
+    crossed = dropped = 0
+    if config.drop_logged_crossings:
+        curbs, crossed, dropped = drop_logged_crossings(curbs, scenario, substeps, config)
     stats: dict[str, float] = {
         "edge_points": float(sum(len(e) for e in edges)),
         "edge_segments": float(len(raw)),
         "edge_segments_50m": float(np.count_nonzero(_segment_distances(raw, route_pts) <= 50.0)),
         "edge_segments_simplified": float(len(simplified)),
+        "edge_segments_reachable": float(culled),
+        "curb_segments_crossed_by_log": float(crossed),
+        "curb_pieces_dropped": float(dropped),
         "curbs": float(len(curbs)),
         "agents_total": float(scenario.n_agents - 1),
         "agents_in_model": float(len(agents)),
@@ -410,10 +467,16 @@ class SceneCache:
         return len(self._items)
 
     def get(
-        self, scenario: Scenario, route: Route, reach: float, agents: np.ndarray, config: CompilerConfig
+        self,
+        scenario: Scenario,
+        route: Route,
+        reach: float,
+        agents: np.ndarray,
+        config: CompilerConfig,
+        substeps: int,
     ) -> CompiledScene:
         key = (
-            scenario.scenario_id, content_hash(scenario), route.config, config, round(reach, 6),
+            scenario.scenario_id, content_hash(scenario), route.config, config, round(reach, 6), substeps,
             tuple(int(a) for a in agents),
         )  # fmt: skip
         scene = self._items.get(key)
@@ -422,7 +485,7 @@ class SceneCache:
             self._items.move_to_end(key)
             return scene
         self.misses += 1
-        scene = compile_scene(scenario, route, reach, agents, config, key)
+        scene = compile_scene(scenario, route, reach, agents, config, substeps, key)
         self._items[key] = scene
         while len(self._items) > self.maxsize:
             self._items.popitem(last=False)

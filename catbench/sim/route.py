@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario, ScenarioError, wrap_angle
 
 SHORT_PATH = 5.0
 """Logged paths shorter than this (m) are judged by the end position, not by progress."""
@@ -133,6 +133,26 @@ def logged_path(scenario: Scenario) -> np.ndarray:
     """[V, 2] float64 positions of the SDC at its valid frames, in frame order."""
     valid = scenario.valid[scenario.sdc]
     return np.stack([scenario.x[scenario.sdc, valid], scenario.y[scenario.sdc, valid]], axis=1).astype(np.float64)
+
+
+def logged_ego_poses(scenario: Scenario, substeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The SDC's logged (x, y, yaw, speed) at every substep, each `[(T - 1) * substeps + 1]` float64: linear
+    between frames (yaw unwrapped, then wrapped), held before the first and after the last valid frame and
+    interpolated across invalid ones, since the replayed ego cannot vanish."""
+    sdc = scenario.sdc
+    valid = np.flatnonzero(scenario.valid[sdc])
+    frames = np.arange(scenario.n_frames)
+    x = np.interp(frames, valid, scenario.x[sdc, valid])
+    y = np.interp(frames, valid, scenario.y[sdc, valid])
+    yaw = np.interp(frames, valid, np.unwrap(scenario.yaw[sdc, valid].astype(np.float64)))
+    speed = np.interp(frames, valid, np.hypot(scenario.vx[sdc, valid], scenario.vy[sdc, valid]))
+    k = np.arange((scenario.n_frames - 1) * substeps + 1) / substeps
+    return (
+        np.interp(k, frames, x),
+        np.interp(k, frames, y),
+        wrap_angle(np.interp(k, frames, yaw)),
+        np.interp(k, frames, speed),
+    )
 
 
 def _decimate(points: np.ndarray, min_step: float) -> np.ndarray:

@@ -3,11 +3,11 @@ mocap boxes, contacts checked at every physics substep.
 
 Time base: 10 Hz decisions (`dt` = 0.1 s), each integrated as `substeps` = 5 physics substeps of 0.02 s. Frame f
 of the log is substep 5 f. Agents are interpolated at substeps between consecutive valid frames (linear position,
-wrapped-yaw heading); a substep between a valid and an invalid frame has the agent parked (far below the ground,
-where it touches nothing), so an agent is never interpolated across an invalid frame. At every substep the ego's
-pose and the agents' poses are written into MjData, `mj_kinematics` and `mj_collision` run (never `mj_step`:
-everything moves kinematically), and a contact counts only where `contact.dist < 0` (penetration; touching is not
-a crash).
+wrapped heading, see `interpolate_tracks`); a substep between a valid and an invalid frame has the agent parked
+(far below the ground, where it touches nothing), so an agent is never interpolated across an invalid frame.
+At every substep the ego's pose and the agents' poses are written into MjData, `mj_kinematics` and
+`mj_collision` run (never `mj_step`: everything moves kinematically), and a contact counts only where
+`contact.dist < 0` (penetration; touching is not a crash).
 
 Events per step:
 - a crash: a contact between the ego and an agent's box, except a *spawn overlap*: an agent that becomes valid
@@ -45,7 +45,7 @@ from catbench.sim.compiler import (
 )
 from catbench.sim.dynamics import BicycleConfig, BicycleState, command, step_bicycle
 from catbench.sim.lidar import EdgeSensor, Lidar
-from catbench.sim.route import Projection, Route, RouteConfig, build_route
+from catbench.sim.route import Projection, Route, RouteConfig, build_route, logged_ego_poses
 
 EGO_CONTROLS = ("policy", "replay")
 
@@ -109,7 +109,9 @@ def interpolate_tracks(
     x: np.ndarray, y: np.ndarray, yaw: np.ndarray, valid: np.ndarray, substeps: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Poses at substeps: `[N, T]` frames -> `[S, N]` with S = (T - 1) * substeps + 1 (substep k is at frame
-    k / substeps). A substep strictly between frames f and f + 1 is valid only when both frames are."""
+    k / substeps). A substep strictly between frames f and f + 1 is valid only when both frames are. Positions
+    are linear; headings turn along the smaller rotation modulo pi, so the box (not its heading arrow) moves
+    continuously."""
     n, t = x.shape
     k = np.arange((t - 1) * substeps + 1)
     f0 = np.minimum(k // substeps, t - 1)
@@ -124,28 +126,12 @@ def interpolate_tracks(
     step = np.where(at_frame, 0.0, r)
     xs = x0 + step * np.where(ok, x1 - x0, 0.0)
     ys = y0 + step * np.where(ok, y1 - y0, 0.0)
-    yaws = wrap_angle(a0 + step * np.where(ok, wrap_angle(a1 - a0), 0.0))
+    # A box is the same box after a half-turn, so headings are interpolated along the smaller rotation modulo pi:
+    # a logged heading flip (label noise, e.g. a 16 m bus at frame 80 of 63dfe57f05f2426f) would otherwise sweep
+    # the box through 90 degrees between two frames.
+    turn = (a1 - a0 + 0.5 * np.pi) % np.pi - 0.5 * np.pi
+    yaws = wrap_angle(a0 + step * np.where(ok, turn, 0.0))
     return xs, ys, yaws, ok
-
-
-def _ego_log(scenario: Scenario, substeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The SDC's substep poses and speeds for replay, bridging its invalid frames (held before the first and after
-    the last valid frame, interpolated between)."""
-    sdc = scenario.sdc
-    valid = np.flatnonzero(scenario.valid[sdc])
-    frames = np.arange(scenario.n_frames)
-    x = np.interp(frames, valid, scenario.x[sdc, valid])
-    y = np.interp(frames, valid, scenario.y[sdc, valid])
-    yaw_unwrapped = np.unwrap(scenario.yaw[sdc, valid].astype(np.float64))
-    yaw = np.interp(frames, valid, yaw_unwrapped)
-    speed = np.interp(frames, valid, np.hypot(scenario.vx[sdc, valid], scenario.vy[sdc, valid]))
-    k = np.arange((scenario.n_frames - 1) * substeps + 1) / substeps
-    return (
-        np.interp(k, frames, x),
-        np.interp(k, frames, y),
-        wrap_angle(np.interp(k, frames, yaw)),
-        np.interp(k, frames, speed),
-    )
 
 
 def _ego_size(scenario: Scenario) -> tuple[float, float]:
@@ -247,7 +233,9 @@ class Simulation:
                 )  # fmt: skip
                 agents.update(int(a) for a in changed[mask])
         agents.discard(int(scenario.sdc))
-        scene = self.cache.get(scenario, route, cfg.reach, np.array(sorted(agents), np.int64), cfg.compiler)
+        scene = self.cache.get(
+            scenario, route, cfg.reach, np.array(sorted(agents), np.int64), cfg.compiler, cfg.substeps
+        )
         self.scene = scene
         self.scenario = scenario
         self.tracks = tracks
@@ -295,7 +283,7 @@ class Simulation:
         self.wheelbase = cfg.dynamics.wheelbase_fraction * float(scenario.length[sdc])
         self._ego_z = 0.5 * float(scenario.height[sdc])
         if ego_control == "replay":
-            self._ego_table = _ego_log(scenario, sub)
+            self._ego_table = logged_ego_poses(scenario, sub)
             ex, ey, eyaw, espeed = (float(v[0]) for v in self._ego_table)
         else:
             first = int(np.flatnonzero(scenario.valid[sdc])[0])
