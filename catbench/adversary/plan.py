@@ -15,6 +15,7 @@ import numpy as np
 
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.env.traffic import AgentFuture, TrafficOverride
 from catbench.scenario.types import Scenario, ScenarioError, wrap_angle
 
 
@@ -83,24 +84,17 @@ class AdversarialPlan:
                 raise ScenarioError(f"plan.removed: {bad} are out of range or the ego / opponent")
         return self
 
-    def to_traffic(self, scenario: Scenario) -> dict[str, Any]:
-        """The env's traffic override for this plan: the opponent's future replaced, removed agents dropped.
+    def to_traffic(self, scenario: Scenario) -> TrafficOverride:
+        """The env's traffic override: the opponent's frames 11..90 replaced, removed agents dropped.
 
-        Returns a plain record `{"futures": {agent: {"x", "y", "yaw", "vx", "vy", "valid"} of frames 11..90},
-        "remove": [agents]}`; an unchanged (`raw`) plan gives no futures.
+        An unchanged (`raw`) plan gives an override that changes nothing and is not adversarial.
         """
         self.validate(scenario)
-        futures = {}
-        if self.extra.get("unchanged") is not True:
-            futures[self.opponent] = {
-                "x": self.x,
-                "y": self.y,
-                "yaw": self.yaw,
-                "vx": self.vx,
-                "vy": self.vy,
-                "valid": self.valid,
-            }
-        return {"futures": futures, "remove": list(self.removed)}
+        if self.extra.get("unchanged") is True:
+            return TrafficOverride(adversarial=False, label=self.method).validate(scenario)
+        frames = np.arange(CURRENT_INDEX + 1, CURRENT_INDEX + 1 + N_FUTURE)
+        future = AgentFuture.create(self.opponent, frames, self.x, self.y, self.yaw, self.valid)
+        return TrafficOverride(futures=(future,), remove=self.removed, label=self.method).validate(scenario)
 
 
 def plan_from_positions(

@@ -37,7 +37,8 @@ class Generator(Protocol):
 class RawGenerator:
     """The `raw` generator: the logged opponent future, unchanged (`plan.to_traffic` overrides nothing)."""
 
-    def __init__(self, name: str = "raw"):
+    def __init__(self, prior: object | None = None, name: str = "raw"):
+        """`prior` is unused: accepted so that every generator is built with the same arguments."""
         self.name = name
 
     def generate(

@@ -83,7 +83,8 @@ def rule_positions(scenario: Scenario, ego_xy: np.ndarray, ego_length: int) -> t
 class RuleGenerator:
     """The `rule` generator: see the module docstring. It needs no prior."""
 
-    def __init__(self, name: str = "rule"):
+    def __init__(self, prior: object | None = None, name: str = "rule"):
+        """`prior` is unused: accepted so that every generator is built with the same arguments."""
         self.name = name
 
     def generate(

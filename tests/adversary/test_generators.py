@@ -28,7 +28,8 @@ def test_raw_is_the_log(scene):
     s = crossing_scene(scene)
     plan = get_generator("raw").generate(s, None, np.random.default_rng(0))
     np.testing.assert_array_equal(plan.y, s.y[1, 11:])
-    assert plan.to_traffic(s) == {"futures": {}, "remove": []}
+    traffic = plan.to_traffic(s)
+    assert traffic.futures == () and traffic.remove == () and not traffic.adversarial and traffic.label == "raw"
     assert plan.wall_time_s >= 0 and plan.method == "raw"
 
 
@@ -71,8 +72,9 @@ def test_cat_and_open_loop(scene, fixed_prior):
     assert get_generator("cat", prior=prior).generate(s, other, np.random.default_rng(0)).extra["fallback"]
     ol = get_generator("open_loop", prior=prior).generate(s, other, np.random.default_rng(0))
     assert ol.candidate == 1 and ol.extra["ego_source"] == "log" and ol.method == "open_loop"
-    traffic = plan.to_traffic(s)
-    np.testing.assert_array_equal(traffic["futures"][1]["x"], plan.x)
+    (future,) = plan.to_traffic(s).futures
+    assert future.agent == 1 and future.frames[0] == 11 and future.frames[-1] == 90
+    np.testing.assert_array_equal(future.yaw, plan.yaw)
 
 
 def test_m2i_uses_the_predicted_ego(scene, fixed_prior):

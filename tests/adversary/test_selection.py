@@ -64,7 +64,11 @@ def test_fewest_moving_blockers_removed_when_all_are_discarded(scene, fixed_prio
     assert plan.candidate == 0 and plan.removed == (2,)
     plan.validate(s)
     traffic = plan.to_traffic(s)
-    assert traffic["remove"] == [2] and set(traffic["futures"]) == {1}
+    assert traffic.remove == (2,) and [f.agent for f in traffic.futures] == [1] and traffic.adversarial
+    tracks = traffic.apply(s)
+    assert not tracks.valid[2].any()
+    np.testing.assert_array_equal(tracks.x[1, 11:], plan.x)
+    np.testing.assert_array_equal(tracks.x[1, :11], s.x[1, :11])
 
 
 def test_fallback_takes_the_closest_clear_candidate(scene, fixed_prior):
