@@ -1,0 +1,77 @@
+"""Forecast metrics as small pure functions: minADE/minFDE over the top-K modes, miss rate, off-road endpoints.
+
+Modes are assumed sorted by probability (most probable first), as every predictor here returns them, so "K modes"
+means the first K. A predictor with fewer than K modes is scored on all of its modes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from catbench.scenario.types import ROAD_EDGE_TYPES, RoadMap
+
+MISS_THRESHOLD = 2.0
+"""Final displacement (m) above which a forecast misses (issue 4: > 2 m at K = 6)."""
+
+
+def displacement(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """[K, T] Euclidean error of predictions [K, T, >=2] against the truth [T, >=2]."""
+    return np.linalg.norm(np.asarray(pred)[..., :2] - np.asarray(gt)[None, :, :2], axis=-1)
+
+
+def min_ade(pred: np.ndarray, gt: np.ndarray, k: int, mask: np.ndarray | None = None) -> float:
+    """Smallest mean error over the valid frames among the first k modes."""
+    err = displacement(pred[:k], gt)
+    m = np.ones(err.shape[1], bool) if mask is None else np.asarray(mask, bool)
+    return float((err[:, m]).mean(axis=1).min())
+
+
+def min_fde(pred: np.ndarray, gt: np.ndarray, k: int) -> float:
+    """Smallest final-frame error among the first k modes."""
+    return float(displacement(pred[:k, -1:], gt[-1:]).min())
+
+
+def is_miss(pred: np.ndarray, gt: np.ndarray, k: int = 6, threshold: float = MISS_THRESHOLD) -> bool:
+    return min_fde(pred, gt, k) > threshold
+
+
+def road_edge_segments(road_map: RoadMap) -> np.ndarray:
+    """[S, 2, 2] float64 road-edge segments, in the direction the source draws them."""
+    return road_map.segments(ROAD_EDGE_TYPES).astype(np.float64)
+
+
+def offroad(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """[N] bool: points [N, 2] on the outer side of their nearest road-edge segment.
+
+    WOMD draws road edges with the road on their left (checked on the logs: with this rule
+    the logged vehicle positions are almost all on the road), so a point lies off the road when it is to the
+    right of the nearest edge. Where the nearest point is a vertex shared by two segments, the side is taken
+    against the sum of both segment directions (the usual pseudo-normal rule). No road edge: nothing is off-road.
+    """
+    points = np.asarray(points, np.float64)
+    if len(segments) == 0 or len(points) == 0:
+        return np.zeros(len(points), bool)
+    a, b = segments[:, 0], segments[:, 1]
+    ab = b - a
+    seg2 = np.maximum((ab**2).sum(-1), 1e-12)
+    ap = points[:, None] - a[None]
+    t = np.clip((ap * ab[None]).sum(-1) / seg2[None], 0.0, 1.0)
+    closest = a[None] + t[..., None] * ab[None]
+    d2 = ((points[:, None] - closest) ** 2).sum(-1)
+    d2 = d2 + 1e-9 * t  # on an exact tie between a segment's end and the next one's start, prefer the start
+    i = np.argmin(d2, axis=1)
+    rows = np.arange(len(points))
+    direction = ab[i] / np.sqrt(seg2[i])[:, None]
+    at_end = t[rows, i] >= 1.0 - 1e-9
+    at_start = t[rows, i] <= 1e-9
+    # Neighbouring segment sharing the vertex (same polyline chain): the previous one ends where this one starts.
+    nxt = np.minimum(i + 1, len(segments) - 1)
+    prv = np.maximum(i - 1, 0)
+    joins_next = at_end & np.all(np.isclose(b[i], a[nxt]), axis=1) & (nxt != i)
+    joins_prev = at_start & np.all(np.isclose(a[i], b[prv]), axis=1) & (prv != i)
+    other = np.where(joins_next, nxt, np.where(joins_prev, prv, i))
+    other_dir = ab[other] / np.sqrt(seg2[other])[:, None]
+    direction = np.where((joins_next | joins_prev)[:, None], direction + other_dir, direction)
+    rel = points - closest[rows, i]
+    cross = direction[:, 0] * rel[:, 1] - direction[:, 1] * rel[:, 0]
+    return cross < 0.0

@@ -1,0 +1,39 @@
+"""Metric functions on hand-made arrays and the straight road."""
+
+from __future__ import annotations
+
+import numpy as np
+from prior_scenes import two_car_scene
+
+from catbench.prior.metrics import displacement, is_miss, min_ade, min_fde, offroad, road_edge_segments
+
+
+def test_min_ade_fde_and_miss():
+    gt = np.stack([np.arange(80) * 1.0, np.zeros(80)], -1)
+    pred = np.stack([gt + [0.0, 1.0], gt + [0.0, 3.0], gt * 0.5], 0)
+    np.testing.assert_allclose(displacement(pred, gt)[0], 1.0)
+    assert min_ade(pred, gt, 3) == 1.0 and min_fde(pred, gt, 3) == 1.0
+    assert min_ade(pred[1:], gt, 2) == 3.0
+    assert min_fde(pred[2:], gt, 1) == 79.0 * 0.5
+    np.testing.assert_allclose(min_ade(pred[2:], gt, 1), np.mean(np.arange(80) * 0.5))
+    assert not is_miss(pred, gt, k=6) and is_miss(pred[1:], gt, k=6)
+    assert min_fde(pred, gt, 1) == 1.0  # only the first (most probable) mode counts at K = 1
+    mask = np.zeros(80, bool)
+    mask[:10] = True
+    np.testing.assert_allclose(min_ade(pred[2:], gt, 1, mask), np.mean(np.arange(10) * 0.5))
+
+
+def test_offroad_against_the_straight_road():
+    segments = road_edge_segments(two_car_scene().road_map)
+    pts = np.array([[0.0, 0.0], [10.0, 3.9], [10.0, -3.9], [10.0, 4.2], [5.0, -6.0], [100.0, 50.0]])
+    np.testing.assert_array_equal(offroad(pts, segments), [False, False, False, True, True, True])
+    assert not offroad(pts, np.zeros((0, 2, 2))).any()
+
+
+def test_offroad_at_a_shared_vertex():
+    # An L-shaped edge (road inside the corner, on the left of the drawing direction): (0,0) -> (10,0) -> (10,10).
+    seg = np.array([[[0.0, 0.0], [10.0, 0.0]], [[10.0, 0.0], [10.0, 10.0]]])
+    inside = np.array([[9.0, 1.0], [5.0, 5.0]])
+    outside = np.array([[11.0, -1.0], [12.0, -0.5], [10.5, -2.0]])  # nearest point is the corner vertex
+    assert not offroad(inside, seg).any()
+    assert offroad(outside, seg).all()
