@@ -93,3 +93,27 @@ def test_m2i_uses_the_predicted_ego(scene, fixed_prior):
     yielding = fixed_prior(np.stack([early, late]), np.array([0.5, 0.5]), ego_reaction=ego_yields_to)
     plan = get_generator("m2i", prior=yielding).generate(s, None, np.random.default_rng(0))
     assert plan.extra["fallback"]  # a yielding prediction collides with neither candidate
+
+
+def test_cat_plan_crashes_the_replayed_ego_where_predicted(scene, fixed_prior, synthetic_bank):
+    from catbench.env.drive import CATDriveEnv
+
+    s = crossing_scene(scene)
+    # 0.3 m east of the ego's touching point at frame 47, so the first overlap (frame 48) is not a tie.
+    cross = np.stack([np.full(80, 40.3), 30.0 - 7.5 * (T[11:] - 1.0)], -1)
+    stay = np.stack([np.full(80, 40.0), np.full(80, 30.0)], -1)
+    buf = EgoRolloutBuffer()
+    buf.seed_with_log(s)
+    plan = get_generator("cat", prior=fixed_prior(np.stack([stay, cross]), np.array([0.6, 0.4]))).generate(
+        s, buf, np.random.default_rng(0)
+    )
+    env = CATDriveEnv(synthetic_bank, split=None, ego_control="replay")
+    env.reset(seed=0, options={"scenario": s, "traffic": plan.to_traffic(s)})
+    done = False
+    while not done:
+        _, _, term, trunc, info = env.step(np.zeros(2, np.float32))
+        done = term or trunc
+    assert tuple(info["crashed_agents"]) == (1,) and info["adversarial"]
+    assert info["first_crash_frame"] == plan.extra["first_overlap_frame"]
+    assert buf.add_episode(s.scenario_id, info["ego_trajectory"])  # the episode's rollout enters the buffer
+    assert buf.latest(s.scenario_id).length == info["first_crash_frame"] - 10
