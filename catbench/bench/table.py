@@ -1,0 +1,121 @@
+"""`table.md` of the generation benchmark, shaped like the CAT paper's Table 1, with the paper's figures beside ours.
+
+Pure functions of `summary.json` (`catbench.bench.generation.summarize`), so a table can be re-rendered from a
+summary without rerunning anything.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+PAPER_TABLE1: dict[str, dict[str, Any]] = {
+    "raw": {"replay": 0.00, "idm": 0.34, "pretrained": 0.14, "time_s": None},
+    "m2i": {"replay": 0.47, "idm": 0.41, "pretrained": 0.19, "time_s": 0.41},
+    "strive": {"replay": 0.85, "idm": 0.82, "pretrained": 0.66, "time_s": 153.10},
+    "cat1": {"replay": 0.91, "idm": 0.71, "pretrained": 0.62, "time_s": 0.66},
+    "cat5": {"replay": 0.91, "idm": 0.86, "pretrained": 0.69, "time_s": 3.34},
+}
+"""The paper's Table 1 (100 WOMD test scenes, MetaDrive): attack success per agent and time per scene (s).
+The paper's CAT (N=5) time is five generation rounds (5 x its N=1 time), i.e. our `gen_time_per_scene_s`."""
+
+AGENT_LABELS = {"replay": "Replay", "idm": "IDM", "pretrained": "Pretrained"}
+
+
+def _pct(value: float | None, digits: int = 1) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return f"{100 * value:.{digits}f} %"
+
+
+def _ci(ci: Any) -> str:
+    if not ci or ci[0] is None or ci[1] is None:
+        return ""
+    return f" [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]"
+
+
+def _seconds(value: float | None) -> str:
+    if value is None or not math.isfinite(value):
+        return "–"
+    return f"{value * 1000:.1f} ms" if value < 1.0 else f"{value:.2f} s"
+
+
+def _time(stats: Mapping[str, Any] | None) -> str:
+    if not stats or stats.get("mean") is None:
+        return "–"
+    return f"{_seconds(stats['mean'])} ± {_seconds(stats['std'])}"
+
+
+def _paper(method: str, agents: list[str]) -> str:
+    ref = PAPER_TABLE1.get(method)
+    if ref is None:
+        return "–"
+    parts = [f"{100 * ref[a]:.0f}" if a in ref else "–" for a in agents]
+    time = f", {ref['time_s']:.2f} s" if ref["time_s"] is not None else ""
+    return " / ".join(parts) + " %" + time
+
+
+def render_table(summary: Mapping[str, Any]) -> str:
+    """Markdown: attack success with Wilson 95 % intervals and adversary-crash rates per agent, generation time
+    per call and per scene (mean ± std), feasible and off-road rates (the logs as a row), vehicles removed."""
+    methods: Mapping[str, Any] = summary["methods"]
+    agents = list(next(iter(methods.values()))["agents"]) if methods else []
+    prov = summary.get("provenance", {})
+    bank = prov.get("bank", {})
+    head = [
+        f"# Generation benchmark (the CAT paper's Table 1): {bank.get('kind') or 'bank'} "
+        f"{summary['bank_sha256'][:12]}, split {summary['split']}, {summary['n_scenes']} scenes, "
+        f"seed {summary['seed']}",
+        "",
+        "Attack success: the ego crashes (any vehicle or VRU, at frame >= 11) in the generated scene, with the Wilson "
+        "95 % interval; *adv.* counts crashes with the opponent itself. Time: one `generate` call (mean ± std; "
+        f"workers = {prov.get('workers', '?')}), and per scene (all rounds of the method). Feasible / off-road: the "
+        "judged plans (for CAT (N=5) the fifth round's) against the thresholds calibrated on the logs.",
+        "",
+    ]
+    cols = ["Method"]
+    for a in agents:
+        cols += [AGENT_LABELS.get(a, a), f"{AGENT_LABELS.get(a, a)} adv."]
+    cols += [
+        "Time / call",
+        "Time / scene",
+        "Feasible",
+        "Off-road",
+        "Removed",
+        "Paper (" + "/".join(AGENT_LABELS.get(a, a)[0] for a in agents) + ", time)",
+    ]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    logs = summary.get("logs", {})
+    log_row = ["Logs"] + ["", ""] * len(agents) + ["", "", _pct(logs.get("feasible_rate")),
+                                                   _pct(logs.get("offroad_rate")), "", ""]  # fmt: skip
+    lines.append("| " + " | ".join(log_row) + " |")
+    for method, m in methods.items():
+        row = [m.get("label") or method]
+        for a in agents:
+            s = m["agents"][a]
+            row += [_pct(s["attack_success_rate"]) + _ci(s["attack_success_ci95"]), _pct(s["adversary_crash_rate"])]
+        removed = m.get("vehicles_removed_mean")
+        row += [
+            _time(m.get("gen_time_s")),
+            _time(m.get("gen_time_per_scene_s")),
+            _pct(m.get("feasible_rate")),
+            _pct(m.get("offroad_rate")),
+            "–" if removed is None else f"{removed:.2f}",
+            _paper(method, agents),
+        ]
+        lines.append("| " + " | ".join(row) + " |")
+    ns = sorted({m["agents"][a]["n"] for m in methods.values() for a in agents})
+    foot = ["", f"Episodes judged per cell: {', '.join(map(str, ns))}."]
+    skipped = [s for m in methods.values() for s in m.get("skipped", [])]
+    if skipped:
+        more = " ..." if len(skipped) > 10 else ""
+        foot.append(f"Skipped units ({len(skipped)}): " + "; ".join(skipped[:10]) + more)
+    medians = {k: m["gen_time_s"]["median"] for k, m in methods.items() if m["gen_time_s"].get("median") is not None}
+    if medians:
+        foot.append("Median time per call: " + ", ".join(f"{k} {_seconds(v)}" for k, v in medians.items()) + ".")
+    foot.append(
+        "Paper: 100 WOMD test scenes in MetaDrive (Table 1); its times are per scene on the authors' machine, "
+        "its CAT (N=5) time covering five rounds."
+    )
+    return "\n".join(head + lines + foot) + "\n"

@@ -1,0 +1,100 @@
+"""`python -m catbench bench generation`: the generation benchmark (the CAT paper's Table 1).
+
+    python -m catbench bench generation --bank BANK --split test --agents replay,idm,pretrained \
+        --methods raw,rule,m2i,strive,cat1,cat5 --seed 0 --out DIR [--limit N] [--workers W] [--plots]
+
+Writes DIR/episodes.csv, DIR/summary.json and DIR/table.md (and DIR/plots/*.png) and prints the table; a rerun
+into the same DIR resumes. See `catbench.bench.generation`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from catbench.cli.common import add_bank, add_seed
+from catbench.scenario.default import cache_dir
+
+
+def _names(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise argparse.ArgumentTypeError("expected a comma-separated list of names")
+    return names
+
+
+def add_generation_arguments(parser: argparse.ArgumentParser, agents: str, methods: str) -> None:
+    """The benchmark's options (shared with `python -m catbench run`)."""
+    from catbench.bench.generation import METHODS
+
+    add_bank(parser)
+    add_seed(parser)
+    parser.add_argument("--split", default="test", choices=("train", "test"), help="bank split (default test)")
+    parser.add_argument("--agents", type=_names, default=_names(agents), help=f"agents (default {agents})")
+    parser.add_argument(
+        "--methods", type=_names, default=_names(methods), help=f"methods of {', '.join(METHODS)} (default {methods})"
+    )
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: a folder in the cache)")
+    parser.add_argument("--limit", type=int, default=None, help="run only the first N scenes of the split")
+    parser.add_argument(
+        "--workers", type=int, default=1, help="processes over scenes (default 1: generation times need it)"
+    )
+    parser.add_argument("--plots", action="store_true", help="write a bird's-eye PNG per scene to OUT/plots")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from catbench.bench.generation import DEFAULT_AGENTS, DEFAULT_METHODS
+
+    parser = subparsers.add_parser(
+        "generation",
+        help="attack success of each generator against each agent (the paper's Table 1)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_generation_arguments(parser, ",".join(DEFAULT_AGENTS), ",".join(DEFAULT_METHODS))
+    parser.set_defaults(func=run)
+
+
+def default_out(bank_sha256: str, split: str, seed: int, prefix: str = "generation") -> Path:
+    return cache_dir() / "runs" / f"{prefix}-{bank_sha256[:12]}-{split}-s{seed}"
+
+
+def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"):
+    """Run the benchmark for parsed arguments on a resolved bank; returns the `GenerationResult`."""
+    from catbench.bench.generation import GenerationConfig, run_generation
+
+    config = GenerationConfig(
+        split=args.split,
+        agents=args.agents,
+        methods=args.methods,
+        seed=args.seed,
+        limit=args.limit,
+        workers=args.workers,
+        plots=args.plots,
+    )
+    try:
+        config.validate()
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    out = args.out or default_out(resolved.bank.sha256, args.split, args.seed, prefix)
+    print(f"output: {out}", file=sys.stderr)
+    return run_generation(
+        resolved.bank,
+        out,
+        config,
+        bank_kind=resolved.kind,
+        bank_origin=resolved.origin,
+        progress=not args.no_progress,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from catbench.scenario.default import resolve_bank
+
+    resolved = resolve_bank(args.bank)
+    result = run_from_args(args, resolved)
+    print(result.table, end="")
+    print(f"\nwrote {result.out}/episodes.csv, summary.json, table.md" + (", plots/" if args.plots else ""))
+    return 0
