@@ -178,7 +178,7 @@ class _Map:
     walkways: list[np.ndarray] = field(default_factory=list)  # pedestrian paths across the crosswalks
     stop_signs: list[np.ndarray] = field(default_factory=list)
     signal_plan: dict[str, np.ndarray] = field(default_factory=dict)  # group -> [T] LaneState per frame
-    pair_cache: dict[tuple, tuple[float, float, float] | None] = field(default_factory=dict)
+    pair_cache: dict[tuple, tuple[float, float, float, float] | None] = field(default_factory=dict)
 
     def add_lane(self, points, half_width, speed, kind=_LANE, cruise=None, **kw) -> int:
         self.lanes.append(_Lane(points, half_width, speed, kind, speed if cruise is None else cruise, **kw))
@@ -323,7 +323,8 @@ def _straight(rng: np.random.Generator) -> tuple[_Map, Route, Route]:
     m = _Map()
     n, w = int(rng.integers(2, 4)), rng.uniform(3.5, 3.75)
     length = rng.uniform(380.0, 460.0)
-    cuts = tuple(np.sort(rng.uniform(0.2, 0.8, int(rng.integers(1, 3))) * length))
+    cuts = np.sort(rng.uniform(0.2, 0.8, int(rng.integers(1, 3))) * length)
+    cuts = tuple(cuts[:1]) if len(cuts) == 2 and cuts[1] - cuts[0] < 40.0 else tuple(cuts)  # no stub lanes
     fwd, _ = _road(m, _line((0.0, 0.0), (length, 0.0)), n, n, w, rng.uniform(13.0, 20.0), cuts=cuts)
     i = int(rng.integers(n))
     j = i + 1 if i == 0 or (i < n - 1 and rng.random() < 0.5) else i - 1
@@ -688,19 +689,20 @@ class _Junction:
         )
 
 
-def _pair_map(m: _Map, pi: _Path, pj: _Path) -> tuple[float, float, float] | None:
-    """How agent j on path pj appears in the path coordinate of pi: (offset, lo, hi) such that j sits at
-    s_j + offset on pi while lo <= s_j <= hi, or None when the paths share no lane.
+def _pair_map(m: _Map, pi: _Path, pj: _Path) -> tuple[float, float, float, float] | None:
+    """How agent j on path pj appears in the path coordinate of pi: (offset, lo, hi, lo_proj) such that j sits at
+    s_j + offset on pi while lo <= s_j <= hi and s_j + offset >= lo_proj, or None when the paths share no lane.
 
-    The window starts one lane before the first shared lane (two paths that merge see each other there: a zipper)
-    and ends DIVERGE_TAIL after the last shared lane (a leader that turned off is still near the split)."""
+    The window starts one lane before the first shared lane on both paths (two paths that merge see each other
+    there: a zipper) and ends DIVERGE_TAIL after the last shared lane (a leader that turned off is still near the
+    split)."""
     key = (pi.lanes, pj.lanes)
     if key not in m.pair_cache:
         m.pair_cache[key] = _pair_map_uncached(m, pi, pj)
     return m.pair_cache[key]
 
 
-def _pair_map_uncached(m: _Map, pi: _Path, pj: _Path) -> tuple[float, float, float] | None:
+def _pair_map_uncached(m: _Map, pi: _Path, pj: _Path) -> tuple[float, float, float, float] | None:
     pos = {lane: k for k, lane in enumerate(pi.lanes)}
     b0 = next((k for k, lane in enumerate(pj.lanes) if lane in pos), None)
     if b0 is None:
@@ -712,7 +714,9 @@ def _pair_map_uncached(m: _Map, pi: _Path, pj: _Path) -> tuple[float, float, flo
         b1 += 1
     lo = pj.starts[b0] - m.lanes[pj.lanes[b0 - 1]].length if b0 > 0 else -np.inf
     hi = pj.starts[b1] + m.lanes[pj.lanes[b1]].length + DIVERGE_TAIL if b1 < len(pj.lanes) - 1 else np.inf
-    return float(pi.starts[a0] - pj.starts[b0]), float(lo), float(hi)
+    merging = a0 > 0 and b0 > 0
+    lo_proj = pi.starts[a0] - m.lanes[pi.lanes[a0 - 1]].length if merging else -np.inf
+    return float(pi.starts[a0] - pj.starts[b0]), float(lo), float(hi), float(lo_proj)
 
 
 def _envelope(m: _Map, path: _Path, factor: float, n_grid: int) -> np.ndarray:
@@ -740,11 +744,12 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
     n_grid = int(plen.max() / 0.5) + 2
     env = np.stack([_envelope(m, a.path, a.factor, n_grid) for a in agents])
     offset, lo, hi = np.zeros((n, n)), np.full((n, n), np.inf), np.full((n, n), -np.inf)
+    lo_proj = np.full((n, n), -np.inf)
     for i, ai in enumerate(agents):
         for j, aj in enumerate(agents):
             rel = None if i == j else _pair_map(m, ai.path, aj.path)
             if rel is not None:
-                offset[i, j], lo[i, j], hi[i, j] = rel
+                offset[i, j], lo[i, j], hi[i, j], lo_proj[i, j] = rel
     half_sum = 0.5 * (length[:, None] + length[None, :])
     # the first connector on each path (one junction per map)
     index = {int(lane): k for k, lane in enumerate(junction.lanes)}
@@ -766,7 +771,7 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
     def leaders(s: np.ndarray, alive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sj = s[None, :]
         proj = sj + offset
-        ahead = (sj >= lo) & (sj <= hi) & alive[None, :] & (proj > s[:, None])
+        ahead = (sj >= lo) & (sj <= hi) & (proj >= lo_proj) & alive[None, :] & (proj > s[:, None])
         gap = np.where(ahead, proj - s[:, None] - half_sum, np.inf)
         lead = gap.argmin(axis=1)
         return lead, gap[ar, lead]
@@ -827,10 +832,6 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
         acc = np.clip(a_max * (1 - (v / np.maximum(v0, 0.1)) ** IDM_DELTA - interaction), -MAX_DECEL, a_max)
         v_new = np.maximum(v + acc * DT, 0.0)
         s_new = s + 0.5 * (v + v_new) * DT
-        for _ in range(2):  # never move into the leader's box (a guard; IDM keeps clear of it on its own)
-            limit = np.where(has_lead, s_new[lead] + offset[ar, lead] - half_sum[ar, lead] - 0.2, np.inf)
-            s_new = np.minimum(s_new, np.maximum(s, limit))
-        v_new = np.minimum(v_new, np.maximum(0.0, 2 * (s_new - s) / DT - v))
         s, v = np.where(static, s, s_new), np.where(static, 0.0, v_new)
     return out_s, out_v, out_s + 0.5 * length[:, None] <= plen[:, None]
 
@@ -890,7 +891,7 @@ def _fits(m: _Map, new: _Agent, agents: list[_Agent]) -> bool:
             return False
         for p, q in ((new, a), (a, new)):
             rel = _pair_map(m, p.path, q.path)
-            if rel is not None and rel[1] <= q.s0 <= rel[2]:
+            if rel is not None and rel[1] <= q.s0 <= rel[2] and q.s0 + rel[0] >= rel[3]:
                 ahead = q.s0 + rel[0] - p.s0  # q ahead of p along p's path when positive
                 need = 0.5 * (p.length + q.length) + (20.0 if p.protected and not q.protected and ahead > 0 else 3.0)
                 if abs(ahead) < need:
