@@ -1,0 +1,389 @@
+"""TD3 training on the driving env (Stable-Baselines3), seeded, checkpointed and resumable.
+
+Layout of the output folder `out`:
+- `policy.zip`: the SB3 model (actor, critics, their targets and Adam states; never the replay buffer);
+  `catbench.agents.rl.TD3Agent` loads its actor.
+- `metadata.json`: command, pipeline, steps, seed, wall time, steps/s, bank sha256, versions, git sha, config.
+- `episodes.csv`: one row per training episode (end step, scenario, route completion, crash, out of road, return).
+- `checkpoints/step_<N>.{zip,npz,json}`: the latest checkpoint (model, replay buffer, run state); older ones are
+  deleted once a newer one is complete (the `.json`, written last, marks it complete).
+
+Seeding: SB3's `seed=` (torch, numpy and the action space), the env's first `reset(seed=...)`, from which its
+scenario sampler draws the training scene order, and a fixed torch thread count: a run is bit-for-bit repeatable
+on one machine. A resumed run restarts from the checkpoint with seeds derived from (seed, checkpoint step) and a
+fresh episode: it is repeatable too, but not identical to the uninterrupted run (the env's mid-episode state and
+the RNG states are not saved). Nothing is unpickled on resume: weights and optimiser states come from the
+`.pth` tensors (`weights_only`), the replay buffer from a plain `.npz` (allow_pickle=False).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import stable_baselines3
+import torch
+from stable_baselines3 import TD3
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.save_util import load_from_zip_file
+
+import catbench
+from catbench.env import ENV_ID, DriveConfig
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import ScenarioError
+from catbench.train.config import TD3Config, default_config
+from catbench.train.pipelines import PipelineContext, get_pipeline
+
+EPISODE_COLUMNS = (
+    "step", "scenario_id", "route_completion", "crash", "out_of_road", "is_success", "return", "length",
+)  # fmt: skip
+BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a run produced: the policy file, its metadata, and the steps and wall time of the whole run."""
+
+    policy_path: Path
+    metadata: dict
+    steps: int
+    wall_s: float
+
+
+@dataclass
+class _RunState:
+    step: int = 0
+    n_updates: int = 0
+    episode_num: int = 0
+    wall_s: float = 0.0
+    resumed_from: list[int] = field(default_factory=list)
+
+
+def make_model(env: gym.Env, config: TD3Config, seed: int) -> TD3:
+    """SB3 TD3 with `config`'s hyper-parameters (one update per env step when train_freq = gradient_steps = 1)."""
+    config.validate()
+    n_actions = env.action_space.shape[0]
+    return TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=config.learning_rate,
+        buffer_size=config.buffer_size,
+        learning_starts=config.learning_starts,
+        batch_size=config.batch_size,
+        tau=config.tau,
+        gamma=config.gamma,
+        train_freq=(config.train_freq, "step"),
+        gradient_steps=config.gradient_steps,
+        action_noise=NormalActionNoise(np.zeros(n_actions), np.full(n_actions, config.exploration_noise)),
+        policy_delay=config.policy_delay,
+        target_policy_noise=config.target_policy_noise,
+        target_noise_clip=config.target_noise_clip,
+        policy_kwargs={"net_arch": list(config.net_arch)},
+        seed=seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+class _RunCallback(BaseCallback):
+    """Progress bar, live step counter for the pipeline, episode log, and periodic checkpoints."""
+
+    def __init__(self, trainer: _Trainer):
+        super().__init__()
+        self.trainer = trainer
+        self.bar = None
+
+    def _on_training_start(self) -> None:
+        if self.trainer.progress_bar:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.trainer.steps, initial=self.num_timesteps, unit="step", dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        trainer = self.trainer
+        trainer.context.progress.num_timesteps = self.num_timesteps
+        for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+            if done:
+                trainer.record_episode(self.num_timesteps, info)
+        if self.bar is not None:
+            self.bar.update(1)
+        if trainer.checkpoint_every and self.num_timesteps % trainer.checkpoint_every == 0:
+            trainer.checkpoint()
+        if trainer.time_limit_s is not None and time.perf_counter() - trainer._t0 > trainer.time_limit_s:
+            trainer.stopped_early = True
+            return False
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+class _Trainer:
+    def __init__(
+        self,
+        pipeline: str,
+        bank: Bank,
+        steps: int,
+        seed: int,
+        out: Path,
+        config: TD3Config,
+        drive_config: DriveConfig | None,
+        checkpoint_every: int,
+        threads: int,
+        progress_bar: bool,
+        command: list[str],
+        time_limit_s: float | None,
+    ):
+        self.pipeline = get_pipeline(pipeline)
+        self.bank, self.steps, self.seed, self.out = bank, steps, seed, Path(out)
+        self.config, self.drive_config = config, drive_config
+        self.checkpoint_every, self.threads, self.progress_bar = checkpoint_every, threads, progress_bar
+        self.command = command
+        self.time_limit_s = time_limit_s
+        self.stopped_early = False
+        self.context = PipelineContext(bank=bank, seed=seed, total_steps=steps)
+        self.episodes: list[dict] = []
+        self.state = _RunState()
+        self._t0 = time.perf_counter()
+        self._wall_before = 0.0
+        self.model: TD3 | None = None
+
+    # --- environment and model -------------------------------------------------------------------------------
+    def make_env(self) -> gym.Env:
+        kwargs = {
+            "bank": self.bank,
+            "split": "train",
+            "traffic_provider": self.pipeline.make_traffic_provider(self.context),
+        }
+        if self.drive_config is not None:
+            kwargs["config"] = self.drive_config
+        return gym.make(ENV_ID, **kwargs)
+
+    def wall_s(self) -> float:
+        return self._wall_before + time.perf_counter() - self._t0
+
+    # --- episode log ---------------------------------------------------------------------------------------------
+    def record_episode(self, step: int, info: dict) -> None:
+        episode = info.get("episode", {})
+        self.episodes.append(
+            {
+                "step": step,
+                "scenario_id": info["scenario_id"],
+                "route_completion": round(float(info["route_completion"]), 6),
+                "crash": int(bool(info["crash_vehicle"] or info["crash_vru"])),
+                "out_of_road": int(bool(info["out_of_road"])),
+                "is_success": int(bool(info["is_success"])),
+                "return": round(float(episode.get("r", float("nan"))), 6),
+                "length": int(episode.get("l", -1)),
+            }
+        )
+
+    def write_episodes(self) -> None:
+        tmp = self.out / "episodes.csv.tmp"
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=EPISODE_COLUMNS)
+            writer.writeheader()
+            writer.writerows(self.episodes)
+        os.replace(tmp, self.out / "episodes.csv")
+
+    # --- checkpoints ---------------------------------------------------------------------------------------------
+    @property
+    def checkpoint_dir(self) -> Path:
+        return self.out / "checkpoints"
+
+    def checkpoint(self) -> None:
+        model = self.model
+        step = model.num_timesteps
+        stem = self.checkpoint_dir / f"step_{step:09d}"
+        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        with open(f"{stem}.zip.tmp", "wb") as f:
+            model.save(f)
+        os.replace(f"{stem}.zip.tmp", f"{stem}.zip")
+        buffer = model.replay_buffer
+        filled = buffer.buffer_size if buffer.full else buffer.pos
+        with open(f"{stem}.npz.tmp", "wb") as f:
+            arrays = {name: getattr(buffer, name)[:filled] for name in BUFFER_FIELDS}
+            np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
+        os.replace(f"{stem}.npz.tmp", f"{stem}.npz")
+        state = {
+            "step": step,
+            "n_updates": model._n_updates,
+            "episode_num": model._episode_num,
+            "wall_s": self.wall_s(),
+            "resumed_from": self.state.resumed_from,
+            "n_episodes": len(self.episodes),
+            "td3": self.config.to_dict(),
+        }
+        _write_json(Path(f"{stem}.json"), state)
+        self.write_episodes()
+        for old in self.checkpoint_dir.glob("step_*"):
+            if not old.name.startswith(stem.name):
+                old.unlink()
+
+    def latest_checkpoint(self) -> Path | None:
+        stems = sorted(p.with_suffix("") for p in self.checkpoint_dir.glob("step_*.json"))
+        complete = [s for s in stems if s.with_suffix(".zip").is_file() and s.with_suffix(".npz").is_file()]
+        return complete[-1] if complete else None
+
+    def restore(self, stem: Path, state: dict) -> None:
+        """Weights, optimiser states, counters and (unless the run is already complete) the replay buffer."""
+        model = self.model
+        _, params, _ = load_from_zip_file(stem.with_suffix(".zip"), load_data=False, device="cpu")
+        model.set_parameters(params, exact_match=True, device="cpu")
+        model.num_timesteps = int(state["step"])
+        model._n_updates = int(state["n_updates"])
+        model._episode_num = int(state["episode_num"])
+        self._wall_before = float(state["wall_s"])
+        self._t0 = time.perf_counter()
+        self.state.resumed_from = [*state["resumed_from"], int(state["step"])]
+        episodes_csv = self.out / "episodes.csv"
+        if episodes_csv.is_file():
+            with episodes_csv.open(newline="") as f:
+                rows = list(csv.DictReader(f))
+            self.episodes = [_typed_row(r) for r in rows if int(r["step"]) <= state["step"]]
+        derived = int(np.random.SeedSequence([self.seed, int(state["step"])]).generate_state(1)[0] % (2**31 - 1))
+        model.set_random_seed(derived)
+        if model.num_timesteps >= self.steps:
+            return
+        with np.load(stem.with_suffix(".npz"), allow_pickle=False) as data:
+            buffer = model.replay_buffer
+            filled = len(data["actions"])
+            if filled > buffer.buffer_size:
+                raise ScenarioError(f"{stem}.npz: {filled} transitions exceed the buffer of {buffer.buffer_size}")
+            for name in BUFFER_FIELDS:
+                getattr(buffer, name)[:filled] = data[name]
+            buffer.pos, buffer.full = int(data["pos"]), bool(data["full"])
+
+    # --- the run ------------------------------------------------------------------------------------------------
+    def run(self, resume: bool) -> TrainResult:
+        torch.set_num_threads(self.threads)
+        self.out.mkdir(parents=True, exist_ok=True)
+        env = self.make_env()
+        stem = self.latest_checkpoint() if resume else None
+        if resume and stem is None:
+            print(f"no checkpoint in {self.checkpoint_dir}: starting afresh", file=sys.stderr)
+        state = json.loads(stem.with_suffix(".json").read_text()) if stem is not None else None
+        if state is not None:  # the run goes on with its own hyper-parameters (buffer size, warm-up)
+            self.config = TD3Config(**{**state["td3"], "net_arch": tuple(state["td3"]["net_arch"])})
+        self.model = make_model(env, self.config, self.seed)
+        if stem is not None:
+            self.restore(stem, state)
+            print(f"resumed from {stem.name} ({self.model.num_timesteps} steps)", file=sys.stderr)
+        remaining = self.steps - self.model.num_timesteps
+        if remaining > 0:
+            self.model.learn(remaining, callback=_RunCallback(self), reset_num_timesteps=stem is None)
+        if self.latest_checkpoint() != self.checkpoint_dir / f"step_{self.model.num_timesteps:09d}":
+            self.checkpoint()
+        policy_path = self.out / "policy.zip"
+        with open(self.out / "policy.zip.tmp", "wb") as f:
+            self.model.save(f)
+        os.replace(self.out / "policy.zip.tmp", policy_path)
+        self.write_episodes()
+        metadata = self.metadata()
+        _write_json(self.out / "metadata.json", metadata)
+        env.close()
+        return TrainResult(policy_path, metadata, int(self.model.num_timesteps), metadata["wall_s"])
+
+    def metadata(self) -> dict:
+        wall = self.wall_s()
+        steps = int(self.model.num_timesteps)
+        last = self.episodes[-100:]
+        return {
+            "command": self.command,
+            "pipeline": self.pipeline.name,
+            "steps_requested": self.steps,
+            "steps": steps,
+            "seed": self.seed,
+            "wall_s": round(wall, 3),
+            "steps_per_s": round(steps / wall, 3) if wall > 0 else None,
+            "resumed_from": self.state.resumed_from,
+            "stopped_by_time_limit": self.stopped_early,
+            "episodes": len(self.episodes),
+            "last_100_episodes": _episode_means(last),
+            "bank": {"path": str(self.bank.path), "sha256": self.bank.sha256, "train": len(self.bank.ids("train"))},
+            "td3": self.config.to_dict(),
+            "torch_threads": self.threads,
+            "catbench_version": catbench.__version__,
+            "git_sha": _git_sha(),
+            "versions": {
+                "python": sys.version.split()[0],
+                "stable_baselines3": stable_baselines3.__version__,
+                "torch": torch.__version__,
+                "gymnasium": gym.__version__,
+                "numpy": np.__version__,
+            },
+        }
+
+
+def _episode_means(rows: list[dict]) -> dict:
+    if not rows:
+        return {}
+    keys = ("route_completion", "crash", "out_of_road", "is_success", "return")
+    return {k: round(float(np.mean([r[k] for r in rows])), 4) for k in keys}
+
+
+def _typed_row(row: dict) -> dict:
+    ints = ("step", "crash", "out_of_road", "is_success", "length")
+    return {k: (int(v) if k in ints else v if k == "scenario_id" else float(v)) for k, v in row.items()}
+
+
+def _write_json(path: Path, record: dict) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    os.replace(tmp, path)
+
+
+def _git_sha() -> str:
+    """HEAD of the checkout catbench runs from, "+dirty" with uncommitted changes; "unknown" outside git."""
+    root = Path(catbench.__file__).resolve().parents[1]
+    try:
+        sha = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain"], capture_output=True, text=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return sha.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
+def train(
+    bank: Bank,
+    steps: int,
+    seed: int,
+    out: str | Path,
+    pipeline: str = "replay",
+    resume: bool = False,
+    config: TD3Config | None = None,
+    drive_config: DriveConfig | None = None,
+    checkpoint_every: int = 25_000,
+    threads: int = 1,
+    progress_bar: bool = False,
+    command: list[str] | None = None,
+    time_limit_s: float | None = None,
+) -> TrainResult:
+    """Train TD3 for `steps` env steps on `bank`'s train split with `pipeline`'s traffic; write into `out`.
+
+    `config` defaults to `default_config().for_steps(steps)` (the paper's values; warm-up and buffer scaled only
+    for short runs). `checkpoint_every` env steps (0: only at the end) a checkpoint is written; `resume` continues
+    from the latest one with the run's own hyper-parameters (`steps` may differ: a larger target extends the
+    run, one at or below the checkpoint only exports its policy). `time_limit_s` stops this invocation cleanly
+    after that many seconds (checkpoint and policy written; `metadata["steps"]` says how many ran).
+    """
+    if steps < 1:
+        raise ScenarioError(f"steps: must be >= 1, got {steps}")
+    if threads < 1:
+        raise ScenarioError(f"threads: must be >= 1, got {threads}")
+    config = default_config().for_steps(steps) if config is None else config
+    trainer = _Trainer(
+        pipeline, bank, steps, seed, Path(out), config, drive_config, checkpoint_every, threads, progress_bar,
+        command if command is not None else sys.argv, time_limit_s,
+    )  # fmt: skip
+    return trainer.run(resume)
