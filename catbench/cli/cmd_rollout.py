@@ -1,0 +1,71 @@
+"""`python -m catbench rollout`: run an agent once on every scene of a bank split and print the rollout metrics."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from catbench.cli.common import add_bank, add_seed, print_json
+from catbench.scenario.bank import SPLITS
+from catbench.scenario.types import ScenarioError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from catbench.agents import agent_names
+
+    parser = subparsers.add_parser(
+        "rollout",
+        help="run an agent on a bank split (logged traffic) and print route completion, crash, out-of-road rates",
+        description="Run an agent once per scene of a split, seeded; print the means over scenes (crash = vehicle or "
+        "VRU) and optionally write one CSV row per episode.",
+    )
+    add_bank(parser)
+    parser.add_argument("--split", choices=SPLITS, default="test", help="bank split (default test)")
+    parser.add_argument("--agent", default="idm", help=f"agent name: {', '.join(agent_names())} (default idm)")
+    add_seed(parser)
+    parser.add_argument("--limit", type=int, default=None, help="run only the first N scenes of the split")
+    parser.add_argument("--out", default=None, help="write one row per episode to this CSV file")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def format_summary(agent: str, summary: dict) -> str:
+    return (
+        f"{agent}: {summary['episodes']} episodes, route completion {summary['route_completion']:.3f}, "
+        f"crash rate {summary['crash_rate']:.3f} (vehicle {summary['crash_vehicle_rate']:.3f}, "
+        f"VRU {summary['crash_vru_rate']:.3f}), out of road {summary['out_of_road_rate']:.3f}, "
+        f"success {summary['success_rate']:.3f}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from catbench.agents import get_agent
+    from catbench.bench.provenance import provenance
+    from catbench.bench.rollout import rollout, write_rows_csv
+    from catbench.scenario.default import resolve_bank
+
+    if args.limit is not None and args.limit < 1:
+        raise ScenarioError(f"--limit must be >= 1, got {args.limit}")
+    try:
+        agent = get_agent(args.agent)
+    except ValueError as err:
+        raise ScenarioError(str(err)) from None
+    resolved = resolve_bank(args.bank, quiet=args.quiet)
+    if not resolved.bank.ids(args.split):
+        raise ScenarioError(f"{resolved.bank.path}: no scenarios in split {args.split!r}")
+    result = rollout(
+        agent, resolved.bank, args.split, seed=args.seed, limit=args.limit,
+        progress=not args.quiet and sys.stderr.isatty(),
+    )  # fmt: skip
+    if args.out:
+        write_rows_csv(result.rows, args.out)
+    record = {**result.summary, "agent": agent.name, "split": args.split, **provenance(resolved, args.seed)}
+    if args.json:
+        print_json(record)
+    else:
+        print(f"bank: {resolved.describe()}")
+        print(format_summary(agent.name, result.summary))
+        if args.out:
+            print(f"rows: {args.out}")
+    return 0
