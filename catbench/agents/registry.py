@@ -1,5 +1,5 @@
 """Agents by name. Built-in names resolve lazily (module path strings), so that looking up "replay" never imports
-a learned agent's dependencies; other stages add names with `register_agent` (e.g. "pretrained")."""
+a learned agent's dependencies (torch, for "pretrained"); other stages add names with `register_agent`."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ AgentFactory = Callable[..., Agent]
 _REGISTRY: dict[str, str | AgentFactory] = {
     "replay": "catbench.agents.replay:ReplayAgent",
     "idm": "catbench.agents.idm:IDMAgent",
+    "pretrained": "catbench.agents.rl:PretrainedAgent",
 }
 
 
