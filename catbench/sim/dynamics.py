@@ -68,25 +68,37 @@ def command(action0: float, action1: float, config: BicycleConfig) -> tuple[floa
     return a0 * config.max_steer, accel
 
 
+def advance(
+    x: float,
+    y: float,
+    yaw: float,
+    speed: float,
+    steer: float,
+    accel: float,
+    wheelbase: float,
+    dt: float,
+    config: BicycleConfig,
+) -> tuple[float, float, float, float, float]:
+    """One substep of `dt` seconds under constant steer and acceleration, on plain floats (the hot loop's form):
+    returns the new (x, y, yaw, speed, yaw_rate)."""  # fmt: skip
+    v1 = min(max(speed + accel * dt, 0.0), config.max_speed)
+    ds = 0.5 * (speed + v1) * dt
+    dpsi = ds * math.tan(steer) / wheelbase
+    half = 0.5 * dpsi
+    chord = ds * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+    back = 0.5 * wheelbase
+    yaw1 = yaw + dpsi
+    mid = yaw + half
+    x1 = x - back * math.cos(yaw) + chord * math.cos(mid) + back * math.cos(yaw1)
+    y1 = y - back * math.sin(yaw) + chord * math.sin(mid) + back * math.sin(yaw1)
+    return x1, y1, (yaw1 + math.pi) % (2.0 * math.pi) - math.pi, v1, dpsi / dt
+
+
 def step_bicycle(
     state: BicycleState, steer: float, accel: float, wheelbase: float, dt: float, config: BicycleConfig
 ) -> None:
     """Advance `state` in place by `dt` seconds under a constant steer angle and acceleration."""
-    v0 = state.speed
-    v1 = min(max(v0 + accel * dt, 0.0), config.max_speed)
-    ds = 0.5 * (v0 + v1) * dt
-    curvature = math.tan(steer) / wheelbase
-    dpsi = ds * curvature
-    half = 0.5 * dpsi
-    chord = ds * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
-    yaw0 = state.yaw
-    back = 0.5 * wheelbase
-    rear_x = state.x - back * math.cos(yaw0) + chord * math.cos(yaw0 + half)
-    rear_y = state.y - back * math.sin(yaw0) + chord * math.sin(yaw0 + half)
-    yaw1 = yaw0 + dpsi
-    state.x = rear_x + back * math.cos(yaw1)
-    state.y = rear_y + back * math.sin(yaw1)
-    state.yaw = (yaw1 + math.pi) % (2.0 * math.pi) - math.pi
-    state.speed = v1
+    state.x, state.y, state.yaw, state.speed, state.yaw_rate = advance(
+        state.x, state.y, state.yaw, state.speed, steer, accel, wheelbase, dt, config
+    )
     state.steer = steer
-    state.yaw_rate = dpsi / dt

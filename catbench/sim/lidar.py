@@ -29,7 +29,11 @@ class Lidar:
         self.n_beams = n_beams
         self.max_range = float(max_range)
         angles = beam_angles(n_beams)
-        self._beams = np.stack([np.cos(angles), np.sin(angles)])  # [2, B]
+        beams = np.stack([np.cos(angles), np.sin(angles)])  # [2, B]
+        # No exact zeros (sin 0): then a beam is never exactly parallel to an axis-aligned box's side, and the
+        # slab terms below stay finite (a parallel beam gets |t| ~ 1e15 instead of inf - inf).
+        beams[beams == 0.0] = 1e-15
+        self._beams = beams
 
     def scan(
         self, x: float, y: float, yaw: float, bx: np.ndarray, by: np.ndarray, byaw: np.ndarray, half: np.ndarray

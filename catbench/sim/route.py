@@ -35,8 +35,6 @@ class RouteConfig:
       extension: straight extension past the logged end (m).
       min_step: logged positions closer than this (m) to the previous kept one are dropped before measuring the
         path, so that the position jitter of a standing car does not add up to metres of fake path.
-      end_heading_span: the extension follows the chord over the last this-many metres of the path (the logged
-        heading at the last valid frame when the path is shorter).
       window_back, window_ahead: with a hint, projection searches only this far behind / ahead of the hint (m),
         which keeps it on the right leg of a route that comes back close to itself; the ego moves at most
         `max_speed * dt` = 3.5 m between two projections.
@@ -45,7 +43,6 @@ class RouteConfig:
     spacing: float = 1.0
     extension: float = 50.0
     min_step: float = 0.2
-    end_heading_span: float = 2.0
     window_back: float = 5.0
     window_ahead: float = 10.0
 
@@ -176,12 +173,10 @@ def build_route(scenario: Scenario, config: RouteConfig | None = None) -> Route:
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
     length = float(arc[-1])
     end = path[-1]
-    if length >= config.end_heading_span:
-        back = np.array([np.interp(length - config.end_heading_span, arc, path[:, k]) for k in range(2)])
-        heading = math.atan2(end[1] - back[1], end[0] - back[0])
-    else:
-        last = int(np.flatnonzero(scenario.valid[scenario.sdc])[-1])
-        heading = float(scenario.yaw[scenario.sdc, last])
+    # The extension follows the SDC's logged heading at its last valid frame: the chord of the last metres would
+    # lag on a curve (by 3 degrees after 2 m of a 20 m radius), and a standing car's positions carry no heading.
+    last = int(np.flatnonzero(scenario.valid[scenario.sdc])[-1])
+    heading = float(scenario.yaw[scenario.sdc, last])
     grid = np.arange(0.0, length, config.spacing)
     body = np.stack([np.interp(grid, arc, path[:, 0]), np.interp(grid, arc, path[:, 1])], axis=1)
     ext_s = np.arange(config.spacing, config.extension + 0.5 * config.spacing, config.spacing)

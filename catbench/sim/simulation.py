@@ -23,7 +23,6 @@ agent (across the SDC's own invalid frames too, where it holds or interpolates, 
 from __future__ import annotations
 
 import math
-import weakref
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -43,7 +42,7 @@ from catbench.sim.compiler import (
     content_hash,
     reachable_mask,
 )
-from catbench.sim.dynamics import BicycleConfig, BicycleState, command, step_bicycle
+from catbench.sim.dynamics import BicycleConfig, BicycleState, advance, command
 from catbench.sim.lidar import EdgeSensor, Lidar
 from catbench.sim.route import Projection, Route, RouteConfig, build_route, logged_ego_poses
 
@@ -140,8 +139,84 @@ def _ego_size(scenario: Scenario) -> tuple[float, float]:
 
 @dataclass(frozen=True, eq=False)
 class _SceneAssets:
+    """What a scene needs beyond its model, computed once per scenario: the route and the agents that the
+    logged traffic brings within reach."""
+
     route: Route
-    logged_reach: np.ndarray  # scenario indices reachable with logged traffic
+    logged_reach: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _Tables:
+    """Per-episode agent tables (S substeps, A agents in the model, T frames, M = N - 1 agents but the SDC).
+
+    Attributes:
+      mocap_pos, mocap_quat: [S, A, 3], [S, A, 4] float64 mocap poses (invalid agents parked).
+      appear: [S, A] bool, the agent becomes valid at this substep (valid at substep 0 counts as appearing).
+      lidar_x, lidar_y, lidar_yaw: [T, M] float64 frame poses for the lidar; lidar_valid [T, M] bool.
+      lidar_half: [M, 2] float64 half length, half width.
+    """
+
+    mocap_pos: np.ndarray
+    mocap_quat: np.ndarray
+    appear: np.ndarray
+    lidar_x: np.ndarray
+    lidar_y: np.ndarray
+    lidar_yaw: np.ndarray
+    lidar_valid: np.ndarray
+    lidar_half: np.ndarray
+
+
+def _mocap_tables(
+    tracks: AgentTracks, rows: np.ndarray, height: np.ndarray, substeps: int, park_slot: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mocap pose tables of the agents `rows` (scenario indices); `park_slot` spreads parked agents apart."""
+    xs, ys, yaws, ok = interpolate_tracks(
+        tracks.x[rows], tracks.y[rows], tracks.yaw[rows], tracks.valid[rows], substeps
+    )
+    pos = np.empty(xs.shape + (3,))
+    pos[..., 0] = np.where(ok, xs, 0.0)
+    pos[..., 1] = np.where(ok, ys, 0.0)
+    pos[..., 2] = np.where(ok, 0.5 * height.astype(np.float64), PARK_Z - park_slot)
+    quat = np.zeros(xs.shape + (4,))
+    quat[..., 0] = np.cos(0.5 * yaws)
+    quat[..., 3] = np.sin(0.5 * yaws)
+    appear = ok.copy()
+    appear[1:] &= ~ok[:-1]
+    return pos, quat, appear
+
+
+def _episode_tables(
+    scenario: Scenario,
+    scene: CompiledScene,
+    tracks: AgentTracks,
+    substeps: int,
+    base: _Tables | None = None,
+    changed: np.ndarray | None = None,
+) -> _Tables:
+    """The agent tables of an episode: from scratch, or from the logged `base` redoing only the `changed` agents."""
+    agents = scene.agents
+    others = np.flatnonzero(np.arange(scenario.n_agents) != scenario.sdc)
+    if base is None:
+        pos, quat, appear = _mocap_tables(tracks, agents, scenario.height[agents], substeps, np.arange(len(agents)))
+        lidar = [np.ascontiguousarray(a[others].T, np.float64) for a in (tracks.x, tracks.y, tracks.yaw)]
+        half = 0.5 * np.stack([scenario.length[others], scenario.width[others]], axis=1).astype(np.float64)
+        return _Tables(pos, quat, appear, *lidar, np.ascontiguousarray(tracks.valid[others].T), half)
+    pos, quat, appear = base.mocap_pos.copy(), base.mocap_quat.copy(), base.appear.copy()
+    cols = np.flatnonzero(np.isin(agents, changed))
+    if len(cols):
+        rows = agents[cols]
+        pos[:, cols], quat[:, cols], appear[:, cols] = _mocap_tables(
+            tracks, rows, scenario.height[rows], substeps, cols
+        )
+    lidar_x, lidar_y, lidar_yaw, lidar_valid = (
+        base.lidar_x.copy(), base.lidar_y.copy(), base.lidar_yaw.copy(), base.lidar_valid.copy(),
+    )  # fmt: skip
+    lid = np.searchsorted(others, changed[changed != scenario.sdc])
+    rows = others[lid]
+    lidar_x[:, lid], lidar_y[:, lid], lidar_yaw[:, lid] = tracks.x[rows].T, tracks.y[rows].T, tracks.yaw[rows].T
+    lidar_valid[:, lid] = tracks.valid[rows].T
+    return _Tables(pos, quat, appear, lidar_x, lidar_y, lidar_yaw, lidar_valid, base.lidar_half)
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,35 +237,45 @@ class StepEvents:
 class Simulation:
     """A reusable simulator: `reset` loads a scene (compiled models come from a shared cache), `step` advances
     one decision. After each call, `ego`, `frame`, `projection`, `trajectory` and the counters describe the state.
+
+    Per scene it keeps (LRU, `assets_size` scenes) the route, the agents in reach and the logged traffic's agent
+    tables, and one MjData per compiled model, so that a reset costs a table copy at most.
     """
 
     def __init__(self, config: SimConfig | None = None, cache: SceneCache | None = None, assets_size: int = 512):
         self.config = config or SimConfig()
-        self.cache = cache or DEFAULT_CACHE
+        self.cache = cache if cache is not None else DEFAULT_CACHE
         self.lidar = Lidar(self.config.lidar_beams, self.config.lidar_range)
         self._assets: OrderedDict[tuple, _SceneAssets] = OrderedDict()
+        self._tables: OrderedDict[tuple, tuple[_Tables, EdgeSensor, mujoco.MjData]] = OrderedDict()
         self._assets_size = assets_size
-        self._data: weakref.WeakKeyDictionary[mujoco.MjModel, mujoco.MjData] = weakref.WeakKeyDictionary()
         self.scene: CompiledScene | None = None
+
+    @staticmethod
+    def _lru(cache: OrderedDict, key: tuple, make, size: int):
+        value = cache.get(key)
+        if value is None:
+            value = make()
+            cache[key] = value
+            while len(cache) > size:
+                cache.popitem(last=False)
+        else:
+            cache.move_to_end(key)
+        return value
 
     # ------------------------------------------------------------------ reset
     def _scene_assets(self, scenario: Scenario) -> _SceneAssets:
-        key = (scenario.scenario_id, content_hash(scenario), self.config.route, self.config.reach)
-        assets = self._assets.get(key)
-        if assets is None:
+        def make() -> _SceneAssets:
             route = build_route(scenario, self.config.route)
             mask = reachable_mask(
                 scenario.x, scenario.y, scenario.valid, scenario.length, scenario.width, _ego_size(scenario), route,
                 self.config.reach,
             )  # fmt: skip
             mask[scenario.sdc] = False
-            assets = _SceneAssets(route, np.flatnonzero(mask))
-            self._assets[key] = assets
-            while len(self._assets) > self._assets_size:
-                self._assets.popitem(last=False)
-        else:
-            self._assets.move_to_end(key)
-        return assets
+            return _SceneAssets(route, np.flatnonzero(mask))
+
+        key = (scenario.scenario_id, content_hash(scenario), self.config.route, self.config.reach)
+        return self._lru(self._assets, key, make, self._assets_size)
 
     def reset(
         self,
@@ -202,8 +287,8 @@ class Simulation:
         """Load `scenario` with the episode's traffic `tracks` (default: the log) at frame 0.
 
         `changed` lists the agents whose tracks differ from the log (None: compare them); only those are tested
-        for reach again, so that an episode with a generated opponent reuses the scene's compiled model whenever
-        the opponent stays among the agents the model already holds.
+        for reach and tabulated again, so that an episode with a generated opponent reuses the scene's compiled
+        model whenever the opponent stays among the agents the model already holds.
         """
         if ego_control not in EGO_CONTROLS:
             raise ValueError(f"ego_control must be one of {EGO_CONTROLS}, got {ego_control!r}")
@@ -212,19 +297,14 @@ class Simulation:
         route = assets.route
         agents = set(assets.logged_reach.tolist())
         agents.add(int(scenario.adversary))
-        if tracks is None:
-            tracks = AgentTracks.logged(scenario)
-        else:
+        if tracks is not None:
             if tracks.x.shape != scenario.x.shape:
                 raise ScenarioError(f"{scenario.scenario_id}: tracks must be {scenario.x.shape}, got {tracks.x.shape}")
             if changed is None:
-                changed = np.flatnonzero(
-                    np.any(
-                        (tracks.valid != scenario.valid)
-                        | (tracks.valid & ((tracks.x != scenario.x) | (tracks.y != scenario.y))),
-                        axis=1,
-                    )
+                differs = (tracks.valid != scenario.valid) | (
+                    tracks.valid & ((tracks.x != scenario.x) | (tracks.y != scenario.y) | (tracks.yaw != scenario.yaw))
                 )
+                changed = np.flatnonzero(differs.any(axis=1))
             changed = np.asarray(changed, np.int64)
             if len(changed):
                 mask = reachable_mask(
@@ -232,58 +312,43 @@ class Simulation:
                     scenario.width[changed], _ego_size(scenario), route, cfg.reach,
                 )  # fmt: skip
                 agents.update(int(a) for a in changed[mask])
+            else:
+                tracks = None
         agents.discard(int(scenario.sdc))
         scene = self.cache.get(
             scenario, route, cfg.reach, np.array(sorted(agents), np.int64), cfg.compiler, cfg.substeps
         )
-        self.scene = scene
-        self.scenario = scenario
-        self.tracks = tracks
-        self.route = route
-        self.ego_control = ego_control
-        model = scene.model
-        data = self._data.get(model)
-        if data is None:
-            data = mujoco.MjData(model)
-            self._data[model] = data
-        self.model, self.data = model, data
-        self.edges = EdgeSensor(scene.curb_segments, cfg.side_range)
+        logged = AgentTracks.logged(scenario)
 
-        # Substep tables of the agents in the model (mocap order).
-        sub = cfg.substeps
-        a_idx = scene.agents
-        xs, ys, yaws, ok = interpolate_tracks(
-            tracks.x[a_idx], tracks.y[a_idx], tracks.yaw[a_idx], tracks.valid[a_idx], sub
-        )
-        n_sub, n_a = xs.shape
-        pos = np.empty((n_sub, n_a, 3))
-        pos[..., 0] = np.where(ok, xs, 0.0)
-        pos[..., 1] = np.where(ok, ys, 0.0)
-        pos[..., 2] = np.where(ok, 0.5 * scenario.height[a_idx].astype(np.float64), PARK_Z - np.arange(n_a))
-        quat = np.zeros((n_sub, n_a, 4))
-        quat[..., 0] = np.cos(0.5 * yaws)
-        quat[..., 3] = np.sin(0.5 * yaws)
-        self._mocap_pos = pos
-        self._mocap_quat = quat
-        appear = ok.copy()
-        appear[1:] &= ~ok[:-1]
-        self._appear = appear
-        self._col_of = {int(a): j for j, a in enumerate(a_idx)}
+        def make():
+            tables = _episode_tables(scenario, scene, logged, cfg.substeps)
+            return tables, EdgeSensor(scene.curb_segments, cfg.side_range), mujoco.MjData(scene.model)
 
-        # Frame tables for the lidar: every agent but the SDC.
-        others = np.flatnonzero(np.arange(scenario.n_agents) != scenario.sdc)
-        self._lidar_x = np.ascontiguousarray(tracks.x[others].T, np.float64)
-        self._lidar_y = np.ascontiguousarray(tracks.y[others].T, np.float64)
-        self._lidar_yaw = np.ascontiguousarray(tracks.yaw[others].T, np.float64)
-        self._lidar_valid = np.ascontiguousarray(tracks.valid[others].T)
-        self._lidar_half = 0.5 * np.stack([scenario.length[others], scenario.width[others]], axis=1).astype(np.float64)
+        base, self.edges, self.data = self._lru(self._tables, scene.key, make, self._assets_size)
+        if tracks is None:
+            self.tracks, tables = logged, base
+        else:
+            self.tracks, tables = tracks, _episode_tables(scenario, scene, tracks, cfg.substeps, base, changed)
+        self.scene, self.scenario, self.route, self.ego_control = scene, scenario, route, ego_control
+        self.model = scene.model
+        self._t = tables
+        self._col_of = {int(a): j for j, a in enumerate(scene.agents)}
+        self._mocap_pos_view = self.data.mocap_pos
+        self._mocap_quat_view = self.data.mocap_quat
+        n_a = len(scene.agents)
+        if scene.ego_qpos >= 0:
+            self._ego_qpos = self.data.qpos[scene.ego_qpos : scene.ego_qpos + 7]
+            self._agent_pos, self._agent_quat = self._mocap_pos_view, self._mocap_quat_view
+        else:
+            self._ego_qpos = None
+            self._agent_pos, self._agent_quat = self._mocap_pos_view[:n_a], self._mocap_quat_view[:n_a]
 
         # The ego.
         sdc = scenario.sdc
         self.wheelbase = cfg.dynamics.wheelbase_fraction * float(scenario.length[sdc])
         self._ego_z = 0.5 * float(scenario.height[sdc])
         if ego_control == "replay":
-            self._ego_table = logged_ego_poses(scenario, sub)
+            self._ego_table = logged_ego_poses(scenario, cfg.substeps)
             ex, ey, eyaw, espeed = (float(v[0]) for v in self._ego_table)
         else:
             first = int(np.flatnonzero(scenario.valid[sdc])[0])
@@ -296,39 +361,36 @@ class Simulation:
         self.trajectory: list[tuple[float, float, float]] = [(ex, ey, eyaw)]
         self.speeds: list[float] = [espeed]
         self.projection: Projection = route.project(ex, ey)
-        self.spawn_overlaps = 0
-        self._excused: set[int] = set()
         # Overlaps at reset are spawn overlaps: the episode starts with them.
-        touching, _ = self._collide(0)
-        self._excused = set(touching)
+        touching, _ = self._collide(0, ex, ey, eyaw)
+        self._excused: set[int] = set(touching)
         self.spawn_overlaps = len(touching)
 
     # ------------------------------------------------------------------ stepping
-    def _collide(self, k: int) -> tuple[list[int], bool]:
-        """Place everything at substep k and run the collision pipeline; (agents penetrated, curb penetrated)."""
-        model, data, ego = self.model, self.data, self.ego
-        half = 0.5 * ego.yaw
-        if self.scene.ego_qpos >= 0:
-            a = self.scene.ego_qpos
-            data.qpos[a : a + 7] = (ego.x, ego.y, self._ego_z, math.cos(half), 0.0, 0.0, math.sin(half))
-            data.mocap_pos[:] = self._mocap_pos[k]
-            data.mocap_quat[:] = self._mocap_quat[k]
+    def _collide(self, k: int, x: float, y: float, yaw: float) -> tuple[list[int], bool]:
+        """Place the agents at substep k and the ego at (x, y, yaw), run the collision pipeline; return the agents
+        the ego penetrates and whether it penetrates a curb."""
+        data = self.data
+        half = 0.5 * yaw
+        qw, qz = math.cos(half), math.sin(half)
+        if self._ego_qpos is not None:
+            self._ego_qpos[:] = (x, y, self._ego_z, qw, 0.0, 0.0, qz)
         else:
             m = self.scene.ego_mocap
-            n_a = len(self.scene.agents)
-            data.mocap_pos[:n_a] = self._mocap_pos[k]
-            data.mocap_quat[:n_a] = self._mocap_quat[k]
-            data.mocap_pos[m] = (ego.x, ego.y, self._ego_z)
-            data.mocap_quat[m] = (math.cos(half), 0.0, 0.0, math.sin(half))
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_collision(model, data)
+            self._mocap_pos_view[m] = (x, y, self._ego_z)
+            self._mocap_quat_view[m] = (qw, 0.0, 0.0, qz)
+        self._agent_pos[:] = self._t.mocap_pos[k]
+        self._agent_quat[:] = self._t.mocap_quat[k]
+        mujoco.mj_kinematics(self.model, data)
+        mujoco.mj_collision(self.model, data)
         touching: list[int] = []
         curb = False
         if data.ncon:
             contact = data.contact
             geom_agent = self.scene.geom_agent
+            geoms = contact.geom
             for c in np.flatnonzero(contact.dist < 0):
-                g1, g2 = contact.geom[c]
+                g1, g2 = geoms[c]
                 code = int(geom_agent[g2] if geom_agent[g1] == GEOM_EGO else geom_agent[g1])
                 if code == GEOM_CURB:
                     curb = True
@@ -341,29 +403,32 @@ class Simulation:
         cfg = self.config
         ego = self.ego
         replay = self.ego_control == "replay"
+        dt = cfg.substep_dt
+        dyn = cfg.dynamics
+        wheelbase = self.wheelbase
         if replay:
-            ex, ey, eyaw, espeed = self._ego_table
+            tx, ty, tyaw, tspeed = self._ego_table
         else:
-            steer, accel = command(action0, action1, cfg.dynamics)
+            steer, accel = command(action0, action1, dyn)
+        x, y, yaw, speed, yaw_rate = ego.x, ego.y, ego.yaw, ego.speed, ego.yaw_rate
         crashed: list[int] = []
         curb_hit = False
         new_spawn = 0
-        dt = cfg.substep_dt
+        appear_table = self._t.appear
         for _ in range(cfg.substeps):
             self._k += 1
             k = self._k
             if replay:
-                prev_yaw = ego.yaw
-                ego.x, ego.y, ego.yaw, ego.speed = float(ex[k]), float(ey[k]), float(eyaw[k]), float(espeed[k])
-                ego.yaw_rate = float(wrap_angle(ego.yaw - prev_yaw)) / dt
-                ego.steer = math.atan(self.wheelbase * ego.yaw_rate / ego.speed) if ego.speed > 0.5 else 0.0
+                prev = yaw
+                x, y, yaw, speed = float(tx[k]), float(ty[k]), float(tyaw[k]), float(tspeed[k])
+                yaw_rate = ((yaw - prev + math.pi) % (2.0 * math.pi) - math.pi) / dt
             else:
-                step_bicycle(ego, steer, accel, self.wheelbase, dt, cfg.dynamics)
-            touching, curb = self._collide(k)
+                x, y, yaw, speed, yaw_rate = advance(x, y, yaw, speed, steer, accel, wheelbase, dt, dyn)
+            touching, curb = self._collide(k, x, y, yaw)
             curb_hit |= curb
             excused = self._excused
             if touching or excused:
-                appear = self._appear[k]
+                appear = appear_table[k]
                 col = self._col_of
                 for a in touching:
                     if a in excused:
@@ -374,11 +439,14 @@ class Simulation:
                     elif a not in crashed:
                         crashed.append(a)
                 self._excused = excused.intersection(touching)
+        if replay:
+            steer = math.atan(wheelbase * yaw_rate / speed) if speed > 0.5 else 0.0
+        ego.x, ego.y, ego.yaw, ego.speed, ego.steer, ego.yaw_rate = x, y, yaw, speed, steer, yaw_rate
         self.frame += 1
         self.spawn_overlaps += new_spawn
-        self.projection = self.route.project(ego.x, ego.y, self.projection.s)
-        self.trajectory.append((ego.x, ego.y, ego.yaw))
-        self.speeds.append(ego.speed)
+        self.projection = self.route.project(x, y, self.projection.s)
+        self.trajectory.append((x, y, yaw))
+        self.speeds.append(speed)
         return StepEvents(tuple(crashed), curb_hit, new_spawn)
 
     # ------------------------------------------------------------------ sensing
@@ -389,11 +457,12 @@ class Simulation:
     def lidar_scan(self) -> np.ndarray:
         """[B] distances (m) from the ego to the agents valid at the current frame."""
         f = self.frame
-        valid = self._lidar_valid[f]
+        t = self._t
+        valid = t.lidar_valid[f]
         ego = self.ego
         return self.lidar.scan(
-            ego.x, ego.y, ego.yaw, self._lidar_x[f][valid], self._lidar_y[f][valid], self._lidar_yaw[f][valid],
-            self._lidar_half[valid],
+            ego.x, ego.y, ego.yaw, t.lidar_x[f][valid], t.lidar_y[f][valid], t.lidar_yaw[f][valid],
+            t.lidar_half[valid],
         )  # fmt: skip
 
     def side_distances(self) -> tuple[float, float]:
