@@ -1,0 +1,93 @@
+"""Simulator speed: env decision steps per second (lidar on) beside bare MuJoCo collision on the same models.
+
+Per scene of the split, after one untimed reset (which compiles the scene into the shared cache):
+- env: `steps` calls of `env.step` with a constant action, timed one by one (the resets between episodes are not
+  timed); steps/s = steps / summed step time;
+- bare: `steps` decisions of `substeps` x (`mj_kinematics` + `mj_collision`) on the env's compiled model and data,
+  nothing else, in the same process right after.
+The figures are medians over scenes; `ratio` = env / bare says how much of a decision step is MuJoCo's collision
+pipeline (1.0) and how much is everything else (the bicycle, interpolated traffic, lidar, observation, info).
+Wall-clock rates are the headline; the same rates per CPU second of this process (`*_per_cpu_s`) are printed beside
+them because on a shared machine other processes stretch wall time but not this process's CPU time.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from catbench.env.drive import CATDriveEnv
+from catbench.scenario.bank import Bank
+
+TARGET_ENV_STEPS_PER_S = 5000
+"""The issue's target on the 2-core reference machine."""
+
+
+def _bare_steps_per_s(model: mujoco.MjModel, data: mujoco.MjData, steps: int, substeps: int) -> tuple[float, float]:
+    """(wall, CPU) decision steps per second of bare collision."""
+    kinematics, collision = mujoco.mj_kinematics, mujoco.mj_collision
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(steps):
+        for _ in range(substeps):
+            kinematics(model, data)
+            collision(model, data)
+    return steps / (time.perf_counter() - t0), steps / max(time.process_time() - c0, 1e-9)
+
+
+def measure_sim_speed(
+    bank: Bank,
+    split: str | None = "test",
+    steps: int = 200,
+    limit: int | None = None,
+    action: Sequence[float] = (0.0, 0.0),
+    seed: int = 0,
+) -> dict[str, float | int]:
+    """Median env and bare-MuJoCo decision steps per second over the scenes of `split` (at most `limit`)."""
+    ids = bank.ids(split)[:limit] if limit is not None else bank.ids(split)
+    env = CATDriveEnv(bank, split=None, scenario_ids=ids, config={"terminate_on_crash": False})
+    act = np.asarray(action, np.float32)
+    substeps = env.config.sim.substeps
+    env_rates, env_cpu_rates, bare_rates, bare_cpu_rates, first_resets, resets = [], [], [], [], [], []
+    for i, scenario_id in enumerate(ids):
+        options = {"scenario_id": scenario_id}
+        t0 = time.perf_counter()
+        env.reset(seed=seed + i, options=options)
+        first_resets.append(time.perf_counter() - t0)
+        elapsed, cpu, done_steps = 0.0, 0.0, 0
+        while done_steps < steps:
+            t0, c0 = time.perf_counter(), time.process_time()
+            _, _, terminated, truncated, _ = env.step(act)
+            elapsed += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+            done_steps += 1
+            if terminated or truncated:
+                t0 = time.perf_counter()
+                env.reset(options=options)
+                resets.append(time.perf_counter() - t0)
+        env_rates.append(done_steps / elapsed)
+        env_cpu_rates.append(done_steps / max(cpu, 1e-9))
+        bare, bare_cpu = _bare_steps_per_s(env.sim.model, env.sim.data, steps, substeps)
+        bare_rates.append(bare)
+        bare_cpu_rates.append(bare_cpu)
+    env.close()
+    env_median = statistics.median(env_rates)
+    bare_median = statistics.median(bare_rates)
+    return {
+        "env_steps_per_s": env_median,
+        "bare_mujoco_steps_per_s": bare_median,
+        "ratio": env_median / bare_median,
+        "n_scenes": len(ids),
+        "substeps": substeps,
+        "lidar_beams": env.config.sim.lidar_beams,
+        "steps_per_scene": steps,
+        "env_steps_per_s_min": min(env_rates),
+        "env_steps_per_cpu_s": statistics.median(env_cpu_rates),
+        "bare_mujoco_steps_per_cpu_s": statistics.median(bare_cpu_rates),
+        "first_reset_ms_median": 1e3 * statistics.median(first_resets),
+        "reset_ms_median": 1e3 * statistics.median(resets) if resets else float("nan"),
+        "target_env_steps_per_s": TARGET_ENV_STEPS_PER_S,
+    }

@@ -1,0 +1,50 @@
+"""`python -m catbench bench sim`: env decision steps per second with lidar, beside bare MuJoCo collision."""
+
+from __future__ import annotations
+
+import argparse
+
+from catbench.cli.common import add_bank, add_seed, print_json
+from catbench.scenario.bank import SPLITS
+from catbench.scenario.types import ScenarioError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "sim",
+        help="env steps/s (lidar on, median over scenes) beside bare mj_kinematics + mj_collision",
+        description="Median over the split's scenes of env decision steps per second, and of bare MuJoCo "
+        "(substeps x mj_kinematics + mj_collision) on the same compiled scenes, measured in the same process.",
+    )
+    add_bank(parser)
+    parser.add_argument("--split", choices=SPLITS, default="test", help="bank split (default test)")
+    parser.add_argument("--steps", type=int, default=200, help="timed decision steps per scene (default 200)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N scenes of the split")
+    add_seed(parser)
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from catbench.bench.provenance import provenance
+    from catbench.bench.sim_speed import measure_sim_speed
+    from catbench.scenario.default import resolve_bank
+
+    if args.steps < 1:
+        raise ScenarioError(f"--steps must be >= 1, got {args.steps}")
+    resolved = resolve_bank(args.bank, quiet=True)
+    if not resolved.bank.ids(args.split):
+        raise ScenarioError(f"{resolved.bank.path}: no scenarios in split {args.split!r}")
+    record = measure_sim_speed(resolved.bank, args.split, steps=args.steps, limit=args.limit, seed=args.seed)
+    record.update(provenance(resolved, args.seed))
+    if args.json:
+        print_json(record)
+    else:
+        print(f"bank: {resolved.describe()}")
+        print(
+            f"env {record['env_steps_per_s']:.0f} steps/s (lidar {record['lidar_beams']} beams), bare MuJoCo "
+            f"{record['bare_mujoco_steps_per_s']:.0f} steps/s ({record['substeps']} substeps), ratio "
+            f"{record['ratio']:.3f}; median over {record['n_scenes']} scenes; target "
+            f"{record['target_env_steps_per_s']} env steps/s"
+        )
+    return 0
