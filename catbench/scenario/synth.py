@@ -179,6 +179,7 @@ class _Map:
     stop_signs: list[np.ndarray] = field(default_factory=list)
     signal_plan: dict[str, np.ndarray] = field(default_factory=dict)  # group -> [T] LaneState per frame
     pair_cache: dict[tuple, tuple[float, float, float, float] | None] = field(default_factory=dict)
+    quiet: dict[int, float] = field(default_factory=dict)  # lane -> no traffic spawned this close to its end (m)
 
     def add_lane(self, points, half_width, speed, kind=_LANE, cruise=None, **kw) -> int:
         self.lanes.append(_Lane(points, half_width, speed, kind, speed if cruise is None else cruise, **kw))
@@ -359,7 +360,7 @@ def _signal_plan(rng: np.random.Generator) -> dict[str, np.ndarray]:
     """Two phases: the SDC's group ("NS") is green over [t0, t1), then yellow, all red, and "EW" green."""
     t = np.arange(N_FRAMES) * DT
     t0 = -rng.uniform(1.0, 20.0) if rng.random() < 0.75 else rng.uniform(1.0, 3.5)
-    t1 = max(t0, 0.0) + rng.uniform(6.0, 20.0)
+    t1 = max(t0, 0.0) + rng.uniform(8.0, 25.0)
 
     def states(green_from: float, green_to: float) -> np.ndarray:
         out = np.full(N_FRAMES, LaneState.STOP, np.int8)
@@ -442,9 +443,9 @@ def _intersection(rng: np.random.Generator) -> tuple[_Map, Route, Route]:
     sdc_lane = n - 1 if variant == "right" else 0
     sdc_lanes = [south_in[sdc_lane][0], conn[0, variant, sdc_lane]]
     sdc_lanes.append(m.lanes[sdc_lanes[-1]].exits[0])
-    if variant == "left":  # the opposing through traffic
-        i = int(rng.integers(n))
-        adv_lanes = [north_in[i][0], conn[2, "through", i]]
+    if variant == "left":  # the opposing through traffic; the SDC turns after it, in a gap of the oncoming flow
+        adv_lanes = [north_in[0][0], conn[2, "through", 0]]
+        m.quiet = {lane[0]: 120.0 for lane in north_in}
     else:  # the opposing left turn, across the SDC's path or into its exit road
         adv_lanes = [north_in[0][0], conn[2, "left", 0]]
     adv_lanes.append(m.lanes[adv_lanes[-1]].exits[0])
@@ -576,7 +577,8 @@ def _t_junction(rng: np.random.Generator) -> tuple[_Map, Route, Route]:
             sdc = [nb_in[n_s - 1][0], stem_right, eb_out[n_m - 1][0]]
             adv = [eb_in[n_m - 1][0], through_eb[n_m - 1], eb_out[n_m - 1][0]]
         sdc_s0 = m.lanes[sdc[0]].length - rng.uniform(5.0, 20.0)
-        adv_s0 = m.lanes[adv[0]].length - rng.uniform(40.0, 80.0)
+        adv_s0 = m.lanes[adv[0]].length - rng.uniform(25.0, 60.0)
+        m.quiet = {lane[0]: 120.0 for lane in (*eb_in, *wb_in)}  # it turns after the adversary, in a gap
     return m, (sdc, sdc_s0), (adv, adv_s0)
 
 
@@ -660,6 +662,8 @@ class _Junction:
 
     lanes: np.ndarray  # [K] lane indices of the connectors
     conflict: np.ndarray  # [K, K] bool: the two connectors come close and do not share an entry lane
+    zone_in: np.ndarray  # [K, K] arc length on connector b where it comes within reach of connector a
+    zone_out: np.ndarray  # [K, K] arc length on connector b where it leaves that reach
     priority: np.ndarray  # [K]
     red: np.ndarray  # [K, T] bool
     yellow: np.ndarray  # [K, T] bool
@@ -669,20 +673,26 @@ class _Junction:
         ids = np.array([k for k, lane in enumerate(m.lanes) if lane.connector], np.int64)
         n = len(ids)
         conflict = np.zeros((n, n), bool)
+        zone_in, zone_out = np.zeros((n, n)), np.zeros((n, n))
         trees = [cKDTree(m.lanes[k].points) for k in ids]
         for a in range(n):
-            for b in range(a + 1, n):
+            for b in range(n):
                 la, lb = m.lanes[ids[a]], m.lanes[ids[b]]
-                if set(la.entries) & set(lb.entries):
+                if a == b or set(la.entries) & set(lb.entries):
                     continue
-                near = trees[a].query(lb.points, distance_upper_bound=3.2)[0]  # two truck half-widths + margin
-                conflict[a, b] = conflict[b, a] = bool(np.isfinite(near).any())
+                near = np.isfinite(trees[a].query(lb.points, distance_upper_bound=3.2)[0])  # truck half-widths+
+                if near.any():
+                    s_b = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(lb.points, axis=0), axis=1))])
+                    conflict[a, b] = True
+                    zone_in[a, b], zone_out[a, b] = s_b[near].min(), s_b[near].max()
         state = np.array(
             [m.signal_plan.get(m.lanes[k].signal, np.full(N_FRAMES, LaneState.UNKNOWN, np.int8)) for k in ids]
         ).reshape(n, N_FRAMES)
         return _Junction(
             ids,
             conflict,
+            zone_in,
+            zone_out,
             np.array([m.lanes[k].priority for k in ids], np.int64),
             np.isin(state, [LaneState.STOP, LaneState.ARROW_STOP]),
             np.isin(state, [LaneState.CAUTION, LaneState.ARROW_CAUTION]),
@@ -754,16 +764,20 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
     # the first connector on each path (one junction per map)
     index = {int(lane): k for k, lane in enumerate(junction.lanes)}
     ctrl = np.full(n, -1)
-    ctrl_s, ctrl_e = np.full(n, np.inf), np.full(n, -np.inf)
+    ctrl_s = np.full(n, np.inf)
     for i, a in enumerate(agents):
         for p, lane in enumerate(a.path.lanes):
             if lane in index:
                 ctrl[i], ctrl_s[i] = index[lane], a.path.starts[p]
-                ctrl_e[i] = ctrl_s[i] + m.lanes[lane].length
                 break
     has_ctrl, kk = ctrl >= 0, np.maximum(ctrl, 0)
     n_conn = len(junction.lanes)
     prio = junction.priority[kk] if n_conn else np.zeros(n, np.int64)
+    if n_conn:  # [i, j]: j's connector conflicts with i's; the conflict zone in j's path coordinate
+        conflict = junction.conflict[kk[:, None], kk[None, :]] & has_ctrl[:, None] & has_ctrl[None, :]
+        zone_in = ctrl_s[None, :] + junction.zone_in[kk[:, None], kk[None, :]]
+        zone_out = ctrl_s[None, :] + junction.zone_out[kk[:, None], kk[None, :]]
+        outranks = prio[None, :] > prio[:, None]
 
     s = np.array([a.s0 for a in agents])
     v = np.zeros(n)
@@ -789,7 +803,7 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
             & (
                 junction.red[kk, 0]
                 | junction.yellow[kk, 0]
-                | (junction.conflict[kk] & (junction.priority[None] > prio[:, None])).any(1)
+                | (junction.conflict[kk] & (junction.priority[None] > prio[:, None])).any(axis=1)
             )
         )
         v = np.where(must_stop, np.minimum(v, np.sqrt(6.0 * np.maximum(stop_gap - IDM_GAP, 0.0))), v)
@@ -810,16 +824,13 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
             stop_gap = ctrl_s - front
             soft, hard = stop_gap >= v * v / 6.0, stop_gap >= v * v / 12.0
             will_stop = before & ((junction.red[kk, t] & hard) | (junction.yellow[kk, t] & soft))
-            inside = has_ctrl & (front >= ctrl_s) & (rear <= ctrl_e) & alive
-            due = (
-                before & ~will_stop & alive & (stop_gap < np.minimum(GAP_ACCEPTANCE * np.maximum(v, 3.0), GAP_HORIZON))
-            )
-            occupied, coming = np.zeros(n_conn, bool), np.zeros(n_conn, bool)
-            occupied[kk[inside]] = True
-            coming[kk[due]] = True
-            threat = junction.conflict[kk] & (
-                occupied[None] | (coming[None] & (junction.priority[None] > prio[:, None]))
-            )
+            # i waits at its stop line for every j on a conflicting connector that has not yet cleared the
+            # conflict zone and is either committed (past its own stop line) or outranks i and is due there soon
+            committed = has_ctrl & (front >= ctrl_s) & alive
+            approaching = before & ~will_stop & alive & (stop_gap < GAP_HORIZON)
+            due = (zone_in - front[None, :]) < GAP_ACCEPTANCE * np.maximum(v, 3.0)[None, :]
+            uncleared = rear[None, :] <= zone_out
+            threat = conflict & uncleared & (committed[None, :] | (approaching[None, :] & outranks & due))
             stop = will_stop | (before & hard & threat.any(axis=1))
             stop_gap = np.where(stop, np.maximum(stop_gap, 0.0), np.inf)
             closer = stop_gap < gap
@@ -882,7 +893,11 @@ def _vehicle(m: _Map, rng, lanes: list[int], s0: float, truck=False, protected=F
 
 def _fits(m: _Map, new: _Agent, agents: list[_Agent]) -> bool:
     """A new agent keeps clear of the others at its spawn pose: boxes apart by a margin, and along shared lanes a
-    gap of 3 m (20 m in front of the SDC and the adversary, so that they are not born stuck)."""
+    gap of 3 m (20 m in front of the SDC and the adversary, so that they are not born stuck); and not on the
+    quiet end of a lane (the oncoming flow an SDC waits to turn across gets a gap)."""
+    first = new.path.lanes[0]
+    if not new.protected and first in m.quiet and m.lanes[first].length - new.s0 < m.quiet[first]:
+        return False
     x, y, th = new.pose
     for a in agents:
         xa, ya, tha = a.pose
@@ -949,7 +964,7 @@ def _pedestrians(m: _Map, rng, n_peds: int, tracks: list[tuple], lanes_tree: cKD
             if m.walkways and rng.random() < 0.6:
                 walk = m.walkways[int(rng.integers(len(m.walkways)))]
                 walk = _offset(walk, rng.uniform(-0.8, 0.8))
-                path = _polyline_path(_resample(walk[::-1] if rng.random() < 0.5 else walk))
+                path = _polyline_path(_resample(walk[::-1] if rng.random() < 0.5 else walk, 0.2))
                 speed, s0 = rng.uniform(1.1, 1.6), rng.uniform(-6.0, 0.5 * path.length)
             elif m.edges:
                 edge = m.edges[int(rng.integers(len(m.edges)))]
@@ -957,7 +972,7 @@ def _pedestrians(m: _Map, rng, n_peds: int, tracks: list[tuple], lanes_tree: cKD
                 walk = max(side, key=lambda p: lanes_tree.query(p)[0].min())
                 if lanes_tree.query(walk)[0].min() < 3.0:
                     continue
-                path = _polyline_path(_resample(walk[::-1] if rng.random() < 0.5 else walk))
+                path = _polyline_path(_resample(walk[::-1] if rng.random() < 0.5 else walk, 0.2))
                 speed = 0.0 if rng.random() < 0.15 else rng.uniform(1.0, 1.6)
                 s0 = rng.uniform(0.0, path.length)
             else:
