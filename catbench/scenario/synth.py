@@ -59,7 +59,8 @@ SPACING = 0.5
 ADVERSARY_NEAR = 4.0
 """The adversary's logged positions come within this distance (m) of the SDC's logged positions."""
 
-# IDM (Treiber et al.); the desired speed factor follows the brief: speed limit x U(0.7, 1.1).
+# IDM (Treiber, Hennecke & Helbing 2000): jam gap (m), time headway (s), exponent, comfortable deceleration (m/s^2);
+# each driver's desired speed is the lane's speed x U(0.7, 1.1).
 IDM_GAP = 2.0
 IDM_HEADWAY = 1.5
 IDM_DELTA = 4
@@ -283,24 +284,23 @@ class _Path:
         return float(self.s[np.argmin(np.linalg.norm(self.points - point, axis=1))])
 
 
-def _polyline_path(points: np.ndarray, lanes: tuple[int, ...] = (), starts: np.ndarray | None = None) -> _Path:
+def _polyline_path(points: np.ndarray, lanes: tuple[int, ...] = (), firsts: list[int] | None = None) -> _Path:
+    """A path along `points`; `firsts` are the point indices where each of `lanes` begins."""
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     d = np.diff(points, axis=0)
     seg = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     theta = np.concatenate([[seg[0]], 0.5 * (seg[:-1] + seg[1:]), [seg[-1]]])
-    return _Path(lanes, np.zeros(0) if starts is None else starts, points, s, theta)
+    return _Path(lanes, s[np.array(firsts or [], np.int64)], points, s, theta)
 
 
 def _lane_path(m: _Map, lanes: list[int]) -> _Path:
+    """The lanes' centrelines joined end to start (each lane's first point is the previous lane's last)."""
     parts, firsts, n = [], [], 0
     for k, lane in enumerate(lanes):
-        pts = m.lanes[lane].points if k == 0 else m.lanes[lane].points[1:]
-        firsts.append(max(n - 1, 0) if k else 0)
-        parts.append(pts)
-        n += len(pts)
-    path = _polyline_path(np.concatenate(parts), tuple(lanes))
-    path.starts = path.s[np.array(firsts)]
-    return path
+        firsts.append(n - 1 if k else 0)
+        parts.append(m.lanes[lane].points[1:] if k else m.lanes[lane].points)
+        n += len(parts[-1])
+    return _polyline_path(np.concatenate(parts), tuple(lanes), firsts)
 
 
 def _follow(m: _Map, lanes: list[int], rng: np.random.Generator, moves: tuple[str, ...] = ()) -> list[int]:
@@ -882,7 +882,9 @@ def _car_size(rng: np.random.Generator, truck: bool = False) -> tuple[float, flo
     )
 
 
-def _vehicle(m: _Map, rng, lanes: list[int], s0: float, truck=False, protected=False, static=False) -> _Agent:
+def _vehicle(
+    m: _Map, rng: np.random.Generator, lanes: list[int], s0: float, truck=False, protected=False, static=False
+) -> _Agent:
     size = _car_size(rng, truck)
     path = _lane_path(m, lanes)
     return _Agent(
@@ -954,7 +956,7 @@ def _spawn_traffic(m: _Map, rng: np.random.Generator, agents: list[_Agent], n_ve
 
 
 def _pedestrians(m: _Map, rng, n_peds: int, tracks: list[tuple], lanes_tree: cKDTree) -> list[tuple]:
-    """Pedestrians on crosswalks (kept only where no vehicle comes within a metre of them) or on sidewalks just
+    """Pedestrians on crosswalks (kept only where no other agent comes within 1.5 m of them) or on sidewalks just
     outside the road edges; returns (x, y, yaw, speed, valid, length, width, height) tuples."""
     out: list[tuple] = []
     t = np.arange(N_FRAMES) * DT
@@ -986,7 +988,7 @@ def _pedestrians(m: _Map, rng, n_peds: int, tracks: list[tuple], lanes_tree: cKD
             for xo, yo, yawo, _, valid_o, lo, wo, _h in [*tracks, *out]:
                 both = valid & valid_o
                 if both.any() and _sat_overlap(
-                    x[both], y[both], yaw[both], 0.5 * size + 0.5, 0.5 * size + 0.5,
+                    x[both], y[both], yaw[both], 0.5 * size + 1.5, 0.5 * size + 1.5,
                     xo[both], yo[both], yawo[both], 0.5 * lo, 0.5 * wo,
                 ).any():  # fmt: skip
                     clear = False

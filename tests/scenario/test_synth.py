@@ -293,11 +293,22 @@ def test_maps_have_road_lines_crosswalks_and_lights_where_expected(scenes):
             for k, lane in enumerate(tl.lane):
                 assert rm.feature_type[lane] in LANE_TYPES
                 np.testing.assert_allclose(tl.stop_point[k], rm.polyline(int(lane))[0], atol=1e-4)
-            # at every frame the two signal groups are never both green
+            # straight connectors that cross at right angles are never green at the same frame
             go = tl.state == LaneState.GO
-            assert not np.any(go.sum(axis=0) == len(tl.lane))
+            straight = []
+            for k, lane in enumerate(tl.lane):
+                line = rm.polyline(int(lane)).astype(np.float64)
+                chord = (line[-1] - line[0]) / np.linalg.norm(line[-1] - line[0])
+                off = (line - line[0]) @ np.array([-chord[1], chord[0]])
+                if np.abs(off).max() < 0.05:
+                    straight.append((k, chord))
+            crossing = [(a, b) for a, ca in straight for b, cb in straight if a < b and abs(ca @ cb) < 0.1]
+            assert crossing
+            assert not any((go[a] & go[b]).any() for a, b in crossing)
+            assert go.any()
         else:
             assert len(tl.lane) == 0
+        assert (MapFeatureType.STOP_SIGN in types) == (layout == "t_junction")
 
 
 def test_kinematics_are_consistent(scenes):
