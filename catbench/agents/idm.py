@@ -34,11 +34,14 @@ from scipy.spatial import cKDTree
 from catbench.agents.base import Agent, drive_env
 from catbench.scenario.types import LANE_TYPES, RoadMap, wrap_angle
 from catbench.sim.dynamics import BicycleConfig
-from catbench.sim.geometry import box_corners, boxes_overlap, make_boxes, segments_to_boxes
+from catbench.sim.geometry import box_corners, boxes_overlap, make_boxes, resample_segments, segments_to_boxes
 from catbench.sim.route import Route
 
 KMH = 1.0 / 3.6
 """m/s per km/h."""
+
+LANE_SAMPLING = 0.5
+"""Lanes are resampled this finely (m) before the nearest lane point of a route point is looked up."""
 
 
 @dataclass(frozen=True)
@@ -134,30 +137,28 @@ def to_action(steer: float, accel: float, dynamics: BicycleConfig) -> np.ndarray
 def route_speed_limits(road_map: RoadMap, route: Route, config: IDMConfig = IDMConfig()) -> np.ndarray:
     """[K] desired speed (m/s) at each route point: the speed limit of the nearest lane point within
     `lane_radius` whose lane runs within `lane_heading` of the route's direction; `default_speed` where there is
-    no such point or its lane has no limit."""
+    no such point or its lane has no limit. Lanes are resampled every `LANE_SAMPLING` m first, so sparse
+    polylines are found too."""
     points = route.points
     out = np.full(len(points), config.default_speed)
     seg = np.diff(points, axis=0)
     route_heading = np.arctan2(seg[:, 1], seg[:, 0])
     route_heading = np.concatenate([route_heading, route_heading[-1:]])
-    lanes = road_map.features_of(LANE_TYPES)
-    pts, heads, owner = [], [], []
     lo, hi = points.min(axis=0) - config.lane_radius, points.max(axis=0) + config.lane_radius
-    for f in lanes:
+    segments, owner = [], []
+    for f in road_map.features_of(LANE_TYPES):
         line = road_map.polyline(int(f)).astype(np.float64)
-        if len(line) < 2:
+        if len(line) < 2 or np.any(line.max(axis=0) < lo) or np.any(line.min(axis=0) > hi):
             continue
-        d = np.diff(line, axis=0)
-        h = np.arctan2(d[:, 1], d[:, 0])
-        h = np.concatenate([h, h[-1:]])
-        inside = np.all((line >= lo) & (line <= hi), axis=1)
-        if inside.any():
-            pts.append(line[inside])
-            heads.append(h[inside])
-            owner.append(np.full(int(inside.sum()), int(f)))
-    if not pts:
+        segments.append(np.stack([line[:-1], line[1:]], axis=1))
+        owner.append(np.full(len(line) - 1, int(f)))
+    if not segments:
         return out
-    pts, heads, owner = np.concatenate(pts), np.concatenate(heads), np.concatenate(owner)
+    segments, owner = np.concatenate(segments), np.concatenate(owner)
+    pts, seg_of = resample_segments(segments, LANE_SAMPLING)
+    d = segments[:, 1] - segments[:, 0]
+    heads = np.arctan2(d[:, 1], d[:, 0])[seg_of]
+    owner = owner[seg_of]
     tree = cKDTree(pts)
     for k, near in enumerate(tree.query_ball_point(points, config.lane_radius)):
         if not near:
