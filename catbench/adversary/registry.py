@@ -6,7 +6,8 @@
     obs, info = env.reset(options={"scenario_id": scenario.scenario_id, "traffic": plan.to_traffic(scenario)})
 
 Names: `raw` (the log, unchanged), `cat` (Algorithm 1), `open_loop` (CAT against the logged ego path only),
-`rule` (appendix F), `m2i` (M2I-adv). Later generators join with `register_generator(name, factory)`.
+`rule` (appendix F), `m2i` (M2I-adv), `strive` (STRIVE-like latent optimisation of a CVAE, `model=`).
+Later generators join with `register_generator(name, factory)`.
 Generators that need the traffic prior take `prior=` (default: the shipped one, loaded once per process).
 """
 
@@ -23,6 +24,7 @@ from catbench.adversary.cat import CATGenerator
 from catbench.adversary.m2i import M2IGenerator
 from catbench.adversary.plan import AdversarialPlan, logged_plan
 from catbench.adversary.rule import RuleGenerator
+from catbench.adversary.strive import StriveGenerator
 from catbench.scenario.types import Scenario
 
 
@@ -59,6 +61,7 @@ GENERATORS: dict[str, Callable[..., Generator]] = {
     "open_loop": _open_loop,
     "rule": RuleGenerator,
     "m2i": M2IGenerator,
+    "strive": StriveGenerator,
 }
 """Factory per generator name; each takes keyword options (see its config class)."""
 

@@ -4,8 +4,9 @@ STRIVE (Rempe et al., CVPR 2022) attacks a driver by optimising the latent codes
 is that model, reduced to one agent (the opponent) and to what a CPU trains in minutes:
 
 - context c = encode(history, neighbours, map): the traffic prior's agent-centric features
-  (`catbench.prior.features.target_features`, a smaller window: `CVAEConfig.features`), one MLP per token kind and a
-  pre-norm transformer over the tokens; c is the fused target token;
+  (`catbench.prior.features.target_features`, a smaller window: `CVAEConfig.features`), one MLP per token kind, then
+  `layers` pre-norm blocks in which the target token alone attends to all tokens (linear in the token count, so a
+  CPU trains it in minutes); c is the final target token;
 - prior p(z | c) = N(mu_p, sigma_p^2) (diagonal, learned), posterior q(z | c, future) = N(mu_q, sigma_q^2);
 - decoder future = f(z, c): accelerations at `knots` evenly spaced times over the 8 s (target frame), linearly
   interpolated per frame and integrated twice from the logged frame-10 velocity. Positions are therefore a linear
@@ -70,7 +71,7 @@ class CVAEConfig:
 
     Attributes:
       hidden: token width D.
-      heads, layers: attention heads and pre-norm transformer layers of the context encoder.
+      heads, layers: attention heads and attention blocks (target query over all tokens) of the context encoder.
       latent: dimension of z.
       knots: acceleration knots over the 8 s (17: one every 0.5 s, both ends included).
       decoder_hidden: width of the decoder's and the future encoder's MLPs.
@@ -190,8 +191,15 @@ class TrajectoryCVAE(nn.Module):
         self.chunk_enc = _mlp(config.chunk_points * 5, d, d)
         self.map_type = nn.Embedding(N_MAP_TYPES, d)
         self.role = nn.Embedding(3, d)  # target, neighbour, map
-        layer = nn.TransformerEncoderLayer(d, config.heads, 2 * d, dropout=0.0, batch_first=True, norm_first=True)
-        self.fusion = nn.TransformerEncoder(layer, config.layers, enable_nested_tensor=False)
+        self.token_norm = nn.LayerNorm(d)
+        self.attend = nn.ModuleList(
+            nn.MultiheadAttention(d, config.heads, batch_first=True) for _ in range(config.layers)
+        )
+        self.query_norm = nn.ModuleList(nn.LayerNorm(d) for _ in range(config.layers))
+        self.ffn = nn.ModuleList(
+            nn.Sequential(nn.LayerNorm(d), nn.Linear(d, 2 * d), nn.ReLU(), nn.Linear(2 * d, d))
+            for _ in range(config.layers)
+        )
         self.norm = nn.LayerNorm(d)
         self.prior_head = _mlp(d, d, 2 * config.latent)
         self.future_enc = nn.Sequential(nn.Linear(N_FUTURE * 3, h), nn.ReLU(), nn.Linear(h, d))
@@ -226,7 +234,12 @@ class TrajectoryCVAE(nn.Module):
             ],
             dim=1,
         )
-        return self.norm(self.fusion(tokens, src_key_padding_mask=~present)[:, 0])
+        keys = self.token_norm(tokens)
+        query = tokens[:, :1]
+        for attend, norm, ffn in zip(self.attend, self.query_norm, self.ffn, strict=True):
+            query = query + attend(norm(query), keys, keys, key_padding_mask=~present, need_weights=False)[0]
+            query = query + ffn(query)
+        return self.norm(query[:, 0])
 
     def _gaussian(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         mu, logstd = out.chunk(2, dim=-1)

@@ -58,7 +58,8 @@ class CVAETrainConfig:
       rotation: half-width (rad) of the uniform rotation augmentation.
       beta: weight of KL(q || p) in the loss; `kl_warmup_epochs` ramps it from 0.
       static_weight: loss weight of static targets.
-      threads: torch threads during training (part of what makes a run reproducible).
+      threads: torch threads during training (part of what makes a run reproducible; one is fastest on a shared
+        2-core machine).
     """
 
     epochs: int = 30
@@ -70,7 +71,7 @@ class CVAETrainConfig:
     beta: float = 1.0
     kl_warmup_epochs: int = 3
     static_weight: float = 0.3
-    threads: int = 2
+    threads: int = 1
 
     def to_dict(self) -> dict[str, object]:
         return dataclasses.asdict(self)
@@ -162,10 +163,10 @@ def train_cvae(
             opt.step()
             sched.step()
             step += 1
-            sums["recon"] += float(recon)
-            sums["kl"] += float(kl)
-            sums["loss"] += float(loss)
-            bar.set_postfix(recon=f"{float(recon):.1f}", kl=f"{float(kl):.1f}")
+            sums["recon"] += float(recon.detach())
+            sums["kl"] += float(kl.detach())
+            sums["loss"] += float(loss.detach())
+            bar.set_postfix(recon=f"{sums['recon'] / (i + 1):.1f}", kl=f"{sums['kl'] / (i + 1):.1f}")
         history.append(
             {k: v / steps_per_epoch for k, v in sums.items()}
             | {"epoch": epoch + 1, "elapsed_s": round(time.perf_counter() - start, 1)}
