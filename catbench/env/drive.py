@@ -165,6 +165,8 @@ class CATDriveEnv(gym.Env):
             config = default_config()
         elif isinstance(config, Mapping):
             config = default_config().replace(**config)
+        if len(config.checkpoints) != 2:
+            raise ValueError(f"config.checkpoints must hold two distances, got {config.checkpoints!r}")
         self.config: DriveConfig = config
         self.bank = bank if isinstance(bank, Bank) else resolve_bank(bank, quiet=True).bank
         ids = list(scenario_ids) if scenario_ids is not None else self.bank.ids(split)
@@ -181,6 +183,7 @@ class CATDriveEnv(gym.Env):
 
         sim_cfg = config.sim
         n_obs = len(OBS_NAMES) + sim_cfg.lidar_beams + 2
+        self._n_obs = n_obs
         low = np.full(n_obs, -1.0, np.float32)
         high = np.ones(n_obs, np.float32)
         low[0] = 0.0
@@ -302,30 +305,27 @@ class CATDriveEnv(gym.Env):
         proj = sim.projection
         inv_speed, inv_steer, inv_yaw_rate, inv_pi, inv_lat, inv_cp, inv_lidar, inv_side = self._inv
         c, s = math.cos(ego.yaw), math.sin(ego.yaw)
-        d1, d2 = self.config.checkpoints
-        route = sim.route
-        cp_s = (proj.s + d1, proj.s + d2)
-        cx = np.interp(cp_s, route.s, route.points[:, 0]) - ego.x
-        cy = np.interp(cp_s, route.s, route.points[:, 1]) - ego.y
-        heading_error = (ego.yaw - proj.heading + math.pi) % (2.0 * math.pi) - math.pi
+        head = [
+            ego.speed * inv_speed,
+            ego.steer * inv_steer,
+            ego.yaw_rate * inv_yaw_rate,
+            ((ego.yaw - proj.heading + math.pi) % (2.0 * math.pi) - math.pi) * inv_pi,
+            proj.lateral * inv_lat,
+        ]
+        for ahead in self.config.checkpoints:
+            px, py = sim.route.point_at_scalar(proj.s + ahead)
+            dx, dy = px - ego.x, py - ego.y
+            head.append((c * dx + s * dy) * inv_cp)
+            head.append((c * dy - s * dx) * inv_cp)
+        obs = np.empty(self._n_obs, np.float32)
+        obs[: len(head)] = [min(max(v, -1.0), 1.0) for v in head]
+        lidar = sim.lidar_scan()
+        lidar *= inv_lidar
+        obs[len(head) : -2] = lidar
         left, right = sim.side_distances()
-        head = np.array(
-            [
-                ego.speed * inv_speed,
-                ego.steer * inv_steer,
-                ego.yaw_rate * inv_yaw_rate,
-                heading_error * inv_pi,
-                proj.lateral * inv_lat,
-                (c * cx[0] + s * cy[0]) * inv_cp,
-                (c * cy[0] - s * cx[0]) * inv_cp,
-                (c * cx[1] + s * cy[1]) * inv_cp,
-                (c * cy[1] - s * cx[1]) * inv_cp,
-            ]
-        )
-        obs = np.concatenate(
-            [np.clip(head, -1.0, 1.0), sim.lidar_scan() * inv_lidar, (left * inv_side, right * inv_side)]
-        )
-        return obs.astype(np.float32)
+        obs[-2] = left * inv_side
+        obs[-1] = right * inv_side
+        return obs
 
     def _info(self, done: bool) -> dict[str, Any]:
         sim = self.sim

@@ -9,6 +9,7 @@ within `SHORT_PATH_RADIUS` of its end. Arrival is completion >= `ARRIVAL_COMPLET
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -79,12 +80,14 @@ class Route:
     def __post_init__(self) -> None:
         seg = np.diff(self.points, axis=0)
         length = np.linalg.norm(seg, axis=1)
-        object.__setattr__(self, "_sx", self.points[:-1, 0].copy())
-        object.__setattr__(self, "_sy", self.points[:-1, 1].copy())
-        object.__setattr__(self, "_ux", seg[:, 0] / length)
-        object.__setattr__(self, "_uy", seg[:, 1] / length)
+        # Points as complex numbers: a projection is then ~8 array operations.
+        object.__setattr__(self, "_start", self.points[:-1, 0] + 1j * self.points[:-1, 1])
+        object.__setattr__(self, "_dir", (seg[:, 0] + 1j * seg[:, 1]) / length)
         object.__setattr__(self, "_len", length)
-        object.__setattr__(self, "_heading", np.arctan2(seg[:, 1], seg[:, 0]))
+        object.__setattr__(self, "_heading", np.arctan2(seg[:, 1], seg[:, 0]).tolist())
+        object.__setattr__(self, "_s_list", self.s.tolist())
+        object.__setattr__(self, "_x_list", self.points[:, 0].tolist())
+        object.__setattr__(self, "_y_list", self.points[:, 1].tolist())
 
     @property
     def is_short(self) -> bool:
@@ -99,25 +102,34 @@ class Route:
             step = self.config.spacing
             lo = min(max(int((s_hint - self.config.window_back) / step) - 1, 0), hi - 1)
             hi = min(max(int((s_hint + self.config.window_ahead) / step) + 2, lo + 1), hi)
-        sx, sy = self._sx[lo:hi], self._sy[lo:hi]
-        ux, uy = self._ux[lo:hi], self._uy[lo:hi]
-        wx = x - sx
-        wy = y - sy
-        t = np.minimum(np.maximum(wx * ux + wy * uy, 0.0), self._len[lo:hi])
-        ex = wx - t * ux
-        ey = wy - t * uy
-        i = int(np.argmin(ex * ex + ey * ey))
-        cross = ux[i] * wy[i] - uy[i] * wx[i]
+        direction = self._dir[lo:hi]
+        local = (complex(x, y) - self._start[lo:hi]) * direction.conjugate()  # in each segment's frame
+        t = np.minimum(np.maximum(local.real, 0.0), self._len[lo:hi])
+        i = int(np.abs(local - t).argmin())
+        along, across = local[i].real, local[i].imag
+        dist = math.hypot(along - t[i], across)
         return Projection(
-            s=float(self.s[lo + i] + t[i]),
-            lateral=math.copysign(math.hypot(ex[i], ey[i]), cross),
-            heading=float(self._heading[lo + i]),
+            s=self._s_list[lo + i] + float(t[i]),
+            lateral=math.copysign(dist, across),
+            heading=self._heading[lo + i],
         )
 
     def point_at(self, s: np.ndarray | float) -> np.ndarray:
         """[..., 2] route points at arc lengths `s` (clamped to the route)."""
         s = np.asarray(s, np.float64)
         return np.stack([np.interp(s, self.s, self.points[:, 0]), np.interp(s, self.s, self.points[:, 1])], axis=-1)
+
+    def point_at_scalar(self, s: float) -> tuple[float, float]:
+        """The route point at arc length `s` (clamped), on plain floats (the per-step observation's form)."""
+        s_list = self._s_list
+        if s <= s_list[0]:
+            return self._x_list[0], self._y_list[0]
+        if s >= s_list[-1]:
+            return self._x_list[-1], self._y_list[-1]
+        i = bisect.bisect_right(s_list, s) - 1
+        r = (s - s_list[i]) / (s_list[i + 1] - s_list[i])
+        xs, ys = self._x_list, self._y_list
+        return xs[i] + r * (xs[i + 1] - xs[i]), ys[i] + r * (ys[i + 1] - ys[i])
 
     def completion(self, s: float, x: float, y: float) -> float:
         """Route completion of an ego at (x, y) whose projection is at arc length `s`; see the module docstring."""

@@ -43,7 +43,7 @@ from catbench.sim.compiler import (
     reachable_mask,
 )
 from catbench.sim.dynamics import BicycleConfig, BicycleState, advance, command
-from catbench.sim.lidar import EdgeSensor, Lidar
+from catbench.sim.lidar import EdgeSensor, Lidar, LidarFrames
 from catbench.sim.route import Projection, Route, RouteConfig, build_route, logged_ego_poses
 
 EGO_CONTROLS = ("policy", "replay")
@@ -153,18 +153,13 @@ class _Tables:
     Attributes:
       mocap_pos, mocap_quat: [S, A, 3], [S, A, 4] float64 mocap poses (invalid agents parked).
       appear: [S, A] bool, the agent becomes valid at this substep (valid at substep 0 counts as appearing).
-      lidar_x, lidar_y, lidar_yaw: [T, M] float64 frame poses for the lidar; lidar_valid [T, M] bool.
-      lidar_half: [M, 2] float64 half length, half width.
+      lidar: the lidar's tables of the M agents other than the SDC.
     """
 
     mocap_pos: np.ndarray
     mocap_quat: np.ndarray
     appear: np.ndarray
-    lidar_x: np.ndarray
-    lidar_y: np.ndarray
-    lidar_yaw: np.ndarray
-    lidar_valid: np.ndarray
-    lidar_half: np.ndarray
+    lidar: LidarFrames
 
 
 def _mocap_tables(
@@ -191,17 +186,20 @@ def _episode_tables(
     scene: CompiledScene,
     tracks: AgentTracks,
     substeps: int,
+    lidar_sensor: Lidar,
     base: _Tables | None = None,
     changed: np.ndarray | None = None,
 ) -> _Tables:
     """The agent tables of an episode: from scratch, or from the logged `base` redoing only the `changed` agents."""
     agents = scene.agents
     others = np.flatnonzero(np.arange(scenario.n_agents) != scenario.sdc)
+    half = 0.5 * np.stack([scenario.length[others], scenario.width[others]], axis=1).astype(np.float64)
+    lidar = lidar_sensor.frames(
+        tracks.x[others].T, tracks.y[others].T, tracks.yaw[others].T, tracks.valid[others].T, half
+    )
     if base is None:
         pos, quat, appear = _mocap_tables(tracks, agents, scenario.height[agents], substeps, np.arange(len(agents)))
-        lidar = [np.ascontiguousarray(a[others].T, np.float64) for a in (tracks.x, tracks.y, tracks.yaw)]
-        half = 0.5 * np.stack([scenario.length[others], scenario.width[others]], axis=1).astype(np.float64)
-        return _Tables(pos, quat, appear, *lidar, np.ascontiguousarray(tracks.valid[others].T), half)
+        return _Tables(pos, quat, appear, lidar)
     pos, quat, appear = base.mocap_pos.copy(), base.mocap_quat.copy(), base.appear.copy()
     cols = np.flatnonzero(np.isin(agents, changed))
     if len(cols):
@@ -209,14 +207,7 @@ def _episode_tables(
         pos[:, cols], quat[:, cols], appear[:, cols] = _mocap_tables(
             tracks, rows, scenario.height[rows], substeps, cols
         )
-    lidar_x, lidar_y, lidar_yaw, lidar_valid = (
-        base.lidar_x.copy(), base.lidar_y.copy(), base.lidar_yaw.copy(), base.lidar_valid.copy(),
-    )  # fmt: skip
-    lid = np.searchsorted(others, changed[changed != scenario.sdc])
-    rows = others[lid]
-    lidar_x[:, lid], lidar_y[:, lid], lidar_yaw[:, lid] = tracks.x[rows].T, tracks.y[rows].T, tracks.yaw[rows].T
-    lidar_valid[:, lid] = tracks.valid[rows].T
-    return _Tables(pos, quat, appear, lidar_x, lidar_y, lidar_yaw, lidar_valid, base.lidar_half)
+    return _Tables(pos, quat, appear, lidar)
 
 
 @dataclass(frozen=True, eq=False)
@@ -321,14 +312,17 @@ class Simulation:
         logged = AgentTracks.logged(scenario)
 
         def make():
-            tables = _episode_tables(scenario, scene, logged, cfg.substeps)
+            tables = _episode_tables(scenario, scene, logged, cfg.substeps, self.lidar)
             return tables, EdgeSensor(scene.curb_segments, cfg.side_range), mujoco.MjData(scene.model)
 
         base, self.edges, self.data = self._lru(self._tables, scene.key, make, self._assets_size)
         if tracks is None:
             self.tracks, tables = logged, base
         else:
-            self.tracks, tables = tracks, _episode_tables(scenario, scene, tracks, cfg.substeps, base, changed)
+            self.tracks, tables = (
+                tracks,
+                _episode_tables(scenario, scene, tracks, cfg.substeps, self.lidar, base, changed),
+            )
         self.scene, self.scenario, self.route, self.ego_control = scene, scenario, route, ego_control
         self.model = scene.model
         self._t = tables
@@ -456,14 +450,8 @@ class Simulation:
 
     def lidar_scan(self) -> np.ndarray:
         """[B] distances (m) from the ego to the agents valid at the current frame."""
-        f = self.frame
-        t = self._t
-        valid = t.lidar_valid[f]
         ego = self.ego
-        return self.lidar.scan(
-            ego.x, ego.y, ego.yaw, t.lidar_x[f][valid], t.lidar_y[f][valid], t.lidar_yaw[f][valid],
-            t.lidar_half[valid],
-        )  # fmt: skip
+        return self.lidar.scan_frame(self._t.lidar, self.frame, ego.x, ego.y, ego.yaw)
 
     def side_distances(self) -> tuple[float, float]:
         """(left, right) distance (m) from the ego centre to the nearest road edge, capped at `side_range`."""
