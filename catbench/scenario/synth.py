@@ -52,6 +52,8 @@ from catbench.scenario.types import (
     wrap_angle,
 )
 
+__all__ = ["ADVERSARY_NEAR", "LAYOUTS", "build_synthetic_bank", "generate_scenario", "split_of", "synthetic_scenarios"]
+
 LAYOUTS = ("straight", "curve", "intersection", "t_junction", "merge")
 GENERATOR_VERSION = 1
 SPACING = 0.5
