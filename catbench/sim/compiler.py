@@ -166,13 +166,13 @@ def _segments(polylines: list[np.ndarray], tolerance: float | None) -> np.ndarra
     return np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 2, 2), np.float32)
 
 
-def _segment_distances(segments: np.ndarray, route_pts: np.ndarray) -> np.ndarray:
-    """[S] lower-bound-safe distance of each segment to the route: min over samples, minus nothing (the caller
-    adds the sampling slack)."""
+def _segment_distances(segments: np.ndarray, route_pts: np.ndarray, cutoff: float) -> np.ndarray:
+    """[S] distance of each segment's samples (`CULL_SPACING` apart) to the route samples, inf beyond `cutoff`;
+    the callers add the sampling slack (2 x CULL_SPACING)."""
     if len(segments) == 0:
         return np.zeros(0)
     pts, owner = resample_segments(segments, CULL_SPACING)
-    d = min_distance_to_points(pts, route_pts)
+    d = min_distance_to_points(pts, route_pts, cutoff)
     out = np.full(len(segments), np.inf)
     np.minimum.at(out, owner, d)
     return out
@@ -265,7 +265,7 @@ def _add_mesh(spec: mujoco.MjSpec, name: str, quads: np.ndarray, quad_faces: np.
 
 
 def _near(segments: np.ndarray, route_pts: np.ndarray, radius: float) -> np.ndarray:
-    return segments[_segment_distances(segments, route_pts) <= radius]
+    return segments[_segment_distances(segments, route_pts, radius) <= radius]
 
 
 def _add_visuals(spec: mujoco.MjSpec, scenario: Scenario, route_pts: np.ndarray, config: CompilerConfig) -> None:
@@ -289,7 +289,7 @@ def _add_visuals(spec: mujoco.MjSpec, scenario: Scenario, route_pts: np.ndarray,
     crosswalks = [
         p
         for p in _polylines(scenario, {MapFeatureType.CROSSWALK})
-        if min_distance_to_points(p, route_pts).min() <= radius
+        if min_distance_to_points(p, route_pts, radius).min() <= radius
     ]
     if _polygon_mesh(spec, "crosswalks", crosswalks, 0.005):
         world.add_geom(
@@ -349,8 +349,12 @@ def compile_scene(
 
     edges = _polylines(scenario, ROAD_EDGE_TYPES)
     raw = _segments(edges, None)
-    simplified = _segments(edges, config.edge_tolerance)
     curb_radius = reach + ego_hd + 0.5 * config.curb_thickness + 2 * CULL_SPACING
+    raw_distance = _segment_distances(raw, route_pts, max(curb_radius, 50.0))
+    # Only edges that come within reach are simplified (most of a scene's edges are far from the route).
+    owner = np.repeat(np.arange(len(edges)), [len(e) - 1 for e in edges])
+    near_edges = np.unique(owner[raw_distance <= curb_radius])
+    simplified = _segments([edges[i] for i in near_edges], config.edge_tolerance)
     curbs = _near(simplified, route_pts, curb_radius)
     culled = len(curbs)
     crossed = dropped = 0
@@ -359,8 +363,9 @@ def compile_scene(
     stats: dict[str, float] = {
         "edge_points": float(sum(len(e) for e in edges)),
         "edge_segments": float(len(raw)),
-        "edge_segments_50m": float(np.count_nonzero(_segment_distances(raw, route_pts) <= 50.0)),
-        "edge_segments_simplified": float(len(simplified)),
+        "edge_segments_50m": float(np.count_nonzero(raw_distance <= 50.0)),
+        "edge_segments_near_raw": float(np.count_nonzero(raw_distance <= curb_radius)),
+        "edge_segments_near_simplified": float(len(simplified)),
         "edge_segments_reachable": float(culled),
         "curb_segments_crossed_by_log": float(crossed),
         "curb_pieces_dropped": float(dropped),

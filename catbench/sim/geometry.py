@@ -101,7 +101,8 @@ def douglas_peucker(points: np.ndarray, tolerance: float) -> np.ndarray:
     n = len(points)
     if n <= 2:
         return points.copy()
-    work = points.astype(np.float64)
+    px = points[:, 0].astype(np.float64)
+    py = points[:, 1].astype(np.float64)
     keep = np.zeros(n, bool)
     keep[0] = keep[-1] = True
     stack = [(0, n - 1)]
@@ -109,10 +110,15 @@ def douglas_peucker(points: np.ndarray, tolerance: float) -> np.ndarray:
         lo, hi = stack.pop()
         if hi - lo < 2:
             continue
-        inner = work[lo + 1 : hi]
-        dist, _ = point_segment_distance(inner, work[lo], work[hi])
-        k = int(np.argmax(dist))
-        if dist[k] > tolerance:
+        # Distance of the inner points to the chord lo -> hi (as a segment, so closed loops work too).
+        ax, ay = px[lo], py[lo]
+        dx, dy = px[hi] - ax, py[hi] - ay
+        wx, wy = px[lo + 1 : hi] - ax, py[lo + 1 : hi] - ay
+        len2 = dx * dx + dy * dy
+        t = np.clip((wx * dx + wy * dy) / len2, 0.0, 1.0) if len2 > 0 else 0.0
+        dist2 = (wx - t * dx) ** 2 + (wy - t * dy) ** 2
+        k = int(dist2.argmax())
+        if dist2[k] > tolerance * tolerance:
             mid = lo + 1 + k
             keep[mid] = True
             stack.append((lo, mid))
@@ -146,17 +152,27 @@ def resample_segments(segments: np.ndarray, spacing: float) -> tuple[np.ndarray,
     return pts, owner
 
 
-def min_distance_to_points(query: np.ndarray, points: np.ndarray, chunk: int = 1 << 20) -> np.ndarray:
-    """[M] distance from each query point `[M, 2]` to the nearest of `points [K, 2]` (inf when K = 0), in chunks
-    of about `chunk` pairs so that memory stays bounded."""
+def min_distance_to_points(
+    query: np.ndarray, points: np.ndarray, cutoff: float = np.inf, chunk: int = 1 << 21
+) -> np.ndarray:
+    """[M] distance from each query point `[M, 2]` to the nearest of `points [K, 2]`; inf when K = 0 and for queries
+    outside the points' bounding box grown by `cutoff` (those are farther than `cutoff` anyway). Chunks of about
+    `chunk` pairs bound the memory."""
     query = np.asarray(query, np.float64)
     points = np.asarray(points, np.float64)
     out = np.full(len(query), np.inf)
     if len(points) == 0 or len(query) == 0:
         return out
+    lo, hi = points.min(axis=0) - cutoff, points.max(axis=0) + cutoff
+    inside = np.flatnonzero(np.all((query >= lo) & (query <= hi), axis=1))
+    # Centre both sets so that |q|^2 + |p|^2 - 2 q.p (one matrix product) keeps its precision.
+    centre = points.mean(axis=0)
+    p = points - centre
+    p2 = np.einsum("ij,ij->i", p, p)
     step = max(1, chunk // len(points))
-    for lo in range(0, len(query), step):
-        q = query[lo : lo + step]
-        d2 = np.sum((q[:, None, :] - points[None, :, :]) ** 2, axis=-1)
-        out[lo : lo + step] = np.sqrt(d2.min(axis=1))
+    for start in range(0, len(inside), step):
+        rows = inside[start : start + step]
+        q = query[rows] - centre
+        d2 = np.einsum("ij,ij->i", q, q)[:, None] + p2[None, :] - 2.0 * (q @ p.T)
+        out[rows] = np.sqrt(np.maximum(d2.min(axis=1), 0.0))
     return out
