@@ -75,7 +75,9 @@ class IDMConfig:
       lane_radius: a lane point farther than this from a route point does not set its speed limit (m).
       lane_heading: nor does one whose direction differs from the route's by more than this (rad).
       lookahead_time, min_lookahead, max_lookahead: the pure-pursuit look-ahead, speed x time clipped to
-        [min, max] (m).
+        [min, max] (m). Short, because the kinematic bicycle has no steering lag to smooth over: with 0.8 s / 4 m
+        the pursuit cut tight WOMD corners by ~0.2 m and touched curbs in 3 of the 98 test scenes, with
+        0.5 s / 3 m in none.
     """
 
     desired_gap: float = 10.0
@@ -89,8 +91,8 @@ class IDMConfig:
     look_distance: float = 50.0
     lane_radius: float = 5.0
     lane_heading: float = math.pi / 3
-    lookahead_time: float = 0.8
-    min_lookahead: float = 4.0
+    lookahead_time: float = 0.5
+    min_lookahead: float = 3.0
     max_lookahead: float = 20.0
 
 
