@@ -173,9 +173,10 @@ def _mocap_tables(
     pos[..., 0] = np.where(ok, xs, 0.0)
     pos[..., 1] = np.where(ok, ys, 0.0)
     pos[..., 2] = np.where(ok, 0.5 * height.astype(np.float64), PARK_Z - park_slot)
+    half = np.where(ok, 0.5 * yaws, 0.0)  # invalid frames may hold anything, NaN included
     quat = np.zeros(xs.shape + (4,))
-    quat[..., 0] = np.cos(0.5 * yaws)
-    quat[..., 3] = np.sin(0.5 * yaws)
+    quat[..., 0] = np.cos(half)
+    quat[..., 3] = np.sin(half)
     appear = ok.copy()
     appear[1:] &= ~ok[:-1]
     return pos, quat, appear

@@ -89,6 +89,11 @@ def test_invalid_agents_never_collide():
     sim = Simulation(cache=SceneCache())
     sim.reset(scenario, ego_control="replay")
     assert run(sim) == (None, None)
+    # Invalid frames may hold anything, NaN included.
+    garbage = np.where(scenario.valid, scenario.x, np.nan).astype(np.float32)
+    sim.reset(scenario.replace(x=garbage, yaw=np.where(scenario.valid, scenario.yaw, np.nan).astype(np.float32)))
+    assert run(sim) == (None, None)
+    assert np.all(np.isfinite(sim.lidar_scan()))
 
 
 def test_interpolation_never_crosses_invalid_frames():
