@@ -56,11 +56,12 @@ class IDMConfig:
 
     Why the cap: against non-reactive logged traffic an IDM crashes mostly by being slower than the log (logged
     followers run into it), so its crash rate is set by its desired speed. The WOMD test routes' mapped limits
-    average 14.7 m/s, twice the logged SDC speed (7.4 m/s); uncapped, this IDM crashes in 16 % of the 98 test
-    scenes, below every peer. With MetaDrive's fixed 40 km/h (TrajectoryIDMPolicy, the trajectory-following IDM)
-    it crashes in 24.5 %, exactly MetaDrive's trajectory-following IDM on the same scenes; capped at 30 km/h
-    (IDMPolicy, the paper's IDM) in 29.6 %, inside the band of the peers (paper 34 %, MetaDrive IDMPolicy 35.7 %).
-    The crash test was checked separately: an exact box check on the driven trajectories finds the same crashes.
+    average 14.7 m/s, twice the logged SDC speed (7.4 m/s). Measured on the 98 test scenes: uncapped, this IDM
+    crashes in 15.3 %, below every peer; at MetaDrive's fixed 40 km/h (TrajectoryIDMPolicy) in 23.5 %, beside
+    MetaDrive's own trajectory-following IDM (24.5 %); capped at 30 km/h (IDMPolicy, the paper's IDM) in 29.6 %,
+    inside the band of the peers (paper 34 %, MetaDrive IDMPolicy 35.7 %), 17 of the 29 crashes rear-ends.
+    The crash test is not the cause: an exact box check on the driven trajectories finds the same crashes in all
+    98 episodes, and inflating every box by 0.5 m adds only 5 points.
 
     Attributes:
       desired_gap: s0, the jam distance kept to the leader (m).
