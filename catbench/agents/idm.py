@@ -61,7 +61,7 @@ class IDMConfig:
     MetaDrive's own trajectory-following IDM (24.5 %); capped at 30 km/h (IDMPolicy, the paper's IDM) in 29.6 %,
     inside the band of the peers (paper 34 %, MetaDrive IDMPolicy 35.7 %), 17 of the 29 crashes rear-ends.
     The crash test is not the cause: an exact box check on the driven trajectories finds the same crashes in all
-    98 episodes, and inflating every box by 0.5 m adds only 5 points.
+    98 episodes, and inflating every box by 0.5 m moved the uncapped IDM only from 16 % to 21 %.
 
     Attributes:
       desired_gap: s0, the jam distance kept to the leader (m).
