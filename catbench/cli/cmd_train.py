@@ -52,6 +52,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def command_line(args: argparse.Namespace) -> list[str]:
+    """The command, rebuilt from the parsed arguments (so that it is exact however `main` was called)."""
+    command = ["python", "-m", "catbench", "train", "--pipeline", args.pipeline]
+    if args.bank is not None:
+        command += ["--bank", str(args.bank)]
+    command += ["--steps", str(args.steps), "--seed", str(args.seed), "--out", str(args.out)]
+    if args.warmup is not None:
+        command += ["--warmup", str(args.warmup)]
+    command += ["--checkpoint-every", str(args.checkpoint_every), "--threads", str(args.threads)]
+    if args.time_limit is not None:
+        command += ["--time-limit", str(args.time_limit)]
+    return command + (["--resume"] if args.resume else [])
+
+
 def run(args: argparse.Namespace) -> int:
     from catbench.train.td3 import train
 
@@ -68,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint_every=args.checkpoint_every,
         threads=args.threads,
         progress_bar=not args.no_progress,
-        command=["python", "-m", "catbench", *sys.argv[1:]],
+        command=command_line(args),
         time_limit_s=args.time_limit,
     )
     meta = result.metadata

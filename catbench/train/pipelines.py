@@ -4,7 +4,9 @@ A pipeline turns a `PipelineContext` (bank, seed, total steps, and a live step c
 `traffic_provider`: None drives every episode against the logged traffic ("replay", the pretrained agent's
 pipeline). The adversarial pipelines of the paper's Table 2 ("rule", "open_loop", "closed_loop") plug in here: their
 provider reads `context.progress.num_timesteps` to draw each episode adversarial with probability p(t)
-(cat_notes.md, "Training loop as released"), from the rng the env passes it, so that the schedule is seeded too.
+(cat_notes.md, "Training loop as released"), from the rng the env passes it, so that the schedule is seeded too;
+a closed-loop pipeline appends to `context.episode_listeners` to receive each finished episode's `info` (the
+ego's driven trajectory, `info["ego_trajectory"]`) for its ego buffer.
 """
 
 from __future__ import annotations
@@ -23,14 +25,20 @@ class TrainProgress:
     num_timesteps: int = 0
 
 
+EpisodeListener = Callable[[int, dict], None]
+"""(env step at the episode's end, the episode's final info) -> None."""
+
+
 @dataclass(frozen=True)
 class PipelineContext:
-    """What a pipeline may read: the bank, the run's seed and length, and its live progress."""
+    """What a pipeline may read: the bank, the run's seed and length, its live progress, and the listeners the
+    trainer calls at every episode end."""
 
     bank: Bank
     seed: int
     total_steps: int
     progress: TrainProgress = field(default_factory=TrainProgress)
+    episode_listeners: list[EpisodeListener] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,8 @@ from catbench.train.pipelines import PipelineContext, get_pipeline
 EPISODE_COLUMNS = (
     "step", "scenario_id", "route_completion", "crash", "out_of_road", "is_success", "return", "length",
 )  # fmt: skip
+LEARN_CHUNK = 1_000
+"""Env steps per `model.learn` call: how often the time limit is checked."""
 BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 
 
@@ -95,18 +97,12 @@ def make_model(env: gym.Env, config: TD3Config, seed: int) -> TD3:
 
 
 class _RunCallback(BaseCallback):
-    """Progress bar, live step counter for the pipeline, episode log, and periodic checkpoints."""
+    """Per env step: the pipeline's live step counter, the episode log, the progress bar."""
 
-    def __init__(self, trainer: _Trainer):
+    def __init__(self, trainer: _Trainer, bar):
         super().__init__()
         self.trainer = trainer
-        self.bar = None
-
-    def _on_training_start(self) -> None:
-        if self.trainer.progress_bar:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=self.trainer.steps, initial=self.num_timesteps, unit="step", dynamic_ncols=True)
+        self.bar = bar
 
     def _on_step(self) -> bool:
         trainer = self.trainer
@@ -116,16 +112,7 @@ class _RunCallback(BaseCallback):
                 trainer.record_episode(self.num_timesteps, info)
         if self.bar is not None:
             self.bar.update(1)
-        if trainer.checkpoint_every and self.num_timesteps % trainer.checkpoint_every == 0:
-            trainer.checkpoint()
-        if trainer.time_limit_s is not None and time.perf_counter() - trainer._t0 > trainer.time_limit_s:
-            trainer.stopped_early = True
-            return False
         return True
-
-    def _on_training_end(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 class _Trainer:
@@ -174,6 +161,8 @@ class _Trainer:
 
     # --- episode log ---------------------------------------------------------------------------------------------
     def record_episode(self, step: int, info: dict) -> None:
+        for listener in self.context.episode_listeners:
+            listener(step, info)
         episode = info.get("episode", {})
         self.episodes.append(
             {
@@ -279,9 +268,7 @@ class _Trainer:
         if stem is not None:
             self.restore(stem, state)
             print(f"resumed from {stem.name} ({self.model.num_timesteps} steps)", file=sys.stderr)
-        remaining = self.steps - self.model.num_timesteps
-        if remaining > 0:
-            self.model.learn(remaining, callback=_RunCallback(self), reset_num_timesteps=stem is None)
+        self.learn(fresh=stem is None)
         if self.latest_checkpoint() != self.checkpoint_dir / f"step_{self.model.num_timesteps:09d}":
             self.checkpoint()
         policy_path = self.out / "policy.zip"
@@ -293,6 +280,31 @@ class _Trainer:
         _write_json(self.out / "metadata.json", metadata)
         env.close()
         return TrainResult(policy_path, metadata, int(self.model.num_timesteps), metadata["wall_s"])
+
+    def learn(self, fresh: bool) -> None:
+        """`model.learn` in chunks that end at every checkpoint step, so that a checkpoint (or a stop at the time
+        limit) falls between two env steps, with the step's transition already in the buffer. SB3 keeps its last
+        observation between `learn` calls, so chunking changes nothing in the run."""
+        model = self.model
+        bar = None
+        if self.progress_bar and model.num_timesteps < self.steps:
+            from tqdm import tqdm
+
+            bar = tqdm(total=self.steps, initial=model.num_timesteps, unit="step", dynamic_ncols=True)
+        callback = _RunCallback(self, bar)
+        while model.num_timesteps < self.steps:
+            if self.time_limit_s is not None and time.perf_counter() - self._t0 > self.time_limit_s:
+                self.stopped_early = True
+                break
+            step = model.num_timesteps
+            end = min(self.steps, (step // LEARN_CHUNK + 1) * LEARN_CHUNK)
+            if self.checkpoint_every:
+                end = min(end, (step // self.checkpoint_every + 1) * self.checkpoint_every)
+            model.learn(end - step, callback=callback, reset_num_timesteps=fresh and step == 0)
+            if self.checkpoint_every and model.num_timesteps % self.checkpoint_every == 0:
+                self.checkpoint()
+        if bar is not None:
+            bar.close()
 
     def metadata(self) -> dict:
         wall = self.wall_s()

@@ -5,6 +5,8 @@ pretrained policy driving a synthetic scene."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -86,6 +88,9 @@ def test_td3_agent_matches_sb3_prediction(synthetic_bank, tmp_path):
 
 def test_pretrained_is_registered():
     assert "pretrained" in agent_names()
+    # Without importing catbench.agents.rl first: the registry itself must know the name.
+    code = "from catbench.agents import agent_names; assert 'pretrained' in agent_names(), agent_names()"
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
 
 
 @pytest.mark.skipif(not PRETRAINED_PATH.is_file(), reason="no shipped policy at assets/agents/pretrained/policy.zip")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from catbench.cli import main
 from catbench.env import CATDriveEnv
 from catbench.train.config import TD3Config, default_config
-from catbench.train.pipelines import get_pipeline, pipeline_names
+from catbench.train.pipelines import Pipeline, PipelineContext, get_pipeline, pipeline_names, register_pipeline
 from catbench.train.td3 import make_model, train
 
 # cat_notes.md, "Training loop as released" (Fujimoto's reference TD3).
@@ -79,12 +80,11 @@ def test_tiny_run_is_repeatable(synthetic_bank, tmp_path, capsys):
     meta = json.loads((tmp_path / "a" / "metadata.json").read_text())
     assert (meta["steps"], meta["seed"], meta["pipeline"]) == (300, 3, "replay")
     assert meta["td3"]["learning_starts"] == 100 and meta["td3"]["buffer_size"] == 300
-    assert meta["bank"]["sha256"] == synthetic_bank.sha256 and meta["command"][:4] == [
-        "python",
-        "-m",
-        "catbench",
-        "train",
-    ]
+    assert meta["bank"]["sha256"] == synthetic_bank.sha256
+    bank = str(synthetic_bank.path)
+    out = str(tmp_path / "a")
+    expected = f"python -m catbench train --pipeline replay --bank {bank} --steps 300 --seed 3 --out {out} "
+    assert meta["command"] == [*expected.split(), "--warmup", "100", "--checkpoint-every", "0", "--threads", "1"]
     assert {"command", "wall_s", "steps_per_s", "git_sha", "catbench_version"} <= meta.keys()
     # Learning happened: the weights moved away from the seed's initialisation.
     init = make_model(CATDriveEnv(synthetic_bank), default_config().for_steps(300, 100), seed=3)
@@ -92,7 +92,8 @@ def test_tiny_run_is_repeatable(synthetic_bank, tmp_path, capsys):
 
 
 def test_resume_continues_from_the_checkpoint(synthetic_bank, tmp_path):
-    config = default_config().for_steps(300, learning_starts=100)
+    # Small networks: the mechanics of resuming do not depend on their size.
+    config = replace(default_config().for_steps(300, learning_starts=100), net_arch=(32, 32), batch_size=32)
     first = train(synthetic_bank, steps=200, seed=5, out=tmp_path / "run", config=config, checkpoint_every=100)
     ckpt = tmp_path / "run" / "checkpoints" / "step_000000200"
     assert first.steps == 200 and ckpt.with_suffix(".npz").is_file()
@@ -100,6 +101,7 @@ def test_resume_continues_from_the_checkpoint(synthetic_bank, tmp_path):
     with np.load(ckpt.with_suffix(".npz")) as saved:
         buffer_200 = saved["observations"].copy()
     assert buffer_200.shape[0] == 200
+    actor_200 = _actor(ckpt.with_suffix(".zip"))
     shutil.copytree(tmp_path / "run", tmp_path / "copy")
 
     runs = []
@@ -107,10 +109,33 @@ def test_resume_continues_from_the_checkpoint(synthetic_bank, tmp_path):
         result = train(synthetic_bank, steps=300, seed=5, out=tmp_path / name, resume=True, checkpoint_every=0)
         assert result.steps == 300 and result.metadata["resumed_from"] == [200]
         # The checkpoint's own config carried over (buffer of 300, warm-up 100), not a fresh one for 300 steps.
-        assert result.metadata["td3"]["buffer_size"] == 300 and result.metadata["td3"]["learning_starts"] == 100
+        assert result.metadata["td3"] == {**config.to_dict(), "net_arch": [32, 32]}
         with np.load(tmp_path / name / "checkpoints" / "step_000000300.npz") as saved:
             np.testing.assert_array_equal(saved["observations"][:200], buffer_200)
             assert saved["observations"].shape[0] == 300
         runs.append(_actor(result.policy_path))
     assert _same(runs[0], runs[1])  # a resumed run is repeatable
-    assert not _same(runs[0], _actor(ckpt.with_suffix(".zip")))  # and it trained on
+    assert not _same(runs[0], actor_200)  # and it trained on
+
+
+def test_a_pipeline_supplies_the_traffic_and_hears_every_episode(synthetic_bank, tmp_path):
+    calls: dict[str, list] = {"provider": [], "episodes": []}
+
+    def make_provider(context: PipelineContext):
+        context.episode_listeners.append(lambda step, info: calls["episodes"].append((step, info["scenario_id"])))
+
+        def provider(scenario, rng):
+            calls["provider"].append((context.progress.num_timesteps, scenario.scenario_id))
+            return None  # logged traffic
+
+        return provider
+
+    if "_probe" not in pipeline_names():
+        register_pipeline(Pipeline("_probe", "test probe", make_provider))
+    config = default_config().for_steps(100, learning_starts=100)  # warm-up only: no updates, fast
+    result = train(synthetic_bank, 100, seed=0, out=tmp_path, pipeline="_probe", config=config, checkpoint_every=0)
+    assert result.metadata["pipeline"] == "_probe"
+    assert calls["provider"] and calls["provider"][0][0] == 0  # the first reset, before any step
+    assert len(calls["episodes"]) == result.metadata["episodes"] >= 1
+    steps = [s for s, _ in calls["provider"]]
+    assert steps == sorted(steps) and steps[-1] <= 100  # the live counter moves on
