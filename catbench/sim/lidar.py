@@ -28,18 +28,23 @@ def beam_angles(n_beams: int) -> np.ndarray:
 class LidarFrames:
     """Per-frame box tables of the M agents the lidar sees (T frames).
 
+    For box i, row i holds its length axis u_i and row M + i its width axis v_i (unit vectors).
+
     Attributes:
       x, y: [T, M] float64 box centres.
       valid: [T, M] bool.
-      rows: [T, 6, M] float64 per frame: cos yaw, sin yaw, the centre along the box's length axis (u . c), along
-        its width axis (v . c), half length, half width.
+      axes: [T, 2M, 2] float64 the axes.
+      axes_over_half: [T, 2M, 2] the axes divided by the box's half extent along them.
+      centre: [T, 2M] the box centre's coordinate along each axis (u_i . c_i, v_i . c_i).
       reach2: [M] squared distance beyond which a box cannot intersect a beam.
     """
 
     x: np.ndarray
     y: np.ndarray
     valid: np.ndarray
-    rows: np.ndarray
+    axes: np.ndarray
+    axes_over_half: np.ndarray
+    centre: np.ndarray
     reach2: np.ndarray
 
 
@@ -63,28 +68,50 @@ class Lidar:
         """Tabulate boxes with poses `x, y, yaw, valid [T, M]` and half extents `half [M, 2]`."""
         x = np.asarray(x, np.float64)
         y = np.asarray(y, np.float64)
+        yaw = np.where(valid, yaw, 0.0)  # invalid frames may hold anything, NaN included
         c, s = np.cos(yaw), np.sin(yaw)
-        t, m = x.shape
-        rows = np.empty((t, 6, m))
-        rows[:, 0], rows[:, 1] = c, s
-        rows[:, 2] = c * x + s * y
-        rows[:, 3] = c * y - s * x
-        rows[:, 4], rows[:, 5] = half[:, 0], half[:, 1]
+        axes = np.stack([np.concatenate([c, -s], axis=1), np.concatenate([s, c], axis=1)], axis=-1)
+        extent = np.concatenate([half[:, 0], half[:, 1]])
+        centre = np.concatenate([c * x + s * y, c * y - s * x], axis=1)
         reach = self.max_range + np.hypot(half[:, 0], half[:, 1])
         return LidarFrames(
-            np.ascontiguousarray(x), np.ascontiguousarray(y), np.ascontiguousarray(valid), rows, reach * reach
-        )
+            x=np.ascontiguousarray(x), y=np.ascontiguousarray(y), valid=np.ascontiguousarray(valid), axes=axes,
+            axes_over_half=axes / extent[None, :, None], centre=centre, reach2=reach * reach,
+        )  # fmt: skip
 
     def scan_frame(self, frames: LidarFrames, f: int, x: float, y: float, yaw: float) -> np.ndarray:
         """[B] distances from an ego at (x, y, yaw) to the boxes of frame `f`."""
         dx = frames.x[f] - x
         dy = frames.y[f] - y
-        near = dx * dx
-        near += dy * dy
-        idx = ((near <= frames.reach2) & frames.valid[f]).nonzero()[0]
-        if len(idx) == 0:
+        dx *= dx
+        dy *= dy
+        dx += dy
+        idx = ((dx <= frames.reach2) & frames.valid[f]).nonzero()[0]
+        n = len(idx)
+        if n == 0:
             return np.full(self.n_beams, self.max_range)
-        return self._cast(x, y, yaw, frames.rows[f][:, idx])
+        rows = np.concatenate([idx, idx + len(dx)])
+        axes = frames.axes[f][rows]
+        # Along a box axis a (unit), where the box centre sits at c relative to the ego and the box spans c +- h,
+        # beam j (unit d_j) is inside the slab for t in [c / (a.d_j) -+ h / |a.d_j|]. Both terms are
+        # reciprocals of rows of one matrix product [a / c; a / h] @ D, so the [2n, B] work is a few whole-array
+        # operations. (c += 1e-12 keeps an ego exactly on an axis line finite.)
+        centre = frames.centre[f][rows] - axes @ np.array([x, y])
+        centre += 1e-12
+        a = np.concatenate([axes / centre[:, None], frames.axes_over_half[f][rows]])
+        c, s = math.cos(yaw), math.sin(yaw)
+        inv = a @ (np.array([[c, -s], [s, c]]) @ self._beams)
+        np.reciprocal(inv, out=inv)
+        mid = inv[: 2 * n]
+        spread = np.abs(inv[2 * n :])
+        t_near = mid - spread
+        mid += spread  # now t_far
+        enter = np.maximum(t_near[:n], t_near[n:])
+        np.maximum(enter, 0.0, out=enter)
+        enter[np.minimum(mid[:n], mid[n:]) < enter] = np.inf
+        out = np.minimum.reduce(enter, axis=0)
+        np.minimum(out, self.max_range, out=out)
+        return out
 
     def scan(
         self, x: float, y: float, yaw: float, bx: np.ndarray, by: np.ndarray, byaw: np.ndarray, half: np.ndarray
@@ -94,36 +121,6 @@ class Lidar:
         one = self.frames(np.asarray(bx)[None], np.asarray(by)[None], np.asarray(byaw)[None],
                           np.ones((1, len(bx)), bool), np.asarray(half, np.float64))  # fmt: skip
         return self.scan_frame(one, 0, x, y, yaw)
-
-    def _cast(self, x: float, y: float, yaw: float, rows: np.ndarray) -> np.ndarray:
-        cu, su, uc, vc, hl, hw = rows
-        n = len(cu)
-        # Along a box axis with unit vector a, where the box centre sits at c (relative to the ego) and the box
-        # spans c +- h, beam j (world unit vector d_j) is inside the slab for t in [c / (a.d_j) -+ h / |a.d_j|].
-        # Both terms are reciprocals of rows of one matrix product [a / c; a / h] @ D, which keeps the [2n, B]
-        # work to a few whole-array operations. Rows 0..n-1 are the length axes, n..2n-1 the width axes.
-        a = np.empty((4 * n, 2))
-        a[: 2 * n, 0] = a[2 * n :, 0] = np.concatenate([cu, -su])
-        a[: 2 * n, 1] = a[2 * n :, 1] = np.concatenate([su, cu])
-        centre = np.concatenate([uc - cu * x - su * y, vc + su * x - cu * y])
-        centre[np.abs(centre) < 1e-9] = 1e-9
-        scale = np.concatenate([centre, hl, hw])
-        a /= scale[:, None]
-        c, s = math.cos(yaw), math.sin(yaw)
-        beams = np.array([[c, -s], [s, c]]) @ self._beams
-        inv = a @ beams
-        np.reciprocal(inv, out=inv)
-        mid = inv[: 2 * n]
-        spread = np.abs(inv[2 * n :])
-        t_near = mid - spread
-        mid += spread  # t_far
-        enter = np.maximum(t_near[:n], t_near[n:])
-        np.maximum(enter, 0.0, out=enter)
-        leave = np.minimum(mid[:n], mid[n:])
-        enter[leave < enter] = np.inf
-        out = np.minimum.reduce(enter, axis=0)
-        np.minimum(out, self.max_range, out=out)
-        return out
 
 
 class EdgeSensor:

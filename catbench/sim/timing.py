@@ -6,8 +6,9 @@
   mocap box, invalid ones parked), per decision step, pose updates included.
 - `env_speed`: env decision steps per second with a fixed action (resets included), and bare
   `mj_kinematics` + `mj_collision` on the same compiled model (per decision step = `substeps` calls each).
-All figures are wall-clock medians over scenes in this process; they depend on the machine and its load, so
-compare only figures from one run.
+Figures are medians over scenes in this process, in CPU time of this process (`time.process_time`), which on a
+shared machine estimates the code's cost better than wall-clock time; `env_speed` also reports wall-clock rates.
+They depend on the machine, so compare only figures from one run.
 """
 
 from __future__ import annotations
@@ -28,13 +29,13 @@ from catbench.sim.simulation import SimConfig, Simulation
 
 
 def per_call(fn: Callable[[], object], n: int, repeat: int = 3) -> float:
-    """Best-of-`repeat` seconds per call of `fn` over `n` calls."""
+    """Best-of-`repeat` CPU seconds per call of `fn` over `n` calls."""
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(n):
             fn()
-        best = min(best, (time.perf_counter() - t0) / n)
+        best = min(best, (time.process_time() - t0) / n)
     return best
 
 
@@ -126,21 +127,23 @@ def lidar_variants(scenario: Scenario, config: SimConfig | None = None, n: int =
 
 
 def env_speed(env, scenario_ids: Sequence[str], steps: int = 2000, action=(0.0, 0.0)) -> dict[str, float]:
-    """Median env decision steps/s (fixed action, resets on episode end included) and median bare-MuJoCo decision
-    steps/s (`substeps` x kinematics + collision on the scene's compiled model) over `scenario_ids`."""
+    """Median env decision steps per second (fixed action, resets on episode end included; wall clock and CPU)
+    and bare-MuJoCo decision steps per CPU second (`substeps` x kinematics + collision on the scene's compiled
+    model) over `scenario_ids`."""
     env = env.unwrapped
     act = np.asarray(action, np.float32)
-    rates, bare = [], []
+    rates, cpu_rates, bare = [], [], []
     substeps = env.sim.config.substeps
     for scenario_id in scenario_ids:
         options = {"scenario_id": scenario_id}
         env.reset(options=options)  # compiles (once) outside the timing
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(steps):
             _, _, terminated, truncated, _ = env.step(act)
             if terminated or truncated:
                 env.reset(options=options)
         rates.append(steps / (time.perf_counter() - t0))
+        cpu_rates.append(steps / (time.process_time() - c0))
         model, data = env.sim.model, env.sim.data
 
         def bare_step(model=model, data=data) -> None:
@@ -149,7 +152,11 @@ def env_speed(env, scenario_ids: Sequence[str], steps: int = 2000, action=(0.0, 
                 mujoco.mj_collision(model, data)
 
         bare.append(1.0 / per_call(bare_step, steps // 2))
-    return {"env_steps_per_s": float(np.median(rates)), "bare_mujoco_steps_per_s": float(np.median(bare))}
+    return {
+        "env_steps_per_s": float(np.median(rates)),
+        "env_steps_per_cpu_s": float(np.median(cpu_rates)),
+        "bare_mujoco_steps_per_cpu_s": float(np.median(bare)),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
