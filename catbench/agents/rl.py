@@ -24,7 +24,6 @@ from scipy.special import log_ndtr
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from catbench.agents.base import Agent, drive_env
-from catbench.agents.registry import agent_names, register_agent
 from catbench.scenario.types import ScenarioError
 
 PRETRAINED_ENV_VAR = "CATBENCH_PRETRAINED"
@@ -147,7 +146,3 @@ class PretrainedAgent(TD3Agent):
 
     def __init__(self, path: str | Path | None = None):
         super().__init__(pretrained_path() if path is None else path)
-
-
-if "pretrained" not in agent_names():  # the registry may list it lazily itself
-    register_agent("pretrained", PretrainedAgent)
