@@ -139,3 +139,10 @@ def test_a_pipeline_supplies_the_traffic_and_hears_every_episode(synthetic_bank,
     assert len(calls["episodes"]) == result.metadata["episodes"] >= 1
     steps = [s for s, _ in calls["provider"]]
     assert steps == sorted(steps) and steps[-1] <= 100  # the live counter moves on
+
+
+def test_time_limit_stops_cleanly_and_says_so(synthetic_bank, tmp_path):
+    result = train(synthetic_bank, steps=1_000, seed=0, out=tmp_path, checkpoint_every=0, time_limit_s=0.0)
+    assert result.steps == 0 and result.metadata["stopped_by_time_limit"] is True
+    assert result.metadata["steps_requested"] == 1_000 and result.policy_path.is_file()
+    assert (tmp_path / "checkpoints" / "step_000000000.json").is_file()  # resumable from where it stopped
