@@ -31,7 +31,6 @@ import json
 import math
 import multiprocessing
 import os
-import subprocess
 import tempfile
 import time
 import zlib
@@ -229,9 +228,9 @@ class _Worker:
                 for round_ in range(1, spec.rounds + 1):
                     rng, episode_seed = unit_seeds(cfg.seed, scenario_id, agent_name, method, round_)
                     n_buffered = buffer.count(scenario_id)
-                    start = time.perf_counter()
+                    start, cpu_start = time.perf_counter(), time.process_time()
                     plan = generator.generate(scenario, buffer, rng)
-                    gen_time = time.perf_counter() - start
+                    gen_time = (time.perf_counter() - start, time.process_time() - cpu_start)
                     if plan.extra.get("unchanged") is True:
                         row, traj, episode_seed = log_row, log_traj, log_seed  # the log is the first rollout
                     else:
@@ -258,7 +257,10 @@ class _Worker:
 def episode_record(
     scenario, scene_index, agent, method, round_, final, episode_seed, row, plan, plaus, gen_time, n_buffered
 ) -> dict[str, Any]:
-    """One episode's CSV row: the rollout's `EpisodeRow` fields, the attack outcome, the plan and its plausibility."""
+    """One episode's CSV row: the rollout's `EpisodeRow` fields, the attack outcome, the plan and its plausibility.
+
+    `gen_time` is (wall, CPU) seconds of the `generate` call; CPU time (this process, all threads) is reported
+    beside the contract's wall time because it is what a machine shared with other jobs leaves comparable."""
     from catbench.adversary.plausibility import THRESHOLDS
 
     opponent_track = str(scenario.track_id[plan.opponent])
@@ -280,7 +282,8 @@ def episode_record(
         "n_removed": len(plan.removed),
         "removed": ";".join(str(scenario.track_id[a]) for a in plan.removed),
         "n_buffered": int(n_buffered),
-        "gen_time_s": float(gen_time),
+        "gen_time_s": float(gen_time[0]),
+        "gen_cpu_s": float(gen_time[1]),
         "feasible": plaus.feasible(THRESHOLDS),
         "offroad": bool(plaus.offroad),
         "peak_accel": float(plaus.peak_accel),
@@ -296,12 +299,12 @@ def episode_record(
 EPISODE_COLUMNS = (
     "scenario_id", "scene_index", "agent", "method", "round", "final", "episode_seed", "attack_success",
     "adversary_crash", "opponent", "candidate", "score", "fallback", "n_removed", "removed", "n_buffered",
-    "gen_time_s", "feasible", "offroad", "peak_accel", "peak_yaw_rate", "peak_curvature",
+    "gen_time_s", "gen_cpu_s", "feasible", "offroad", "peak_accel", "peak_yaw_rate", "peak_curvature",
 ) + tuple(c for c in ROW_COLUMNS if c != "scenario_id")  # fmt: skip
 """Columns of `episodes.csv`, in order: the attack, the plan and its plausibility, then the rollout's row."""
 
 
-WALL_TIME_COLUMNS = ("gen_time_s",)
+WALL_TIME_COLUMNS = ("gen_time_s", "gen_cpu_s")
 """Columns that depend on the machine, not on the seed (left out when comparing runs)."""
 
 
@@ -424,6 +427,7 @@ def summarize(
             "label": METHODS[method].label,
             "gen_time_s": describe([row["gen_time_s"] for row in rows]),
             "gen_time_per_scene_s": describe(per_unit),
+            "gen_cpu_s": describe([row["gen_cpu_s"] for row in rows]),
             "n_generate_calls": len(rows),
             "feasible_rate": rate([row["feasible"] for row in final]),
             "offroad_rate": rate([row["offroad"] for row in final]),
@@ -466,18 +470,6 @@ def write_episodes_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
 
 
 # ---------------------------------------------------------------------- provenance
-def _git_sha() -> str | None:
-    here = Path(__file__).resolve().parents[2]
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    sha = out.stdout.strip()
-    return sha or None
-
-
 def generator_options(config: GenerationConfig) -> dict[str, Any]:
     """Per method: generator name, rounds and the full option set (the generator's config where it has one)."""
     from catbench.adversary import get_generator
@@ -574,6 +566,7 @@ def run_generation(
     on_task: Callable[[tuple[int, str, str, list[str]]], None] | None = None,
 ) -> GenerationResult:
     """Run (or resume) the benchmark into `out` and write its episodes, summary, table and plots."""
+    from catbench.bench.provenance import git_sha
     from catbench.bench.table import render_table
 
     config = config.validate()
@@ -636,7 +629,7 @@ def run_generation(
     summary = {"bank_sha256": bank.sha256, **summarize(records, config, len(ids), logs)}
     summary["provenance"] = {
         "catbench_version": __version__,
-        "git_sha": _git_sha(),
+        "git_sha": git_sha(),
         "bank": {"kind": bank_kind, "origin": bank_origin, "source": bank.source, "path": str(bank.path)},
         "agents": list(config.agents),
         "methods": options,

@@ -111,9 +111,11 @@ def render_table(summary: Mapping[str, Any]) -> str:
     if skipped:
         more = " ..." if len(skipped) > 10 else ""
         foot.append(f"Skipped units ({len(skipped)}): " + "; ".join(skipped[:10]) + more)
-    medians = {k: m["gen_time_s"]["median"] for k, m in methods.items() if m["gen_time_s"].get("median") is not None}
-    if medians:
-        foot.append("Median time per call: " + ", ".join(f"{k} {_seconds(v)}" for k, v in medians.items()) + ".")
+    for key, what in (("gen_time_s", "Median wall time per call"), ("gen_cpu_s", "Median CPU time per call")):
+        medians = {k: (m.get(key) or {}).get("median") for k, m in methods.items()}
+        medians = {k: v for k, v in medians.items() if v is not None}
+        if medians:
+            foot.append(f"{what}: " + ", ".join(f"{k} {_seconds(v)}" for k, v in medians.items()) + ".")
     foot.append(
         "Paper: 100 WOMD test scenes in MetaDrive (Table 1); its times are per scene on the authors' machine, "
         "its CAT (N=5) time covering five rounds."

@@ -56,8 +56,8 @@ def without_wall_time(summary: dict) -> dict:
     out = json.loads(json.dumps(summary))
     out.pop("provenance")
     for m in out["methods"].values():
-        m.pop("gen_time_s")
-        m.pop("gen_time_per_scene_s")
+        for key in ("gen_time_s", "gen_time_per_scene_s", "gen_cpu_s"):
+            m.pop(key)
     return out
 
 
