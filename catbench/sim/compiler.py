@@ -301,7 +301,8 @@ def _add_visuals(spec: mujoco.MjSpec, scenario: Scenario, route_pts: np.ndarray,
 def drop_logged_crossings(
     curbs: np.ndarray, scenario: Scenario, substeps: int, config: CompilerConfig
 ) -> tuple[np.ndarray, int, int]:
-    """Curb segments without the pieces the logged SDC box penetrates; also (segments crossed, pieces dropped)."""
+    """Curb segments without the pieces the logged SDC box penetrates (the untouched runs of a crossed segment stay
+    one curb each); also (segments crossed, pieces dropped)."""
     if len(curbs) == 0:
         return curbs, 0, 0
     sdc = scenario.sdc
@@ -319,7 +320,10 @@ def drop_logged_crossings(
         pieces = np.stack([pts[:-1], pts[1:]], axis=1)
         hit = boxes_overlap(ego[:, None], segments_to_boxes(pieces, config.curb_thickness)[None]).any(axis=0)
         dropped += int(hit.sum())
-        kept.append(pieces[~hit].astype(np.float32))
+        # Runs of untouched pieces become one curb each again.
+        edges = np.diff(np.concatenate([[True], hit, [True]]).astype(np.int8))
+        for start, stop in zip(np.flatnonzero(edges == -1), np.flatnonzero(edges == 1), strict=True):
+            kept.append(np.array([[pts[start], pts[stop]]], np.float32))
     return np.concatenate(kept), int(crossed.sum()), dropped
 
 

@@ -18,8 +18,9 @@ def test_replay_on_womd_test_scenes(womd_bank):
     for scenario_id in chosen:
         env.reset(options={"scenario_id": scenario_id})
         stats = env.sim.scene.stats
-        assert stats["curbs"] <= stats["edge_segments_near_simplified"] + stats["curb_pieces_dropped"]
-        assert stats["curbs"] < stats["edge_segments_near_raw"] < stats["edge_segments"]
+        assert stats["edge_segments_reachable"] <= stats["edge_segments_near_simplified"]
+        assert stats["edge_segments_near_simplified"] < stats["edge_segments_near_raw"] < stats["edge_segments"]
+        assert stats["curbs"] <= 2 * stats["edge_segments_reachable"]
         done = False
         while not done:
             _, _, terminated, truncated, info = env.step(np.zeros(2, np.float32))
