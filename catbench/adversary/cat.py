@@ -15,6 +15,8 @@ first overlap with the ego is discarded. If every colliding candidate is discard
 blockers are fewest, all moving vehicles (never parked ones, pedestrians or cyclists), is used and those vehicles
 are removed from the episode (ties: the higher score). Fallback when no candidate is usable: as the release, the
 candidate that comes closest (centre distance) to any rollout, preferring candidates that hit no other agent.
+Optional filters (`filter_offroad`, `filter_infeasible`, both off: plausibility is measured, not enforced) reject
+candidates before the choice; when every candidate is rejected the filters are ignored.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from catbench.adversary.collision import (
 )
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
+from catbench.adversary.plausibility import THRESHOLDS, crossing_mask, kinematic_peaks, road_edge_segments
 from catbench.adversary.prior import TrafficPrior, default_prior
 from catbench.constants import CURRENT_INDEX, DT, N_FUTURE
 from catbench.scenario.types import Scenario, ScenarioError
@@ -63,6 +66,8 @@ class CATConfig:
       allow_removal: when every colliding candidate is discarded, remove the fewest moving blocking vehicles.
       tolerance: metres shaved off each side of both boxes in the self-collision test.
       open_loop: ignore the buffer and attack the logged ego path (the `open_loop` generator).
+      filter_offroad: discard candidates whose box crosses a road edge (off by default: measured, not filtered).
+      filter_infeasible: discard candidates over the plausibility thresholds (off by default).
     """
 
     num_modes: int = 32
@@ -75,6 +80,8 @@ class CATConfig:
     allow_removal: bool = True
     tolerance: float = SELF_COLLISION_TOLERANCE
     open_loop: bool = False
+    filter_offroad: bool = False
+    filter_infeasible: bool = False
 
     def validate(self) -> CATConfig:
         if self.num_modes < 1 or self.n_ego < 1 or self.check_every < 1:
@@ -198,6 +205,7 @@ def select_candidate(
     first_sample: np.ndarray,
     fallback_distance: np.ndarray,
     *,
+    rejected: np.ndarray | None = None,
     self_collision: bool = True,
     allow_removal: bool = True,
     tolerance: float = SELF_COLLISION_TOLERANCE,
@@ -206,10 +214,14 @@ def select_candidate(
 
     first_sample [M]: future sample index of each candidate's first overlap with any weighted rollout (F if none);
     blockers are searched over the samples before it. fallback_distance [M]: closest approach to the ego (m), which
-    decides when no candidate is usable.
+    decides when no candidate is usable. rejected [M]: candidates an option filters out (off-road, infeasible);
+    they are never chosen unless every candidate is rejected.
     """
     m = cand_xyyaw.shape[0]
-    colliding = scores > 0
+    rejected = np.zeros(m, np.bool_) if rejected is None else np.asarray(rejected, np.bool_)
+    if rejected.all():
+        rejected = np.zeros(m, np.bool_)
+    colliding = (scores > 0) & ~rejected
     if self_collision:
         block = blockers(scenario, cand_xyyaw, cand_size, first_sample, tolerance)  # [M, A]
     else:
@@ -231,10 +243,11 @@ def select_candidate(
             removed = tuple(int(a) for a in np.flatnonzero(block[best]))
             return Selection(best, float(scores[best]), removed, False, n_discarded)
     dist = np.asarray(fallback_distance, np.float64)
+    clear = ~rejected
     if self_collision:
-        clear = ~blockers(scenario, cand_xyyaw, cand_size, np.full(m, cand_xyyaw.shape[1]), tolerance).any(axis=1)
-        if clear.any():
-            dist = np.where(clear, dist, np.inf)
+        clear &= ~blockers(scenario, cand_xyyaw, cand_size, np.full(m, cand_xyyaw.shape[1]), tolerance).any(axis=1)
+    if clear.any():
+        dist = np.where(clear, dist, np.inf)
     best = int(np.argmin(dist))
     return Selection(best, 0.0, (), True, n_discarded)
 
@@ -247,6 +260,22 @@ def candidate_poses(scenario: Scenario, opponent: int, trajectories: np.ndarray)
     context_xy, context_yaw = logged_context(scenario, opponent)
     kin = future_kinematics(context_xy, context_yaw, traj[..., :2], scenario.dt)
     return np.concatenate([traj[..., :2], kin.yaw[..., 1:, None]], axis=-1).astype(np.float32)
+
+
+def candidate_filter(
+    scenario: Scenario, opponent: int, cand_xyyaw: np.ndarray, offroad: bool, infeasible: bool
+) -> np.ndarray:
+    """[M] bool: candidates rejected by the optional filters (off-road boxes; peaks over `THRESHOLDS`)."""
+    rejected = np.zeros(cand_xyyaw.shape[0], np.bool_)
+    if offroad:
+        size = float(scenario.length[opponent]), float(scenario.width[opponent])
+        rejected |= crossing_mask(cand_xyyaw, *size, road_edge_segments(scenario))
+    if infeasible:
+        context_xy, context_yaw = logged_context(scenario, opponent)
+        accel, yaw_rate, curvature = kinematic_peaks(context_xy, context_yaw, cand_xyyaw[..., :2], scenario.dt)
+        th = THRESHOLDS
+        rejected |= (accel > th.accel) | (yaw_rate > th.yaw_rate) | (curvature > th.curvature)
+    return rejected
 
 
 def ego_samples(
@@ -287,6 +316,7 @@ class CATGenerator:
         weighted = np.where((first > 0) & (w[None, :] > 0), first, np.iinfo(np.int64).max)
         first_k = weighted.min(axis=1)
         first_sample = np.where(first_k < np.iinfo(np.int64).max, (first_k - 1) * cfg.check_every, N_FUTURE)
+        rejected = candidate_filter(scenario, opp, cand, cfg.filter_offroad, cfg.filter_infeasible)
         sel = select_candidate(
             scenario,
             cand,
@@ -294,6 +324,7 @@ class CATGenerator:
             scores,
             first_sample,
             closest_approach(cand, ego.xyyaw, ego.valid, cfg.check_every),
+            rejected=rejected,
             self_collision=cfg.self_collision,
             allow_removal=cfg.allow_removal,
             tolerance=cfg.tolerance,
@@ -305,6 +336,7 @@ class CATGenerator:
             "n_candidates": int(cand.shape[0]),
             "n_colliding": int((scores > 0).sum()),
             "n_discarded": sel.n_discarded,
+            "n_rejected": int(rejected.sum()),
             "first_overlap_frame": int(CURRENT_INDEX + 1 + first_sample[sel.index])
             if first_sample[sel.index] < N_FUTURE
             else -1,

@@ -82,16 +82,14 @@ class Plausibility:
         return asdict(self)
 
 
-def kinematic_peaks(context_xy: np.ndarray, context_yaw: float, future_xy: np.ndarray, dt: float) -> tuple:
-    """(peak |accel|, peak |yaw rate|, peak curvature) of future positions [F, 2] after `logged_context`."""
+def kinematic_peaks(
+    context_xy: np.ndarray, context_yaw: float, future_xy: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(peak |accel|, peak |yaw rate|, peak curvature), each [...], of futures [..., F, 2] after `logged_context`."""
     kin = future_kinematics(context_xy, context_yaw, future_xy, dt)
     fast = kin.speed > CURVATURE_MIN_SPEED
-    curvature = np.abs(kin.yaw_rate[fast]) / kin.speed[fast]
-    return (
-        float(np.max(np.abs(kin.accel))),
-        float(np.max(np.abs(kin.yaw_rate))),
-        float(curvature.max()) if curvature.size else 0.0,
-    )
+    curvature = np.where(fast, np.abs(kin.yaw_rate) / np.maximum(kin.speed, CURVATURE_MIN_SPEED), 0.0)
+    return np.abs(kin.accel).max(axis=-1), np.abs(kin.yaw_rate).max(axis=-1), curvature.max(axis=-1)
 
 
 def road_edge_segments(scenario: Scenario) -> np.ndarray:
@@ -99,26 +97,41 @@ def road_edge_segments(scenario: Scenario) -> np.ndarray:
     return scenario.road_map.segments(ROAD_EDGE_TYPES)
 
 
-def crosses_edges(xyyaw: np.ndarray, length: float, width: float, segments: np.ndarray) -> bool:
-    """True when any box of poses [F, 3] (length x width) intersects one of the segments [S, 2, 2]."""
-    if segments.shape[0] == 0 or xyyaw.shape[0] == 0:
-        return False
+def crossing_mask(xyyaw: np.ndarray, length: float, width: float, segments: np.ndarray) -> np.ndarray:
+    """[K] bool: whether any box of track k (poses [K, F, 3], length x width) intersects a segment [S, 2, 2].
+
+    Segments are culled by the tracks' bounding rectangle and by centre distance, then tested exactly as
+    zero-width boxes with the separating-axis test.
+    """
+    xyyaw = np.asarray(xyyaw, np.float64)
+    k_tracks, f = xyyaw.shape[:2]
+    out = np.zeros(k_tracks, np.bool_)
+    if segments.shape[0] == 0 or f == 0 or k_tracks == 0:
+        return out
     reach = 0.5 * float(np.hypot(length, width))
     a, b = segments[:, 0].astype(np.float64), segments[:, 1].astype(np.float64)
     mid, half = 0.5 * (a + b), 0.5 * np.hypot(*(b - a).T)
-    lo, hi = xyyaw[:, :2].min(axis=0) - reach, xyyaw[:, :2].max(axis=0) + reach
+    flat = xyyaw.reshape(-1, 3)
+    lo, hi = flat[:, :2].min(axis=0) - reach, flat[:, :2].max(axis=0) + reach
     near = np.all((mid + half[:, None] > lo) & (mid - half[:, None] < hi), axis=1)
     if not near.any():
-        return False
+        return out
     mid, half, a, b = mid[near], half[near], a[near], b[near]
-    d = np.hypot(xyyaw[:, None, 0] - mid[None, :, 0], xyyaw[:, None, 1] - mid[None, :, 1])
-    fi, si = np.nonzero(d < reach + half[None, :])
-    if fi.size == 0:
-        return False
+    d = np.hypot(flat[:, None, 0] - mid[None, :, 0], flat[:, None, 1] - mid[None, :, 1])
+    pi, si = np.nonzero(d < reach + half[None, :])
+    if pi.size == 0:
+        return out
     seg = b[si] - a[si]
     seg_boxes = make_boxes(mid[si, 0], mid[si, 1], np.arctan2(seg[:, 1], seg[:, 0]), 2.0 * half[si], 0.0)
-    car = make_boxes(xyyaw[fi, 0], xyyaw[fi, 1], xyyaw[fi, 2], length, width)
-    return bool(boxes_overlap(car, seg_boxes).any())
+    car = make_boxes(flat[pi, 0], flat[pi, 1], flat[pi, 2], length, width)
+    hit = boxes_overlap(car, seg_boxes)
+    out[np.unique(pi[hit] // f)] = True
+    return out
+
+
+def crosses_edges(xyyaw: np.ndarray, length: float, width: float, segments: np.ndarray) -> bool:
+    """True when any box of poses [F, 3] (length x width) intersects one of the segments [S, 2, 2]."""
+    return bool(crossing_mask(np.asarray(xyyaw)[None], length, width, segments)[0])
 
 
 def future_plausibility(
@@ -127,10 +140,10 @@ def future_plausibility(
     """Plausibility of an agent's future poses [F, 3] of frames 11..10+F (F >= 3), joined to its logged history."""
     future_xyyaw = np.asarray(future_xyyaw, np.float64)
     context_xy, context_yaw = logged_context(scenario, agent)
-    accel, yaw_rate, curvature = kinematic_peaks(context_xy, context_yaw, future_xyyaw[:, :2], scenario.dt)
+    peaks = kinematic_peaks(context_xy, context_yaw, future_xyyaw[:, :2], scenario.dt)
     segs = road_edge_segments(scenario) if segments is None else segments
     off = crosses_edges(future_xyyaw, float(scenario.length[agent]), float(scenario.width[agent]), segs)
-    return Plausibility(accel, yaw_rate, curvature, off, int(future_xyyaw.shape[0]))
+    return Plausibility(*(float(v) for v in peaks), off, int(future_xyyaw.shape[0]))
 
 
 def plan_plausibility(scenario: Scenario, plan: AdversarialPlan, segments: np.ndarray | None = None) -> Plausibility:

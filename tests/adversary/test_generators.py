@@ -117,3 +117,16 @@ def test_cat_plan_crashes_the_replayed_ego_where_predicted(scene, fixed_prior, s
     assert info["first_crash_frame"] == plan.extra["first_overlap_frame"]
     assert buf.add_episode(s.scenario_id, info["ego_trajectory"])  # the episode's rollout enters the buffer
     assert buf.latest(s.scenario_id).length == info["first_crash_frame"] - 10
+
+
+def test_filter_offroad_option(scene, fixed_prior):
+    # A road edge at y = 12: candidate 0 crosses it to meet the ego at t = 4 s; candidate 1 waits on the ego's road
+    # and is hit later. The earlier collision wins unless the option rejects off-road candidates.
+    edge = np.array([[35.0, 12.0], [45.0, 12.0]])
+    s = scene([{"x": 10.0 * (T - 1.0), "y": 0.0}, {"x": 40.0, "y": 30.0 - 8.0 * (T - 1.0)}], edges=[edge])
+    early = np.stack([np.full(80, 40.0), 30.0 - 7.5 * (T[11:] - 1.0)], -1)  # crosses the edge at ~2.4 s
+    late = np.stack([np.full(80, 60.0), np.full(80, 1.0)], -1)  # waits on the ego's road, hit at ~5.7 s
+    prior = fixed_prior(np.stack([early, late]), np.array([0.5, 0.5]))
+    plain = get_generator("cat", prior=prior).generate(s, None, np.random.default_rng(0))
+    onroad = get_generator("cat", prior=prior, filter_offroad=True).generate(s, None, np.random.default_rng(0))
+    assert plain.candidate == 0 and onroad.candidate == 1 and onroad.extra["n_rejected"] == 1
