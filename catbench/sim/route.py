@@ -94,14 +94,23 @@ class Route:
         return self.path_length < SHORT_PATH
 
     def project(self, x: float, y: float, s_hint: float | None = None) -> Projection:
-        """Nearest point of the route to (x, y); with `s_hint`, only within the configured window around it."""
-        lo, hi = 0, len(self._len)
-        if s_hint is not None:
-            # Points are `spacing` apart up to the path's end, so the window's indices follow from s directly
-            # (one segment of slack on either side covers the shorter segment at the end of the path).
-            step = self.config.spacing
-            lo = min(max(int((s_hint - self.config.window_back) / step) - 1, 0), hi - 1)
-            hi = min(max(int((s_hint + self.config.window_ahead) / step) + 2, lo + 1), hi)
+        """Nearest point of the route to (x, y). With `s_hint`, the search covers only the configured window
+        around it (so that a route passing near itself keeps the right leg); a point whose nearest window point
+        is the window's own first or last point (it lies beyond the window) is projected on the whole route."""
+        n = len(self._len)
+        if s_hint is None:
+            return self._project(x, y, 0, n)
+        # Points are `spacing` apart up to the path's end, so the window's indices follow from s directly (one
+        # segment of slack on either side covers the shorter segment at the end of the path).
+        step = self.config.spacing
+        lo = min(max(int((s_hint - self.config.window_back) / step) - 1, 0), n - 1)
+        hi = min(max(int((s_hint + self.config.window_ahead) / step) + 2, lo + 1), n)
+        proj = self._project(x, y, lo, hi)
+        if (lo > 0 and proj.s <= self._s_list[lo]) or (hi < n and proj.s >= self._s_list[hi]):
+            return self._project(x, y, 0, n)
+        return proj
+
+    def _project(self, x: float, y: float, lo: int, hi: int) -> Projection:
         direction = self._dir[lo:hi]
         local = (complex(x, y) - self._start[lo:hi]) * direction.conjugate()  # in each segment's frame
         t = np.minimum(np.maximum(local.real, 0.0), self._len[lo:hi])

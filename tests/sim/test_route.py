@@ -27,6 +27,8 @@ def test_projection_and_completion():
     p = route.project(45.0, 2.0)
     assert (p.s, p.lateral, p.heading) == pytest.approx((45.0, 2.0, 0.0), abs=1e-6)
     assert route.project(45.0, -3.0, s_hint=44.0).lateral == pytest.approx(-3.0)
+    # A hint far from the point: the point lies beyond the window, so the whole route is searched.
+    assert route.project(80.0, 1.0, s_hint=10.0).s == pytest.approx(80.0)
     assert route.completion(45.0, 45.0, 2.0) == pytest.approx(0.5, abs=1e-4)
     assert route.completion(-5.0, -5.0, 0.0) == 0.0
     assert route.completion(120.0, 120.0, 0.0) == 1.0  # on the extension: clipped
@@ -47,6 +49,21 @@ def test_quarter_circle_route():
     assert p.heading == pytest.approx(0.5, abs=0.03)
     # The extension continues north (the end heading).
     np.testing.assert_allclose(route.points[-1], [20, 20 + 50], atol=0.2)
+
+
+def test_hint_keeps_the_right_leg_of_a_hairpin():
+    # Out along y = 0 for 40 m, a tight U-turn, back along y = 6: a point at (20, 3.2) is nearer the return leg
+    # (2.8 m) than the outbound one (3.2 m), but an ego that is on the outbound leg keeps it.
+    t = np.linspace(0, 1, 91)
+    out = np.stack([80 * t, np.zeros(91)], 1)[:46]
+    turn = np.stack([40 + 3 * np.sin(np.linspace(0, np.pi, 10)), 3 - 3 * np.cos(np.linspace(0, np.pi, 10))], 1)
+    back = np.stack([np.linspace(40, 0, 35), np.full(35, 6.0)], 1)
+    xy = np.concatenate([out, turn, back])[:91]
+    yaw = np.arctan2(np.gradient(xy[:, 1]), np.gradient(xy[:, 0]))
+    route = build_route(scenario_with_sdc(np.concatenate([xy, yaw[:, None]], 1)))
+    assert route.project(20.0, 3.2).s > 50.0  # globally: the return leg
+    p = route.project(20.0, 3.2, s_hint=19.0)
+    assert p.s == pytest.approx(20.0, abs=0.01) and p.lateral == pytest.approx(3.2, abs=0.01)
 
 
 def test_short_path_completion_by_end_distance():
