@@ -97,11 +97,50 @@ def road_edge_segments(scenario: Scenario) -> np.ndarray:
     return scenario.road_map.segments(ROAD_EDGE_TYPES)
 
 
+def _split_segments(segments: np.ndarray, max_length: float) -> np.ndarray:
+    """[S', 2, 2] float64: every segment cut into equal pieces no longer than `max_length`."""
+    seg = np.asarray(segments, np.float64)
+    length = np.hypot(*(seg[:, 1] - seg[:, 0]).T)
+    pieces = np.maximum(np.ceil(length / max_length).astype(np.int64), 1)
+    owner = np.repeat(np.arange(seg.shape[0]), pieces)
+    k = np.arange(owner.shape[0]) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    t0, t1 = (k / pieces[owner])[:, None], ((k + 1) / pieces[owner])[:, None]
+    a, d = seg[owner, 0], seg[owner, 1] - seg[owner, 0]
+    return np.stack([a + t0 * d, a + t1 * d], axis=1)
+
+
+def _near_pairs(points: np.ndarray, centres: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (point, centre) whose grid cells (side `cell`) are neighbours: a superset of all pairs closer
+    than `cell`, found by hashing instead of a full distance matrix."""
+    big = np.int64(1 << 31)
+    pc = np.floor(points / cell).astype(np.int64)
+    cc = np.floor(centres / cell).astype(np.int64)
+    ckey = cc[:, 0] * big + cc[:, 1]
+    order = np.argsort(ckey, kind="stable")
+    sorted_keys = ckey[order]
+    pi_all, ci_all = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            qkey = (pc[:, 0] + dx) * big + (pc[:, 1] + dy)
+            lo = np.searchsorted(sorted_keys, qkey, side="left")
+            hi = np.searchsorted(sorted_keys, qkey, side="right")
+            counts = hi - lo
+            if not counts.any():
+                continue
+            pi = np.repeat(np.arange(points.shape[0]), counts)
+            offsets = np.arange(pi.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
+            pi_all.append(pi)
+            ci_all.append(order[np.repeat(lo, counts) + offsets])
+    if not pi_all:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(pi_all), np.concatenate(ci_all)
+
+
 def crossing_mask(xyyaw: np.ndarray, length: float, width: float, segments: np.ndarray) -> np.ndarray:
     """[K] bool: whether any box of track k (poses [K, F, 3], length x width) intersects a segment [S, 2, 2].
 
-    Segments are culled by the tracks' bounding rectangle and by centre distance, then tested exactly as
-    zero-width boxes with the separating-axis test.
+    Segments are cut into pieces no longer than the box's diagonal and paired with poses through a spatial hash,
+    then tested exactly as zero-width boxes with the separating-axis test.
     """
     xyyaw = np.asarray(xyyaw, np.float64)
     k_tracks, f = xyyaw.shape[:2]
@@ -109,20 +148,21 @@ def crossing_mask(xyyaw: np.ndarray, length: float, width: float, segments: np.n
     if segments.shape[0] == 0 or f == 0 or k_tracks == 0:
         return out
     reach = 0.5 * float(np.hypot(length, width))
-    a, b = segments[:, 0].astype(np.float64), segments[:, 1].astype(np.float64)
-    mid, half = 0.5 * (a + b), 0.5 * np.hypot(*(b - a).T)
     flat = xyyaw.reshape(-1, 3)
     lo, hi = flat[:, :2].min(axis=0) - reach, flat[:, :2].max(axis=0) + reach
-    near = np.all((mid + half[:, None] > lo) & (mid - half[:, None] < hi), axis=1)
-    if not near.any():
+    seg = np.asarray(segments, np.float64)
+    inside = np.all((seg.max(axis=1) > lo) & (seg.min(axis=1) < hi), axis=1)  # bounding rectangles meet
+    if not inside.any():
         return out
-    mid, half, a, b = mid[near], half[near], a[near], b[near]
-    d = np.hypot(flat[:, None, 0] - mid[None, :, 0], flat[:, None, 1] - mid[None, :, 1])
-    pi, si = np.nonzero(d < reach + half[None, :])
+    pieces = _split_segments(seg[inside], 2.0 * reach)
+    a, b = pieces[:, 0], pieces[:, 1]
+    mid = 0.5 * (a + b)
+    # A piece's points lie within `reach` of its midpoint, so a touching pair has centres closer than 2 reach.
+    pi, si = _near_pairs(flat[:, :2], mid, 2.0 * reach)
     if pi.size == 0:
         return out
     seg = b[si] - a[si]
-    seg_boxes = make_boxes(mid[si, 0], mid[si, 1], np.arctan2(seg[:, 1], seg[:, 0]), 2.0 * half[si], 0.0)
+    seg_boxes = make_boxes(mid[si, 0], mid[si, 1], np.arctan2(seg[:, 1], seg[:, 0]), np.hypot(*seg.T), 0.0)
     car = make_boxes(flat[pi, 0], flat[pi, 1], flat[pi, 2], length, width)
     hit = boxes_overlap(car, seg_boxes)
     out[np.unique(pi[hit] // f)] = True
