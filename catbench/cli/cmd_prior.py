@@ -24,7 +24,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_seed(train)
     train.add_argument("--out", required=True, help="output folder (checkpoint.pt, history.json, prior.pt)")
     train.add_argument("--epochs", type=int, default=None, help="epochs (default: the shipped model's)")
-    train.add_argument("--threads", type=int, default=None, help="torch threads (default 2; part of determinism)")
+    train.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads (default 1; the same seed and thread count give the same weights)",
+    )
     train.add_argument("--limit", type=int, default=None, help="use only the first N train scenes")
     train.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     train.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -35,7 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--split", default="test", choices=("train", "test"))
     ev.add_argument("--weights", default=None, help="weights file (default: the shipped assets/prior/prior.pt)")
     ev.add_argument("--limit", type=int, default=None, help="evaluate only the first N scenes of the split")
-    ev.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    ev.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ev.add_argument("--json", action="store_true", help="print the record as JSON")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=run_eval)
@@ -57,13 +62,15 @@ def run_train(args: argparse.Namespace) -> int:
     print(f"prior train: {resolved.describe()}, {len(ids)} train scenes", file=sys.stderr)
     t0 = time.perf_counter()
     torch.set_num_threads(train_cfg.threads)
-    targets = build_targets((bank.load(i) for i in ids), config, train_cfg.interact_distance, not args.quiet)
+    targets = build_targets(
+        (bank.load(i) for i in ids), config, train_cfg.interact_distance, not args.quiet, total=len(ids)
+    )
     meta = {
         "command": "python -m catbench " + shlex.join(sys.argv[1:]),
         "bank_sha256": bank.sha256,
         "bank_kind": resolved.kind,
         "n_train_scenes": len(ids),
-        "torch_version": torch.__version__,
+        "torch_version": str(torch.__version__),
     }
     train_prior(targets, args.out, args.seed, config, train_cfg, args.resume, not args.quiet, meta)
     out = Path(args.out) / "prior.pt"

@@ -29,6 +29,10 @@ class PriorConfig:
       kin_yaw_rates: yaw rates (rad/s) of the kinematic candidates; +-0.4 rad/s over 8 s is a U-turn.
       nms_radius: base distance (m) between two selected goals; scaled by `1 + speed / nms_speed_scale`.
       nms_speed_scale: speed (m/s) at which the NMS radius doubles.
+      nms_lead, nms_lead_radius: the first `nms_lead` goals are kept `nms_lead_radius` apart instead (same speed
+        scaling), so that the few most probable modes spread out; 0 disables it.
+      mode_probs: "aggregate" (a mode's probability is the softmax mass of the candidates nearest to its goal) or
+        "selected" (softmax over the selected goals' scores); see `TrafficPrior.mode_probs`.
       num_modes: default number of modes M.
     """
 
@@ -47,8 +51,11 @@ class PriorConfig:
     kin_speed_factors: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
     kin_abs_speeds: tuple[float, ...] = (1.5, 4.0, 8.0, 13.0)
     kin_yaw_rates: tuple[float, ...] = (0.0, -0.05, 0.05, -0.12, 0.12, -0.2, 0.2, -0.3, 0.3, -0.4, 0.4)
-    nms_radius: float = 2.0
+    nms_radius: float = 6.0
     nms_speed_scale: float = 10.0
+    nms_lead: int = 6
+    nms_lead_radius: float = 8.0
+    mode_probs: str = "aggregate"
     num_modes: int = 32
 
     @property
@@ -102,7 +109,7 @@ class TrainConfig:
     goal_noise: float = 0.75
     interact_distance: float = 3.0
     static_weight: float = 0.3
-    threads: int = 2
+    threads: int = 1
 
     def to_dict(self) -> dict[str, object]:
         return dataclasses.asdict(self)

@@ -138,8 +138,29 @@ class TrafficPrior:
         tmp.replace(path)
         return path
 
-    def nms_radius(self, speed: float) -> float:
-        return self.config.nms_radius * (1.0 + speed / self.config.nms_speed_scale)
+    def select(self, scores: np.ndarray, goals: np.ndarray, num: int, speed: float) -> np.ndarray:
+        """NMS over one target's goals with radii scaled by `1 + speed / nms_speed_scale`."""
+        c = self.config
+        scale = 1.0 + speed / c.nms_speed_scale
+        return select_goals(scores, goals, num, c.nms_radius * scale, c.nms_lead, c.nms_lead_radius * scale)
+
+    def mode_probs(self, scores: np.ndarray, goals: np.ndarray, picks: np.ndarray) -> np.ndarray:
+        """Mixture weights of the selected goals.
+
+        "aggregate" (default): each candidate's softmax probability goes to the nearest selected goal, so a mode's
+        weight is the goal mass it stands for (NMS suppressed its neighbours; their mass is not lost).
+        "selected": the softmax over the selected goals' own scores.
+        """
+        if self.config.mode_probs == "selected":
+            logit = scores[picks]
+            p = np.exp(logit - logit.max())
+            return p / p.sum()
+        valid = np.isfinite(scores)
+        p = np.exp(scores[valid] - scores[valid].max())
+        p /= p.sum()
+        d = ((goals[valid][:, None] - goals[picks][None]) ** 2).sum(-1)
+        mass = np.bincount(np.argmin(d, axis=1), weights=p, minlength=len(picks))
+        return mass / mass.sum()
 
     def forecast_batch(self, requests: list[Request], num_modes: int | None = None) -> list[Forecast]:
         """Forecasts for many requests in one network call; each scene's map is resampled once per call."""
@@ -163,10 +184,7 @@ class TrafficPrior:
             refined = (xy + offsets).numpy().astype(np.float64)
             scores_np = scores.numpy().astype(np.float64)
             picks = np.stack(
-                [
-                    select_goals(scores_np[i], refined[i], m, self.nms_radius(float(batch["speed"][i])))
-                    for i in range(len(records))
-                ]
+                [self.select(scores_np[i], refined[i], m, float(batch["speed"][i])) for i in range(len(records))]
             )
             rows = np.arange(len(records))[:, None]
             goals = refined[rows, picks]
@@ -174,11 +192,9 @@ class TrafficPrior:
             mean_np, scale_np = mean.numpy().astype(np.float64), scale.numpy().astype(np.float64)
         out = []
         for i in range(len(records)):
-            logit = scores_np[i, picks[i]]
-            order = np.argsort(-logit, kind="stable")
-            logit = logit[order]
-            probs = np.exp(logit - logit.max())
-            probs /= probs.sum()
+            probs = self.mode_probs(scores_np[i], refined[i], picks[i])
+            order = np.argsort(-probs, kind="stable")
+            probs = probs[order]
             origin, heading = batch["origin"][i], float(batch["heading"][i])
             scene_xy = to_scene(mean_np[i, order], origin, heading)
             yaw = yaw_from_positions(scene_xy, origin, heading)

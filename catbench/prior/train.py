@@ -99,11 +99,16 @@ class TargetSet:
 
 
 def build_targets(
-    scenarios: Iterable[Scenario], config: PriorConfig, interact_distance: float, progress: bool = False
+    scenarios: Iterable[Scenario],
+    config: PriorConfig,
+    interact_distance: float,
+    progress: bool = False,
+    total: int | None = None,
 ) -> TargetSet:
+    """Features of every target of `scenarios` (`total` only sizes the progress bar)."""
     records, partners, n_partners, ids = [], [], [], []
     n_samples = N_FUTURE // config.influencer_stride
-    for scenario in tqdm(scenarios, desc="targets", unit="scene", disable=not progress):
+    for scenario in tqdm(scenarios, desc="targets", unit="scene", total=total, disable=not progress):
         chunks = map_chunks(scenario.road_map, config)
         for agent in range(scenario.n_agents):
             if not is_target(scenario, agent):
