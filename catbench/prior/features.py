@@ -75,7 +75,8 @@ def _resample(road_map: RoadMap, features: np.ndarray, spacing: float, chunk_poi
     if n_f == 0:
         empty = np.zeros((0, chunk_points, 2), np.float32)
         return empty, empty.copy(), np.zeros((0, chunk_points), bool), np.zeros(0, np.int64)
-    idx = np.concatenate([np.arange(s, s + c) for s, c in zip(starts, counts, strict=True)])
+    offsets = np.cumsum(counts) - counts
+    idx = np.repeat(starts - offsets, counts) + np.arange(counts.sum())
     pts = road_map.points[idx].astype(np.float64)
     seg = np.zeros(len(pts))
     seg[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1)
