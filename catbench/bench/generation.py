@@ -485,6 +485,35 @@ def generator_options(config: GenerationConfig) -> dict[str, Any]:
     return out
 
 
+def _sha256(path: Path) -> str | None:
+    import hashlib
+
+    try:
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def weight_digests(config: GenerationConfig) -> dict[str, str | None]:
+    """sha256 of the weight files the run's generators and agents load by default (the traffic prior, the
+    STRIVE CVAE, the pretrained policy), so a resumed run never mixes results of different weights."""
+    out: dict[str, str | None] = {}
+    prior_users = {"m2i", "cat"}
+    if any(config.spec(m).generator in prior_users and "prior" not in config.spec(m).options for m in config.methods):
+        from catbench.prior.predictor import default_weights_path
+
+        out["prior"] = _sha256(default_weights_path())
+    if any(config.spec(m).generator == "strive" and "model" not in config.spec(m).options for m in config.methods):
+        from catbench.prior.cvae import default_weights_path as cvae_path
+
+        out["strive_cvae"] = _sha256(cvae_path())
+    if "pretrained" in config.agents:
+        from catbench.agents.rl import pretrained_path
+
+        out["pretrained"] = _sha256(pretrained_path())
+    return out
+
+
 def check_available(config: GenerationConfig) -> dict[str, Any]:
     """Build every agent and generator once, so that a missing weight file fails before any work, naming it;
     returns `generator_options(config)`."""
@@ -519,6 +548,7 @@ def _manifest(bank: Bank, config: GenerationConfig, options: Mapping[str, Any]) 
         "split": config.split,
         "seed": int(config.seed),
         "methods": {m: options[m] for m in config.methods},
+        "weights": weight_digests(config),
     }
 
 
@@ -535,7 +565,14 @@ def _check_manifest(out: Path, manifest: Mapping[str, Any]) -> None:
         for method, opts in manifest["methods"].items():
             if method in old.get("methods", {}) and old["methods"][method] != opts:
                 raise ScenarioError(f"{path}: method {method!r} ran with other options there; use a fresh --out")
-        merged = {**old, "methods": {**old.get("methods", {}), **manifest["methods"]}}
+        for name, digest in manifest["weights"].items():
+            if name in old.get("weights", {}) and old["weights"][name] != digest:
+                raise ScenarioError(f"{path}: the {name} weights changed since that run; use a fresh --out")
+        merged = {
+            **old,
+            "methods": {**old.get("methods", {}), **manifest["methods"]},
+            "weights": {**old.get("weights", {}), **manifest["weights"]},
+        }
     else:
         merged = dict(manifest)
     _write_atomic(path, (json.dumps(merged, indent=1, sort_keys=True) + "\n").encode())
@@ -578,7 +615,8 @@ def run_generation(
     if not ids:
         raise ScenarioError(f"{bank.path}: no scenarios in split {config.split!r}")
     options = check_available(config)
-    _check_manifest(out, _manifest(bank, config, options))
+    manifest = _manifest(bank, config, options)
+    _check_manifest(out, manifest)
 
     done = {(r["scene_id"], r["method"], r["agent"]) for r in load_records(out / RESULTS, repair=True)}
     tasks = []
@@ -612,12 +650,17 @@ def run_generation(
             initargs=(str(bank.path), config, ids, str(out)),
         ) as pool:
             futures = [pool.submit(_run_task, t) for t in tasks]
-            for fut in cf.as_completed(futures):
-                result = fut.result()
-                if bar is not None:
-                    bar.update(1)
-                if on_task is not None:
-                    on_task(result)
+            try:
+                for fut in cf.as_completed(futures):
+                    result = fut.result()
+                    if bar is not None:
+                        bar.update(1)
+                    if on_task is not None:
+                        on_task(result)
+            except BaseException:
+                # Stop at the first failure (or Ctrl-C): queued tasks are dropped, finished units stay saved.
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
     if bar is not None:
         bar.close()
     elapsed = time.perf_counter() - started
@@ -633,6 +676,7 @@ def run_generation(
         "bank": {"kind": bank_kind, "origin": bank_origin, "source": bank.source, "path": str(bank.path)},
         "agents": list(config.agents),
         "methods": options,
+        "weights_sha256": manifest["weights"],
         "limit": config.limit,
         "workers": config.workers,
         "torch_threads_per_worker": 1,
