@@ -7,23 +7,34 @@ model is the CVAE of `catbench.prior.cvae` (the opponent's future given its hist
    z = mu + sigma * eps, and eps is optimised (the prior's negative log-likelihood is then 0.5 |eps|^2, and Adam's
    steps are in units of the prior's spread whatever its scale).
 2. Initialisation: the prior mean and `init_samples` draws of eps ~ N(0, I) (from a `torch.Generator` seeded by the
-   generator's rng) are decoded and scored with the full loss; the `restarts` lowest (ties: lower index) start the
-   optimisation, all in one batch.
+   generator's rng) are decoded in one batch and screened by attack + prior alone (the cheap terms); the
+   `init_candidates` best get the full loss, and its `restarts` lowest (ties: lower index) start the optimisation,
+   all in one batch. A wide screen matters: the time-aligned approach to the ego is a needle in the prior (a few in
+   a thousand draws come within a metre), and Adam from a poor start stalls in a local minimum of the soft-min.
 3. Adam (`iterations` = 200 steps, `lr` = 0.05: STRIVE's configs) minimises, per restart, the weighted sum of
    - attack: soft-min over frames 11..90 (time-aligned, the ego rollout's valid frames only) of the centre distance
      between opponent and ego, -tau log sum_t exp(-d_t / tau);
    - prior: 0.5 |eps|^2, the latent's negative log-likelihood under p(z | c) (up to a constant): plausibility;
    - agents: squared penetration of three-disc approximations of the opponent and of every other agent's logged
      boxes (discs of radius width / 2 along the length), frames where that agent is logged;
-   - edges: squared penetration of the opponent's discs into road-edge segments (exact point-segment distances);
+   - edges: squared penetration of the opponent's discs into the road edges: radius + margin minus the signed
+     distance to the nearest edge segment (exact point-segment distance; negative off the road, which WOMD puts on
+     the right of its edges), so the penalty keeps growing with the depth off the road;
    - lanes: squared distance beyond `lane_tolerance` from the nearest lane centreline (never less than the
      opponent's own frame-10 distance + 0.5 m, so an opponent starting in a parking lot is not dragged onto a lane);
-   - accel: squared excess of the decoded accelerations over `accel_limit` (the decoder's knots).
-   Headings for the discs come from the decoded velocity (held below 0.5 m/s) and carry no gradient.
+   - accel: squared excess of the decoded accelerations over `accel_limit`;
+   - yaw_rate: squared excess over `yaw_rate_limit` of |v x a| / (|v|^2 + v_s^2), v_s = `YAW_RATE_SOFT_SPEED`
+     (the yaw rate of the decoded motion, softened at walking pace where the heading is held anyway).
+   Box discs: three discs along the length at -L/3, 0, +L/3, each of radius hypot(L/3, W) / 2, so that their
+   union covers the box exactly (corners included); their heading comes from the decoded velocity (held below
+   0.5 m/s) and carries no gradient.
 4. Selection: every optimised restart is converted to poses with the shared estimator and checked against the
-   ego rollout with the separating-axis test (logged sizes). Among restarts whose boxes overlap the ego, the lowest
-   final loss wins (score exp(-(loss - min loss))); the self-collision rule, blocker removal and closest-approach
-   fallback are CAT's (`catbench.adversary.cat.select_candidate`).
+   ego rollout with the separating-axis test (logged sizes), and against the road edges with the plausibility
+   module's exact box test. Among restarts whose boxes overlap the ego, the lowest final loss wins (score
+   1 / (1 + loss - min loss), times `OFFROAD_FACTOR` when off the road); the self-collision rule and the blocker
+   removal are CAT's (`catbench.adversary.cat.select_candidate`). When no restart is usable, the fallback is the
+   lowest final loss (on-road restarts first) rather than CAT's closest approach: the loss already holds the
+   soft-min distance, and the plausibility terms besides.
 The plan is built with `plan_from_positions` (the shared heading / speed estimator). The ego is the buffer's
 latest rollout, or the logged SDC path when the buffer has none for the scene. Same rng state => same plan.
 """
@@ -39,11 +50,11 @@ import torch
 
 from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.cat import candidate_poses, ego_samples, select_candidate
-from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, closest_approach, first_overlap_checks
+from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, first_overlap_checks
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
+from catbench.adversary.plausibility import crosses_edges, road_edge_segments
 from catbench.constants import CURRENT_INDEX, N_FUTURE, SLOW_SPEED
 from catbench.prior.cvae import AgentContext, CVAEModel, load_default_cvae
-from catbench.prior.features import to_scene
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, Scenario
 from catbench.sim.geometry import douglas_peucker
 
@@ -56,10 +67,20 @@ NEAREST_SEGMENTS = 6
 NEAREST_AGENTS = 3
 """Other agents per decoded frame that the collision penalty looks at (the nearest at that frame)."""
 
+YAW_RATE_SOFT_SPEED = 0.5
+"""Speed (m/s) that softens the yaw-rate penalty's denominator, |v|^2 + v_s^2."""
+
 SIMPLIFY_TOLERANCE = 0.1
 """Douglas-Peucker tolerance (m) applied to road edges and lane centrelines before the distance queries."""
 
-TERMS = ("attack", "prior", "agents", "edges", "lanes", "accel")
+OFFROAD_FACTOR = 1e-3
+"""Score factor of a colliding restart whose box crosses a road edge (the plausibility module's exact test): any
+on-road colliding restart wins over it."""
+
+OFFROAD_LOSS = 1e6
+"""Added to the final loss of off-road restarts when no restart collides (the fallback takes the lowest loss)."""
+
+TERMS = ("attack", "prior", "agents", "edges", "lanes", "accel", "yaw_rate")
 """Names of the loss terms, as reported in a plan's `extra["terms"]`."""
 
 
@@ -70,12 +91,14 @@ class StriveConfig:
     Attributes:
       iterations, lr: Adam steps and learning rate on the normalised latents (200, 0.05 as STRIVE's configs).
       restarts: latents optimised together in one batch (8).
-      init_samples: prior draws scored before optimisation, besides the prior mean (64).
+      init_samples: prior draws screened before optimisation, besides the prior mean (1024).
+      init_candidates: the best of them by attack + prior alone that get the full loss (64).
       temperature: tau of the attack's soft-min over time (m).
-      w_attack, w_prior, w_agents, w_edges, w_lanes, w_accel: weights of the loss terms (`TERMS`).
+      w_attack, w_prior, w_agents, w_edges, w_lanes, w_accel, w_yaw_rate: weights of the loss terms (`TERMS`).
       disc_margin: metres added to the disc radii in the agent and road-edge penalties.
       lane_tolerance: distance (m) from the nearest lane centreline that costs nothing.
-      accel_limit: acceleration magnitude (m/s^2) above which the decoded knots are penalised.
+      accel_limit: acceleration magnitude (m/s^2) above which the decoded motion is penalised.
+      yaw_rate_limit: yaw rate (rad/s) above which it is penalised (below the plausibility threshold, 0.908).
       refresh_every: Adam steps between two searches for the nearest segments and agents of each frame.
       check_every: frames between the final separating-axis checks against the ego (1).
       self_collision, allow_removal, tolerance: CAT's self-collision rule for the final choice.
@@ -84,7 +107,8 @@ class StriveConfig:
     iterations: int = 200
     lr: float = 0.05
     restarts: int = 8
-    init_samples: int = 64
+    init_samples: int = 1024
+    init_candidates: int = 64
     temperature: float = 1.0
     w_attack: float = 1.0
     w_prior: float = 0.05
@@ -92,9 +116,11 @@ class StriveConfig:
     w_edges: float = 5.0
     w_lanes: float = 0.5
     w_accel: float = 0.5
-    disc_margin: float = 0.2
+    w_yaw_rate: float = 20.0
+    disc_margin: float = 0.1
     lane_tolerance: float = 1.75
     accel_limit: float = 6.0
+    yaw_rate_limit: float = 0.6
     refresh_every: int = 10
     check_every: int = 1
     self_collision: bool = True
@@ -106,14 +132,23 @@ class StriveConfig:
             self.iterations < 0
             or self.restarts < 1
             or self.init_samples < 0
+            or self.init_candidates < 1
             or min(self.check_every, self.refresh_every) < 1
         ):
             raise ValueError(
-                "strive: iterations, init_samples >= 0 and restarts, check_every, refresh_every >= 1 required"
+                "strive: iterations, init_samples >= 0 and restarts, init_candidates, check_every, refresh_every >= 1"
             )
         if self.lr <= 0 or self.temperature <= 0:
             raise ValueError("strive: lr and temperature must be > 0")
-        weights = (self.w_attack, self.w_prior, self.w_agents, self.w_edges, self.w_lanes, self.w_accel)
+        weights = (
+            self.w_attack,
+            self.w_prior,
+            self.w_agents,
+            self.w_edges,
+            self.w_lanes,
+            self.w_accel,
+            self.w_yaw_rate,
+        )
         if min(weights) < 0:
             raise ValueError("strive: loss weights must be >= 0")
         return self
@@ -150,6 +185,37 @@ def segment_distance(points: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> 
     return torch.sqrt((diff * diff).sum(-1) + 1e-9)
 
 
+def signed_edge_distance(points: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """[...] distance from points [..., 2] to the nearest of segments a -> b [..., k, 2], negative off the road.
+
+    WOMD draws road edges with the road on their left (`catbench.prior.metrics.offroad` relies on the same rule), so
+    a point to the right of its nearest edge segment is off the road. The sign makes the penalty grow with the
+    depth off the road instead of vanishing once a disc is wholly across the edge.
+    """
+    ab = b - a
+    ap = points[..., None, :] - a
+    t = ((ap * ab).sum(-1) / (ab * ab).sum(-1).clamp(min=1e-9)).clamp(0.0, 1.0)
+    diff = ap - t[..., None] * ab
+    d = torch.sqrt((diff * diff).sum(-1) + 1e-9)
+    left = ab[..., 0] * ap[..., 1] - ab[..., 1] * ap[..., 0] >= 0
+    i = d.detach().argmin(dim=-1, keepdim=True)
+    sign = torch.where(left.gather(-1, i), 1.0, -1.0)
+    return (d.gather(-1, i) * sign)[..., 0]
+
+
+def soft_min_distance(pos: torch.Tensor, ego_xy: torch.Tensor, ego_valid: torch.Tensor, tau: float) -> torch.Tensor:
+    """[R] -tau log sum_t exp(-d_t / tau) of the centre distances d_t between pos [R, T, 2] and the ego [T, 2] over
+    its valid frames [T]: a smooth minimum, between min_t d_t - tau log T and min_t d_t."""
+    d = (pos - ego_xy).norm(dim=-1).masked_fill(~ego_valid, float("inf"))
+    return -tau * torch.logsumexp(-d / tau, dim=-1)
+
+
+def _rotation(heading: float) -> torch.Tensor:
+    """[2, 2] rotation from the target frame (x along `heading`) to the scene frame."""
+    c, s = np.cos(heading), np.sin(heading)
+    return torch.tensor([[c, -s], [s, c]], dtype=torch.float32)
+
+
 def nearest(dist: torch.Tensor, k: int) -> torch.Tensor:
     """Indices [..., min(k, N)] of the k smallest of `dist` [..., N], without gradient."""
     return torch.topk(dist.detach(), min(k, dist.shape[-1]), dim=-1, largest=False).indices
@@ -165,12 +231,16 @@ def held_heading(vel: torch.Tensor, heading0: float) -> torch.Tensor:
     return ang.gather(1, idx)[:, 1:]
 
 
-def disc_centres(xy: torch.Tensor, heading: torch.Tensor, length: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
-    """[..., 3, 2] centres of three discs of radius width / 2 spread along the box length (xy [..., 2])."""
-    off = ((length - width) * 0.5).clamp(min=0.0)
+def disc_centres(xy: torch.Tensor, heading: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+    """[..., 3, 2] centres of the three covering discs of boxes at xy [..., 2] (at -L/3, 0, +L/3 along the heading)."""
     k = torch.tensor([-1.0, 0.0, 1.0])
     d = torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)  # [..., 2]
-    return xy[..., None, :] + (off[..., None, None] * k[:, None]) * d[..., None, :]
+    return xy[..., None, :] + (length[..., None, None] / 3.0 * k[:, None]) * d[..., None, :]
+
+
+def disc_radius(length: torch.Tensor, width: torch.Tensor) -> torch.Tensor:
+    """Radius of each of the three discs that cover an L x W box: hypot(L / 3, W) / 2."""
+    return 0.5 * torch.hypot(length / 3.0, width)
 
 
 class StriveObjective:
@@ -195,8 +265,7 @@ class StriveObjective:
         self.length = torch.tensor(float(scenario.length[opp]))
         self.width = torch.tensor(float(scenario.width[opp]))
         self.origin = torch.tensor(context.origin, dtype=torch.float32)
-        c, s = np.cos(context.heading), np.sin(context.heading)
-        self.rotation = torch.tensor([[c, -s], [s, c]], dtype=torch.float32)
+        self.rotation = _rotation(context.heading)
         self.heading0 = float(context.heading)
         self.ego_xy = torch.from_numpy(np.nan_to_num(ego_xy).astype(np.float32))  # [T, 2]
         self.ego_valid = torch.from_numpy(np.asarray(ego_valid, bool))
@@ -215,10 +284,9 @@ class StriveObjective:
         xy = torch.from_numpy(np.stack([scenario.x[idx, fut], scenario.y[idx, fut]], -1).reshape(-1, N_FUTURE, 2))
         yaw = torch.from_numpy(scenario.yaw[idx, fut].reshape(-1, N_FUTURE))
         ln = torch.from_numpy(scenario.length[idx])[:, None].expand(-1, N_FUTURE)
-        wd = torch.from_numpy(scenario.width[idx])[:, None].expand(-1, N_FUTURE)
         self.agent_xy = xy.transpose(0, 1).contiguous()  # [T, A, 2]
-        self.agent_discs = disc_centres(xy, yaw, ln, wd).transpose(0, 1).contiguous()  # [T, A, 3, 2]
-        self.agent_radius = torch.from_numpy(scenario.width[idx] * 0.5)  # [A]
+        self.agent_discs = disc_centres(xy, yaw, ln).transpose(0, 1).contiguous()  # [T, A, 3, 2]
+        self.agent_radius = disc_radius(torch.from_numpy(scenario.length[idx]), torch.from_numpy(scenario.width[idx]))
         self.agent_valid = torch.from_numpy(scenario.valid[idx, fut].reshape(-1, N_FUTURE)).T.contiguous()  # [T, A]
         self.edges = torch.from_numpy(_simplified_segments(scenario, ROAD_EDGE_TYPES, lo, hi))  # [S, 2, 2]
         self.lanes = torch.from_numpy(_simplified_segments(scenario, LANE_TYPES, lo, hi))
@@ -249,19 +317,17 @@ class StriveObjective:
     def terms(
         self, pos: torch.Tensor, vel: torch.Tensor, acc: torch.Tensor, eps: torch.Tensor
     ) -> dict[str, torch.Tensor]:
-        """Unweighted `TERMS` [R] of scene-frame positions / velocities [R, T, 2], knots [R, K, 2], latents [R, Z].
+        """Unweighted `TERMS` [R] of scene-frame positions, velocities, accelerations [R, T, 2] and latents [R, Z].
 
         Uses the neighbour sets of the last `refresh` (which must have seen R restarts).
         """
         cfg = self.config
         r, t = pos.shape[:2]
         zero = torch.zeros(r)
-        d_ego = (pos - self.ego_xy).norm(dim=-1).masked_fill(~self.ego_valid, float("inf"))  # [R, T]
-        tau = cfg.temperature
-        attack = -tau * torch.logsumexp(-d_ego / tau, dim=-1)
+        attack = soft_min_distance(pos, self.ego_xy, self.ego_valid, cfg.temperature)
         prior = 0.5 * (eps * eps).sum(-1)
-        discs = disc_centres(pos, held_heading(vel, self.heading0), self.length, self.width)  # [R, T, 3, 2]
-        radius = self.width * 0.5
+        discs = disc_centres(pos, held_heading(vel, self.heading0), self.length)  # [R, T, 3, 2]
+        radius = disc_radius(self.length, self.width)
         agents = zero
         if self._agent_idx is not None:
             frames = torch.arange(t)[None, :, None]
@@ -275,15 +341,26 @@ class StriveObjective:
         edges = zero
         if self._edge_idx is not None:
             seg = self.edges[self._edge_idx]  # [R, T, k, 2, 2]
-            d_edge = segment_distance(discs[:, :, :, None, :], seg[:, :, None, :, 0], seg[:, :, None, :, 1])
-            edges = (torch.relu(radius + cfg.disc_margin - d_edge.min(dim=-1).values) ** 2).sum(dim=(1, 2))
+            d_edge = signed_edge_distance(discs, seg[:, :, None, :, 0], seg[:, :, None, :, 1])  # [R, T, 3]
+            edges = (torch.relu(radius + cfg.disc_margin - d_edge) ** 2).sum(dim=(1, 2))
         lanes = zero
         if self._lane_idx is not None:
             seg = self.lanes[self._lane_idx]  # [R, T, k, 2, 2]
             d_lane = segment_distance(pos[:, :, None, :], seg[..., 0, :], seg[..., 1, :]).min(dim=-1).values
             lanes = (torch.relu(d_lane - self.lane_tolerance) ** 2).sum(-1)
         accel = (torch.relu(acc.norm(dim=-1) - cfg.accel_limit) ** 2).sum(-1)
-        return {"attack": attack, "prior": prior, "agents": agents, "edges": edges, "lanes": lanes, "accel": accel}
+        cross = vel[..., 0] * acc[..., 1] - vel[..., 1] * acc[..., 0]
+        yaw_rate = cross.abs() / ((vel * vel).sum(-1) + YAW_RATE_SOFT_SPEED**2)
+        yaw_rate = (torch.relu(yaw_rate - cfg.yaw_rate_limit) ** 2).sum(-1)
+        return {
+            "attack": attack,
+            "prior": prior,
+            "agents": agents,
+            "edges": edges,
+            "lanes": lanes,
+            "accel": accel,
+            "yaw_rate": yaw_rate,
+        }
 
     def total(self, terms: dict[str, torch.Tensor]) -> torch.Tensor:
         """[R] weighted sum of the terms."""
@@ -295,6 +372,7 @@ class StriveObjective:
             + cfg.w_edges * terms["edges"]
             + cfg.w_lanes * terms["lanes"]
             + cfg.w_accel * terms["accel"]
+            + cfg.w_yaw_rate * terms["yaw_rate"]
         )
 
 
@@ -307,12 +385,12 @@ class StriveGenerator:
         self.name = name
 
     def _decode(self, context: AgentContext, eps: torch.Tensor, objective: StriveObjective | None):
-        """Scene-frame positions, velocities [R, T, 2] and knots [R, K, 2] of normalised latents eps [R, Z]."""
+        """Scene-frame positions, velocities, accelerations [R, T, 2] of normalised latents eps [R, Z]."""
         z = context.mu + torch.exp(context.logstd) * eps
         local, vel, acc = self.model.decode_local(context, z)
         if objective is None:
             return local, vel, acc
-        return objective.to_scene(local) + objective.origin, objective.to_scene(vel), acc
+        return objective.to_scene(local) + objective.origin, objective.to_scene(vel), objective.to_scene(acc)
 
     def generate(
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
@@ -325,11 +403,17 @@ class StriveGenerator:
         gen = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
         context = self.model.context(scenario, opp)
         n_latent = self.model.config.latent
-        eps0 = torch.cat([torch.zeros(1, n_latent), torch.randn(cfg.init_samples, n_latent, generator=gen)])
+        pool = torch.cat([torch.zeros(1, n_latent), torch.randn(cfg.init_samples, n_latent, generator=gen)])
+        ego_xy = torch.from_numpy(np.nan_to_num(ego_xyyaw[:, :2]).astype(np.float32))
+        ego_ok = torch.from_numpy(ego_valid)
         with torch.no_grad():
-            local, _, _ = self._decode(context, eps0, None)
-        scene0 = to_scene(local.numpy().astype(np.float64), context.origin, context.heading)
-        pts = np.concatenate([scene0.reshape(-1, 2), ego_xyyaw[ego_valid, :2]])
+            local, _, _ = self._decode(context, pool, None)
+            scene = local @ _rotation(context.heading).T + torch.from_numpy(context.origin.astype(np.float32))
+            cheap = cfg.w_attack * soft_min_distance(scene, ego_xy, ego_ok, cfg.temperature)
+            cheap = cheap + cfg.w_prior * 0.5 * (pool * pool).sum(-1)
+        screen = np.lexsort((np.arange(len(pool)), cheap.numpy()))[: cfg.init_candidates]
+        eps0 = pool[torch.from_numpy(screen)]
+        pts = np.concatenate([scene[torch.from_numpy(screen)].numpy().reshape(-1, 2), ego_xyyaw[ego_valid, :2]])
         region = (pts.min(axis=0) - REGION_MARGIN, pts.max(axis=0) + REGION_MARGIN)
         objective = StriveObjective(scenario, context, ego_xyyaw[:, :2], ego_valid, region, cfg)
         with torch.no_grad():
@@ -358,7 +442,9 @@ class StriveGenerator:
         cand_size = np.array([scenario.length[opp], scenario.width[opp]], np.float32)
         ego_size = np.array([scenario.length[sdc], scenario.width[sdc]], np.float32)
         first = first_overlap_checks(cand, cand_size, ego_xyyaw[None], ego_valid[None], ego_size, cfg.check_every)[:, 0]
-        scores = np.where(first > 0, np.exp(-(loss - loss.min())), 0.0)
+        segments = road_edge_segments(scenario)
+        offroad = np.array([crosses_edges(c, float(cand_size[0]), float(cand_size[1]), segments) for c in cand])
+        scores = np.where(first > 0, 1.0 / (1.0 + loss - loss.min()), 0.0) * np.where(offroad, OFFROAD_FACTOR, 1.0)
         first_sample = np.where(first > 0, (first - 1) * cfg.check_every, N_FUTURE)
         sel = select_candidate(
             scenario,
@@ -366,7 +452,7 @@ class StriveGenerator:
             cand_size,
             scores,
             first_sample,
-            closest_approach(cand, ego_xyyaw[None], ego_valid[None], cfg.check_every),
+            loss + np.where(offroad, OFFROAD_LOSS, 0.0),  # the fallback: the lowest final loss, on the road first
             self_collision=cfg.self_collision,
             allow_removal=cfg.allow_removal,
             tolerance=cfg.tolerance,
@@ -378,9 +464,10 @@ class StriveGenerator:
             "restarts": int(len(order)),
             "iterations": cfg.iterations,
             "n_colliding": int((first > 0).sum()),
+            "n_offroad": int(offroad.sum()),
             "n_discarded": sel.n_discarded,
             "first_overlap_frame": int(CURRENT_INDEX + 1 + first_sample[i]) if first[i] > 0 else -1,
-            "init_sample": int(order[i]),
+            "init_sample": int(screen[order[i]]),
             "loss": float(loss[i]),
             "init_loss": float(init_loss[order[i]]),
             "terms": {k: float(v[i]) for k, v in terms.items()},

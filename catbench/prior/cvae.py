@@ -82,11 +82,11 @@ class CVAEConfig:
     hidden: int = 64
     heads: int = 4
     layers: int = 2
-    latent: int = 16
+    latent: int = 32
     knots: int = 17
-    decoder_hidden: int = 256
+    decoder_hidden: int = 384
     max_lane_chunks: int = 48
-    max_edge_chunks: int = 16
+    max_edge_chunks: int = 24
     max_neighbours: int = 16
     chunk_points: int = 10
     point_spacing: float = 2.0
@@ -129,12 +129,14 @@ def default_config() -> CVAEConfig:
     return CVAEConfig()
 
 
-def integration_matrices(knots: int, n_frames: int = N_FUTURE, dt: float = DT) -> tuple[np.ndarray, np.ndarray]:
-    """(P [T, K], V [T, K]): positions and velocities of frames 1..T from accelerations at K knots (zero start).
+def integration_matrices(
+    knots: int, n_frames: int = N_FUTURE, dt: float = DT
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(P, V, A) [T, K]: positions, velocities and accelerations of frames 1..T from K knot accelerations.
 
     Knot k sits at frame k * T / (K - 1) after frame 10; the acceleration of frame t is the linear interpolation of
-    the knots, velocity v_t = v_0 + dt * sum_{s<=t} a_s and position p_t = t dt v_0 + dt * sum_{s<=t} v_s (the
-    v_0 terms are added by the caller), so p = t dt v_0 + P @ a and v = v_0 + V @ a.
+    the knots (a = A @ knots), velocity v_t = v_0 + dt * sum_{s<=t} a_s and position p_t = t dt v_0 + dt *
+    sum_{s<=t} v_s (the v_0 terms are added by the caller), so p = t dt v_0 + P @ knots and v = v_0 + V @ knots.
     """
     t = np.arange(1, n_frames + 1, dtype=np.float64)
     knot_t = np.linspace(0.0, n_frames, knots)
@@ -146,7 +148,7 @@ def integration_matrices(knots: int, n_frames: int = N_FUTURE, dt: float = DT) -
     lower = np.tril(np.ones((n_frames, n_frames)))
     vel = dt * lower @ hat
     pos = dt * lower @ vel
-    return pos, vel
+    return pos, vel, hat
 
 
 def gaussian_kl(mu_q: torch.Tensor, logstd_q: torch.Tensor, mu_p: torch.Tensor, logstd_p: torch.Tensor) -> torch.Tensor:
@@ -208,9 +210,10 @@ class TrajectoryCVAE(nn.Module):
             nn.Linear(config.latent + d, h), nn.ReLU(), nn.Linear(h, h), nn.ReLU(), nn.Linear(h, config.knots * 2)
         )
         self.log_scale = nn.Parameter(torch.zeros(N_FUTURE))
-        pos, vel = integration_matrices(config.knots)
+        pos, vel, acc = integration_matrices(config.knots)
         self.register_buffer("pos_matrix", torch.from_numpy(pos).float(), persistent=False)
         self.register_buffer("vel_matrix", torch.from_numpy(vel).float(), persistent=False)
+        self.register_buffer("acc_matrix", torch.from_numpy(acc).float(), persistent=False)
         self.register_buffer("time_s", torch.arange(1, N_FUTURE + 1, dtype=torch.float32) * DT, persistent=False)
 
     def _chunks(self, pts: torch.Tensor, mask: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
@@ -260,17 +263,17 @@ class TrajectoryCVAE(nn.Module):
     def decode(
         self, z: torch.Tensor, ctx: torch.Tensor, v0: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Positions, velocities [B, R, 80, 2] and knot accelerations [B, R, K, 2] (target frame) of z [B, R, Z].
+        """Positions, velocities and accelerations [B, R, 80, 2] of frames 11..90 (target frame) of z [B, R, Z].
 
         ctx [B, D] and v0 [B, 2] (frame-10 velocity) are shared by the R latents of a target.
         """
         b, r, _ = z.shape
         h = torch.cat([z, ctx[:, None].expand(b, r, ctx.shape[-1])], dim=-1)
-        acc = self.decoder(h).reshape(b, r, self.config.knots, 2) * ACC_SCALE
+        knots = self.decoder(h).reshape(b, r, self.config.knots, 2) * ACC_SCALE
         v0 = v0[:, None, None, :]
-        pos = self.time_s[:, None] * v0 + torch.einsum("tk,brkc->brtc", self.pos_matrix, acc)
-        vel = v0 + torch.einsum("tk,brkc->brtc", self.vel_matrix, acc)
-        return pos, vel, acc
+        pos = self.time_s[:, None] * v0 + torch.einsum("tk,brkc->brtc", self.pos_matrix, knots)
+        vel = v0 + torch.einsum("tk,brkc->brtc", self.vel_matrix, knots)
+        return pos, vel, torch.einsum("tk,brkc->brtc", self.acc_matrix, knots)
 
     def scale(self) -> torch.Tensor:
         """[80] Laplace scale of each future frame (m)."""
@@ -369,7 +372,7 @@ class CVAEModel:
         return self.contexts(scenario, [agent])[0]
 
     def decode_local(self, context: AgentContext, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Target-frame positions, velocities [R, 80, 2] and knot accelerations [R, K, 2] of latents z [R, Z]."""
+        """Target-frame positions, velocities and accelerations [R, 80, 2] of latents z [R, Z]."""
         pos, vel, acc = self.net.decode(z[None], context.ctx, context.v0)
         return pos[0], vel[0], acc[0]
 

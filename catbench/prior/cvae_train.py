@@ -62,9 +62,9 @@ class CVAETrainConfig:
         2-core machine).
     """
 
-    epochs: int = 30
+    epochs: int = 40
     batch_size: int = 128
-    lr: float = 2e-3
+    lr: float = 3e-3
     weight_decay: float = 1e-4
     final_lr_fraction: float = 0.05
     rotation: float = 0.4
