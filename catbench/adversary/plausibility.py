@@ -155,14 +155,20 @@ def crossing_mask(xyyaw: np.ndarray, length: float, width: float, segments: np.n
     if not inside.any():
         return out
     pieces = _split_segments(seg[inside], 2.0 * reach)
-    a, b = pieces[:, 0], pieces[:, 1]
-    mid = 0.5 * (a + b)
+    a, d = pieces[:, 0], pieces[:, 1] - pieces[:, 0]
+    mid = a + 0.5 * d
     # A piece's points lie within `reach` of its midpoint, so a touching pair has centres closer than 2 reach.
     pi, si = _near_pairs(flat[:, :2], mid, 2.0 * reach)
+    # Necessary condition: some point of the piece lies within `reach` of the box centre.
+    rel = flat[pi, :2] - a[si]
+    dd = np.einsum("ij,ij->i", d[si], d[si])
+    t = np.clip(np.einsum("ij,ij->i", rel, d[si]) / np.maximum(dd, 1e-12), 0.0, 1.0)
+    gap = rel - t[:, None] * d[si]
+    keep = np.einsum("ij,ij->i", gap, gap) < reach * reach
+    pi, si = pi[keep], si[keep]
     if pi.size == 0:
         return out
-    seg = b[si] - a[si]
-    seg_boxes = make_boxes(mid[si, 0], mid[si, 1], np.arctan2(seg[:, 1], seg[:, 0]), np.hypot(*seg.T), 0.0)
+    seg_boxes = make_boxes(mid[si, 0], mid[si, 1], np.arctan2(d[si, 1], d[si, 0]), np.sqrt(dd[keep]), 0.0)
     car = make_boxes(flat[pi, 0], flat[pi, 1], flat[pi, 2], length, width)
     hit = boxes_overlap(car, seg_boxes)
     out[np.unique(pi[hit] // f)] = True
