@@ -15,8 +15,8 @@ model is the CVAE of `catbench.prior.cvae` (the opponent's future given its hist
    - attack: soft-min over frames 11..90 (time-aligned, the ego rollout's valid frames only) of the centre distance
      between opponent and ego, -tau log sum_t exp(-d_t / tau);
    - prior: 0.5 |eps|^2, the latent's negative log-likelihood under p(z | c) (up to a constant): plausibility;
-   - agents: squared penetration of three-disc approximations of the opponent and of every other agent's logged
-     boxes (discs of radius width / 2 along the length), frames where that agent is logged;
+   - agents: squared penetration of the covering discs (below) of the opponent and of every other agent's logged
+     boxes, at the frames where that agent is logged;
    - edges: squared penetration of the opponent's discs into the road edges: radius + margin minus the signed
      distance to the nearest edge segment (exact point-segment distance; negative off the road, which WOMD puts on
      the right of its edges), so the penalty keeps growing with the depth off the road;
@@ -159,18 +159,17 @@ def default_config() -> dict[str, Any]:
 
 
 def _simplified_segments(scenario: Scenario, types: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """[S, 2, 2] float32 segments of the simplified polylines of `types` that touch the box [lo, hi]."""
+    """[S, 2, 2] float32 segments of the simplified polylines of `types` whose bounding boxes touch [lo, hi]."""
     road_map = scenario.road_map
     parts = []
     for f in road_map.features_of(types):
         line = road_map.polyline(int(f))
-        if len(line) < 2:
-            continue
-        inside = np.all((line >= lo) & (line <= hi), axis=1)
-        if not inside.any():
+        if len(line) < 2 or np.any(line.min(axis=0) > hi) or np.any(line.max(axis=0) < lo):
             continue
         line = douglas_peucker(line, SIMPLIFY_TOLERANCE)
-        parts.append(np.stack([line[:-1], line[1:]], axis=1))
+        seg = np.stack([line[:-1], line[1:]], axis=1)
+        touch = np.all((seg.min(axis=1) <= hi) & (seg.max(axis=1) >= lo), axis=1)
+        parts.append(seg[touch])
     if not parts:
         return np.zeros((0, 2, 2), np.float32)
     return np.concatenate(parts).astype(np.float32)

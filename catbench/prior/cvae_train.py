@@ -18,6 +18,7 @@ minADE / minFDE of the decoded prior mean (K = 1) and of the mean plus K - 1 pri
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from collections.abc import Iterable
@@ -46,6 +47,7 @@ STATIC_TRAVEL = 1.0
 """Metres of travel over the future below which a target counts as static (weighted by `static_weight`)."""
 
 WEIGHTS = "cvae.pt"
+HISTORY = "history.json"
 
 
 @dataclass(frozen=True)
@@ -184,6 +186,9 @@ def train_cvae(
     if out is not None:
         out = Path(out)
         model.save(out / WEIGHTS, record)
+        tmp = out / (HISTORY + ".tmp")
+        tmp.write_text(json.dumps(history, indent=1) + "\n")
+        tmp.replace(out / HISTORY)
     return model
 
 

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from catbench.adversary import GENERATORS, EgoRolloutBuffer, get_generator
+from catbench.adversary.plausibility import plan_plausibility
 from catbench.adversary.strive import (
     StriveConfig,
     StriveGenerator,
@@ -50,6 +51,18 @@ def oncoming_scene(scene):
             {"x": 40.0, "y": 9.0, "yaw": 0.0},
         ],
         edges=edges,
+    )
+
+
+def late_crossing_scene(scene):
+    """Ego east along y = 0 at 10 m/s (at x = 40 after 4 s); the opponent south along x = 40 at 6 m/s from y = 30,
+    crossing the ego's path 1 s after it has passed (the log misses by ~8 m); a parked car 6 m east of its path."""
+    return scene(
+        [
+            {"x": 10.0 * (T - 1.0), "y": 0.0},
+            {"x": 40.0, "y": 30.0 - 6.0 * (T - 1.0)},
+            {"x": 46.0, "y": 15.0, "yaw": -np.pi / 2},
+        ]
     )
 
 
@@ -110,7 +123,7 @@ def test_penalties_see_other_agents_and_road_edges(scene):
 
 
 def test_optimisation_brings_the_opponent_to_the_ego(scene):
-    s = oncoming_scene(scene)
+    s = late_crossing_scene(scene)
     buf = EgoRolloutBuffer()
     buf.seed_with_log(s)
     model = load_default_cvae()
@@ -120,10 +133,13 @@ def test_optimisation_brings_the_opponent_to_the_ego(scene):
     ego = np.stack([s.x[0, 11:], s.y[0, 11:]], -1)
     gap_mean = np.hypot(base.x - ego[:, 0], base.y - ego[:, 1]).min()
     gap_plan = np.hypot(plan.x - ego[:, 0], plan.y - ego[:, 1]).min()
-    assert gap_plan < gap_mean - 1.0
+    assert gap_mean > 4.0 and base.extra["fallback"]  # the un-optimised prior mean misses the ego
+    assert gap_plan < 1.0 and gap_plan < gap_mean - 3.0
     assert plan.extra["terms"]["attack"] < base.extra["terms"]["attack"]
-    assert plan.extra["first_overlap_frame"] > 10 and not plan.extra["fallback"]
-    assert plan.extra["terms"]["agents"] == pytest.approx(0.0, abs=1e-3)  # the parked car is left alone
+    # It hits the ego where the paths cross (x = 40 at frame 50), on time, and leaves the parked car alone.
+    assert 40 <= plan.extra["first_overlap_frame"] <= 55 and not plan.extra["fallback"]
+    assert plan.extra["terms"]["agents"] == pytest.approx(0.0, abs=1e-3)
+    assert plan_plausibility(s, plan).feasible()
     plan.validate(s)
 
 
