@@ -89,8 +89,12 @@ METHODS: dict[str, MethodSpec] = {
     "strive": MethodSpec("strive", "strive", {}, 1, "STRIVE-like"),
     "cat1": MethodSpec("cat1", "cat", {"n_ego": 1}, 1, "CAT (N=1)"),
     "cat5": MethodSpec("cat5", "cat", {"n_ego": 5}, 5, "CAT (N=5)"),
-}
-"""The methods of Table 1 (rule-based is the paper's Table 2 baseline, here measured the same way)."""
+    "cat5_feasible": MethodSpec("cat5_feasible", "cat", {"n_ego": 5, "filter_infeasible": True}, 5,
+                                "CAT (N=5), feasible candidates only"),
+}  # fmt: skip
+"""The methods of Table 1 (rule-based is the paper's Table 2 baseline, here measured the same way), and
+`cat5_feasible`, not run by default: CAT (N=5) choosing only among the prior's candidates within the plausibility
+thresholds (`filter_infeasible`), which shows what enforcing plausibility costs in attack success."""
 
 DEFAULT_METHODS = ("raw", "rule", "m2i", "strive", "cat1", "cat5")
 DEFAULT_AGENTS = ("replay", "idm", "pretrained")

@@ -1,29 +1,57 @@
-"""`python -m catbench run`: the main job on the default bank: its summary, then the replay and IDM agents driven
-through every test scene with logged traffic (seeded), with their rollout metrics."""
+"""`python -m catbench run`: the main job on the default bank — its summary, the agents' logged-traffic rollouts, and
+the generation benchmark (the CAT paper's Table 1) against the replay, IDM and pretrained agents, as a table.
+
+The bank is `--bank`, else `$CATBENCH_SCENARIOS` (the WOMD scenes), else the built-in synthetic bank. On a bank
+of at most 40 test scenes (the synthetic bank has 8) every method runs on one worker; on a bigger one (WOMD's 98)
+`run` leaves out `strive` (seconds per call, ~100 x CAT's) and uses two workers, so that the job fits in ten
+minutes on two cores; `--methods` and `--workers` override both. `raw` always runs: its episodes are the agents'
+logged-traffic rollouts. Default agents or methods whose weights are missing are skipped with a warning; named
+ones must load. The whole Table 1 is `python -m catbench bench generation`. Results go to a resumable folder in
+the cache (or `--out`); `--fresh` starts it over.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import shutil
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from catbench.cli.common import add_bank, add_seed
-from catbench.scenario.default import resolve_bank
 from catbench.scenario.types import AgentType, ScenarioError
+
+RUN_AGENTS = ("replay", "idm", "pretrained")
+"""The agents `run` attacks, in order."""
+
+FULL_RUN_SCENES = 40
+"""Banks with at most this many test scenes get every method; bigger ones get `LARGE_BANK_METHODS`."""
+
+ALL_METHODS = ("raw", "rule", "m2i", "strive", "cat1", "cat5")
+LARGE_BANK_METHODS = ("raw", "rule", "m2i", "cat1", "cat5")
+LARGE_BANK_WORKERS = 2
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("run", help="run the main job on the default bank and print its summary")
+    parser = subparsers.add_parser(
+        "run",
+        help="bank summary, then the generation benchmark (Table 1) with replay, IDM and pretrained agents",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_bank(parser)
     add_seed(parser)
-    parser.add_argument("--limit", type=int, default=None, help="drive only the first N test scenes")
+    parser.add_argument("--agents", default=None, help=f"agents (default {','.join(RUN_AGENTS)})")
+    parser.add_argument("--methods", default=None, help="methods (default: see above)")
+    parser.add_argument("--limit", type=int, default=None, help="run only the first N test scenes")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default 1, or 2 on a large bank)")
+    parser.add_argument("--out", default=None, help="results folder (default: one in the cache, resumed)")
+    parser.add_argument("--fresh", action="store_true", help="discard the results folder's earlier results")
+    parser.add_argument("--plots", action="store_true", help="write a bird's-eye PNG per scene")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
-
-
-BASELINE_AGENTS = ("replay", "idm")
-"""The agents `run` drives, in order."""
 
 
 def bank_summary(resolved) -> str:
@@ -45,24 +73,99 @@ def bank_summary(resolved) -> str:
     return "\n".join(lines)
 
 
-def rollout_summary(resolved, seed: int, limit: int | None = None, progress: bool = False) -> str:
-    """One line per baseline agent on the test split (logged traffic), as `rollout` prints it."""
-    from catbench.bench.rollout import rollout
+def rollout_summary(rows, agents, seed: int) -> str:
+    """One line per agent over its logged-traffic rollouts (the `raw` episodes), as `rollout` prints it."""
+    from catbench.bench.metrics import EpisodeRow, summarize
     from catbench.cli.cmd_rollout import format_summary
 
-    if not resolved.bank.ids("test"):
-        return "rollouts: the bank has no test scenes"
     lines = [f"rollouts (test split, logged traffic, seed {seed}):"]
-    for name in BASELINE_AGENTS:
-        result = rollout(name, resolved.bank, "test", seed=seed, limit=limit, progress=progress)
-        lines.append("  " + format_summary(name, result.summary))
+    fields = EpisodeRow.__dataclass_fields__
+    for agent in agents:
+        mine = [r for r in rows if r["method"] == "raw" and r["agent"] == agent]
+        episodes = [
+            EpisodeRow(**{k: (tuple(r[k].split(";")) if r[k] else ()) if k == "crashed_with" else r[k]
+                          for k in fields})
+            for r in mine
+        ]  # fmt: skip
+        lines.append("  " + format_summary(agent, summarize(episodes)))
     return "\n".join(lines)
 
 
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
+def drop_unavailable(config, agents: bool, methods: bool):
+    """The config without the default agents / methods whose weights do not load, and a note for each dropped."""
+    from catbench.bench.generation import check_available
+
+    notes, keep_agents, keep_methods = [], list(config.agents), list(config.methods)
+    if agents:
+        for agent in config.agents:
+            try:
+                check_available(dataclasses.replace(config, agents=(agent,), methods=("raw",)))
+            except ScenarioError as err:
+                keep_agents.remove(agent)
+                notes.append(f"skipped {err}")
+    if methods:
+        for method in config.methods:
+            try:
+                check_available(dataclasses.replace(config, agents=("replay",), methods=(method,)))
+            except ScenarioError as err:
+                keep_methods.remove(method)
+                notes.append(f"skipped method {method!r}: {err}")
+    if not keep_agents:
+        raise ScenarioError("; ".join(notes))
+    return dataclasses.replace(config, agents=tuple(keep_agents), methods=tuple(keep_methods)), notes
+
+
 def run(args: argparse.Namespace) -> int:
+    from catbench.bench.generation import GenerationConfig, run_generation
+    from catbench.cli.bench_generation import default_out
+    from catbench.scenario.default import resolve_bank
+
     if args.limit is not None and args.limit < 1:
         raise ScenarioError(f"--limit must be >= 1, got {args.limit}")
-    resolved = resolve_bank(args.bank)
+    resolved = resolve_bank(args.bank, quiet=args.quiet)
     print(bank_summary(resolved), flush=True)
-    print(rollout_summary(resolved, args.seed, args.limit, progress=not args.quiet and sys.stderr.isatty()))
+    n_test = len(resolved.bank.ids("test"))
+    if n_test == 0:
+        raise ScenarioError(f"{resolved.bank.path}: no scenarios in split 'test'")
+    n_scenes = min(n_test, args.limit or n_test)
+    large = n_scenes > FULL_RUN_SCENES
+    methods = _names(args.methods) if args.methods else (LARGE_BANK_METHODS if large else ALL_METHODS)
+    if "raw" not in methods:
+        methods = ("raw", *methods)  # the logged-traffic rollouts
+    config = GenerationConfig(
+        split="test", agents=_names(args.agents) if args.agents else RUN_AGENTS, methods=methods, seed=args.seed,
+        limit=args.limit, workers=args.workers or (LARGE_BANK_WORKERS if large else 1), plots=args.plots,
+    )  # fmt: skip
+    try:
+        config.validate()
+    except ValueError as err:
+        raise ScenarioError(str(err)) from None
+    # Defaults whose weights are missing (an untrained checkout) are skipped and said so; named ones must load.
+    config, notes = drop_unavailable(config, agents=not args.agents, methods=not args.methods)
+    for note in notes:
+        print(f"warning: {note}", file=sys.stderr)
+    out = Path(args.out) if args.out else default_out(resolved.bank.sha256, "test", args.seed, prefix="run")
+    if args.fresh:
+        shutil.rmtree(out, ignore_errors=True)
+    not_run = [m for m in ALL_METHODS if m not in config.methods]
+    print(
+        f"generation benchmark: {', '.join(config.agents)} x {', '.join(config.methods)} on {n_scenes} test "
+        f"scenes, {config.workers} worker(s)"
+        + (f"; not run here: {', '.join(not_run)} (`python -m catbench bench generation` runs them)" if not_run else "")
+        + f"\nresults: {out}",
+        flush=True,
+    )
+    result = run_generation(
+        resolved.bank, out, config, bank_kind=resolved.kind, bank_origin=resolved.origin,
+        progress=not args.quiet and sys.stderr.isatty(),
+    )  # fmt: skip
+    print(rollout_summary(result.rows, config.agents, args.seed))
+    print()
+    print(result.table, end="")
+    for note in notes:
+        print(f"Note: {note}")
     return 0
