@@ -192,3 +192,14 @@ def test_unknown_names_fail_clearly(synthetic_bank, tmp_path):
         run_generation(synthetic_bank, tmp_path, GenerationConfig(agents=("nobody",), methods=("raw",)))
     with pytest.raises(ValueError, match="unknown method.*cat7"):
         run_generation(synthetic_bank, tmp_path, GenerationConfig(agents=("replay",), methods=("cat7",)))
+
+
+def test_run_prints_the_bank_then_the_table(synthetic_bank, capsys):
+    from catbench.cli import main
+
+    argv = ["run", "--bank", str(synthetic_bank.path), "--agents", "replay,idm", "--methods", "rule", "--quiet"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    # raw always runs: its episodes are the logged-traffic rollouts printed before the table.
+    assert text.index("bank: synthetic bank") < text.index("rollouts (test split") < text.index("| Raw data")
+    assert "| Rule-based |" in text and f"replay: {len(synthetic_bank.ids('test'))} episodes" in text
