@@ -39,14 +39,20 @@ def draw_panel(ax, scenario: Scenario, ego: np.ndarray | None, plan_xy: np.ndarr
         pts.append(plan_xy)
     allp = np.concatenate(pts)
     lo, hi = allp.min(axis=0) - MARGIN, allp.max(axis=0) + MARGIN
-    from matplotlib.collections import LineCollection
+    from matplotlib.collections import LineCollection, PolyCollection
 
-    ax.add_collection(LineCollection(s.road_map.segments(LANE_TYPES), colors="#dddddd", linewidths=0.5, zorder=1))
-    ax.add_collection(LineCollection(s.road_map.segments(ROAD_EDGE_TYPES), colors="#555555", linewidths=0.8, zorder=2))
-    for a in range(s.n_agents):
-        if a in (sdc, opp) or not s.valid[a, now]:
-            continue
-        _box(ax, s.x[a, now], s.y[a, now], s.yaw[a, now], s.length[a], s.width[a], color="#bbbbbb", zorder=3)
+    def in_view(segments: np.ndarray) -> np.ndarray:
+        inside = np.all((segments >= lo) & (segments <= hi), axis=-1).any(axis=-1)
+        return segments[inside]
+
+    lanes, edges = in_view(s.road_map.segments(LANE_TYPES)), in_view(s.road_map.segments(ROAD_EDGE_TYPES))
+    ax.add_collection(LineCollection(lanes, colors="#dddddd", linewidths=0.5, zorder=1))
+    ax.add_collection(LineCollection(edges, colors="#555555", linewidths=0.8, zorder=2))
+    others = np.flatnonzero(s.valid[:, now] & (np.arange(s.n_agents) != sdc) & (np.arange(s.n_agents) != opp))
+    corners = box_corners(make_boxes(s.x[others, now], s.y[others, now], s.yaw[others, now], s.length[others],
+                                     s.width[others]))  # fmt: skip
+    visible = np.all((corners >= lo) & (corners <= hi), axis=-1).any(axis=-1)
+    ax.add_collection(PolyCollection(corners[visible], facecolors="#bbbbbb", edgecolors="none", zorder=3))
     fut = slice(now + 1, None)
     ax.plot(s.x[sdc, fut][s.valid[sdc, fut]], s.y[sdc, fut][s.valid[sdc, fut]], "--", color=EGO_COLOR, lw=0.8,
             alpha=0.6, zorder=4)  # fmt: skip
