@@ -1,6 +1,6 @@
 """`python -m catbench bench generation`: the generation benchmark (the CAT paper's Table 1).
 
-    python -m catbench bench generation --bank BANK --split test --agents replay,idm,pretrained \
+    python -m catbench bench generation --bank BANK --split test --agents replay,idm,pretrained
         --methods raw,rule,m2i,strive,cat1,cat5 --seed 0 --out DIR [--limit N] [--workers W] [--plots]
 
 Writes DIR/episodes.csv, DIR/summary.json and DIR/table.md (and DIR/plots/*.png) and prints the table; a rerun
