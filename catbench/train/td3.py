@@ -137,6 +137,7 @@ class _Trainer:
         self.checkpoint_every, self.threads, self.progress_bar = checkpoint_every, threads, progress_bar
         self.command = command
         self.time_limit_s = time_limit_s
+        self.git_sha = _git_sha()  # the code this invocation runs, read before the checkout can change
         self.stopped_early = False
         self.context = PipelineContext(bank=bank, seed=seed, total_steps=steps)
         self.episodes: list[dict] = []
@@ -326,7 +327,7 @@ class _Trainer:
             "td3": self.config.to_dict(),
             "torch_threads": self.threads,
             "catbench_version": catbench.__version__,
-            "git_sha": _git_sha(),
+            "git_sha": self.git_sha,
             "versions": {
                 "python": sys.version.split()[0],
                 "stable_baselines3": stable_baselines3.__version__,
