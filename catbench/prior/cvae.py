@@ -46,6 +46,7 @@ from catbench.prior.features import (
 )
 from catbench.prior.model import POS_SCALE, VEL_SCALE
 from catbench.prior.predictor import batch_to_torch
+from catbench.prior.weights import load_record, save_record
 from catbench.scenario.types import Scenario
 
 WEIGHTS_FORMAT = "catbench-strive-cvae/1"
@@ -325,31 +326,16 @@ class CVAEModel:
     @classmethod
     def load(cls, path: str | Path) -> CVAEModel:
         """Load weights written by `save` (tensors and plain data only: `torch.load(weights_only=True)`)."""
-        path = Path(path)
-        try:
-            record = torch.load(path, map_location="cpu", weights_only=True)
-        except FileNotFoundError:
-            raise FileNotFoundError(f"{path}: no CVAE weights there") from None
-        if not isinstance(record, dict) or record.get("format") != WEIGHTS_FORMAT:
-            raise ValueError(f"{path}: field 'format' must be {WEIGHTS_FORMAT!r}")
+        record = load_record(path, WEIGHTS_FORMAT, "CVAE")
         net = TrajectoryCVAE(CVAEConfig.from_dict(record["config"]))
         net.load_state_dict(record["state_dict"])
         return cls(net, record.get("meta"))
 
     def save(self, path: str | Path, meta: dict[str, object] | None = None) -> Path:
         """Write the weights, config and `meta` atomically."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        record = {
-            "format": WEIGHTS_FORMAT,
-            "config": self.config.to_dict(),
-            "state_dict": {k: v.detach().clone() for k, v in self.net.state_dict().items()},
-            "meta": dict(meta if meta is not None else self.meta),
-        }
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save(record, tmp)
-        tmp.replace(path)
-        return path
+        return save_record(
+            path, WEIGHTS_FORMAT, self.config.to_dict(), self.net, meta if meta is not None else self.meta
+        )
 
     def contexts(self, scenario: Scenario, agents: list[int]) -> list[AgentContext]:
         """The contexts and priors of several agents of one scene (one network call; the map resampled once)."""

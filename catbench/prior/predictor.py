@@ -27,6 +27,7 @@ from catbench.prior.features import MapChunks, map_chunks, stack, target_feature
 from catbench.prior.kinematics import yaw_from_positions
 from catbench.prior.model import PriorNet
 from catbench.prior.nms import select_goals
+from catbench.prior.weights import load_record, save_record
 from catbench.scenario.types import Scenario
 
 WEIGHTS_FORMAT = "catbench-prior/1"
@@ -113,30 +114,16 @@ class TrafficPrior:
     @classmethod
     def load(cls, path: str | Path) -> TrafficPrior:
         """Load weights written by `save` (tensors and plain data only: `torch.load(weights_only=True)`)."""
-        path = Path(path)
-        try:
-            record = torch.load(path, map_location="cpu", weights_only=True)
-        except FileNotFoundError:
-            raise FileNotFoundError(f"{path}: no traffic-prior weights there") from None
-        if not isinstance(record, dict) or record.get("format") != WEIGHTS_FORMAT:
-            raise ValueError(f"{path}: field 'format' must be {WEIGHTS_FORMAT!r}")
+        record = load_record(path, WEIGHTS_FORMAT, "traffic-prior")
         net = PriorNet(PriorConfig.from_dict(record["config"]))
         net.load_state_dict(record["state_dict"])
         return cls(net, record.get("meta"))
 
     def save(self, path: str | Path, meta: dict[str, object] | None = None) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        record = {
-            "format": WEIGHTS_FORMAT,
-            "config": self.config.to_dict(),
-            "state_dict": {k: v.detach().clone() for k, v in self.net.state_dict().items()},
-            "meta": dict(meta if meta is not None else self.meta),
-        }
-        tmp = path.with_name(path.name + ".tmp")
-        torch.save(record, tmp)
-        tmp.replace(path)
-        return path
+        """Write the weights, config and `meta` atomically."""
+        return save_record(
+            path, WEIGHTS_FORMAT, self.config.to_dict(), self.net, meta if meta is not None else self.meta
+        )
 
     def select(self, scores: np.ndarray, goals: np.ndarray, num: int, speed: float) -> np.ndarray:
         """NMS over one target's goals with radii scaled by `1 + speed / nms_speed_scale`."""
