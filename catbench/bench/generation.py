@@ -114,6 +114,8 @@ class GenerationConfig:
       plots: write a bird's-eye PNG per scene.
       generator_options: per method, extra generator keyword options on top of `METHODS` (e.g. a test double
         `prior=`); must be picklable for `workers > 1`.
+      drive: changes to the env's `default_config()` (e.g. {"terminate_on_arrival": False}); none by default, so
+        episodes end as in training and evaluation: at a crash, off-road or arrival.
     """
 
     split: str = "test"
@@ -124,6 +126,7 @@ class GenerationConfig:
     workers: int = 1
     plots: bool = False
     generator_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    drive: Mapping[str, Any] = field(default_factory=dict)
 
     def validate(self) -> GenerationConfig:
         from catbench.agents import agent_names
@@ -143,6 +146,10 @@ class GenerationConfig:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if self.limit is not None and self.limit < 0:
             raise ValueError(f"limit must be >= 0, got {self.limit}")
+        if self.drive:
+            from catbench.env.drive import default_config
+
+            default_config().replace(**self.drive)  # raises on an unknown field
         return self
 
     def spec(self, method: str) -> MethodSpec:
@@ -553,6 +560,7 @@ def _manifest(bank: Bank, config: GenerationConfig, options: Mapping[str, Any]) 
         "seed": int(config.seed),
         "methods": {m: options[m] for m in config.methods},
         "weights": weight_digests(config),
+        "drive": _json_safe(dict(config.drive)),
     }
 
 
@@ -561,8 +569,8 @@ def _check_manifest(out: Path, manifest: Mapping[str, Any]) -> None:
     path = out / RUN_MANIFEST
     if path.exists():
         old = json.loads(path.read_text())
-        for key in ("format", "bank_sha256", "split", "seed"):
-            if old.get(key) != manifest[key]:
+        for key in ("format", "bank_sha256", "split", "seed", "drive"):
+            if old.get(key, {} if key == "drive" else None) != manifest[key]:
                 raise ScenarioError(
                     f"{path}: field {key!r} is {old.get(key)!r}, this run has {manifest[key]!r}; use a fresh --out"
                 )
@@ -681,6 +689,7 @@ def run_generation(
         "agents": list(config.agents),
         "methods": options,
         "weights_sha256": manifest["weights"],
+        "drive_config_changes": manifest["drive"],
         "limit": config.limit,
         "workers": config.workers,
         "torch_threads_per_worker": 1,

@@ -24,6 +24,18 @@ def _names(text: str) -> tuple[str, ...]:
     return names
 
 
+def _env_change(text: str) -> tuple[str, object]:
+    import json
+
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return key.strip(), value
+
+
 def add_generation_arguments(parser: argparse.ArgumentParser, agents: str, methods: str) -> None:
     """The benchmark's options (shared with `python -m catbench run`)."""
     from catbench.bench.generation import METHODS
@@ -41,6 +53,14 @@ def add_generation_arguments(parser: argparse.ArgumentParser, agents: str, metho
         "--workers", type=int, default=1, help="processes over scenes (default 1: generation times need it)"
     )
     parser.add_argument("--plots", action="store_true", help="write a bird's-eye PNG per scene to OUT/plots")
+    parser.add_argument(
+        "--env",
+        type=_env_change,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="change the env config, e.g. terminate_on_arrival=false (VALUE is JSON; repeatable; default: none)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -73,6 +93,7 @@ def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"
         limit=args.limit,
         workers=args.workers,
         plots=args.plots,
+        drive=dict(args.env),
     )
     try:
         config.validate()
