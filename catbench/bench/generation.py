@@ -190,7 +190,10 @@ class _Worker:
         if ego_control not in self._envs:
             from catbench.env.drive import CATDriveEnv
 
-            self._envs[ego_control] = CATDriveEnv(self.bank, split=None, ego_control=ego_control, scenario_ids=self.ids)
+            self._envs[ego_control] = CATDriveEnv(
+                self.bank, split=None, config=dict(self.config.drive) or None, ego_control=ego_control,
+                scenario_ids=self.ids,
+            )  # fmt: skip
         return self._envs[ego_control]
 
     def agent(self, name: str):

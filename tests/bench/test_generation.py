@@ -203,3 +203,15 @@ def test_run_prints_the_bank_then_the_table(synthetic_bank, capsys):
     # raw always runs: its episodes are the logged-traffic rollouts printed before the table.
     assert text.index("bank: synthetic bank") < text.index("rollouts (test split") < text.index("| Raw data")
     assert "| Rule-based |" in text and f"replay: {len(synthetic_bank.ids('test'))} episodes" in text
+
+
+def test_env_changes_reach_the_episodes(synthetic_bank, tmp_path):
+    base = GenerationConfig(methods=("raw",), agents=("replay",), seed=0)
+    default = run_generation(synthetic_bank, tmp_path / "a", base, progress=False).rows
+    longer = GenerationConfig(**{**base.__dict__, "drive": {"terminate_on_arrival": False}})
+    rows = run_generation(synthetic_bank, tmp_path / "b", longer, progress=False).rows
+    # The replay ego arrives before frame 90 and stops there by default; without the arrival end it runs on.
+    assert all(r["frames"] < 90 for r in default if r["is_success"])
+    assert all(r["frames"] == 90 for r in rows)
+    with pytest.raises(ScenarioError, match="drive"):
+        run_generation(synthetic_bank, tmp_path / "a", longer, progress=False)
