@@ -15,6 +15,9 @@ first overlap with the ego is discarded. If every colliding candidate is discard
 blockers are fewest, all moving vehicles (never parked ones, pedestrians or cyclists), is used and those vehicles
 are removed from the episode (ties: the higher score). Fallback when no candidate is usable: as the release, the
 candidate that comes closest (centre distance) to any rollout, preferring candidates that hit no other agent.
+Kinematic tracking (`kinematic_tracking`, on): every prior candidate is first driven by a car with bounded
+acceleration, yaw rate and curvature (`catbench.adversary.tracking`), so CAT scores and plays paths a car can drive;
+off scores the prior's raw decoded positions, as the release does.
 Optional filters (`filter_offroad`, `filter_infeasible`, both off: plausibility is measured, not enforced) reject
 candidates before the choice; when every candidate is rejected the filters are ignored.
 """
@@ -39,6 +42,7 @@ from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.plausibility import THRESHOLDS, crossing_mask, kinematic_peaks, road_edge_segments
 from catbench.adversary.prior import TrafficPrior, default_prior
+from catbench.adversary.tracking import TrackingConfig, track_candidates
 from catbench.constants import CURRENT_INDEX, DT, N_FUTURE
 from catbench.scenario.types import Scenario, ScenarioError
 
@@ -66,6 +70,7 @@ class CATConfig:
       allow_removal: when every colliding candidate is discarded, remove the fewest moving blocking vehicles.
       tolerance: metres shaved off each side of both boxes in the self-collision test.
       open_loop: ignore the buffer and attack the logged ego path (the `open_loop` generator).
+      kinematic_tracking: drive each prior candidate with the bounded tracker before scoring (on; off = the release).
       filter_offroad: discard candidates whose box crosses a road edge (off by default: measured, not filtered).
       filter_infeasible: discard candidates over the plausibility thresholds (off by default).
     """
@@ -80,6 +85,7 @@ class CATConfig:
     allow_removal: bool = True
     tolerance: float = SELF_COLLISION_TOLERANCE
     open_loop: bool = False
+    kinematic_tracking: bool = True
     filter_offroad: bool = False
     filter_infeasible: bool = False
 
@@ -252,14 +258,21 @@ def select_candidate(
     return Selection(best, 0.0, (), True, n_discarded)
 
 
-def candidate_poses(scenario: Scenario, opponent: int, trajectories: np.ndarray) -> np.ndarray:
-    """[M, F, 3] float32 candidate poses with the plan estimator's heading (the yaw the env will show)."""
+def candidate_poses(
+    scenario: Scenario, opponent: int, trajectories: np.ndarray, tracking: TrackingConfig | None = None
+) -> np.ndarray:
+    """[M, F, 3] float32 candidate poses with the plan estimator's heading (the yaw the env will show).
+
+    With `tracking`, the positions are those of the bounded tracker following each trajectory from the opponent's
+    logged frame-10 state; without it, the trajectories' own positions.
+    """
     traj = np.asarray(trajectories)
     if traj.ndim != 3 or traj.shape[1:] != (N_FUTURE, 3) or not np.all(np.isfinite(traj)):
         raise ScenarioError(f"{scenario.scenario_id}: prior trajectories must be finite [M, {N_FUTURE}, 3]")
+    xy = traj[..., :2] if tracking is None else track_candidates(scenario, opponent, traj[..., :2], tracking)
     context_xy, context_yaw = logged_context(scenario, opponent)
-    kin = future_kinematics(context_xy, context_yaw, traj[..., :2], scenario.dt)
-    return np.concatenate([traj[..., :2], kin.yaw[..., 1:, None]], axis=-1).astype(np.float32)
+    kin = future_kinematics(context_xy, context_yaw, xy, scenario.dt)
+    return np.concatenate([xy, kin.yaw[..., 1:, None]], axis=-1).astype(np.float32)
 
 
 def candidate_filter(
@@ -306,7 +319,7 @@ class CATGenerator:
         opp, sdc = scenario.adversary, scenario.sdc
         ego, ego_source = ego_samples(scenario, ego_buffer, cfg.n_ego, cfg.open_loop)
         trajectories, probs = self.prior.predict(scenario, opp, num_modes=cfg.num_modes)
-        cand = candidate_poses(scenario, opp, trajectories)
+        cand = candidate_poses(scenario, opp, trajectories, TrackingConfig() if cfg.kinematic_tracking else None)
         p_op = opponent_probs(probs, cfg.clamp_modes)
         w = ego_weights(ego.log_likelihood, cfg.ego_weighting)
         cand_size = np.array([scenario.length[opp], scenario.width[opp]], np.float32)

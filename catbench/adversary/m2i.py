@@ -4,7 +4,8 @@ For each of the opponent's M prior candidates, the prior's conditional head pred
 candidate as the influencer's future (all M in one batched network call); the most probable predicted ego mode is
 the ego's assumed reaction. The chosen candidate is the one whose box overlaps its predicted ego earliest (ties:
 the higher prior probability). The self-collision rule, the blocker removal and the closest-approach fallback are
-CAT's (`catbench.adversary.cat.select_candidate`), so the two differ only in where the ego's future comes from.
+CAT's (`catbench.adversary.cat.select_candidate`), and the candidates are kinematically tracked as CAT's
+(`kinematic_tracking`), so the two differ only in where the ego's future comes from.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, closest_appro
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.prior import ConditionalPrior, default_prior
+from catbench.adversary.tracking import TrackingConfig
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.scenario.types import Scenario
 
@@ -35,6 +37,7 @@ class M2IConfig:
       check_every: frames between overlap checks (1).
       clamp_modes: clamp the opponent's probabilities as CAT's release does, for the tie-break (on).
       self_collision, allow_removal, tolerance: CAT's self-collision rule.
+      kinematic_tracking: drive each candidate with CAT's bounded tracker first (on).
     """
 
     num_modes: int = 32
@@ -44,6 +47,7 @@ class M2IConfig:
     self_collision: bool = True
     allow_removal: bool = True
     tolerance: float = SELF_COLLISION_TOLERANCE
+    kinematic_tracking: bool = True
 
 
 def default_config() -> dict[str, Any]:
@@ -67,7 +71,7 @@ class M2IGenerator:
         cfg = self.config
         opp, sdc = scenario.adversary, scenario.sdc
         trajectories, probs = self.prior.predict(scenario, opp, num_modes=cfg.num_modes)
-        cand = candidate_poses(scenario, opp, trajectories)
+        cand = candidate_poses(scenario, opp, trajectories, TrackingConfig() if cfg.kinematic_tracking else None)
         p_op = opponent_probs(probs, cfg.clamp_modes)
         requests = [Request(scenario, sdc, opp, cand[i, :, :2].astype(np.float64)) for i in range(cand.shape[0])]
         answers = self.prior.predict_batch(requests, num_modes=cfg.ego_modes)

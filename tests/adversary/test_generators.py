@@ -127,6 +127,9 @@ def test_filter_offroad_option(scene, fixed_prior):
     early = np.stack([np.full(80, 40.0), 30.0 - 7.5 * (T[11:] - 1.0)], -1)  # crosses the edge at ~2.4 s
     late = np.stack([np.full(80, 60.0), np.full(80, 1.0)], -1)  # waits on the ego's road, hit at ~5.7 s
     prior = fixed_prior(np.stack([early, late]), np.array([0.5, 0.5]))
-    plain = get_generator("cat", prior=prior).generate(s, None, np.random.default_rng(0))
-    onroad = get_generator("cat", prior=prior, filter_offroad=True).generate(s, None, np.random.default_rng(0))
+    # `late` teleports onto the ego's road, so the candidates are scored as given (no kinematic tracking).
+    plain = get_generator("cat", prior=prior, kinematic_tracking=False).generate(s, None, np.random.default_rng(0))
+    onroad = get_generator("cat", prior=prior, filter_offroad=True, kinematic_tracking=False).generate(
+        s, None, np.random.default_rng(0)
+    )
     assert plain.candidate == 0 and onroad.candidate == 1 and onroad.extra["n_rejected"] == 1

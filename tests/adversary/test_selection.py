@@ -36,9 +36,10 @@ def stationary(points: list[tuple[float, float]]) -> np.ndarray:
 
 
 def run(scenario, prior):
+    """CAT on the candidates as given: they teleport to fixed points, which the kinematic tracker would not follow."""
     buf = EgoRolloutBuffer()
     buf.seed_with_log(scenario)
-    return CATGenerator(prior=prior, clamp_modes=False).generate(scenario, buf, np.random.default_rng(0))
+    return CATGenerator(prior=prior, clamp_modes=False, kinematic_tracking=False).generate(scenario, buf, np.random.default_rng(0))
 
 
 def test_moving_vs_parked(scene):
