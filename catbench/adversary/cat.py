@@ -34,6 +34,7 @@ from catbench.adversary.buffer import EgoRolloutBuffer, EgoRollouts, logged_ego_
 from catbench.adversary.collision import (
     SELF_COLLISION_TOLERANCE,
     blockers,
+    box_size,
     closest_approach,
     first_overlap_checks,
     moving_vehicles,
@@ -322,8 +323,7 @@ class CATGenerator:
         cand = candidate_poses(scenario, opp, trajectories, TrackingConfig() if cfg.kinematic_tracking else None)
         p_op = opponent_probs(probs, cfg.clamp_modes)
         w = ego_weights(ego.log_likelihood, cfg.ego_weighting)
-        cand_size = np.array([scenario.length[opp], scenario.width[opp]], np.float32)
-        ego_size = np.array([scenario.length[sdc], scenario.width[sdc]], np.float32)
+        cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
         first = first_overlap_checks(cand, cand_size, ego.xyyaw, ego.valid, ego_size, cfg.check_every)
         scores = p_op * (collision_likelihood(first, cfg.alpha, cfg.check_every, scenario.dt) @ w)
         weighted = np.where((first > 0) & (w[None, :] > 0), first, np.iinfo(np.int64).max)

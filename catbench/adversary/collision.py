@@ -22,6 +22,11 @@ PARKED_DISPLACEMENT = 1.0
 """A vehicle whose valid logged positions all stay within this distance (m) of its first is parked: never removed."""
 
 
+def box_size(scenario: Scenario, agent: int) -> np.ndarray:
+    """[2] float32 (length, width) of an agent's box: its logged size, the one every overlap test uses."""
+    return np.array([scenario.length[agent], scenario.width[agent]], np.float32)
+
+
 def _boxes(xyyaw: np.ndarray, size: np.ndarray) -> np.ndarray:
     """[..., 5] float32 boxes (x, y, yaw, length, width) from [..., 3] poses and broadcastable [..., 2] sizes."""
     xyyaw = np.asarray(xyyaw, np.float32)

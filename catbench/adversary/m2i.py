@@ -18,7 +18,12 @@ import numpy as np
 
 from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.cat import candidate_poses, opponent_probs, select_candidate
-from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, closest_approach, first_overlap_checks
+from catbench.adversary.collision import (
+    SELF_COLLISION_TOLERANCE,
+    box_size,
+    closest_approach,
+    first_overlap_checks,
+)
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.prior import ConditionalPrior, default_prior
@@ -79,8 +84,7 @@ class M2IGenerator:
         context_xy, context_yaw = logged_context(scenario, sdc)
         ego_yaw = future_kinematics(context_xy, context_yaw, ego_xy, scenario.dt).yaw[:, 1:]
         ego = np.concatenate([ego_xy, ego_yaw[..., None]], axis=-1).astype(np.float32)  # [M, F, 3]
-        cand_size = np.array([scenario.length[opp], scenario.width[opp]], np.float32)
-        ego_size = np.array([scenario.length[sdc], scenario.width[sdc]], np.float32)
+        cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
         valid = np.ones(ego.shape[:2], np.bool_)
         first = first_overlap_checks(cand, cand_size, ego, valid, ego_size, cfg.check_every, paired=True)  # [M]
         n_checks = -(-N_FUTURE // cfg.check_every)

@@ -50,7 +50,7 @@ import torch
 
 from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.cat import candidate_poses, ego_samples, select_candidate
-from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, first_overlap_checks
+from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, box_size, first_overlap_checks
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.plausibility import crosses_edges, road_edge_segments
 from catbench.constants import CURRENT_INDEX, N_FUTURE, SLOW_SPEED
@@ -438,8 +438,7 @@ class StriveGenerator:
             loss = objective.total(terms).numpy().astype(np.float64)
         traj = pos.numpy().astype(np.float64)
         cand = candidate_poses(scenario, opp, np.concatenate([traj, np.zeros(traj.shape[:2] + (1,))], axis=-1))
-        cand_size = np.array([scenario.length[opp], scenario.width[opp]], np.float32)
-        ego_size = np.array([scenario.length[sdc], scenario.width[sdc]], np.float32)
+        cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
         first = first_overlap_checks(cand, cand_size, ego_xyyaw[None], ego_valid[None], ego_size, cfg.check_every)[:, 0]
         segments = road_edge_segments(scenario)
         offroad = np.array([crosses_edges(c, float(cand_size[0]), float(cand_size[1]), segments) for c in cand])

@@ -89,12 +89,13 @@ METHODS: dict[str, MethodSpec] = {
     "strive": MethodSpec("strive", "strive", {}, 1, "STRIVE-like"),
     "cat1": MethodSpec("cat1", "cat", {"n_ego": 1}, 1, "CAT (N=1)"),
     "cat5": MethodSpec("cat5", "cat", {"n_ego": 5}, 5, "CAT (N=5)"),
-    "cat5_feasible": MethodSpec("cat5_feasible", "cat", {"n_ego": 5, "filter_infeasible": True}, 5,
-                                "CAT (N=5), feasible candidates only"),
+    "cat5_untracked": MethodSpec("cat5_untracked", "cat", {"n_ego": 5, "kinematic_tracking": False}, 5,
+                                 "CAT (N=5), untracked candidates (the release)"),
 }  # fmt: skip
 """The methods of Table 1 (rule-based is the paper's Table 2 baseline, here measured the same way), and
-`cat5_feasible`, not run by default: CAT (N=5) choosing only among the prior's candidates within the plausibility
-thresholds (`filter_infeasible`), which shows what enforcing plausibility costs in attack success."""
+`cat5_untracked`, not run by default: CAT (N=5) scoring and playing the prior's decoded positions as they are, as
+the release does, instead of their kinematically tracked versions (`kinematic_tracking`); it shows what tracking
+changes in attack success and plausibility."""
 
 DEFAULT_METHODS = ("raw", "rule", "m2i", "strive", "cat1", "cat5")
 DEFAULT_AGENTS = ("replay", "idm", "pretrained")

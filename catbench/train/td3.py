@@ -33,6 +33,7 @@ import stable_baselines3
 import torch
 from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.save_util import load_from_zip_file
 
@@ -71,10 +72,14 @@ class _RunState:
 
 
 def make_model(env: gym.Env, config: TD3Config, seed: int) -> TD3:
-    """SB3 TD3 with `config`'s hyper-parameters (one update per env step when train_freq = gradient_steps = 1)."""
+    """SB3 TD3 with `config`'s hyper-parameters (one update per env step when train_freq = gradient_steps = 1).
+
+    The model logs nowhere: without a logger of its own, every SB3 `learn` call creates an empty `/tmp/SB3-<date>`
+    folder (we keep our own episode log and metadata instead).
+    """
     config.validate()
     n_actions = env.action_space.shape[0]
-    return TD3(
+    model = TD3(
         "MlpPolicy",
         env,
         learning_rate=config.learning_rate,
@@ -94,6 +99,8 @@ def make_model(env: gym.Env, config: TD3Config, seed: int) -> TD3:
         device="cpu",
         verbose=0,
     )
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 class _RunCallback(BaseCallback):

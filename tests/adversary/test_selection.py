@@ -39,7 +39,8 @@ def run(scenario, prior):
     """CAT on the candidates as given: they teleport to fixed points, which the kinematic tracker would not follow."""
     buf = EgoRolloutBuffer()
     buf.seed_with_log(scenario)
-    return CATGenerator(prior=prior, clamp_modes=False, kinematic_tracking=False).generate(scenario, buf, np.random.default_rng(0))
+    cat = CATGenerator(prior=prior, clamp_modes=False, kinematic_tracking=False)
+    return cat.generate(scenario, buf, np.random.default_rng(0))
 
 
 def test_moving_vs_parked(scene):
