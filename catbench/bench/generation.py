@@ -91,11 +91,14 @@ METHODS: dict[str, MethodSpec] = {
     "cat5": MethodSpec("cat5", "cat", {"n_ego": 5}, 5, "CAT (N=5)"),
     "cat5_untracked": MethodSpec("cat5_untracked", "cat", {"n_ego": 5, "kinematic_tracking": False}, 5,
                                  "CAT (N=5), untracked candidates (the release)"),
+    "cat5_onroad": MethodSpec("cat5_onroad", "cat", {"n_ego": 5, "filter_offroad": True}, 5,
+                              "CAT (N=5), on-road candidates only"),
 }  # fmt: skip
 """The methods of Table 1 (rule-based is the paper's Table 2 baseline, here measured the same way), and
 `cat5_untracked`, not run by default: CAT (N=5) scoring and playing the prior's decoded positions as they are, as
 the release does, instead of their kinematically tracked versions (`kinematic_tracking`); it shows what tracking
-changes in attack success and plausibility."""
+changes in attack success and plausibility; and `cat5_onroad`, CAT (N=5) choosing only among candidates whose box
+never crosses a road edge (`filter_offroad`), which shows what keeping the opponent on the road costs."""
 
 DEFAULT_METHODS = ("raw", "rule", "m2i", "strive", "cat1", "cat5")
 DEFAULT_AGENTS = ("replay", "idm", "pretrained")
