@@ -1,22 +1,24 @@
 """Kinematic tracking: drive a candidate path with a vehicle whose acceleration, yaw rate and curvature are bounded.
 
 The traffic prior decodes positions freely, so a few of its candidates turn on the spot at walking pace, start off
-the logged heading or jitter sideways: the plan's box would do what no car can (issue: 17 % of the prior's
-candidates on the WOMD test split exceed the plausibility thresholds, mostly by yaw rate below 1.5 m/s). Tracking
+the logged heading or jitter sideways: the plan's box would do what no car can (17 % of the shipped prior's candidates
+on the WOMD test split exceed the plausibility thresholds, mostly by yaw rate below 1.5 m/s). Tracking
 keeps each candidate's intent (where it goes, and when) but executes it with a car: a unicycle with speed >= 0
 (no reversing) starts from the opponent's logged frame-10 state and follows the candidate with
 
 - pure pursuit for the heading: curvature 2 sin(bearing) / distance towards the candidate's point `lookahead`
-  frames ahead, held straight when that point is closer than `min_pursuit_distance` (a direction over a few
-  centimetres is noise), clipped to `max_curvature` and the yaw rate to `max_yaw_rate`, so a car at rest cannot turn;
+  frames ahead, held straight when that point is closer than `min_pursuit_distance` (the direction to a point less
+  than a metre away is noise), clipped to `max_curvature` and the yaw rate to `max_yaw_rate`, so a car at rest
+  cannot turn;
 - a speed loop: the candidate's smoothed speed plus the along-heading distance by which the car trails the
-  candidate's position of the same frame, over `position_time`,
-  reached with a first-order lag of `speed_time`, the acceleration clipped to `max_accel`.
+  candidate's position of the same frame, over `position_time`, reached with a first-order lag of `speed_time`,
+  the acceleration clipped to `max_accel`.
 
 The limits are those of a brisk but ordinary car (0.5 g, 40 deg/s, a 4 m turning radius), below the thresholds that
 99 % of the logged train-split opponents pass (`catbench.adversary.plausibility.THRESHOLDS`: 8.24 m/s^2,
 0.908 rad/s, 0.322 1/m), so tracked plans pass the shared estimator with a margin; on the WOMD test split every
-one of the 3,136 tracked candidates does, at a mean distance of 0.9 m from the untracked one.
+one of the 3,136 tracked candidates does (the highest peak is 0.92 of its threshold), at a mean distance of 0.67 m
+from the untracked one.
 
 Integration: exact arcs for piecewise-constant commands over each 0.1 s frame (the speed changes linearly, the
 heading by yaw rate x dt, the position by the chord at the mean heading). Vectorised over candidates, which is why it
@@ -25,7 +27,7 @@ does not reuse the ego's scalar bicycle (`catbench.sim.dynamics`).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,9 +65,6 @@ class TrackingConfig:
         if self.lookahead < 1:
             raise ValueError(f"tracking: lookahead must be >= 1 frame, got {self.lookahead}")
         return self
-
-    def to_dict(self) -> dict[str, float | int]:
-        return asdict(self)
 
 
 def track_paths(
