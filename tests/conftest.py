@@ -59,3 +59,21 @@ def synthetic_bank(tmp_path_factory: pytest.TempPathFactory):
 def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
     """Tests never read or write the user's catbench cache."""
     monkeypatch.setenv("CATBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+
+
+@pytest.fixture
+def tiny_cvae_config():
+    """A CVAE config small enough to build, train and optimise in milliseconds (prior and adversary tests)."""
+    from catbench.prior.cvae import CVAEConfig
+
+    return CVAEConfig(
+        hidden=16,
+        heads=2,
+        layers=1,
+        latent=4,
+        knots=9,
+        decoder_hidden=32,
+        max_lane_chunks=8,
+        max_edge_chunks=4,
+        max_neighbours=4,
+    )

@@ -21,23 +21,11 @@ from catbench.prior.cvae import CVAEConfig, CVAEModel, TrajectoryCVAE, load_defa
 
 T = np.arange(91) * 0.1
 
-TINY = CVAEConfig(
-    hidden=16,
-    heads=2,
-    layers=1,
-    latent=4,
-    knots=9,
-    decoder_hidden=32,
-    max_lane_chunks=8,
-    max_edge_chunks=4,
-    max_neighbours=4,
-)
 
-
-def tiny_model() -> CVAEModel:
+def tiny_model(config: CVAEConfig) -> CVAEModel:
     with torch.random.fork_rng():
         torch.manual_seed(0)
-        return CVAEModel(TrajectoryCVAE(TINY))
+        return CVAEModel(TrajectoryCVAE(config))
 
 
 def oncoming_scene(scene):
@@ -97,9 +85,9 @@ def test_heading_is_held_at_walking_pace():
     assert held_heading(torch.zeros(1, 2, 2), heading0=0.3)[0].tolist() == pytest.approx([0.3, 0.3])
 
 
-def test_penalties_see_other_agents_and_road_edges(scene):
+def test_penalties_see_other_agents_and_road_edges(scene, tiny_cvae_config):
     s = oncoming_scene(scene)
-    model = tiny_model()
+    model = tiny_model(tiny_cvae_config)
     ctx = model.context(s, 1)
     ego = np.stack([s.x[0, 11:], s.y[0, 11:]], -1)
     region = (np.array([-60.0, -30.0]), np.array([200.0, 40.0]))
@@ -143,9 +131,9 @@ def test_optimisation_brings_the_opponent_to_the_ego(scene):
     plan.validate(s)
 
 
-def test_deterministic_per_seed_and_a_valid_plan(scene):
+def test_deterministic_per_seed_and_a_valid_plan(scene, tiny_cvae_config):
     s = oncoming_scene(scene)
-    gen = get_generator("strive", model=tiny_model(), iterations=15, init_samples=8, restarts=3)
+    gen = get_generator("strive", model=tiny_model(tiny_cvae_config), iterations=15, init_samples=8, restarts=3)
     a = gen.generate(s, None, np.random.default_rng(7))
     b = gen.generate(s, None, np.random.default_rng(7))
     for field in ("x", "y", "yaw", "speed", "vx", "vy"):
@@ -158,9 +146,9 @@ def test_deterministic_per_seed_and_a_valid_plan(scene):
     assert a.x[0] == pytest.approx(80.0 - 0.8, abs=0.3) and a.y[0] == pytest.approx(5.0, abs=0.3)
 
 
-def test_registry_and_options():
+def test_registry_and_options(tiny_cvae_config):
     assert GENERATORS["strive"] is StriveGenerator
     with pytest.raises(ValueError, match="lr"):
-        get_generator("strive", model=tiny_model(), lr=0.0)
+        get_generator("strive", model=tiny_model(tiny_cvae_config), lr=0.0)
     with pytest.raises(TypeError):
-        get_generator("strive", model=tiny_model(), no_such_option=1)
+        get_generator("strive", model=tiny_model(tiny_cvae_config), no_such_option=1)

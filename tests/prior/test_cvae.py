@@ -22,23 +22,11 @@ from catbench.prior.cvae import (
 from catbench.prior.cvae_train import CVAETrainConfig, build_cvae_targets, is_cvae_target, train_cvae
 from catbench.prior.predictor import batch_to_torch
 
-TINY = CVAEConfig(
-    hidden=16,
-    heads=2,
-    layers=1,
-    latent=4,
-    knots=9,
-    decoder_hidden=32,
-    max_lane_chunks=8,
-    max_edge_chunks=4,
-    max_neighbours=4,
-)
 
-
-def tiny_net(seed: int = 0) -> TrajectoryCVAE:
+def tiny_net(config: CVAEConfig, seed: int = 0) -> TrajectoryCVAE:
     with torch.random.fork_rng():
         torch.manual_seed(seed)
-        return TrajectoryCVAE(TINY)
+        return TrajectoryCVAE(config)
 
 
 def scenes():
@@ -85,11 +73,11 @@ def test_gaussian_kl_closed_form_and_non_negative():
     assert torch.allclose(gaussian_kl(mu_q, ls_q, mu_q, ls_q), torch.zeros(64), atol=1e-5)
 
 
-def test_shapes_and_decoding_starts_from_the_logged_velocity():
-    batch, ids = build_cvae_targets(scenes(), TINY)
+def test_shapes_and_decoding_starts_from_the_logged_velocity(tiny_cvae_config):
+    batch, ids = build_cvae_targets(scenes(), tiny_cvae_config)
     assert len(ids) == 6 and batch["lane"].shape[1:] == (8, 10, 4)
     x = batch_to_torch(batch)
-    net = tiny_net()
+    net = tiny_net(tiny_cvae_config)
     ctx = net.context(x)
     mu, logstd = net.prior(ctx)
     assert ctx.shape == (6, 16) and mu.shape == logstd.shape == (6, 4)
@@ -117,12 +105,12 @@ def test_targets_need_frame_10_and_enough_future():
     assert is_cvae_target(scene(starts, valid=valid), 2)
 
 
-def test_tiny_training_is_deterministic_per_seed(tmp_path):
-    batch, _ = build_cvae_targets(scenes(), TINY)
+def test_tiny_training_is_deterministic_per_seed(tmp_path, tiny_cvae_config):
+    batch, _ = build_cvae_targets(scenes(), tiny_cvae_config)
     train = CVAETrainConfig(epochs=2, batch_size=4, threads=1)
-    a = train_cvae(batch, tmp_path / "a", 0, TINY, train, progress=False)
-    b = train_cvae(batch, None, 0, TINY, train, progress=False)
-    c = train_cvae(batch, None, 1, TINY, train, progress=False)
+    a = train_cvae(batch, tmp_path / "a", 0, tiny_cvae_config, train, progress=False)
+    b = train_cvae(batch, None, 0, tiny_cvae_config, train, progress=False)
+    c = train_cvae(batch, None, 1, tiny_cvae_config, train, progress=False)
     for key, value in a.net.state_dict().items():
         assert torch.equal(value, b.net.state_dict()[key]), key
     assert any(not torch.equal(v, c.net.state_dict()[k]) for k, v in a.net.state_dict().items())
@@ -130,13 +118,13 @@ def test_tiny_training_is_deterministic_per_seed(tmp_path):
     assert losses == [{k: v for k, v in h.items() if k != "elapsed_s"} for h in b.meta["history"]]
     assert a.meta["n_targets"] == 6
     loaded = CVAEModel.load(tmp_path / "a" / "cvae.pt")
-    assert loaded.config == TINY and loaded.meta["seed"] == 0
+    assert loaded.config == tiny_cvae_config and loaded.meta["seed"] == 0
     s = two_car_scene()
     np.testing.assert_array_equal(loaded.sample(s, 1, 1), a.sample(s, 1, 1))
 
 
-def test_sampling_puts_the_prior_mean_first():
-    model = CVAEModel(tiny_net())
+def test_sampling_puts_the_prior_mean_first(tiny_cvae_config):
+    model = CVAEModel(tiny_net(tiny_cvae_config))
     s = two_car_scene()
     one = model.sample(s, 1, 1)
     many = model.sample(s, 1, 5, torch.Generator().manual_seed(3))
