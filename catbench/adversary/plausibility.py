@@ -25,7 +25,7 @@ from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.adversary.plan import AdversarialPlan
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.scenario.types import ROAD_EDGE_TYPES, Scenario
-from catbench.sim.geometry import boxes_overlap, make_boxes
+from catbench.sim.geometry import boxes_overlap, make_boxes, split_segments
 
 CURVATURE_MIN_SPEED = 2.0
 """Curvature (yaw rate / speed) is measured only above this speed (m/s): below it the ratio is noise."""
@@ -97,18 +97,6 @@ def road_edge_segments(scenario: Scenario) -> np.ndarray:
     return scenario.road_map.segments(ROAD_EDGE_TYPES)
 
 
-def _split_segments(segments: np.ndarray, max_length: float) -> np.ndarray:
-    """[S', 2, 2] float64: every segment cut into equal pieces no longer than `max_length`."""
-    seg = np.asarray(segments, np.float64)
-    length = np.hypot(*(seg[:, 1] - seg[:, 0]).T)
-    pieces = np.maximum(np.ceil(length / max_length).astype(np.int64), 1)
-    owner = np.repeat(np.arange(seg.shape[0]), pieces)
-    k = np.arange(owner.shape[0]) - np.repeat(np.cumsum(pieces) - pieces, pieces)
-    t0, t1 = (k / pieces[owner])[:, None], ((k + 1) / pieces[owner])[:, None]
-    a, d = seg[owner, 0], seg[owner, 1] - seg[owner, 0]
-    return np.stack([a + t0 * d, a + t1 * d], axis=1)
-
-
 def _near_pairs(points: np.ndarray, centres: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (point, centre) whose grid cells (side `cell`) are neighbours: a superset of all pairs closer
     than `cell`, found by hashing instead of a full distance matrix."""
@@ -154,7 +142,7 @@ def crossing_mask(xyyaw: np.ndarray, length: float, width: float, segments: np.n
     inside = np.all((seg.max(axis=1) > lo) & (seg.min(axis=1) < hi), axis=1)  # bounding rectangles meet
     if not inside.any():
         return out
-    pieces = _split_segments(seg[inside], 2.0 * reach)
+    pieces = split_segments(seg[inside], 2.0 * reach)
     a, d = pieces[:, 0], pieces[:, 1] - pieces[:, 0]
     mid = a + 0.5 * d
     # A piece's points lie within `reach` of its midpoint, so a touching pair has centres closer than 2 reach.

@@ -34,6 +34,9 @@ class PriorConfig:
       mode_probs: "aggregate" (a mode's probability is the softmax mass of the candidates nearest to its goal) or
         "selected" (softmax over the selected goals' scores); see `TrafficPrior.mode_probs`.
       num_modes: default number of modes M.
+      onroad_goals: at inference, drop kinematic goal candidates beyond a road edge (`metrics.offroad`) for a
+        target that starts on the road, as long as M candidates remain; lane goals are on the road already.
+        Selection only: training never sees it, so it can be switched on weights trained without it.
     """
 
     hidden: int = 64
@@ -57,6 +60,7 @@ class PriorConfig:
     nms_lead_radius: float = 8.0
     mode_probs: str = "aggregate"
     num_modes: int = 32
+    onroad_goals: bool = True
 
     @property
     def n_kin(self) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from catbench.scenario.types import ROAD_EDGE_TYPES, RoadMap
+from catbench.sim.geometry import split_segments
 
 MISS_THRESHOLD = 2.0
 """Final displacement (m) above which a forecast misses (issue 4: > 2 m at K = 6)."""
@@ -47,6 +48,7 @@ def offroad(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     the logged vehicle positions are almost all on the road), so a point lies off the road when it is to the
     right of the nearest edge. Where the nearest point is a vertex shared by two segments, the side is taken
     against the sum of both segment directions (the usual pseudo-normal rule). No road edge: nothing is off-road.
+    This is the reference, exhaustive over all segments; `RoadSide` answers the same for many points faster.
     """
     points = np.asarray(points, np.float64)
     if len(segments) == 0 or len(points) == 0:
@@ -61,9 +63,18 @@ def offroad(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     d2 = d2 + 1e-9 * t  # on an exact tie between a segment's end and the next one's start, prefer the start
     i = np.argmin(d2, axis=1)
     rows = np.arange(len(points))
+    return _outer_side(points, segments, i, t[rows, i], closest[rows, i])
+
+
+def _outer_side(points: np.ndarray, segments: np.ndarray, i: np.ndarray, t: np.ndarray, closest: np.ndarray):
+    """[N] bool: each point right of its nearest segment i (nearest point `closest`, at fraction t along it), with
+    the pseudo-normal of the two segments at a shared vertex (neighbours in array order: one polyline's chain)."""
+    a, b = segments[:, 0], segments[:, 1]
+    ab = b - a
+    seg2 = np.maximum((ab**2).sum(-1), 1e-12)
     direction = ab[i] / np.sqrt(seg2[i])[:, None]
-    at_end = t[rows, i] >= 1.0 - 1e-9
-    at_start = t[rows, i] <= 1e-9
+    at_end = t >= 1.0 - 1e-9
+    at_start = t <= 1e-9
     # Neighbouring segment sharing the vertex (same polyline chain): the previous one ends where this one starts.
     nxt = np.minimum(i + 1, len(segments) - 1)
     prv = np.maximum(i - 1, 0)
@@ -72,6 +83,44 @@ def offroad(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     other = np.where(joins_next, nxt, np.where(joins_prev, prv, i))
     other_dir = ab[other] / np.sqrt(seg2[other])[:, None]
     direction = np.where((joins_next | joins_prev)[:, None], direction + other_dir, direction)
-    rel = points - closest[rows, i]
+    rel = points - closest
     cross = direction[:, 0] * rel[:, 1] - direction[:, 1] * rel[:, 0]
     return cross < 0.0
+
+
+class RoadSide:
+    """A map's road edges prepared for many `offroad` queries: the same rule, found through a k-d tree.
+
+    The edges are cut into pieces of at most `PIECE` metres (in order, so chains stay chains and the side rule is
+    unchanged); the nearest piece's midpoint lies within (its distance + PIECE / 2) of a point, itself at most the
+    distance r0 to the nearest midpoint, so the pieces with midpoints within r0 + PIECE / 2 hold the nearest one.
+    """
+
+    PIECE = 2.0
+
+    def __init__(self, segments: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        seg = np.asarray(segments, np.float64).reshape(-1, 2, 2)
+        self.pieces = split_segments(seg, self.PIECE) if len(seg) else seg
+        self._tree = cKDTree(self.pieces.mean(axis=1)) if len(seg) else None
+
+    def offroad(self, points: np.ndarray) -> np.ndarray:
+        """[N] bool, as `offroad(points, segments)`."""
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        if self._tree is None or len(points) == 0:
+            return np.zeros(len(points), bool)
+        r0, _ = self._tree.query(points, k=1)
+        groups = self._tree.query_ball_point(points, r0 + 0.5 * self.PIECE + 1e-9)
+        counts = np.array([len(g) for g in groups], np.int64)
+        owner = np.repeat(np.arange(len(points)), counts)
+        cand = np.concatenate([np.asarray(g, np.int64) for g in groups])
+        a = self.pieces[cand, 0]
+        ab = self.pieces[cand, 1] - a
+        seg2 = np.maximum((ab**2).sum(-1), 1e-12)
+        t = np.clip(((points[owner] - a) * ab).sum(-1) / seg2, 0.0, 1.0)
+        closest = a + t[:, None] * ab
+        d2 = ((points[owner] - closest) ** 2).sum(-1) + 1e-9 * t
+        order = np.lexsort((cand, d2, owner))  # per point: nearest first, ties to the lower index
+        best = order[np.cumsum(counts) - counts]
+        return _outer_side(points, self.pieces, cand[best], t[best], closest[best])

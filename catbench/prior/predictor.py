@@ -25,6 +25,7 @@ from catbench.constants import N_FUTURE
 from catbench.prior.config import PriorConfig
 from catbench.prior.features import MapChunks, map_chunks, stack, target_features, to_local, to_scene
 from catbench.prior.kinematics import yaw_from_positions
+from catbench.prior.metrics import RoadSide, road_edge_segments
 from catbench.prior.model import PriorNet
 from catbench.prior.nms import select_goals
 from catbench.prior.weights import load_record, save_record
@@ -149,6 +150,30 @@ class TrafficPrior:
         mass = np.bincount(np.argmin(d, axis=1), weights=p, minlength=len(picks))
         return mass / mass.sum()
 
+    @staticmethod
+    def mask_offroad_goals(
+        scores: np.ndarray,
+        goals: np.ndarray,
+        n_lane_goals: int,
+        batch: dict[str, np.ndarray],
+        row: int,
+        side: RoadSide,
+        num: int,
+    ) -> None:
+        """Set to -inf (in place) the scores of kinematic goals [G - n_lane_goals] beyond a road edge, unless the
+        target starts off the road (a car in a parking lot) or fewer than `num` candidates would remain.
+
+        Without it, about half of the 32 selected goals are kinematic endpoints and 65 % of those lie off the road
+        (WOMD test opponents), which the adversaries then turn into plans that cross curbs."""
+        origin, heading = batch["origin"][row], float(batch["heading"][row])
+        if side.offroad(origin[None])[0]:
+            return
+        kin = slice(n_lane_goals, None)
+        alive = np.isfinite(scores[kin])
+        off = alive & side.offroad(to_scene(goals[kin], origin, heading))
+        if np.isfinite(scores).sum() - off.sum() >= num:
+            scores[kin][off] = -np.inf
+
     def forecast_batch(self, requests: list[Request], num_modes: int | None = None) -> list[Forecast]:
         """Forecasts for many requests in one network call; each scene's map is resampled once per call."""
         if not requests:
@@ -170,6 +195,12 @@ class TrafficPrior:
             scores, offsets, xy, _ = self.net.goals(ctx, lane_tok, inputs)
             refined = (xy + offsets).numpy().astype(np.float64)
             scores_np = scores.numpy().astype(np.float64)
+            if self.config.onroad_goals:
+                n_lane_goals = batch["lane"].shape[1] * batch["lane"].shape[2]
+                sides: dict[int, RoadSide] = {}
+                for i, r in enumerate(requests):
+                    side = sides.setdefault(id(r.scenario), RoadSide(road_edge_segments(r.scenario.road_map)))
+                    self.mask_offroad_goals(scores_np[i], refined[i], n_lane_goals, batch, i, side, m)
             picks = np.stack(
                 [self.select(scores_np[i], refined[i], m, float(batch["speed"][i])) for i in range(len(records))]
             )

@@ -137,6 +137,19 @@ def segments_to_boxes(segments: np.ndarray, thickness: float) -> np.ndarray:
     return make_boxes(mid[:, 0], mid[:, 1], yaw, length, np.full(len(segments), thickness))
 
 
+def split_segments(segments: np.ndarray, max_length: float) -> np.ndarray:
+    """[S', 2, 2] float64: every segment cut into equal pieces no longer than `max_length`, in the given order (the
+    pieces of one segment consecutive, so a polyline's pieces still chain end to start)."""
+    seg = np.asarray(segments, np.float64).reshape(-1, 2, 2)
+    length = np.hypot(*(seg[:, 1] - seg[:, 0]).T)
+    pieces = np.maximum(np.ceil(length / max_length).astype(np.int64), 1)
+    owner = np.repeat(np.arange(seg.shape[0]), pieces)
+    k = np.arange(owner.shape[0]) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    t0, t1 = (k / pieces[owner])[:, None], ((k + 1) / pieces[owner])[:, None]
+    a, d = seg[owner, 0], seg[owner, 1] - seg[owner, 0]
+    return np.stack([a + t0 * d, a + t1 * d], axis=1)
+
+
 def resample_segments(segments: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
     """Points along `[S, 2, 2]` segments no farther than `spacing` apart (end points included), and the index of
     the segment each point belongs to. Used to bound segment-to-polyline distances by point distances."""

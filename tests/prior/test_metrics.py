@@ -37,3 +37,24 @@ def test_offroad_at_a_shared_vertex():
     outside = np.array([[11.0, -1.0], [12.0, -0.5], [10.5, -2.0]])  # nearest point is the corner vertex
     assert not offroad(inside, seg).any()
     assert offroad(outside, seg).all()
+
+
+def test_road_side_answers_as_the_exhaustive_rule():
+    from catbench.prior.metrics import RoadSide
+
+    segments = road_edge_segments(two_car_scene().road_map)
+    pts = np.array([[0.0, 0.0], [10.0, 3.9], [10.0, -3.9], [10.0, 4.2], [5.0, -6.0], [100.0, 50.0]])
+    np.testing.assert_array_equal(RoadSide(segments).offroad(pts), offroad(pts, segments))
+    corner = np.array([[[0.0, 0.0], [10.0, 0.0]], [[10.0, 0.0], [10.0, 10.0]]])
+    near_corner = np.array([[9.0, 1.0], [5.0, 5.0], [11.0, -1.0], [12.0, -0.5], [10.5, -2.0]])
+    np.testing.assert_array_equal(RoadSide(corner).offroad(near_corner), [False, False, True, True, True])
+    # Random wiggly chains of long and short segments, and points all around them.
+    rng = np.random.default_rng(0)
+    chains = []
+    for _ in range(6):
+        vertices = np.cumsum(rng.normal(0.0, 6.0, (12, 2)), axis=0) + rng.uniform(-40, 40, 2)
+        chains.append(np.stack([vertices[:-1], vertices[1:]], axis=1))
+    segments = np.concatenate(chains)
+    pts = rng.uniform(-80, 80, (3000, 2))
+    np.testing.assert_array_equal(RoadSide(segments).offroad(pts), offroad(pts, segments))
+    assert not RoadSide(np.zeros((0, 2, 2))).offroad(pts).any()

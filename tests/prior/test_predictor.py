@@ -112,3 +112,32 @@ def test_save_and_load_round_trip(prior, tmp_path):
     np.testing.assert_array_equal(loaded.predict(s, 0)[0], prior.predict(s, 0)[0])
     with pytest.raises(FileNotFoundError):
         TrafficPrior.load(tmp_path / "missing.pt")
+
+
+def test_offroad_kinematic_goals_are_dropped_for_a_car_on_the_road():
+    from catbench.prior.metrics import RoadSide, road_edge_segments
+
+    side = RoadSide(road_edge_segments(two_car_scene().road_map))  # edges at y = +-4
+    # Two lane goals (one off the road: lane goals are never dropped), then four kinematic goals in the target frame
+    # of a car at (60, 2) heading west (local x points to -x of the scene).
+    goals = np.array([[10.0, 0.0], [0.0, 9.0], [20.0, 0.0], [20.0, 4.0], [20.0, -5.0], [30.0, -1.0]])
+    scores = np.array([0.0, 1.0, 2.0, 3.0, -np.inf, 4.0])
+    on_road = {"origin": np.array([[60.0, 2.0]]), "heading": np.array([np.pi])}
+    masked = scores.copy()
+    TrafficPrior.mask_offroad_goals(masked, goals, 2, on_road, 0, side, num=3)
+    # Local (x, y) is scene (60 - x, 2 - y): the kinematic goals sit at (40, 2), (40, -2), (40, 7) (masked already)
+    # and (30, 3); all valid ones are on the road, so nothing changes.
+    np.testing.assert_array_equal(masked, scores)
+    far = goals.copy()
+    far[3] = [20.0, 7.0]  # scene (40, -5): beyond the southern edge
+    masked = scores.copy()
+    TrafficPrior.mask_offroad_goals(masked, far, 2, on_road, 0, side, num=3)
+    np.testing.assert_array_equal(masked, [0.0, 1.0, 2.0, -np.inf, -np.inf, 4.0])
+    # Nothing is dropped when too few candidates would remain, or for a car that starts off the road.
+    kept = scores.copy()
+    TrafficPrior.mask_offroad_goals(kept, far, 2, on_road, 0, side, num=5)
+    np.testing.assert_array_equal(kept, scores)
+    parked = {"origin": np.array([[60.0, 9.0]]), "heading": np.array([np.pi])}
+    kept = scores.copy()
+    TrafficPrior.mask_offroad_goals(kept, far, 2, parked, 0, side, num=3)
+    np.testing.assert_array_equal(kept, scores)
