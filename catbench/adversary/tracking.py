@@ -1,7 +1,7 @@
 """Kinematic tracking: drive a candidate path with a vehicle whose acceleration, yaw rate and curvature are bounded.
 
 The traffic prior decodes positions freely, so a few of its candidates turn on the spot at walking pace, start off
-the logged heading or jitter sideways: the plan's box would do what no car can (17 % of the shipped prior's candidates
+the logged heading or jitter sideways: the plan's box would do what no car can (23 % of the shipped prior's candidates
 on the WOMD test split exceed the plausibility thresholds, mostly by yaw rate below 1.5 m/s). Tracking
 keeps each candidate's intent (where it goes, and when) but executes it with a car: a unicycle with speed >= 0
 (no reversing) starts from the opponent's logged frame-10 state and follows the candidate with
@@ -17,7 +17,7 @@ keeps each candidate's intent (where it goes, and when) but executes it with a c
 The limits are those of a brisk but ordinary car (0.5 g, 40 deg/s, a 4 m turning radius), below the thresholds that
 99 % of the logged train-split opponents pass (`catbench.adversary.plausibility.THRESHOLDS`: 8.24 m/s^2,
 0.908 rad/s, 0.322 1/m), so tracked plans pass the shared estimator with a margin; on the WOMD test split every
-one of the 3,136 tracked candidates does (the highest peak is 0.92 of its threshold), at a mean distance of 0.67 m
+one of the 3,136 tracked candidates does (the highest peak is 0.96 of its threshold), at a mean distance of 1.15 m
 from the untracked one.
 
 Integration: exact arcs for piecewise-constant commands over each 0.1 s frame (the speed changes linearly, the
