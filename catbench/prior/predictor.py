@@ -155,18 +155,18 @@ class TrafficPrior:
         scores: np.ndarray,
         goals: np.ndarray,
         n_lane_goals: int,
-        batch: dict[str, np.ndarray],
-        row: int,
+        origin: np.ndarray,
+        heading: float,
         side: RoadSide,
         num: int,
     ) -> None:
-        """Set to -inf (in place) the scores of kinematic goals [G - n_lane_goals] beyond a road edge, unless the
-        target starts off the road (a car in a parking lot) or fewer than `num` candidates would remain.
+        """Set to -inf (in place) the scores [G] of the kinematic goals (target frame, `goals[n_lane_goals:]`) that
+        lie beyond a road edge, unless the target (at `origin`, facing `heading`) starts off the road, say in a parking
+        lot, or fewer than `num` candidates would remain.
 
         Without it, about half of the 32 selected goals are kinematic endpoints and 65 % of those lie off the road
         (WOMD test opponents), which the adversaries then turn into plans that cross curbs."""
-        origin, heading = batch["origin"][row], float(batch["heading"][row])
-        if side.offroad(origin[None])[0]:
+        if side.offroad(np.asarray(origin, np.float64)[None])[0]:
             return
         kin = slice(n_lane_goals, None)
         alive = np.isfinite(scores[kin])
@@ -197,10 +197,14 @@ class TrafficPrior:
             scores_np = scores.numpy().astype(np.float64)
             if self.config.onroad_goals:
                 n_lane_goals = batch["lane"].shape[1] * batch["lane"].shape[2]
-                sides: dict[int, RoadSide] = {}
+                sides: dict[int, RoadSide] = {}  # one k-d tree per scene and call
                 for i, r in enumerate(requests):
-                    side = sides.setdefault(id(r.scenario), RoadSide(road_edge_segments(r.scenario.road_map)))
-                    self.mask_offroad_goals(scores_np[i], refined[i], n_lane_goals, batch, i, side, m)
+                    if id(r.scenario) not in sides:
+                        sides[id(r.scenario)] = RoadSide(road_edge_segments(r.scenario.road_map))
+                    origin, heading = batch["origin"][i], float(batch["heading"][i])
+                    self.mask_offroad_goals(
+                        scores_np[i], refined[i], n_lane_goals, origin, heading, sides[id(r.scenario)], m
+                    )
             picks = np.stack(
                 [self.select(scores_np[i], refined[i], m, float(batch["speed"][i])) for i in range(len(records))]
             )

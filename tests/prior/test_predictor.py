@@ -122,22 +122,22 @@ def test_offroad_kinematic_goals_are_dropped_for_a_car_on_the_road():
     # of a car at (60, 2) heading west (local x points to -x of the scene).
     goals = np.array([[10.0, 0.0], [0.0, 9.0], [20.0, 0.0], [20.0, 4.0], [20.0, -5.0], [30.0, -1.0]])
     scores = np.array([0.0, 1.0, 2.0, 3.0, -np.inf, 4.0])
-    on_road = {"origin": np.array([[60.0, 2.0]]), "heading": np.array([np.pi])}
+    on_road = (np.array([60.0, 2.0]), np.pi)
     masked = scores.copy()
-    TrafficPrior.mask_offroad_goals(masked, goals, 2, on_road, 0, side, num=3)
+    TrafficPrior.mask_offroad_goals(masked, goals, 2, *on_road, side, num=3)
     # Local (x, y) is scene (60 - x, 2 - y): the kinematic goals sit at (40, 2), (40, -2), (40, 7) (masked already)
     # and (30, 3); all valid ones are on the road, so nothing changes.
     np.testing.assert_array_equal(masked, scores)
     far = goals.copy()
     far[3] = [20.0, 7.0]  # scene (40, -5): beyond the southern edge
     masked = scores.copy()
-    TrafficPrior.mask_offroad_goals(masked, far, 2, on_road, 0, side, num=3)
+    TrafficPrior.mask_offroad_goals(masked, far, 2, *on_road, side, num=3)
     np.testing.assert_array_equal(masked, [0.0, 1.0, 2.0, -np.inf, -np.inf, 4.0])
     # Nothing is dropped when too few candidates would remain, or for a car that starts off the road.
     kept = scores.copy()
-    TrafficPrior.mask_offroad_goals(kept, far, 2, on_road, 0, side, num=5)
+    TrafficPrior.mask_offroad_goals(kept, far, 2, *on_road, side, num=5)
     np.testing.assert_array_equal(kept, scores)
-    parked = {"origin": np.array([[60.0, 9.0]]), "heading": np.array([np.pi])}
+    parked = (np.array([60.0, 9.0]), np.pi)
     kept = scores.copy()
-    TrafficPrior.mask_offroad_goals(kept, far, 2, parked, 0, side, num=3)
+    TrafficPrior.mask_offroad_goals(kept, far, 2, *parked, side, num=3)
     np.testing.assert_array_equal(kept, scores)
