@@ -276,6 +276,16 @@ def candidate_poses(
     return np.concatenate([xy, kin.yaw[..., 1:, None]], axis=-1).astype(np.float32)
 
 
+def prior_candidates(
+    prior: TrafficPrior, scenario: Scenario, opponent: int, num_modes: int, clamp_modes: bool, kinematic_tracking: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The opponent's prior candidates as CAT and M2I use them: poses [M, F, 3] (tracked when `kinematic_tracking`),
+    the prior's probabilities [M] and P^Op [M] (`opponent_probs`)."""
+    trajectories, probs = prior.predict(scenario, opponent, num_modes=num_modes)
+    cand = candidate_poses(scenario, opponent, trajectories, TrackingConfig() if kinematic_tracking else None)
+    return cand, np.asarray(probs), opponent_probs(probs, clamp_modes)
+
+
 def candidate_filter(
     scenario: Scenario, opponent: int, cand_xyyaw: np.ndarray, offroad: bool, infeasible: bool
 ) -> np.ndarray:
@@ -319,9 +329,9 @@ class CATGenerator:
         cfg = self.config
         opp, sdc = scenario.adversary, scenario.sdc
         ego, ego_source = ego_samples(scenario, ego_buffer, cfg.n_ego, cfg.open_loop)
-        trajectories, probs = self.prior.predict(scenario, opp, num_modes=cfg.num_modes)
-        cand = candidate_poses(scenario, opp, trajectories, TrackingConfig() if cfg.kinematic_tracking else None)
-        p_op = opponent_probs(probs, cfg.clamp_modes)
+        cand, probs, p_op = prior_candidates(
+            self.prior, scenario, opp, cfg.num_modes, cfg.clamp_modes, cfg.kinematic_tracking
+        )
         w = ego_weights(ego.log_likelihood, cfg.ego_weighting)
         cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
         first = first_overlap_checks(cand, cand_size, ego.xyyaw, ego.valid, ego_size, cfg.check_every)
@@ -353,7 +363,7 @@ class CATGenerator:
             "first_overlap_frame": int(CURRENT_INDEX + 1 + first_sample[sel.index])
             if first_sample[sel.index] < N_FUTURE
             else -1,
-            "prior_prob": float(np.asarray(probs)[sel.index]),
+            "prior_prob": float(probs[sel.index]),
         }
         plan = plan_from_positions(
             scenario,

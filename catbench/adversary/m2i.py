@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from catbench.adversary.buffer import EgoRolloutBuffer
-from catbench.adversary.cat import candidate_poses, opponent_probs, select_candidate
+from catbench.adversary.cat import prior_candidates, select_candidate
 from catbench.adversary.collision import (
     SELF_COLLISION_TOLERANCE,
     box_size,
@@ -27,7 +27,6 @@ from catbench.adversary.collision import (
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.prior import ConditionalPrior, default_prior
-from catbench.adversary.tracking import TrackingConfig
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.scenario.types import Scenario
 
@@ -75,9 +74,9 @@ class M2IGenerator:
         start = time.perf_counter()
         cfg = self.config
         opp, sdc = scenario.adversary, scenario.sdc
-        trajectories, probs = self.prior.predict(scenario, opp, num_modes=cfg.num_modes)
-        cand = candidate_poses(scenario, opp, trajectories, TrackingConfig() if cfg.kinematic_tracking else None)
-        p_op = opponent_probs(probs, cfg.clamp_modes)
+        cand, probs, p_op = prior_candidates(
+            self.prior, scenario, opp, cfg.num_modes, cfg.clamp_modes, cfg.kinematic_tracking
+        )
         requests = [Request(scenario, sdc, opp, cand[i, :, :2].astype(np.float64)) for i in range(cand.shape[0])]
         answers = self.prior.predict_batch(requests, num_modes=cfg.ego_modes)
         ego_xy = np.stack([traj[int(np.argmax(p)), :, :2] for traj, p in answers])  # [M, F, 2]
@@ -109,7 +108,7 @@ class M2IGenerator:
             "n_colliding": int((first > 0).sum()),
             "n_discarded": sel.n_discarded,
             "first_overlap_frame": int(CURRENT_INDEX + 1 + first_sample[i]) if first[i] > 0 else -1,
-            "prior_prob": float(np.asarray(probs)[i]),
+            "prior_prob": float(probs[i]),
         }
         plan = plan_from_positions(
             scenario,
