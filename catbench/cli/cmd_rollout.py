@@ -34,8 +34,8 @@ def format_summary(agent: str, summary: dict) -> str:
     return (
         f"{agent}: {summary['episodes']} episodes, route completion {summary['route_completion']:.3f}, "
         f"crash rate {summary['crash_rate']:.3f} (vehicle {summary['crash_vehicle_rate']:.3f}, "
-        f"VRU {summary['crash_vru_rate']:.3f}), out of road {summary['out_of_road_rate']:.3f}, "
-        f"success {summary['success_rate']:.3f}"
+        f"VRU {summary['crash_vru_rate']:.3f}; object contacts {summary['crash_object_rate']:.3f}, not counted), "
+        f"out of road {summary['out_of_road_rate']:.3f}, success {summary['success_rate']:.3f}"
     )
 
 

@@ -52,7 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     imp.add_argument("--quiet", action="store_true", help="no progress bar")
     imp.set_defaults(func=run_import)
 
-    info = commands.add_parser("info", help="print a bank's size, splits, skipped files and duplicates")
+    info = commands.add_parser("info", help="print a bank's size, splits, skipped files, duplicates and box repairs")
     info.add_argument("bank", help="bank folder")
     info.add_argument("--json", action="store_true", help="print the record as JSON")
     info.set_defaults(func=run_info)
@@ -71,7 +71,8 @@ def _summary(bank: Bank) -> str:
         f"bank {bank.path}: {info['n_scenarios']} scenarios (train {splits['train']}, test {splits['test']}), "
         f"split rule {bank.manifest.get('split_rule', '?')}, sha256 {info['sha256']}",
         f"  source: {info['source']}",
-        f"  skipped: {len(info['skipped'])}, duplicate scene ids: {len(info['duplicates'])}",
+        f"  skipped: {len(info['skipped'])}, duplicate scene ids: {len(info['duplicates'])}, "
+        f"box repairs: {len(info['repairs'])} (scenarios info --json lists them)",
     ]
     lines += [f"    skipped {s['file']}: {s['reason']}" for s in info["skipped"][:SHOWN_SKIPPED]]
     if len(info["skipped"]) > SHOWN_SKIPPED:

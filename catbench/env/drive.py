@@ -38,8 +38,14 @@ class DriveConfig:
         `side_range` (10 m), bicycle dynamics, compiler and route settings.
       progress_weight: reward per metre of progress along the route.
       crash_penalty: subtracted on every step with a crash (vehicle or VRU), the paper's 1.
+      object_crash_penalty: subtracted on every step the ego touches a static object (`AgentType.OTHER`: a cone,
+        a barrier), as MetaDrive's `crash_object_penalty`; 1 as for a crash, so rewards are those of before the
+        object crash was told apart.
       out_of_road_penalty: subtracted on the step the ego leaves the road, the paper's 10.
-      terminate_on_crash: end the episode at the first crash.
+      terminate_on_crash: end the episode at the first crash (vehicle or VRU: what the crash rate counts).
+      terminate_on_object_crash: end the episode at the first object contact. Off by default: nuScenes scenes
+        hold dozens of cones and barriers at the road side, and a brush with one must not end an episode before
+        the vehicle interactions the crash rate and the attack success are measured on.
       terminate_on_arrival: end the episode at arrival (route completion >= 0.95). Off, episodes run to frame
         90, e.g. to record a replay's whole trajectory.
       checkpoints: distances ahead along the route (m) of the two navigation checkpoints in the observation.
@@ -51,8 +57,10 @@ class DriveConfig:
     sim: SimConfig = field(default_factory=SimConfig)
     progress_weight: float = 1.0
     crash_penalty: float = 1.0
+    object_crash_penalty: float = 1.0
     out_of_road_penalty: float = 10.0
     terminate_on_crash: bool = True
+    terminate_on_object_crash: bool = False
     terminate_on_arrival: bool = True
     checkpoints: tuple[float, float] = (10.0, 20.0)
     checkpoint_scale: float = 50.0
@@ -114,19 +122,35 @@ class CATDriveEnv(gym.Env):
 
     ## Reward
     `progress_weight * (metres of progress along the route this step) - crash_penalty * [a crash this step]
-    - out_of_road_penalty * [left the road this step]` (the paper's appendix C: 1, 1, 10).
+    - object_crash_penalty * [an object touched this step] - out_of_road_penalty * [left the road this step]`
+    (the paper's appendix C: 1, 1, 10; the object term is MetaDrive's, 1).
 
     ## Episode End
     One episode covers frames 0..90 of the scenario (90 decisions of 0.1 s). It is terminated on a crash
-    (vehicle or pedestrian / cyclist box penetrated; `terminate_on_crash`), on leaving the road (a curb box
-    penetrated, or the ego centre more than `lateral_limit` from the route) and on arrival (route completion
-    >= 0.95; `terminate_on_arrival`), and truncated at frame 90. A route shorter than 5 m is judged at frame 90
+    (vehicle or pedestrian / cyclist box penetrated; `terminate_on_crash`), on an object contact only with
+    `terminate_on_object_crash` (off by default), on leaving the road (a curb box penetrated, or the ego centre
+    more than `lateral_limit` from the route) and on arrival (route completion >= 0.95;
+    `terminate_on_arrival`), and truncated at frame 90. A route shorter than 5 m is judged at frame 90
     only: it is completed when the ego ends within 2 m of its end.
 
-    `info` at every step: `route_completion`, `crash_vehicle`, `crash_vru` (episode so far), `crashed_with`
-    (track ids, first-contact order), `crashed_agents` (their scenario indices), `first_crash_frame` (-1 if
-    none), `out_of_road`, `out_of_road_cause` ("curb", "lateral" or ""), `out_of_road_frame`, `is_success`
-    (arrived), `scenario_id`, `adversarial`, `traffic_label`, `frame`, `spawn_overlaps`, `lateral`, `progress`.
+    ## Info
+    At every step (flags are for the episode so far):
+
+    | key | meaning |
+    |---|---|
+    | `route_completion` | completion of the logged route in [0, 1] |
+    | `crash_vehicle` | a vehicle's box was penetrated |
+    | `crash_vru` | a pedestrian's or cyclist's box was penetrated |
+    | `crash_object` | a static object's box (`AgentType.OTHER`: cone, barrier) was penetrated; not a crash |
+    | `crashed_with`, `crashed_agents` | track ids / scenario indices of every agent hit, objects included |
+    | `first_crash_frame` | frame of the first vehicle or VRU crash (-1: none) |
+    | `first_object_crash_frame` | frame of the first object contact (-1: none) |
+    | `out_of_road`, `out_of_road_cause`, `out_of_road_frame` | left the road; "curb", "lateral" or ""; its frame (-1) |
+    | `is_success` | arrived (completion >= 0.95) |
+    | `scenario_id`, `adversarial`, `traffic_label` | the episode's scenario and traffic |
+    | `frame`, `spawn_overlaps` | decision steps so far; agents born overlapping the ego (not crashes) |
+    | `lateral`, `progress` | offset from the route (m, positive left); progress along it this step (m) |
+
     At the episode's end also `ego_trajectory` ([F + 1, 3] float32 x, y, yaw at frames 0..F) and `ego_speed`
     ([F + 1] float32).
 
@@ -242,9 +266,9 @@ class CATDriveEnv(gym.Env):
         else:
             self.sim.reset(scenario, traffic.apply(scenario), self.ego_control, traffic.changed)
         sim = self.sim
-        self._crash_vehicle = self._crash_vru = False
+        self._crash_vehicle = self._crash_vru = self._crash_object = False
         self._crashed: list[int] = []
-        self._first_crash_frame = -1
+        self._first_crash_frame = self._first_object_crash_frame = -1
         self._out_of_road_cause = ""
         self._out_of_road_frame = -1
         self._success = False
@@ -261,16 +285,7 @@ class CATDriveEnv(gym.Env):
         frame = sim.frame
         proj = sim.projection
         ego = sim.ego
-        crash = bool(events.crashed)
-        for agent in events.crashed:
-            if agent not in self._crashed:
-                self._crashed.append(agent)
-                if sim.is_vehicle(agent):
-                    self._crash_vehicle = True
-                else:
-                    self._crash_vru = True
-        if crash and self._first_crash_frame < 0:
-            self._first_crash_frame = frame
+        crash, touched = self._record_crashes(events.crashed, frame)
         off_road = False
         if not self._out_of_road_cause:
             if events.curb:
@@ -292,11 +307,36 @@ class CATDriveEnv(gym.Env):
         reward = (
             cfg.progress_weight * self._progress
             - cfg.crash_penalty * float(crash)
+            - cfg.object_crash_penalty * float(touched)
             - cfg.out_of_road_penalty * float(off_road)
         )
-        terminated = off_road or (crash and cfg.terminate_on_crash) or (arrived and cfg.terminate_on_arrival)
+        terminated = (
+            off_road
+            or (crash and cfg.terminate_on_crash)
+            or (touched and cfg.terminate_on_object_crash)
+            or (arrived and cfg.terminate_on_arrival)
+        )
         truncated = last and not terminated
         return self._observation(), float(reward), terminated, truncated, self._info(terminated or truncated)
+
+    def _record_crashes(self, agents: Sequence[int], frame: int) -> tuple[bool, bool]:
+        """Sort this step's contacts into vehicle, VRU and object crashes; (a crash, an object touched)."""
+        sim = self.sim
+        crash = touched = False
+        for agent in agents:
+            if sim.is_object(agent):
+                touched = self._crash_object = True
+            elif sim.is_vehicle(agent):
+                crash = self._crash_vehicle = True
+            else:
+                crash = self._crash_vru = True
+            if agent not in self._crashed:
+                self._crashed.append(agent)
+        if crash and self._first_crash_frame < 0:
+            self._first_crash_frame = frame
+        if touched and self._first_object_crash_frame < 0:
+            self._first_object_crash_frame = frame
+        return crash, touched
 
     # ------------------------------------------------------------------ observation and info
     def _observation(self) -> np.ndarray:
@@ -335,9 +375,11 @@ class CATDriveEnv(gym.Env):
             "route_completion": self._completion,
             "crash_vehicle": self._crash_vehicle,
             "crash_vru": self._crash_vru,
+            "crash_object": self._crash_object,
             "crashed_with": tuple(str(scenario.track_id[a]) for a in self._crashed),
             "crashed_agents": tuple(self._crashed),
             "first_crash_frame": self._first_crash_frame,
+            "first_object_crash_frame": self._first_object_crash_frame,
             "out_of_road": bool(self._out_of_road_cause),
             "out_of_road_cause": self._out_of_road_cause,
             "out_of_road_frame": self._out_of_road_frame,

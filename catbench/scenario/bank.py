@@ -2,7 +2,7 @@
 
 Layout of a bank folder::
 
-    manifest.json            # format, bank sha256, source, per-scenario rows, skipped files, duplicates
+    manifest.json            # format, bank sha256, source, per-scenario rows, skipped files, duplicates, repairs
     scenarios/<file>.npz     # one scenario each, see `catbench.scenario.io`
 
 The bank sha256 is the sha256 of the sorted lines "<scenario id> <split> <file sha256>", so it names the content
@@ -50,10 +50,13 @@ class BankReport:
     Attributes:
       skipped: {"file", "reason"} per source item that produced no scenario.
       duplicates: {"scene_id", "files", "kept"} per source scene id seen in more than one file.
+      repairs: {"scenario_id", "track_id", "field", "action", "detail", "file"} per box size the importer
+        repaired (`catbench.scenario.importer.Converted`), so that no repair is silent.
     """
 
     skipped: list[dict[str, str]] = field(default_factory=list)
     duplicates: list[dict[str, object]] = field(default_factory=list)
+    repairs: list[dict[str, object]] = field(default_factory=list)
 
 
 def safe_file_name(scenario_id: str) -> str:
@@ -120,6 +123,7 @@ def write_bank(
             "scenarios": [e.__dict__ for e in entries],
             "skipped": report.skipped,
             "duplicates": report.duplicates,
+            "repairs": report.repairs,
             **(extra or {}),
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
@@ -205,6 +209,7 @@ class Bank:
             "splits": {s: sum(e.split == s for e in self.entries) for s in SPLITS},
             "skipped": self.manifest.get("skipped", []),
             "duplicates": self.manifest.get("duplicates", []),
+            "repairs": self.manifest.get("repairs", []),
             "sha256": self.sha256,
             "source": self.source,
         }

@@ -17,10 +17,16 @@ Conversion (`convert_record`), per source scene of T frames:
   derived from positions on consecutive valid frames. Invalid frames stay invalid and are zeroed, never
   interpolated. Agents with no valid frame in the window are left out.
 - Box sizes: WOMD logs length/width/height per frame and a third of its tracks vary within the track (by up to
-  10 m, estimation glitches), so each agent gets the median over its valid frames of the window.
+  10 m, estimation glitches), so each agent gets the median over its valid frames of the window. Other
+  ScenarioNet converters write boxes that are not car-shaped; they are repaired, and every repair is listed per
+  scenario (`Converted.repairs`, the manifest's `repairs`), never silently: a non-finite or non-positive size on
+  a valid frame is left out of the median (the track's valid median stands in for it; `DEFAULT_SIZES` of the
+  type where no frame is valid), and a vehicle whose median width exceeds its median length has the two swapped
+  (a car 1.7 m long and 4.1 m wide would otherwise drive sideways).
 - Agent types VEHICLE / PEDESTRIAN / CYCLIST keep theirs; every other type (cones, barriers, UNSET ...) is OTHER.
 - Adversary: the first of `metadata["objects_of_interest"]` other than the SDC that is a vehicle valid at the
-  current frame; else the rule "closest_to_sdc_path" documented on `Scenario`.
+  current frame; else the rule "closest_to_sdc_path" documented on `Scenario`. Never an OTHER track (a cone or
+  barrier, which the env reports as `crash_object`, not as a vehicle crash).
 - Map: lanes (per-side half-widths, 0 = unknown and implausible values become NaN, see `MAX_LANE_HALF_WIDTH`;
   speed limit in m/s, 0 = unknown becomes NaN; entry/exit/neighbour links mapped from source ids to feature
   indices, links to ids that are not lanes of this map dropped), road lines, road edges (a ROAD_EDGE_SIDEWALK
@@ -98,6 +104,18 @@ CAT500_TRAIN_FILES = 400
 _CAT500_NAME = re.compile(r"^(?:[^/]+/)?(\d+)\.pkl$")
 
 _AGENT_TYPES = {"VEHICLE": AgentType.VEHICLE, "PEDESTRIAN": AgentType.PEDESTRIAN, "CYCLIST": AgentType.CYCLIST}
+
+DEFAULT_SIZES: dict[AgentType, tuple[float, float, float]] = {
+    AgentType.VEHICLE: (4.5, 2.0, DEFAULT_VEHICLE_HEIGHT),
+    AgentType.PEDESTRIAN: (0.6, 0.6, 1.7),
+    AgentType.CYCLIST: (1.8, 0.6, 1.7),
+    AgentType.OTHER: (0.4, 0.4, 0.8),
+}
+"""(length, width, height) in m given to a track with no usable size on any valid frame of a window: a mid-size
+car, an adult, a bicycle with its rider, a traffic cone (OTHER tracks are mostly cones and barriers). Such a
+repair is listed in the manifest, so a figure that depends on it can be traced."""
+
+_SIZE_FIELDS = ("length", "width", "height")
 
 _MAP_TYPES: dict[str, MapFeatureType] = {t.name: t for t in MapFeatureType}
 _MAP_TYPES.update(
@@ -369,11 +387,7 @@ def _parse_tracks(tracks: object, n_frames: int, file: str) -> _Tracks:
             if name == "height" and name not in state:
                 dims.append(np.full(n_frames, DEFAULT_VEHICLE_HEIGHT))
                 continue
-            d = _array(_field(state, name, spath, file), f"{spath}.{name}", file, np.float64, n_frames)
-            _finite_on_valid(d, v, f"{spath}.{name}", file)
-            if np.any(d[v] <= 0):
-                raise RecordError(file, f"{spath}.{name}: must be positive on valid frames")
-            dims.append(d)
+            dims.append(_array(_field(state, name, spath, file), f"{spath}.{name}", file, np.float64, n_frames))
         type_name = _field(track, "type", path, file)
         ids.append(str(key))
         types.append(_AGENT_TYPES.get(str(type_name), AgentType.OTHER))
@@ -575,13 +589,48 @@ def _choose_adversary(
     return int(np.argmin(dist)), "closest_to_sdc_path"
 
 
+def _window_sizes(
+    raw: np.ndarray, valid: np.ndarray, agent_type: np.ndarray, track_id: np.ndarray, scenario_id: str
+) -> tuple[np.ndarray, list[dict[str, object]]]:
+    """[N, 3] float32 (length, width, height) per agent of a window from its [N, T, 3] per-frame sizes, and the
+    repairs made (see the module doc): bad values on valid frames are left out of the median, a size with none
+    usable gets the type's default, a vehicle wider than long is turned round."""
+    usable = np.isfinite(raw) & (raw > 0)
+    good = valid[..., None] & usable  # [N, T, 3]
+    has = good.any(axis=1)  # [N, 3]
+    # An all-NaN slice would warn in nanmedian: such sizes are filled with zeros and replaced by the default.
+    masked = np.where(good | ~has[:, None, :], np.where(good, raw, 0.0), np.nan)
+    defaults = np.array([DEFAULT_SIZES[AgentType(t)] for t in agent_type], np.float64).reshape(-1, 3)
+    size = np.where(has, np.nanmedian(masked, axis=1), defaults)
+    repairs: list[dict[str, object]] = []
+    n_bad = (valid[..., None] & ~usable).sum(axis=1)  # [N, 3]
+    for a, k in zip(*np.nonzero(n_bad), strict=True):
+        action = "median" if has[a, k] else "default"
+        repairs.append(
+            _repair(scenario_id, track_id[a], _SIZE_FIELDS[k], action, f"{n_bad[a, k]} of {valid[a].sum()} valid "
+                    f"frames non-finite or non-positive; {action} {size[a, k]:.3g} m used")
+        )  # fmt: skip
+    wide = (agent_type == AgentType.VEHICLE) & (size[:, 1] > size[:, 0])
+    for a in np.flatnonzero(wide):
+        detail = f"median width {size[a, 1]:.3g} m > median length {size[a, 0]:.3g} m; swapped"
+        repairs.append(_repair(scenario_id, track_id[a], "length/width", "swap", detail))
+    size[wide, :2] = size[wide, 1::-1]
+    return size.astype(np.float32), repairs
+
+
+def _repair(scenario_id: str, track_id: object, field: str, action: str, detail: str) -> dict[str, object]:
+    return {"scenario_id": scenario_id, "track_id": str(track_id), "field": field, "action": action, "detail": detail}
+
+
 class Converted(NamedTuple):
-    """The scenarios of one source record, and why any of its windows produced none."""
+    """The scenarios of one source record, why any of its windows produced none, and the box repairs made
+    (`{"scenario_id", "track_id", "field", "action", "detail"}`, action "median", "default" or "swap")."""
 
     scene_id: str
     dataset: str
     scenarios: list[Scenario]
     skipped: list[str]
+    repairs: list[dict[str, object]]
 
 
 def convert_record(record: object, source_file: str, window_stride: int | None = None) -> Converted:
@@ -621,20 +670,21 @@ def convert_record(record: object, source_file: str, window_stride: int | None =
     interest = [str(i) for i in interest] if isinstance(interest, list | tuple | set | np.ndarray) else []
     dataset = str(metadata.get("dataset") or "scenarionet")
 
-    scenarios, skipped = [], []
+    scenarios, skipped, repairs = [], [], []
     windowed = n_frames > N_FRAMES
     for start in range(0, n_frames - N_FRAMES + 1, stride):
         frames = slice(start, start + N_FRAMES)
         window_id = f"{scene_id}@w{start}" if windowed else scene_id
         try:
-            scenarios.append(
-                _window(
-                    tracks, road, lights, frames, int(sdc_rows[0]), interest, window_id, scene_id, f"{dataset}:{file}"
-                )
+            scenario, fixed = _window(
+                tracks, road, lights, frames, int(sdc_rows[0]), interest, window_id, scene_id, f"{dataset}:{file}"
             )
         except ScenarioError as err:
             skipped.append(f"window {window_id}: {err}")
-    return Converted(scene_id, dataset, scenarios, skipped)
+            continue
+        scenarios.append(scenario)
+        repairs.extend(fixed)
+    return Converted(scene_id, dataset, scenarios, skipped, repairs)
 
 
 def _window(
@@ -647,7 +697,7 @@ def _window(
     scenario_id: str,
     scene_id: str,
     source: str,
-) -> Scenario:
+) -> tuple[Scenario, list[dict[str, object]]]:
     valid = tracks.valid[:, frames]
     if not valid[sdc_row, CURRENT_INDEX]:
         raise ScenarioError(f"SDC not valid at frame {CURRENT_INDEX} of the window")
@@ -667,8 +717,7 @@ def _window(
     def frame_array(values: np.ndarray) -> np.ndarray:
         return np.where(valid, values, 0.0).astype(np.float32)
 
-    size = np.where(valid[..., None], tracks.size[rows, frames], np.nan)
-    size = np.nanmedian(size, axis=1).astype(np.float32)
+    size, repairs = _window_sizes(tracks.size[rows, frames], valid, agent_type, track_id, scenario_id)
     vel = tracks.vel[rows, frames]
     scenario = Scenario(
         scenario_id=scenario_id,
@@ -694,7 +743,7 @@ def _window(
         road_map=road.road_map(offset),
         traffic_lights=lights.window(offset, frames),
     )
-    return scenario.validate()
+    return scenario.validate(), repairs
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -742,7 +791,8 @@ def import_scenes(
     """Import every scene of `src` (see `SceneSource`) into a bank at `out`, written atomically; returns `out`.
 
     Bad files are skipped and listed with the reason in the manifest's `skipped`; duplicate scene ids are kept once
-    (first file in natural order) and listed in `duplicates`. Raises `ScenarioError` when `src` holds no scene
+    (first file in natural order) and listed in `duplicates`; box repairs of the kept scenarios are listed, with
+    their source file, in `repairs` (see `Converted`). Raises `ScenarioError` when `src` holds no scene
     pickle (e.g. an empty archive) or none of them yields a scenario.
     """
     if not 0.0 <= test_fraction <= 1.0:
@@ -790,11 +840,12 @@ def import_scenes(
         for scene, kept_files in by_scene.items()
         if len(kept_files) > 1
     ]
-    items = []
+    items, repairs = [], []
     for scene, scene_files in by_scene.items():
         file = scene_files[0]
         split = _cat500_split(file) if rule == "cat500" else hash_split(scene, test_fraction)
         items.extend((scenario, split, file) for scenario in results[file].scenarios)
+        repairs.extend({**r, "file": file} for r in results[file].repairs)
     if not items:
         first = "; ".join(f"{s['file']}: {s['reason']}" for s in skipped[:3])
         raise ScenarioError(f"{source.path}: no scenario could be imported ({len(skipped)} skipped; {first})")
@@ -807,5 +858,9 @@ def import_scenes(
     }
     written = tqdm(items, unit="scenario", desc="write", disable=not progress, leave=False)
     return write_bank(
-        written, out, source=f"{datasets}:{source.path.resolve()}", report=BankReport(skipped, duplicates), extra=extra
+        written,
+        out,
+        source=f"{datasets}:{source.path.resolve()}",
+        report=BankReport(skipped, duplicates, repairs),
+        extra=extra,
     )

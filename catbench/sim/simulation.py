@@ -446,8 +446,13 @@ class Simulation:
 
     # ------------------------------------------------------------------ sensing
     def is_vehicle(self, agent: int) -> bool:
-        """Whether a crash with this agent is a vehicle crash (vehicles and "other"), not a VRU crash."""
-        return int(self.scenario.agent_type[agent]) in (AgentType.VEHICLE, AgentType.OTHER)
+        """Whether a crash with this agent is a vehicle crash (not a VRU crash, not an object crash)."""
+        return int(self.scenario.agent_type[agent]) == AgentType.VEHICLE
+
+    def is_object(self, agent: int) -> bool:
+        """Whether this agent is a static object (`AgentType.OTHER`: cones, barriers, unset types), whose contact
+        is an object crash, kept apart from vehicle and VRU crashes as MetaDrive and the CAT release keep it."""
+        return int(self.scenario.agent_type[agent]) == AgentType.OTHER
 
     def lidar_scan(self) -> np.ndarray:
         """[B] distances (m) from the ego to the agents valid at the current frame."""

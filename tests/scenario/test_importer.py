@@ -297,8 +297,8 @@ def test_sdc_not_in_tracks_and_bad_shapes():
     record["tracks"]["cyc"]["state"]["heading"] = np.zeros(90, np.float32)
     assert reason_of(record) == "tracks['cyc'].state.heading: shape (90,), expected [91]"
     record = make_record()
-    record["tracks"]["cyc"]["state"]["width"][3] = 0.0
-    assert reason_of(record) == "tracks['cyc'].state.width: must be positive on valid frames"
+    record["tracks"]["cyc"]["state"]["width"] = np.zeros(90, np.float32)
+    assert reason_of(record) == "tracks['cyc'].state.width: shape (90,), expected [91]"
 
 
 def test_record_that_is_not_a_dict():
