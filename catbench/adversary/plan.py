@@ -16,7 +16,7 @@ import numpy as np
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.env.traffic import AgentFuture, TrafficOverride
-from catbench.scenario.types import Scenario, ScenarioError, wrap_angle
+from catbench.scenario.types import AgentType, Scenario, ScenarioError, wrap_angle
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,6 +79,8 @@ class AdversarialPlan:
         if scenario is not None:
             if not (0 <= self.opponent < scenario.n_agents) or self.opponent == scenario.sdc:
                 raise ScenarioError(f"plan.opponent: {self.opponent} is not an agent other than the ego")
+            if scenario.agent_type[self.opponent] == AgentType.OTHER:
+                raise ScenarioError(f"plan.opponent: {self.opponent} is a static object (cone, barrier)")
             bad = [i for i in self.removed if not (0 <= i < scenario.n_agents) or i in (scenario.sdc, self.opponent)]
             if bad:
                 raise ScenarioError(f"plan.removed: {bad} are out of range or the ego / opponent")

@@ -319,6 +319,7 @@ class Scenario:
         _check(bool(self.valid[self.sdc, self.current_index]), "sdc", "not valid at the current frame")
         _check(0 <= self.adversary < n and self.adversary != self.sdc, "adversary", "must be an agent other than sdc")
         _check(bool(self.valid[self.adversary, self.current_index]), "adversary", "not valid at the current frame")
+        _check(self.agent_type[self.adversary] == AgentType.VEHICLE, "adversary", "must be a vehicle")
         _check(self.adversary_rule in ("objects_of_interest", "closest_to_sdc_path"), "adversary_rule", "unknown rule")
         self.road_map.validate()
         self.traffic_lights.validate(self.n_frames, self.road_map.n_features)

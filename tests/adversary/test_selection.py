@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.cat import CATGenerator
 from catbench.adversary.collision import moving_vehicles
-from catbench.scenario.types import AgentType
+from catbench.adversary.plan import logged_plan
+from catbench.scenario.types import AgentType, ScenarioError
 
 T = np.arange(91) * 0.1
 
@@ -80,3 +82,14 @@ def test_fallback_takes_the_closest_clear_candidate(scene, fixed_prior):
     cands = stationary([(50, 0), (90, 0), (20, 12), (20, 30)])
     plan = run(s, fixed_prior(cands, [0.4, 0.4, 0.1, 0.1]))
     assert plan.extra["fallback"] and plan.candidate == 2 and plan.removed == () and plan.score == 0.0
+
+
+def test_a_static_object_is_never_the_opponent(scene):
+    tracks = [{"x": 10.0 * (T - 1.0), "y": 0.0}, {"x": 20.0, "y": 3.5, "yaw": 0.0}]
+    cone = {"x": 30.0, "y": -2.0, "yaw": 0.0, "type": AgentType.OTHER, "length": 0.4, "width": 0.4}
+    scenario = scene([*tracks, cone])
+    logged_plan(scenario).validate(scenario)  # the vehicle is a valid opponent
+    with pytest.raises(ScenarioError, match="plan.opponent: 2 is a static object"):
+        logged_plan(scenario, opponent=2).validate(scenario)
+    with pytest.raises(ScenarioError, match="adversary: must be a vehicle"):
+        scene([*tracks, cone], adversary=2)

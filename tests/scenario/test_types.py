@@ -161,6 +161,7 @@ BROKEN = {
     "sdc not valid now": (lambda s: {"sdc": 2, "adversary": 1}, "sdc"),
     "adversary is sdc": (lambda s: {"adversary": 0}, "adversary"),
     "adversary not valid now": (lambda s: {"adversary": 2}, "adversary"),
+    "adversary a static object": (set_at("agent_type", (1,), AgentType.OTHER), "adversary"),
     "adversary rule": (lambda s: {"adversary_rule": "random"}, "adversary_rule"),
     "map points float64": (map_change(points=lambda m: m.points.astype(np.float64)), "map.points"),
     "map point nan": (
