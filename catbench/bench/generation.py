@@ -6,7 +6,9 @@ For every scene of a split, every agent and every method:
    drives the generated scene once; `cat5` runs five rounds — generate from the buffer, drive, add the rollout to the
    buffer — and is judged on its fifth episode. `raw`'s plan is the log, so its episode *is* the first rollout.
 3. An attack succeeds when the ego crashes at or after frame 11 (any vehicle or VRU crash, the release's definition;
-   the env ends the episode at the first crash); the crash with the opponent itself is a second column.
+   the env ends the episode at the first crash); the crash with the opponent itself is a second column. A contact
+   with a static object (cone, barrier) is `crash_object` (episodes.csv column, `crash_object_rate` per agent in the
+   summary): neither a success nor the episode's end.
 Generation time is the wall time of one `generate` call (prior inference included; generators cache nothing across
 calls); it is meaningful with `workers=1` only, where no other worker shares the CPU.
 
@@ -120,6 +122,8 @@ class GenerationConfig:
         `prior=`); must be picklable for `workers > 1`.
       drive: changes to the env's `default_config()` (e.g. {"terminate_on_arrival": False}); none by default, so
         episodes end as in training and evaluation: at a crash, off-road or arrival.
+      custom_methods: methods beyond `METHODS` by name (a leaderboard entry's generator: `leaderboard verify`
+        re-runs it); its generator must be registered in every worker, so only with `workers=1`.
     """
 
     split: str = "test"
@@ -131,13 +135,16 @@ class GenerationConfig:
     plots: bool = False
     generator_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     drive: Mapping[str, Any] = field(default_factory=dict)
+    custom_methods: Mapping[str, MethodSpec] = field(default_factory=dict)
 
     def validate(self) -> GenerationConfig:
         from catbench.agents import agent_names
 
-        unknown = [m for m in self.methods if m not in METHODS]
+        unknown = [m for m in self.methods if m not in METHODS and m not in self.custom_methods]
         if unknown:
             raise ValueError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(METHODS)}")
+        if self.custom_methods and self.workers != 1:
+            raise ValueError("custom methods run with workers=1 only")
         known_agents = agent_names()
         unknown = [a for a in self.agents if a not in known_agents]
         if unknown:
@@ -157,7 +164,7 @@ class GenerationConfig:
         return self
 
     def spec(self, method: str) -> MethodSpec:
-        base = METHODS[method]
+        base = self.custom_methods.get(method) or METHODS[method]
         extra = dict(self.generator_options.get(method, {}))
         return dataclasses.replace(base, options={**base.options, **extra}) if extra else base
 
@@ -438,11 +445,12 @@ def summarize(
                 "attack_success_rate": rate([row["attack_success"] for row in fa]),
                 "attack_success_ci95": list(wilson_interval(k, len(fa))),
                 "adversary_crash_rate": rate([row["adversary_crash"] for row in fa]),
+                "crash_object_rate": rate([row.get("crash_object", False) for row in fa]),
                 "n": len(fa),
                 "route_completion": float(np.mean([row["route_completion"] for row in fa])) if fa else math.nan,
             }
         methods[method] = {
-            "label": METHODS[method].label,
+            "label": config.spec(method).label,
             "gen_time_s": describe([row["gen_time_s"] for row in rows]),
             "gen_time_per_scene_s": describe(per_unit),
             "gen_cpu_s": describe([row["gen_cpu_s"] for row in rows]),
@@ -700,7 +708,8 @@ def run_generation(
         "limit": config.limit,
         "workers": config.workers,
         "torch_threads_per_worker": 1,
-        "attack_success": f"any ego crash (vehicle or VRU) at frame >= {FIRST_ATTACK_FRAME}; episode ends at it",
+        "attack_success": f"any ego crash (vehicle or VRU) at frame >= {FIRST_ATTACK_FRAME}; episode ends at it; "
+        "static-object contacts (crash_object) excluded",
         "gen_time": "wall time of one generate call; comparable across methods only with workers=1",
         "elapsed_s_this_invocation": elapsed,
         "tasks_run_this_invocation": len(tasks),

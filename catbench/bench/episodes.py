@@ -1,0 +1,93 @@
+"""Any benchmark's per-episode table as a pandas DataFrame with typed columns (`load_episodes`).
+
+The benchmarks write their episodes as CSV (`bench generation`: `DIR/episodes.csv`; `rollout --out`: a CSV file);
+CSV has no types, so a reader that guesses them turns an empty `crashed_with` into NaN and a column of "True"/"False"
+into objects. `COLUMN_TYPES` fixes the type of every column the benchmarks write; a column it does not name keeps
+pandas' own inference, so a new benchmark's extra columns still load.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from catbench.scenario.types import ScenarioError
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+EPISODES_FILE = "episodes.csv"
+
+_BOOL = ("final", "attack_success", "adversary_crash", "fallback", "feasible", "offroad", "crash_vehicle", "crash_vru",
+         "out_of_road", "is_success", "crashed")  # fmt: skip
+_INT = ("scene_index", "round", "episode_seed", "seed", "candidate", "n_removed", "n_buffered", "first_crash_frame",
+        "out_of_road_frame", "frames", "spawn_overlaps", "step", "steps")  # fmt: skip
+_FLOAT = ("score", "gen_time_s", "gen_cpu_s", "peak_accel", "peak_yaw_rate", "peak_curvature", "route_completion",
+          "speed_ratio", "mean_speed", "logged_mean_speed")  # fmt: skip
+_STR = ("scenario_id", "agent", "method", "opponent", "removed", "crashed_with", "out_of_road_cause", "setting",
+        "pipeline", "policy")  # fmt: skip
+
+COLUMN_TYPES: dict[str, str] = {
+    **{c: "bool" for c in _BOOL},
+    **{c: "int64" for c in _INT},
+    **{c: "float64" for c in _FLOAT},
+    **{c: "string" for c in _STR},
+}
+"""pandas dtype of every column a catbench benchmark writes (booleans as bool, ids and lists as strings)."""
+
+_BOOL_TEXT = {"True": True, "False": False, "true": True, "false": False, "1": True, "0": False}
+
+
+def _episodes_path(path: str | Path) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        path = path / EPISODES_FILE
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no episode table (expected a benchmark output folder or its {EPISODES_FILE})")
+    return path
+
+
+def _typed(frame: pd.DataFrame, column: str, dtype: str, path: Path) -> pd.Series:
+    import pandas as pd
+
+    raw = frame[column]
+    if dtype == "string":
+        return raw.astype("string")
+    if dtype == "bool":
+        mapped = raw.map(_BOOL_TEXT)
+        bad = raw[mapped.isna()]
+    else:
+        mapped = pd.to_numeric(raw, errors="coerce")
+        missing = raw.isin(("", "nan", "NaN")) if dtype == "float64" else False
+        bad = raw[mapped.isna() & ~missing]
+    if len(bad):
+        row = int(bad.index[0])
+        raise ScenarioError(f"{path}: row {row + 1}, column {column!r}: {bad.iloc[0]!r} is not {dtype}")
+    return mapped.astype(dtype)
+
+
+def _inferred(raw: pd.Series) -> pd.Series:
+    """A column no benchmark declares: numbers where every value is one, else strings."""
+    import pandas as pd
+
+    try:
+        return pd.to_numeric(raw)
+    except (ValueError, TypeError):
+        return raw.astype("string")
+
+
+def load_episodes(path: str | Path) -> pd.DataFrame:
+    """The episodes of a benchmark output folder (or of one episode CSV), one row per episode, typed by
+    `COLUMN_TYPES`; a value that does not parse raises `ScenarioError` naming the file, row and column."""
+    import pandas as pd
+
+    path = _episodes_path(path)
+    try:
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+        raise ScenarioError(f"{path}: not a CSV episode table ({err})") from None
+    typed = {}
+    for column in frame.columns:
+        dtype = COLUMN_TYPES.get(column)
+        typed[column] = _typed(frame, column, dtype, path) if dtype else _inferred(frame[column])
+    return pd.DataFrame(typed, index=frame.index)

@@ -1,0 +1,166 @@
+"""`python -m catbench leaderboard ACTION`: build, check, re-run and publish leaderboard submissions.
+
+    leaderboard submit --results DIR --name NAME [--track T]   # a submission per method from benchmark output
+    leaderboard validate FILE...                               # every problem with its JSON path; exit 1 if any
+    leaderboard verify FILE [--limit N] [--write]              # re-run the entry, compare episode by episode
+    leaderboard render                                         # leaderboard/README.md and index.html
+    leaderboard cross --limit N                                # every generator vs every policy submission
+
+Banks: `--bank` (repeatable) or `$CATBENCH_SCENARIOS`, else the built-in synthetic bank; a submission is checked
+against the bank its `benchmark.bank_sha256` names. See `catbench.leaderboard` and README "Leaderboard".
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from catbench.cli.common import add_seed
+from catbench.scenario.types import ScenarioError
+
+
+def _add_banks(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--bank", action="append", default=[], metavar="PATH",
+        help="bank(s) the submissions ran on (repeatable); default: $CATBENCH_SCENARIOS, else the synthetic bank",
+    )  # fmt: skip
+
+
+def _add_root(parser: argparse.ArgumentParser) -> None:
+    from catbench.leaderboard.board import default_root
+
+    parser.add_argument(
+        "--root", type=Path, default=default_root(), help="the leaderboard folder (default: %(default)s)"
+    )
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "leaderboard", help="leaderboard submissions: submit, validate, verify, render, cross",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )  # fmt: skip
+    actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+
+    p = actions.add_parser("submit", help="build submissions from a benchmark output folder")
+    p.add_argument("--results", type=Path, required=True, help="output folder of bench generation / eval / training")
+    p.add_argument("--name", required=True, help="submission name; {method} is replaced by each method's name")
+    p.add_argument("--track", choices=("generator", "policy"), default=None, help="default: from the folder")
+    p.add_argument("--description", default=None, help="default: the method's label")
+    p.add_argument("--authors", default="", help="comma-separated")
+    p.add_argument("--url", default=None)
+    _add_root(p)
+    p.add_argument("--out", type=Path, default=None, help="folder for the files (default ROOT/submissions/TRACK)")
+    p.set_defaults(func=_submit)
+
+    p = actions.add_parser("validate", help="check submission files; prints every problem with its JSON path")
+    p.add_argument("files", nargs="+", type=Path, metavar="FILE")
+    _add_banks(p)
+    p.set_defaults(func=_validate)
+
+    p = actions.add_parser("verify", help="re-run a submission and compare its episodes one by one")
+    p.add_argument("file", type=Path, metavar="FILE")
+    p.add_argument("--limit", type=_positive, default=None, help="re-run only the first N scenes")
+    p.add_argument("--write", action="store_true", help="mark the file verified when the full re-run agrees")
+    p.add_argument("--workers", type=_positive, default=1, help="processes (default 1)")
+    _add_banks(p)
+    p.set_defaults(func=_verify)
+
+    p = actions.add_parser("render", help="rebuild ROOT/README.md and ROOT/index.html from the submissions")
+    _add_root(p)
+    _add_banks(p)
+    p.add_argument("--check", action="store_true", help="only report whether the files are up to date (exit 1 if not)")
+    p.set_defaults(func=_render)
+
+    p = actions.add_parser("cross", help="every generator submission against every policy submission's agent")
+    _add_root(p)
+    _add_banks(p)
+    add_seed(p)
+    p.add_argument("--limit", type=_positive, default=None, help="the first N scenes of the split (default: all)")
+    p.set_defaults(func=_cross)
+
+
+def resolve_banks(paths: list[str]):
+    """The named banks (default: `$CATBENCH_SCENARIOS`, else the synthetic bank), each checked against its manifest."""
+    from catbench.leaderboard.checks import bank_problems
+    from catbench.scenario.default import resolve_bank
+
+    banks = [resolve_bank(p, quiet=True).bank for p in (paths or [None])]
+    problems = [msg for bank in banks for msg in bank_problems(bank)]
+    if problems:
+        raise ScenarioError("; ".join(problems))
+    return banks
+
+
+def _submit(args: argparse.Namespace) -> int:
+    from catbench.leaderboard.board import write_submission
+    from catbench.leaderboard.submit import detect_track, generator_submissions
+
+    track = args.track or detect_track(args.results)
+    if track != "generator":
+        raise ScenarioError(f"--track {track}: this checkout builds policy submissions from `eval` output only")
+    if detect_track(args.results) != track:
+        raise ScenarioError(f"--results {args.results}: not {track} output")
+    fields = {"description": args.description, "url": args.url,
+              "authors": [a.strip() for a in args.authors.split(",") if a.strip()]}  # fmt: skip
+    try:
+        subs = generator_submissions(args.results, args.name, fields)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    out = args.out or args.root / "submissions" / track
+    for sub in subs:
+        print(f"wrote {write_submission(sub, out)}")
+    return 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from catbench.leaderboard.checks import check_file
+
+    banks = resolve_banks(args.bank)
+    bad = 0
+    for path in args.files:
+        _, problems = check_file(path, banks)
+        for problem in problems:
+            print(f"{path}: {problem}")
+        bad += bool(problems)
+        if not problems:
+            print(f"{path}: ok")
+    if bad:
+        print(f"{bad} of {len(args.files)} file(s) invalid", file=sys.stderr)
+    return 1 if bad else 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from catbench.leaderboard.verify import verify_file
+
+    if args.write and args.limit is not None:
+        print("error: --write needs the full re-run (drop --limit)", file=sys.stderr)
+        return 2
+    report = verify_file(args.file, resolve_banks(args.bank), limit=args.limit, workers=args.workers, write=args.write)
+    print(report.text(), end="")
+    return 0 if report.agrees else 1
+
+
+def _render(args: argparse.Namespace) -> int:
+    from catbench.leaderboard.board import render_board
+
+    stale = render_board(args.root, resolve_banks(args.bank), check=args.check)
+    for path in stale:
+        print(f"{path}: {'out of date' if args.check else 'written'}")
+    return 1 if args.check and stale else 0
+
+
+def _cross(args: argparse.Namespace) -> int:
+    from catbench.leaderboard.cross import run_cross
+
+    matrix = run_cross(args.root, resolve_banks(args.bank), seed=args.seed, limit=args.limit)
+    print(f"wrote {args.root / 'cross.json'}: {len(matrix.cells)} cell(s); rerun `leaderboard render`")
+    return 0

@@ -1,0 +1,98 @@
+"""A submission's aggregates as functions of its `episodes` (DataFrames in, plain dicts out).
+
+`submit` writes these figures and `validate` recomputes them from the episodes and compares, so both sides share
+one definition: attack success and adversary-crash rates over a generator's judged episodes per agent (README
+"The generation benchmark"), and per policy setting the mean over seeds of the per-seed episode means
+(`catbench.bench.metrics`' definitions), with Wilson 95 % intervals of the pooled episodes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import pandas as pd
+
+from catbench.bench.stats import wilson_interval
+from catbench.leaderboard.schema import SETTINGS
+
+GENERATOR_OUTCOMES = ("episode_seed", "rounds", "attack_success", "adversary_crash", "feasible", "offroad",
+                      "n_removed", "first_crash_frame", "crashed_with", "route_completion")  # fmt: skip
+"""Generator episode fields a re-run must reproduce (everything but the wall time)."""
+
+POLICY_OUTCOMES = ("route_completion", "crash", "out_of_road", "is_success", "speed_ratio")
+"""Policy episode fields a re-run must reproduce."""
+
+POLICY_RATES = {"crash_rate": "crash", "out_of_road_rate": "out_of_road", "success_rate": "is_success"}
+
+
+def frame(episodes: Iterable[Any]) -> pd.DataFrame:
+    """Episode models (or dicts) as a DataFrame, one row each, in order."""
+    rows = [e.model_dump() if hasattr(e, "model_dump") else dict(e) for e in episodes]
+    return pd.DataFrame(rows)
+
+
+def _ci(flags: pd.Series) -> list[float]:
+    return list(wilson_interval(int(flags.sum()), int(len(flags))))
+
+
+def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str]) -> dict[str, Any]:
+    """The `metrics` of a generator submission: per agent its attack figures, then the plans' figures."""
+    per_agent = {}
+    for agent in agents:
+        mine = episodes[episodes["agent"] == agent]
+        per_agent[agent] = {
+            "attack_success_rate": float(mine["attack_success"].mean()),
+            "attack_success_ci95": _ci(mine["attack_success"]),
+            "adversary_crash_rate": float(mine["adversary_crash"].mean()),
+            "adversary_crash_ci95": _ci(mine["adversary_crash"]),
+            "route_completion": float(mine["route_completion"].mean()),
+            "n": int(len(mine)),
+        }
+    return {
+        "agents": per_agent,
+        "feasible_rate": float(episodes["feasible"].mean()),
+        "offroad_rate": float(episodes["offroad"].mean()),
+        "vehicles_removed_mean": float(episodes["n_removed"].mean()),
+        "gen_time_per_call_s": float(episodes["gen_time_s"].sum() / episodes["rounds"].sum()),
+        "gen_time_per_scene_s": float(episodes["gen_time_s"].mean()),
+    }
+
+
+def _over_seeds(values: pd.Series) -> dict[str, Any]:
+    """{"mean", "std", "per_seed"} of per-seed means (`values` indexed by seed); std over seeds, population."""
+    per_seed = {str(int(seed)): float(v) for seed, v in values.items()}
+    array = values.to_numpy(dtype=float)
+    return {"mean": float(array.mean()), "std": float(array.std()), "per_seed": per_seed}
+
+
+def policy_setting(episodes: pd.DataFrame) -> dict[str, Any]:
+    """One setting's figures: each metric's per-seed episode mean, their mean and std, and pooled intervals."""
+    by_seed = episodes.groupby("seed", sort=True)
+    out: dict[str, Any] = {"route_completion": _over_seeds(by_seed["route_completion"].mean())}
+    for name, column in POLICY_RATES.items():
+        out[name] = {**_over_seeds(by_seed[column].mean()), "ci95": _ci(episodes[column])}
+    out["mean_speed_ratio"] = _over_seeds(by_seed["speed_ratio"].mean())
+    out["n"] = int(len(episodes))
+    return out
+
+
+def policy_metrics(episodes: pd.DataFrame) -> dict[str, Any]:
+    return {setting: policy_setting(episodes[episodes["setting"] == setting]) for setting in SETTINGS}
+
+
+def differences(claimed: Any, actual: Any, path: str = "$", tol: float = 1e-9) -> list[tuple[str, Any, Any]]:
+    """(path, claimed, recomputed) for every leaf where a claimed aggregate disagrees with the recomputed one."""
+    if isinstance(actual, Mapping):
+        claimed = claimed if isinstance(claimed, Mapping) else {}
+        keys = sorted(set(actual) | set(claimed), key=str)
+        return [d for k in keys for d in differences(claimed.get(k), actual.get(k), f"{path}.{k}", tol)]
+    if isinstance(actual, list | tuple):
+        if not isinstance(claimed, list | tuple) or len(claimed) != len(actual):
+            return [(path, claimed, actual)]
+        return [
+            d for i, (c, a) in enumerate(zip(claimed, actual, strict=True)) for d in differences(c, a, f"{path}[{i}]")
+        ]
+    if isinstance(actual, float) and isinstance(claimed, int | float) and not isinstance(claimed, bool):
+        return [] if abs(claimed - actual) <= tol * max(1.0, abs(actual)) else [(path, claimed, actual)]
+    return [] if claimed == actual else [(path, claimed, actual)]

@@ -1,0 +1,257 @@
+"""The leaderboard's submission format: pydantic v2 models, the single source of truth.
+
+A submission is one JSON file per method (`leaderboard/submissions/<track>/<name>.json`). The models are strict (no
+type coercion: "0.5" is not a number, 1.0 is not an integer) and forbid unknown fields, so a typo is an error, not a
+silently ignored key. `leaderboard/schema.json` is `json_schema()` exported; a test keeps the two identical.
+
+Two tracks, told apart by `track`:
+- `generator`: a generator attacking the reference agents (the generation benchmark, README "The generation
+  benchmark"); per agent its attack success and adversary-crash rate with Wilson intervals, plus plan figures.
+- `policy`: a driving policy in `catbench eval`'s two settings (log replay; CAT N = 1 against its own rollout);
+  per setting route completion, crash, out-of-road and success rate and mean speed ratio: mean, std and per seed.
+
+The models check each value on its own (types, ranges, patterns); what needs several fields at once (aggregates
+recomputed from `episodes`, duplicated or missing scenarios, the bank) is `catbench.leaderboard.checks`.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, StringConstraints, TypeAdapter
+
+SCHEMA_VERSION = 1
+TRACKS = ("generator", "policy")
+SETTINGS = ("log_replay", "safety_critical")
+
+Sha256 = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{64}$")]
+GitSha = Annotated[str, StringConstraints(pattern=r"^[0-9a-f]{40}$")]
+Name = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+Rate = Annotated[float, Field(ge=0.0, le=1.0)]
+NonNegative = Annotated[float, Field(ge=0.0)]
+Interval = tuple[Rate, Rate]
+UtcTime = Annotated[str, StringConstraints(pattern=r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$")]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class Method(_Strict):
+    """What was submitted: `parameters` holds what re-runs it (generator: registry name or `module:attr` factory,
+    options, rounds; policy: a registered agent name or the policy file's training command)."""
+
+    name: Name
+    description: str
+    authors: list[str]
+    url: str | None
+    parameters: dict[str, JsonValue]
+    num_parameters: Annotated[int, Field(ge=0)] | None
+
+
+class Benchmark(_Strict):
+    """Where it ran: the bank (its manifest's sha256), the split and how many of its scenes, the code version."""
+
+    bank_sha256: Sha256
+    split: Literal["train", "test"]
+    n_scenarios: Annotated[int, Field(ge=1)]
+    catbench_version: str
+    protocol: str
+
+
+class Artifacts(_Strict):
+    """The files a re-run needs: the policy file or generator weights (`path` in the checkout, or `url`) and their
+    sha256, and the sha256 of every other weight file the run loaded (prior, STRIVE CVAE, pretrained agent)."""
+
+    path: str | None
+    url: str | None
+    sha256: Sha256 | None
+    weights_sha256: dict[str, Sha256 | None]
+
+
+class Environment(_Strict):
+    model_config = ConfigDict(populate_by_name=True, serialize_by_alias=True)
+
+    python: str
+    torch: str | None
+    mujoco: str
+    gymnasium: str
+    stable_baselines3: str | None = Field(alias="stable-baselines3")
+    os: str
+    cpu: str
+    gpu: str | None
+
+
+class Code(_Strict):
+    git_sha: GitSha | None
+    dirty: bool | None
+
+
+class Verification(_Strict):
+    """Written by `leaderboard verify --write` when a full re-run agreed."""
+
+    date_utc: UtcTime
+    machine: str
+    git_sha: GitSha | None
+    n_episodes: Annotated[int, Field(ge=1)]
+    n_identical: Annotated[int, Field(ge=0)]
+
+
+# ---------------------------------------------------------------------- generator track
+class AgentAttack(_Strict):
+    """One reference agent under the generator's attack (its final-round episodes)."""
+
+    attack_success_rate: Rate
+    attack_success_ci95: Interval
+    adversary_crash_rate: Rate
+    adversary_crash_ci95: Interval
+    route_completion: Rate
+    n: Annotated[int, Field(ge=1)]
+
+
+class GeneratorMetrics(_Strict):
+    agents: Annotated[dict[Name, AgentAttack], Field(min_length=1)]
+    feasible_rate: Rate
+    offroad_rate: Rate
+    vehicles_removed_mean: NonNegative
+    gen_time_per_call_s: NonNegative
+    gen_time_per_scene_s: NonNegative
+
+
+class GeneratorEpisode(_Strict):
+    """A (scene, agent) unit's judged episode; `gen_time_s` sums its `rounds` generate calls (wall time)."""
+
+    scenario_id: str
+    agent: Name
+    seed: int
+    episode_seed: int
+    rounds: Annotated[int, Field(ge=1)]
+    attack_success: bool
+    adversary_crash: bool
+    feasible: bool
+    offroad: bool
+    n_removed: Annotated[int, Field(ge=0)]
+    first_crash_frame: Annotated[int, Field(ge=-1)]
+    crashed_with: str
+    route_completion: Rate
+    gen_time_s: NonNegative
+
+
+# ---------------------------------------------------------------------- policy track
+class SeedStat(_Strict):
+    """A figure over seeds: the mean and (population) std of the per-seed values."""
+
+    mean: float
+    std: NonNegative
+    per_seed: dict[str, float]
+
+
+class RateStat(SeedStat):
+    """A binary rate over seeds, with the Wilson 95 % interval of all episodes pooled."""
+
+    mean: Rate
+    per_seed: dict[str, Rate]
+    ci95: Interval
+
+
+class CompletionStat(SeedStat):
+    mean: Rate
+    per_seed: dict[str, Rate]
+
+
+class PolicySetting(_Strict):
+    route_completion: CompletionStat
+    crash_rate: RateStat
+    out_of_road_rate: RateStat
+    success_rate: RateStat
+    mean_speed_ratio: SeedStat
+    n: Annotated[int, Field(ge=1)]
+
+
+class PolicyMetrics(_Strict):
+    log_replay: PolicySetting
+    safety_critical: PolicySetting
+
+
+class PolicyEpisode(_Strict):
+    scenario_id: str
+    seed: int
+    setting: Literal["log_replay", "safety_critical"]
+    route_completion: Rate
+    crash: bool
+    out_of_road: bool
+    is_success: bool
+    speed_ratio: NonNegative
+
+
+# ---------------------------------------------------------------------- submissions
+class _Submission(_Strict):
+    schema_version: Literal[1]
+    track: str
+    method: Method
+    benchmark: Benchmark
+    seeds: Annotated[list[int], Field(min_length=1)]
+    artifacts: Artifacts
+    environment: Environment
+    code: Code
+    created_utc: UtcTime
+    status: Literal["self-reported", "verified"]
+    verification: Verification | None
+
+
+class GeneratorSubmission(_Submission):
+    track: Literal["generator"]
+    metrics: GeneratorMetrics
+    episodes: Annotated[list[GeneratorEpisode], Field(min_length=1)]
+
+
+class PolicySubmission(_Submission):
+    track: Literal["policy"]
+    metrics: PolicyMetrics
+    episodes: Annotated[list[PolicyEpisode], Field(min_length=1)]
+
+
+Submission = Annotated[GeneratorSubmission | PolicySubmission, Field(discriminator="track")]
+SUBMISSION = TypeAdapter(Submission)
+
+
+class CrossCell(_Strict):
+    generator: Name
+    policy: Name
+    attack_success_rate: Rate
+    attack_success_ci95: Interval
+    n: Annotated[int, Field(ge=1)]
+
+
+class CrossMatrix(_Strict):
+    """`leaderboard/cross.json`: every generator submission against every policy submission's agent."""
+
+    schema_version: Literal[1]
+    bank_sha256: Sha256
+    split: Literal["train", "test"]
+    seed: int
+    limit: Annotated[int, Field(ge=1)] | None
+    cells: list[CrossCell]
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema of a submission (what `leaderboard/schema.json` holds)."""
+    schema = SUBMISSION.json_schema(by_alias=True)
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "catbench leaderboard submission"
+    schema["description"] = f"schema_version {SCHEMA_VERSION}; generated from catbench.leaderboard.schema"
+    return schema
+
+
+def schema_text() -> str:
+    return json.dumps(json_schema(), indent=1, sort_keys=True) + "\n"
+
+
+def dump(submission: GeneratorSubmission | PolicySubmission) -> str:
+    """A submission as the JSON text committed to the board: the models' key order, one episode per line (so a diff
+    shows which episodes changed), one trailing newline."""
+    data = submission.model_dump(mode="json", by_alias=True)
+    rows = ",\n".join("  " + json.dumps(e, allow_nan=False) for e in data.pop("episodes"))
+    head = json.dumps(data, indent=1, allow_nan=False)
+    return head[: -len("\n}")] + ',\n "episodes": [\n' + rows + "\n ]\n}\n"

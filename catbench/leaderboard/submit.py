@@ -1,0 +1,160 @@
+"""Build submissions from a benchmark's output folder (`leaderboard submit`).
+
+`bench generation` output (`run.json`, `summary.json`, `episodes.csv`) gives one generator submission per method:
+its judged (final-round) episode per (scene, agent), the method's full generator options and the weight files' sha256
+from `run.json`, and the aggregates recomputed from those episodes (`catbench.leaderboard.aggregate`), checked
+against the folder's own `summary.json` so that a submission never disagrees with the run it came from.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from collections.abc import Mapping, Sequence
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from catbench import __version__
+from catbench.bench.episodes import load_episodes
+from catbench.leaderboard import aggregate
+from catbench.leaderboard.schema import SCHEMA_VERSION, SUBMISSION, GeneratorEpisode, GeneratorSubmission
+from catbench.scenario.types import ScenarioError
+
+GENERATION_PROTOCOL = (
+    "catbench generation benchmark: per test scene and reference agent, the agent's logged rollout starts the "
+    "scene's ego buffer; the method generates (cat5: 5 rounds) and the agent drives the generated scene; attack "
+    "success = any ego crash at frame >= 11"
+)
+
+
+def _version(package: str) -> str | None:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return f"{line.split(':', 1)[1].strip()} ({os.cpu_count()} logical CPUs)"
+    except OSError:
+        pass
+    return f"{platform.machine()} ({os.cpu_count()} logical CPUs)"
+
+
+def environment() -> dict[str, Any]:
+    """The software and machine this process runs on (catbench runs its benchmarks on the CPU: no GPU)."""
+    return {
+        "python": platform.python_version(),
+        "torch": _version("torch"),
+        "mujoco": _version("mujoco") or "unknown",
+        "gymnasium": _version("gymnasium") or "unknown",
+        "stable-baselines3": _version("stable-baselines3"),
+        "os": platform.platform(),
+        "cpu": _cpu_model(),
+        "gpu": None,
+    }
+
+
+def utc_now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: missing (is --results a benchmark output folder?)") from None
+    except json.JSONDecodeError as err:
+        raise ScenarioError(f"{path}: invalid JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{path}: expected a JSON object")
+    return data
+
+
+def detect_track(results: Path) -> str:
+    """ "generator" for `bench generation` output (its `run.json` says so)."""
+    run = results / "run.json"
+    if run.is_file() and _read_json(run).get("format", "").startswith("catbench-generation/"):
+        return "generator"
+    raise ScenarioError(f"{results}: not the output of `bench generation` (no run.json of that format)")
+
+
+def generator_episodes(table: pd.DataFrame, method: str, agents: Sequence[str], seed: int) -> pd.DataFrame:
+    """A method's judged episode per (scene, agent), with its round count and summed generation time."""
+    mine = table[table["method"] == method]
+    units = mine.groupby(["scene_index", "agent"], sort=False)
+    totals = units.agg(rounds=("round", "size"), gen_time_s=("gen_time_s", "sum")).reset_index()
+    final = mine[mine["final"]].drop(columns=["gen_time_s"]).merge(totals, on=["scene_index", "agent"])
+    final["seed"] = seed
+    rank = {a: i for i, a in enumerate(agents)}
+    final = final.assign(_rank=final["agent"].map(rank)).sort_values(["scene_index", "_rank"], kind="stable")
+    return final[list(GeneratorEpisode.model_fields)].reset_index(drop=True)
+
+
+def _records(episodes: pd.DataFrame) -> list[dict[str, Any]]:
+    """Rows as JSON-ready dicts (numpy scalars to Python ones)."""
+    return json.loads(episodes.to_json(orient="records"))
+
+
+def _check_against_summary(metrics: Mapping[str, Any], summary_method: Mapping[str, Any], where: str) -> None:
+    for agent, figures in metrics["agents"].items():
+        theirs = summary_method["agents"][agent]
+        if figures["n"] != theirs["n"] or abs(figures["attack_success_rate"] - theirs["attack_success_rate"]) > 1e-9:
+            raise ScenarioError(f"{where}: episodes.csv and summary.json disagree on {agent}'s attack success")
+
+
+def generator_submissions(results: Path, name: str, fields: Mapping[str, Any]) -> list[GeneratorSubmission]:
+    """One submission per method in a `bench generation` folder; `name` may hold "{method}" (needed for several).
+
+    `fields` gives `description`, `authors`, `url` (None: the method's Table-1 label, [], None)."""
+    run, summary = _read_json(results / "run.json"), _read_json(results / "summary.json")
+    table = load_episodes(results)
+    methods = list(summary["methods"])
+    if len(methods) > 1 and "{method}" not in name:
+        raise ValueError(f"--name: {results} holds {len(methods)} methods ({', '.join(methods)}); put {{method}} in it")
+    agents = list(summary["provenance"]["agents"])
+    seed = int(summary["seed"])
+    out = []
+    for method in methods:
+        episodes = generator_episodes(table, method, agents, seed)
+        metrics = aggregate.generator_metrics(episodes, agents)
+        _check_against_summary(metrics, summary["methods"][method], f"{results} ({method})")
+        prov = summary["provenance"]
+        record = {
+            "schema_version": SCHEMA_VERSION,
+            "track": "generator",
+            "method": {
+                "name": name.format(method=method),
+                "description": fields.get("description") or summary["methods"][method]["label"],
+                "authors": list(fields.get("authors") or []),
+                "url": fields.get("url"),
+                "parameters": {"method": method, "agents": agents, **run["methods"][method]},
+                "num_parameters": None,
+            },
+            "benchmark": {
+                "bank_sha256": summary["bank_sha256"],
+                "split": summary["split"],
+                "n_scenarios": int(summary["n_scenes"]),
+                "catbench_version": prov.get("catbench_version", __version__),
+                "protocol": GENERATION_PROTOCOL,
+            },
+            "seeds": [seed],
+            "metrics": metrics,
+            "episodes": _records(episodes),
+            "artifacts": {"path": None, "url": None, "sha256": None, "weights_sha256": dict(run.get("weights", {}))},
+            "environment": environment(),
+            "code": {"git_sha": prov.get("git_sha"), "dirty": prov.get("git_dirty")},
+            "created_utc": utc_now(),
+            "status": "self-reported",
+            "verification": None,
+        }
+        out.append(SUBMISSION.validate_json(json.dumps(record)))
+    return out

@@ -1,0 +1,196 @@
+"""`leaderboard verify`: re-run a submission on the bank it names and compare it episode by episode.
+
+catbench's episodes are deterministic on a CPU (seeds from `SeedSequence`, one torch thread), so a re-run with the
+submission's seeds should give the same episodes. Across CPUs a float difference can flip a borderline episode
+(measured: 1 of the 2,940 Table-1 episodes differed between two machines), so a re-run *agrees* when
+- at least 99 % of its episodes are identical in every outcome field (`aggregate.GENERATOR_OUTCOMES`; wall times
+  are not outcomes), and
+- every binary aggregate of the re-run (per agent: attack success, adversary crash; the plans' feasible and
+  off-road rates) lies inside the submission's own Wilson 95 % interval over the same episodes.
+With `--limit N` only the first N scenes of the split are re-run and compared; `--write` (full re-runs only) marks
+an agreeing file `verified` with a `verification` record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from catbench.bench.stats import wilson_interval
+from catbench.leaderboard import aggregate
+from catbench.leaderboard.checks import check_submission, parse
+from catbench.leaderboard.schema import GeneratorSubmission, Verification, dump
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import ScenarioError
+
+MIN_IDENTICAL = 0.99
+
+
+@dataclass(frozen=True)
+class AggregateCheck:
+    name: str
+    claimed: float
+    rerun: float
+    interval: tuple[float, float]
+
+    @property
+    def inside(self) -> bool:
+        return self.interval[0] - 1e-12 <= self.rerun <= self.interval[1] + 1e-12
+
+
+@dataclass
+class VerifyReport:
+    """What a re-run found: episodes compared and identical, the differing fields, the aggregate checks."""
+
+    file: Path
+    n_episodes: int
+    n_identical: int
+    differing: list[str] = field(default_factory=list)
+    aggregates: list[AggregateCheck] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    written: bool = False
+
+    @property
+    def agrees(self) -> bool:
+        enough = self.n_episodes > 0 and self.n_identical >= MIN_IDENTICAL * self.n_episodes
+        return enough and all(a.inside for a in self.aggregates)
+
+    def text(self) -> str:
+        lines = [f"{self.file}: {self.n_identical} of {self.n_episodes} episodes identical "
+                 f"({100 * self.n_identical / max(self.n_episodes, 1):.1f} %; needed {100 * MIN_IDENTICAL:.0f} %), "
+                 f"re-run in {self.elapsed_s:.1f} s"]  # fmt: skip
+        lines += [f"  differs: {d}" for d in self.differing]
+        for a in self.aggregates:
+            mark = "inside" if a.inside else "OUTSIDE"
+            lines.append(f"  {a.name}: re-run {a.rerun:.4f}, submitted {a.claimed:.4f} "
+                         f"[{a.interval[0]:.4f}, {a.interval[1]:.4f}] {mark}")  # fmt: skip
+        lines.append("agrees" + (" (file marked verified)" if self.written else "") if self.agrees else "DISAGREES")
+        return "\n".join(lines) + "\n"
+
+
+def _generator_spec(params: dict[str, Any]):
+    """The submission's method as a `MethodSpec`: a benchmark method checked against this checkout's options, or
+    a registry / `module:attr` generator with the submitted options."""
+    from catbench.adversary.registry import GENERATORS, register_generator
+    from catbench.bench.generation import METHODS, MethodSpec
+
+    name, generator = str(params.get("method", "")), str(params.get("generator", ""))
+    if not name or not generator:
+        raise ScenarioError("$.method.parameters: needs 'method' and 'generator' to re-run")
+    if ":" in generator and generator not in GENERATORS:
+        module, _, attr = generator.partition(":")
+        try:
+            register_generator(generator, getattr(importlib.import_module(module), attr))
+        except (ImportError, AttributeError) as err:
+            raise ScenarioError(f"$.method.parameters.generator: cannot load {generator!r} ({err})") from None
+    options = dict(params.get("options") or {})
+    rounds = int(params.get("rounds", 1))
+    return METHODS.get(name) or MethodSpec(name, generator, options, rounds, name), name not in METHODS
+
+
+def _check_parameters(sub: GeneratorSubmission, config) -> None:
+    """Refuse a re-run that would not run what was submitted: other options or other weight files."""
+    from catbench.bench.generation import generator_options, weight_digests
+
+    method = config.methods[0]
+    mine = generator_options(config)[method]
+    theirs = {k: sub.method.parameters.get(k) for k in ("generator", "rounds", "options")}
+    if mine != theirs:
+        raise ScenarioError(f"$.method.parameters: this checkout runs {method!r} as {mine}, the submission {theirs}")
+    for name, digest in weight_digests(config).items():
+        claimed = sub.artifacts.weights_sha256.get(name)
+        if claimed != digest:
+            raise ScenarioError(f"$.artifacts.weights_sha256.{name}: {claimed}, this checkout loads {digest}")
+
+
+def _compare(claimed: pd.DataFrame, rerun: pd.DataFrame, keys: Sequence[str], fields: Sequence[str]) -> list[str]:
+    """One line per episode whose outcome fields differ (or that one side lacks)."""
+    joined = claimed.merge(rerun, on=list(keys), how="outer", suffixes=("", "_rerun"), indicator=True)
+    out = []
+    for _, row in joined.iterrows():
+        where = "/".join(str(row[k]) for k in keys)
+        if row["_merge"] != "both":
+            out.append(f"{where}: only in the {'submission' if row['_merge'] == 'left_only' else 're-run'}")
+            continue
+        diffs = [f"{f} {row[f]!r} -> {row[f + '_rerun']!r}" for f in fields if row[f] != row[f + "_rerun"]]
+        if diffs:
+            out.append(f"{where}: " + ", ".join(diffs))
+    return out
+
+
+def _rate_check(name: str, claimed: pd.Series, rerun: pd.Series) -> AggregateCheck:
+    k, n = int(claimed.sum()), int(len(claimed))
+    return AggregateCheck(name, k / n, float(rerun.mean()), wilson_interval(k, n))
+
+
+def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, workers: int) -> VerifyReport:
+    """Re-run a generator submission with the generation benchmark and compare (see the module docstring)."""
+    from catbench.bench.episodes import load_episodes
+    from catbench.bench.generation import GenerationConfig, run_generation
+    from catbench.leaderboard.submit import generator_episodes
+
+    spec, custom = _generator_spec(dict(sub.method.parameters))
+    agents = tuple(sub.method.parameters.get("agents") or sub.metrics.agents)
+    config = GenerationConfig(
+        split=sub.benchmark.split,
+        agents=agents,
+        methods=(spec.name,),
+        seed=sub.seeds[0],
+        limit=limit,
+        workers=workers,
+        custom_methods={spec.name: spec} if custom else {},
+    )
+    _check_parameters(sub, config.validate())
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="catbench-verify-") as tmp:
+        run_generation(bank, tmp, config, progress=True)
+        rerun = generator_episodes(load_episodes(tmp), spec.name, agents, sub.seeds[0])
+    elapsed = time.perf_counter() - started
+    claimed = aggregate.frame(sub.episodes)
+    claimed = claimed[claimed["scenario_id"].isin(set(bank.ids(sub.benchmark.split)[: limit or None]))]
+    keys = ("scenario_id", "agent", "seed")
+    differing = _compare(claimed, rerun, keys, aggregate.GENERATOR_OUTCOMES)
+    checks = [_rate_check(f"{column} ({agent})", claimed.loc[claimed["agent"] == agent, column],
+                          rerun.loc[rerun["agent"] == agent, column])
+              for agent in agents for column in ("attack_success", "adversary_crash")]  # fmt: skip
+    checks += [_rate_check(column, claimed[column], rerun[column]) for column in ("feasible", "offroad")]
+    n = max(len(claimed), len(rerun))
+    return VerifyReport(Path(), n, n - len(differing), differing, checks, elapsed)
+
+
+def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: int = 1, write: bool = False):
+    """Verify one submission file (refusing an invalid one); with `write`, mark an agreeing file verified."""
+    from catbench.bench.generation import _write_atomic
+    from catbench.bench.provenance import git_sha
+    from catbench.leaderboard.submit import environment
+
+    sub, problems = parse(path)
+    if sub is not None:
+        problems = check_submission(sub, banks, path)
+    if problems:
+        raise ScenarioError(f"{path} is not valid (run `leaderboard validate`): {problems[0]}")
+    bank = next(b for b in banks if b.sha256 == sub.benchmark.bank_sha256)
+    if not isinstance(sub, GeneratorSubmission):
+        raise ScenarioError(f"{path}: re-running policy submissions needs `catbench eval`, not in this checkout yet")
+    report = verify_generator(sub, bank, limit, workers)
+    report = dataclasses.replace(report, file=path)
+    if write and report.agrees:
+        record = Verification(
+            date_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            machine=environment()["cpu"],
+            git_sha=git_sha(),
+            n_episodes=report.n_episodes,
+            n_identical=report.n_identical,
+        )
+        verified = sub.model_copy(update={"status": "verified", "verification": record})
+        _write_atomic(path, dump(verified).encode())
+        report.written = True
+    return report
