@@ -73,3 +73,37 @@ class TD3Config:
 
 def default_config() -> TD3Config:
     return TD3Config()
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Where the authors' release and the paper (and catbench's env) differ in the training loop
+    (cat_notes.md, "Training loop as released"); the reward itself stays the paper's.
+
+    Attributes:
+      crash_ends_episode: a crash ends the training episode (the paper's env and catbench's evaluation; the
+        release trains on, ending only test episodes at a crash).
+      arrival_bonus: reward added on the step the ego arrives (the release: +10; the paper's reward has none).
+      timeouts_terminal: store the frame-90 time-outs as terminal transitions (the release's `done_bool =
+        float(done)`); off, TD3 bootstraps through them, as a time limit that is not part of the task requires.
+    """
+
+    crash_ends_episode: bool = True
+    arrival_bonus: float = 0.0
+    timeouts_terminal: bool = False
+
+    def validate(self) -> LoopConfig:
+        if not (self.arrival_bonus >= 0 and self.arrival_bonus < float("inf")):
+            raise ScenarioError(f"LoopConfig.arrival_bonus: must be finite and >= 0, got {self.arrival_bonus}")
+        return self
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+LOOP_PRESETS: dict[str, LoopConfig] = {
+    "paper": LoopConfig(),
+    "release": LoopConfig(crash_ends_episode=False, arrival_bonus=10.0, timeouts_terminal=True),
+}
+"""`paper` (the default): the paper's reward and episode ends, which are also the env's at evaluation time;
+`release`: the authors' released training loop."""

@@ -1,21 +1,47 @@
-"""Training pipelines by name: what traffic each training episode meets.
+"""Training pipelines by name: what traffic each training episode meets (the paper's Table 2).
 
-A pipeline turns a `PipelineContext` (bank, seed, total steps, and a live step counter) into the env's
-`traffic_provider`: None drives every episode against the logged traffic ("replay", the pretrained agent's
-pipeline). The adversarial pipelines of the paper's Table 2 ("rule", "open_loop", "closed_loop") plug in here: their
-provider reads `context.progress.num_timesteps` to draw each episode adversarial with probability p(t)
-(cat_notes.md, "Training loop as released"), from the rng the env passes it, so that the schedule is seeded too;
-a closed-loop pipeline appends to `context.episode_listeners` to receive each finished episode's `info` (the
-ego's driven trajectory, `info["ego_trajectory"]`) for its ego buffer.
+A pipeline turns a `PipelineContext` (bank, seed, total steps, a live step counter, its options) into the env's
+`traffic_provider`: None drives every episode against the logged traffic (`replay`, the pretrained agent's
+pipeline). The adversarial pipelines make an episode adversarial with probability p(t) = min(1.8 t / T, 0.9) at env
+step t of T (the release's schedule, cat_notes.md "Training loop as released": 0 -> 0.9 over the first half, then
+flat), drawn from the rng the env passes at reset, so the schedule is seeded with the run:
+- `rule`: the rule-based generator against the scene's latest training rollout (the logged path until it has one);
+- `open_loop`: CAT against the logged ego path, computed once per train scene before training and then fixed
+  (cached on disk, keyed by the bank's sha256, the prior weights' sha256 and the generator options);
+- `closed_loop`: CAT (N = 5) against the scene's `EgoRolloutBuffer`, seeded with five copies of the logged path
+  (the release) and updated after every finished training episode with the driven trajectory and its summed
+  action log-likelihood under the exploration noise (`info["action_log_likelihood"]`, clip-aware; NaN for warm-up
+  episodes of uniformly random actions). Rollouts under 10 steps are dropped by the buffer. Option
+  `ego_weighting`: "uniform" (default, the release) or "policy" (the paper).
+A pipeline with state (the ego buffers) registers it in `context.state`, which the trainer saves with every
+checkpoint and restores on resume.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+import hashlib
+import json
+import zlib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
 
+import numpy as np
+
+from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.env.drive import TrafficProvider
+from catbench.env.traffic import AgentFuture, TrafficOverride
 from catbench.scenario.bank import Bank
+from catbench.scenario.types import Scenario, ScenarioError
+
+ADVERSARIAL_RAMP = 1.8
+"""p(t) = min(ADVERSARIAL_RAMP * t / T, ADVERSARIAL_MAX): 0.9 reached at half the run (the release)."""
+ADVERSARIAL_MAX = 0.9
+CLOSED_LOOP_N = 5
+"""Rollouts per scene in the closed-loop buffer, and the logged copies that seed it (the release's N = 5)."""
+OPEN_LOOP_FORMAT = "catbench-open-loop/1"
 
 
 @dataclass
@@ -29,16 +55,26 @@ EpisodeListener = Callable[[int, dict], None]
 """(env step at the episode's end, the episode's final info) -> None."""
 
 
+class PipelineState(Protocol):
+    """State a pipeline keeps across episodes, saved with every checkpoint and restored on resume."""
+
+    def save(self, path: Path) -> None: ...
+
+    def load(self, path: Path) -> None: ...
+
+
 @dataclass(frozen=True)
 class PipelineContext:
-    """What a pipeline may read: the bank, the run's seed and length, its live progress, and the listeners the
-    trainer calls at every episode end."""
+    """What a pipeline may read: the bank, the run's seed and length, its live progress, its options, the
+    listeners the trainer calls at every episode end, and the state the trainer checkpoints (name -> state)."""
 
     bank: Bank
     seed: int
     total_steps: int
     progress: TrainProgress = field(default_factory=TrainProgress)
     episode_listeners: list[EpisodeListener] = field(default_factory=list)
+    options: Mapping[str, Any] = field(default_factory=dict)
+    state: dict[str, PipelineState] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -49,11 +85,24 @@ class Pipeline:
       name: the registry name (`--pipeline`).
       description: one line for `--help`.
       make_traffic_provider: context -> the env's traffic provider (None: logged traffic).
+      options: the options the pipeline accepts, with their defaults.
+      needs_log_likelihood: the trainer must put each episode's summed action log-likelihood in its info.
     """
 
     name: str
     description: str
     make_traffic_provider: Callable[[PipelineContext], TrafficProvider | None]
+    options: Mapping[str, Any] = field(default_factory=dict)
+    needs_log_likelihood: bool = False
+
+    def resolve_options(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The defaults updated with `options`; an unknown option raises naming it and the known ones."""
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(self.options))
+        if unknown:
+            known = ", ".join(sorted(self.options)) or "none"
+            raise ScenarioError(f"pipeline {self.name!r}: unknown option(s) {', '.join(unknown)}; known: {known}")
+        return {**self.options, **options}
 
 
 _PIPELINES: dict[str, Pipeline] = {}
@@ -77,10 +126,220 @@ def get_pipeline(name: str) -> Pipeline:
         raise ValueError(f"unknown pipeline {name!r}; known: {', '.join(pipeline_names())}") from None
 
 
+def adversarial_probability(step: int, total_steps: int) -> float:
+    """p(t) = min(1.8 t / T, 0.9): the chance that the episode starting at env step t is adversarial."""
+    if total_steps < 1:
+        raise ValueError(f"total_steps must be >= 1, got {total_steps}")
+    return min(ADVERSARIAL_RAMP * max(step, 0) / total_steps, ADVERSARIAL_MAX)
+
+
+class AdversarialProvider:
+    """The env's traffic provider for the adversarial pipelines: at each reset one uniform draw from the env's rng
+    decides (p(t)) whether the episode is adversarial; then `attack(scenario, rng)` gives its traffic."""
+
+    def __init__(self, context: PipelineContext, attack: Callable[[Scenario, np.random.Generator], Any]):
+        self.context = context
+        self.attack = attack
+        self.n_adversarial = 0
+        self.n_failed = 0
+
+    def __call__(self, scenario: Scenario, rng: np.random.Generator) -> TrafficOverride | None:
+        p = adversarial_probability(self.context.progress.num_timesteps, self.context.total_steps)
+        if rng.random() >= p:
+            return None
+        try:
+            traffic = self.attack(scenario, rng)
+        except ScenarioError:  # a scene the generator cannot attack trains on its log
+            self.n_failed += 1
+            return None
+        self.n_adversarial += traffic is not None
+        return traffic
+
+
+class BufferState:
+    """An `EgoRolloutBuffer` as pipeline state: per-scene rollouts, added from finished training episodes."""
+
+    def __init__(self, bank: Bank, maxlen: int, seed_copies: int):
+        from catbench.adversary import EgoRolloutBuffer
+
+        self.bank = bank
+        self.buffer = EgoRolloutBuffer(maxlen)
+        self.seed_copies = seed_copies
+        self._seeded: set[str] = set()
+
+    def ensure_seeded(self, scenario: Scenario) -> None:
+        """Seed a scene's deque with the logged ego path the first time the scene is met (the release seeds every
+        scene before training), so driven rollouts always follow the log copies."""
+        if scenario.scenario_id not in self._seeded:
+            self._seeded.add(scenario.scenario_id)
+            if scenario.scenario_id not in self.buffer:
+                self.buffer.seed_with_log(scenario, copies=self.seed_copies)
+
+    def on_episode(self, step: int, info: dict) -> None:
+        trajectory = info.get("ego_trajectory")
+        if trajectory is None:
+            return
+        scenario_id = str(info["scenario_id"])
+        if scenario_id not in self._seeded:
+            self.ensure_seeded(self.bank.load(scenario_id))
+        self.buffer.add_episode(scenario_id, trajectory, info.get("action_log_likelihood"))
+
+    def save(self, path: Path) -> None:
+        self.buffer.save(path)
+
+    def load(self, path: Path) -> None:
+        from catbench.adversary import EgoRolloutBuffer
+
+        self.buffer = EgoRolloutBuffer.load(path)
+        self._seeded = set(self.buffer.scenario_ids())
+
+
+def _buffer_attack_provider(context: PipelineContext, generator: Any, maxlen: int, copies: int) -> TrafficProvider:
+    state = BufferState(context.bank, maxlen, copies)
+    context.state["ego_buffer"] = state
+    context.episode_listeners.append(state.on_episode)
+
+    def attack(scenario: Scenario, rng: np.random.Generator) -> TrafficOverride:
+        state.ensure_seeded(scenario)
+        return generator.generate(scenario, state.buffer, rng).to_traffic(scenario)
+
+    return AdversarialProvider(context, attack)
+
+
+def _rule_provider(context: PipelineContext) -> TrafficProvider:
+    from catbench.adversary import get_generator
+
+    return _buffer_attack_provider(context, get_generator("rule"), maxlen=1, copies=1)
+
+
+def _closed_loop_provider(context: PipelineContext) -> TrafficProvider:
+    from catbench.adversary import get_generator
+
+    generator = get_generator("cat", n_ego=CLOSED_LOOP_N, ego_weighting=context.options["ego_weighting"])
+    return _buffer_attack_provider(context, generator, maxlen=CLOSED_LOOP_N, copies=CLOSED_LOOP_N)
+
+
+# ---------------------------------------------------------------------- open loop: plans computed once, cached
+def _file_sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def open_loop_cache_path(bank: Bank, prior_sha256: str, options: Mapping[str, Any]) -> Path:
+    """Where the open-loop plans of `bank`'s train split live: keyed by the bank, the prior weights and the
+    generator options, so a change of any of them computes them anew."""
+    from catbench.scenario.default import cache_dir
+
+    key = json.dumps({"bank": bank.sha256, "prior": prior_sha256, "options": dict(options)}, sort_keys=True)
+    digest = hashlib.sha256(key.encode()).hexdigest()[:24]
+    return cache_dir() / "open_loop" / f"{digest}.npz"
+
+
+def _plan_rng(scenario_id: str) -> np.random.Generator:
+    """A fixed rng per scene: the open-loop set does not depend on the run's seed (it is computed once)."""
+    return np.random.default_rng(np.random.SeedSequence(0, spawn_key=(zlib.crc32(scenario_id.encode()),)))
+
+
+def compute_open_loop_plans(bank: Bank, generator: Any) -> dict[str, np.ndarray]:
+    """CAT against the logged ego path for every train scene, as arrays (scenes it cannot attack are skipped and
+    listed in `skipped`)."""
+    ids, opp, xyyaw, valid, removed, skipped = [], [], [], [], [], []
+    for scenario_id in bank.ids("train"):
+        scenario = bank.load(scenario_id)
+        try:
+            plan = generator.generate(scenario, None, _plan_rng(scenario_id))
+        except ScenarioError as err:
+            skipped.append(f"{scenario_id}: {err}")
+            continue
+        ids.append(scenario_id)
+        opp.append(plan.opponent)
+        xyyaw.append(np.stack([plan.x, plan.y, plan.yaw], axis=-1))
+        valid.append(plan.valid)
+        removed.append(";".join(str(a) for a in plan.removed))
+    return {
+        "format": np.array(OPEN_LOOP_FORMAT),
+        "scenario_id": np.array(ids, dtype=np.str_),
+        "opponent": np.array(opp, np.int64),
+        "xyyaw": np.stack(xyyaw) if xyyaw else np.zeros((0, N_FUTURE, 3), np.float32),
+        "valid": np.stack(valid) if valid else np.zeros((0, N_FUTURE), bool),
+        "removed": np.array(removed, dtype=np.str_),
+        "skipped": np.array(skipped, dtype=np.str_),
+    }
+
+
+def load_open_loop_plans(path: Path) -> dict[str, np.ndarray] | None:
+    """The cached arrays, or None when the file is missing or unreadable (it is then computed again)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, ValueError):
+        return None
+    return arrays if str(arrays.get("format")) == OPEN_LOOP_FORMAT else None
+
+
+def open_loop_plans(bank: Bank, generator: Any, prior_sha256: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    """The fixed open-loop traffic per train scene, from the cache or computed (and cached atomically)."""
+    from catbench.bench.generation import _write_atomic
+
+    path = open_loop_cache_path(bank, prior_sha256, options)
+    arrays = load_open_loop_plans(path)
+    if arrays is None:
+        import io
+
+        arrays = compute_open_loop_plans(bank, generator)
+        blob = io.BytesIO()
+        np.savez(blob, **arrays)
+        _write_atomic(path, blob.getvalue())
+    frames = np.arange(CURRENT_INDEX + 1, CURRENT_INDEX + 1 + N_FUTURE)
+    plans = {}
+    for i, scenario_id in enumerate(arrays["scenario_id"]):
+        x, y, yaw = arrays["xyyaw"][i].T
+        future = AgentFuture.create(int(arrays["opponent"][i]), frames, x, y, yaw, arrays["valid"][i])
+        remove = tuple(int(a) for a in str(arrays["removed"][i]).split(";") if a)
+        plans[str(scenario_id)] = TrafficOverride(futures=(future,), remove=remove, label="open_loop")
+    return plans
+
+
+def _open_loop_provider(context: PipelineContext) -> TrafficProvider:
+    from catbench.adversary import get_generator
+    from catbench.prior.predictor import default_weights_path
+
+    generator = get_generator("open_loop")
+    options = dataclasses.asdict(generator.config)
+    plans = open_loop_plans(context.bank, generator, _file_sha256(default_weights_path()), options)
+
+    def attack(scenario: Scenario, rng: np.random.Generator) -> TrafficOverride | None:
+        return plans.get(scenario.scenario_id)
+
+    return AdversarialProvider(context, attack)
+
+
 register_pipeline(
     Pipeline(
         name="replay",
         description="every episode against the logged traffic (the paper's pretrained agent / 'No Adv')",
         make_traffic_provider=lambda context: None,
+    )
+)
+register_pipeline(
+    Pipeline(
+        name="rule",
+        description="rule-based attacks (appendix F) against the scene's latest training rollout, p(t) of episodes",
+        make_traffic_provider=_rule_provider,
+    )
+)
+register_pipeline(
+    Pipeline(
+        name="open_loop",
+        description="CAT against the logged ego path, computed once per train scene and fixed, p(t) of episodes",
+        make_traffic_provider=_open_loop_provider,
+    )
+)
+register_pipeline(
+    Pipeline(
+        name="closed_loop",
+        description="CAT (N=5) against the scene's latest training rollouts (the paper's CAT), p(t) of episodes",
+        make_traffic_provider=_closed_loop_provider,
+        options={"ego_weighting": "uniform"},
+        needs_log_likelihood=True,
     )
 )

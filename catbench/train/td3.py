@@ -5,8 +5,12 @@ Layout of the output folder `out`:
   `catbench.agents.rl.TD3Agent` loads its actor.
 - `metadata.json`: command, pipeline, steps, seed, wall time, steps/s, bank sha256, versions, git sha, config.
 - `episodes.csv`: one row per training episode (end step, scenario, route completion, crash, out of road, return).
-- `checkpoints/step_<N>.{zip,npz,json}`: the latest checkpoint (model, replay buffer, run state); older ones are
-  deleted once a newer one is complete (the `.json`, written last, marks it complete).
+- `checkpoints/step_<N>.{zip,npz,json}`: the latest checkpoint (model, replay buffer, run state, and one
+  `step_<N>.<name>.npz` per pipeline state, e.g. the closed-loop ego buffers); older ones are deleted once a newer
+  one is complete (the `.json`, written last, marks it complete).
+
+Update path (`update`): "lean" (default, `catbench.train.lean.LeanTD3`: SB3's math without its per-update
+overheads) or "sb3" (SB3's own `TD3.train`). The training loop's release-vs-paper options are a `LoopConfig`.
 
 Seeding: SB3's `seed=` (torch, numpy and the action space), the env's first `reset(seed=...)`, from which its
 scenario sampler draws the training scene order, and a fixed torch thread count: a run is bit-for-bit repeatable
@@ -24,6 +28,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,7 +46,8 @@ import catbench
 from catbench.env import ENV_ID, DriveConfig
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
-from catbench.train.config import TD3Config, default_config
+from catbench.train.config import LoopConfig, TD3Config, default_config
+from catbench.train.lean import LeanTD3
 from catbench.train.pipelines import PipelineContext, get_pipeline
 
 EPISODE_COLUMNS = (
@@ -50,6 +56,26 @@ EPISODE_COLUMNS = (
 LEARN_CHUNK = 1_000
 """Env steps per `model.learn` call: how often the time limit is checked."""
 BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+UPDATES = {"lean": LeanTD3, "sb3": TD3}
+"""The TD3 update paths by name (see the module docstring)."""
+
+CheckpointHook = Callable[[int, Path], None]
+"""(env step, checkpoint stem) -> None: called after every checkpoint, e.g. to evaluate `stem.zip`; its wall time
+is not counted as training time."""
+
+
+class ArrivalBonus(gym.Wrapper):
+    """Adds `bonus` to the reward of the step on which the ego arrives (the release's +10)."""
+
+    def __init__(self, env: gym.Env, bonus: float):
+        super().__init__(env)
+        self.bonus = float(bonus)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if info["is_success"] and (terminated or truncated):
+            reward += self.bonus
+        return obs, reward, terminated, truncated, info
 
 
 @dataclass(frozen=True)
@@ -62,6 +88,15 @@ class TrainResult:
     wall_s: float
 
 
+@dataclass(frozen=True)
+class _RunOptions:
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    update: str = "lean"
+    pipeline_options: dict | None = None
+    stop_at: int | None = None
+    on_checkpoint: CheckpointHook | None = None
+
+
 @dataclass
 class _RunState:
     step: int = 0
@@ -71,15 +106,20 @@ class _RunState:
     resumed_from: list[int] = field(default_factory=list)
 
 
-def make_model(env: gym.Env, config: TD3Config, seed: int) -> TD3:
-    """SB3 TD3 with `config`'s hyper-parameters (one update per env step when train_freq = gradient_steps = 1).
+def make_model(
+    env: gym.Env, config: TD3Config, seed: int, update: str = "lean", timeouts_terminal: bool = False
+) -> TD3:
+    """SB3 TD3 with `config`'s hyper-parameters (one update per env step when train_freq = gradient_steps = 1),
+    updated by the `update` path; `timeouts_terminal` stores time-outs as terminal transitions.
 
     The model logs nowhere: without a logger of its own, every SB3 `learn` call creates an empty `/tmp/SB3-<date>`
     folder (we keep our own episode log and metadata instead).
     """
     config.validate()
+    if update not in UPDATES:
+        raise ScenarioError(f"update: must be one of {', '.join(UPDATES)}, got {update!r}")
     n_actions = env.action_space.shape[0]
-    model = TD3(
+    model = UPDATES[update](
         "MlpPolicy",
         env,
         learning_rate=config.learning_rate,
@@ -95,6 +135,7 @@ def make_model(env: gym.Env, config: TD3Config, seed: int) -> TD3:
         target_policy_noise=config.target_policy_noise,
         target_noise_clip=config.target_noise_clip,
         policy_kwargs={"net_arch": list(config.net_arch)},
+        replay_buffer_kwargs={"handle_timeout_termination": not timeouts_terminal},
         seed=seed,
         device="cpu",
         verbose=0,
@@ -114,8 +155,12 @@ class _RunCallback(BaseCallback):
     def _on_step(self) -> bool:
         trainer = self.trainer
         trainer.context.progress.num_timesteps = self.num_timesteps
+        if trainer.pipeline.needs_log_likelihood:
+            trainer.accumulate_log_likelihood(self.model, self.locals["actions"][0])
         for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
             if done:
+                if trainer.pipeline.needs_log_likelihood:
+                    info["action_log_likelihood"] = trainer.take_log_likelihood()
                 trainer.record_episode(self.num_timesteps, info)
         if self.bar is not None:
             self.bar.update(1)
@@ -137,20 +182,28 @@ class _Trainer:
         progress_bar: bool,
         command: list[str],
         time_limit_s: float | None,
+        options: _RunOptions,
     ):
-        self.pipeline = get_pipeline(pipeline)
+        try:
+            self.pipeline = get_pipeline(pipeline)
+        except ValueError as err:
+            raise ScenarioError(f"pipeline: {err}") from None
         self.bank, self.steps, self.seed, self.out = bank, steps, seed, Path(out)
         self.config, self.drive_config = config, drive_config
         self.checkpoint_every, self.threads, self.progress_bar = checkpoint_every, threads, progress_bar
         self.command = command
         self.time_limit_s = time_limit_s
+        self.options = options
+        self.stop_at = steps if options.stop_at is None else min(options.stop_at, steps)
         self.git_sha = _git_sha()  # the code this invocation runs, read before the checkout can change
         self.stopped_early = False
-        self.context = PipelineContext(bank=bank, seed=seed, total_steps=steps)
+        pipeline_options = self.pipeline.resolve_options(options.pipeline_options)
+        self.context = PipelineContext(bank=bank, seed=seed, total_steps=steps, options=pipeline_options)
         self.episodes: list[dict] = []
         self.state = _RunState()
         self._t0 = time.perf_counter()
         self._wall_before = 0.0
+        self._log_likelihood = 0.0
         self.model: TD3 | None = None
 
     # --- environment and model -------------------------------------------------------------------------------
@@ -160,14 +213,34 @@ class _Trainer:
             "split": "train",
             "traffic_provider": self.pipeline.make_traffic_provider(self.context),
         }
-        if self.drive_config is not None:
-            kwargs["config"] = self.drive_config
-        return gym.make(ENV_ID, **kwargs)
+        drive = self.drive_config if self.drive_config is not None else DriveConfig()
+        kwargs["config"] = drive.replace(terminate_on_crash=self.options.loop.crash_ends_episode)
+        env = gym.make(ENV_ID, **kwargs)
+        return ArrivalBonus(env, self.options.loop.arrival_bonus) if self.options.loop.arrival_bonus else env
 
     def wall_s(self) -> float:
         return self._wall_before + time.perf_counter() - self._t0
 
     # --- episode log ---------------------------------------------------------------------------------------------
+    def accumulate_log_likelihood(self, model: TD3, action: np.ndarray) -> None:
+        """Add the executed action's log-density under the exploration noise around the actor's action at the
+        observation it was taken at (SB3 has not stepped `_last_obs` yet); warm-up steps (uniform random actions,
+        no Gaussian) make the episode's likelihood unknown (NaN)."""
+        from catbench.agents.rl import action_log_likelihood
+
+        if model.num_timesteps - 1 < model.learning_starts:
+            self._log_likelihood = float("nan")
+            return
+        with torch.no_grad():
+            mean = model.actor(torch.as_tensor(model._last_obs, dtype=torch.float32)).numpy()
+        self._log_likelihood += action_log_likelihood(
+            np.asarray(action, np.float64)[None], mean.astype(np.float64), std=self.config.exploration_noise
+        )
+
+    def take_log_likelihood(self) -> float:
+        value, self._log_likelihood = self._log_likelihood, 0.0
+        return value
+
     def record_episode(self, step: int, info: dict) -> None:
         for listener in self.context.episode_listeners:
             listener(step, info)
@@ -212,6 +285,8 @@ class _Trainer:
             arrays = {name: getattr(buffer, name)[:filled] for name in BUFFER_FIELDS}
             np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
         os.replace(f"{stem}.npz.tmp", f"{stem}.npz")
+        for name, pipeline_state in self.context.state.items():
+            pipeline_state.save(Path(f"{stem}.{name}.npz"))
         state = {
             "step": step,
             "n_updates": model._n_updates,
@@ -226,9 +301,13 @@ class _Trainer:
         for old in self.checkpoint_dir.glob("step_*"):
             if not old.name.startswith(stem.name):
                 old.unlink()
+        if self.options.on_checkpoint is not None:
+            start = time.perf_counter()
+            self.options.on_checkpoint(step, stem)
+            self._wall_before -= time.perf_counter() - start  # not training time
 
     def latest_checkpoint(self) -> Path | None:
-        stems = sorted(p.with_suffix("") for p in self.checkpoint_dir.glob("step_*.json"))
+        stems = sorted(p.with_suffix("") for p in self.checkpoint_dir.glob("step_?????????.json"))
         complete = [s for s in stems if s.with_suffix(".zip").is_file() and s.with_suffix(".npz").is_file()]
         return complete[-1] if complete else None
 
@@ -250,6 +329,11 @@ class _Trainer:
             self.episodes = [_typed_row(r) for r in rows if int(r["step"]) <= state["step"]]
         derived = int(np.random.SeedSequence([self.seed, int(state["step"])]).generate_state(1)[0] % (2**31 - 1))
         model.set_random_seed(derived)
+        for name, pipeline_state in self.context.state.items():
+            path = Path(f"{stem}.{name}.npz")
+            if not path.is_file():
+                raise ScenarioError(f"{path}: the checkpoint lacks the pipeline's {name!r} state")
+            pipeline_state.load(path)
         if model.num_timesteps >= self.steps:
             return
         with np.load(stem.with_suffix(".npz"), allow_pickle=False) as data:
@@ -272,7 +356,9 @@ class _Trainer:
         state = json.loads(stem.with_suffix(".json").read_text()) if stem is not None else None
         if state is not None:  # the run goes on with its own hyper-parameters (buffer size, warm-up)
             self.config = TD3Config(**{**state["td3"], "net_arch": tuple(state["td3"]["net_arch"])})
-        self.model = make_model(env, self.config, self.seed)
+        self.model = make_model(
+            env, self.config, self.seed, self.options.update, self.options.loop.timeouts_terminal
+        )
         if stem is not None:
             self.restore(stem, state)
             print(f"resumed from {stem.name} ({self.model.num_timesteps} steps)", file=sys.stderr)
@@ -295,17 +381,17 @@ class _Trainer:
         observation between `learn` calls, so chunking changes nothing in the run."""
         model = self.model
         bar = None
-        if self.progress_bar and model.num_timesteps < self.steps:
+        if self.progress_bar and model.num_timesteps < self.stop_at:
             from tqdm import tqdm
 
-            bar = tqdm(total=self.steps, initial=model.num_timesteps, unit="step", dynamic_ncols=True)
+            bar = tqdm(total=self.stop_at, initial=model.num_timesteps, unit="step", dynamic_ncols=True)
         callback = _RunCallback(self, bar)
-        while model.num_timesteps < self.steps:
+        while model.num_timesteps < self.stop_at:
             if self.time_limit_s is not None and time.perf_counter() - self._t0 > self.time_limit_s:
                 self.stopped_early = True
                 break
             step = model.num_timesteps
-            end = min(self.steps, (step // LEARN_CHUNK + 1) * LEARN_CHUNK)
+            end = min(self.stop_at, (step // LEARN_CHUNK + 1) * LEARN_CHUNK)
             if self.checkpoint_every:
                 end = min(end, (step // self.checkpoint_every + 1) * self.checkpoint_every)
             model.learn(end - step, callback=callback, reset_num_timesteps=fresh and step == 0)
@@ -333,6 +419,9 @@ class _Trainer:
             "bank": {"path": str(self.bank.path), "sha256": self.bank.sha256, "train": len(self.bank.ids("train"))},
             "td3": self.config.to_dict(),
             "torch_threads": self.threads,
+            "update": self.options.update,
+            "loop": self.options.loop.to_dict(),
+            "pipeline_options": dict(self.context.options),
             "catbench_version": catbench.__version__,
             "git_sha": self.git_sha,
             "versions": {
@@ -388,6 +477,11 @@ def train(
     progress_bar: bool = False,
     command: list[str] | None = None,
     time_limit_s: float | None = None,
+    loop: LoopConfig | None = None,
+    update: str = "lean",
+    pipeline_options: dict | None = None,
+    stop_at: int | None = None,
+    on_checkpoint: CheckpointHook | None = None,
 ) -> TrainResult:
     """Train TD3 for `steps` env steps on `bank`'s train split with `pipeline`'s traffic; write into `out`.
 
@@ -396,14 +490,20 @@ def train(
     from the latest one with the run's own hyper-parameters (`steps` may differ: a larger target extends the
     run, one at or below the checkpoint only exports its policy). `time_limit_s` stops this invocation cleanly
     after that many seconds (checkpoint and policy written; `metadata["steps"]` says how many ran).
+    `loop` holds the release-vs-paper loop options (default `LoopConfig()`, the paper's), `update` the TD3 update
+    path, `pipeline_options` the pipeline's options (e.g. {"ego_weighting": "policy"}). `stop_at` ends this
+    invocation at that step (checkpoint and policy written) while the run keeps its length `steps` (the adversary
+    schedule's T); `on_checkpoint(step, stem)` runs after every checkpoint (the sweep evaluates there).
     """
     if steps < 1:
         raise ScenarioError(f"steps: must be >= 1, got {steps}")
     if threads < 1:
         raise ScenarioError(f"threads: must be >= 1, got {threads}")
     config = default_config().for_steps(steps) if config is None else config
+    loop = (loop or LoopConfig()).validate()
+    options = _RunOptions(loop, update, pipeline_options, stop_at, on_checkpoint)
     trainer = _Trainer(
         pipeline, bank, steps, seed, Path(out), config, drive_config, checkpoint_every, threads, progress_bar,
-        command if command is not None else sys.argv, time_limit_s,
+        command if command is not None else sys.argv, time_limit_s, options,
     )  # fmt: skip
     return trainer.run(resume)
