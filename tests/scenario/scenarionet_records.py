@@ -206,3 +206,50 @@ def write_zip(path: Path, files: dict[str, bytes]) -> Path:
         for name, blob in files.items():
             archive.writestr(name, blob)
     return path
+
+
+OTHER_SOURCE_FRAMES = 201
+"""20 s at 10 Hz, as ScenarioNet's nuScenes converter writes its scenes (the importer cuts two 91-frame windows)."""
+
+
+def make_other_source_record(scene_id: str = "scene-n", dataset: str = "otherset") -> dict:
+    """A scene as ScenarioNet's other converters (nuScenes, ...) write it: 20 s at 10 Hz, no objects_of_interest,
+    no traffic lights, road-side cones and barriers, boxes that are not car-shaped. Geometry (source frame,
+    ORIGIN-relative; the SDC drives along y = 0 at `SDC_SPEED`, 1 m a frame):
+
+    - "ego": the SDC, logged 1.9 m long and 4.6 m wide (swapped: repaired to 4.6 x 1.9, half-width 0.95 m).
+    - "car": a vehicle 30 m ahead in the next lane (y = 3.5) at 5 m/s; length NaN on frames 50..59 and width 0 on
+      frame 60 (left out of the median: 4.5 x 2.0 as on its other frames). Never touched.
+    - "walker": a pedestrian on the sidewalk (y = -15) whose sizes are NaN on every frame (type default).
+    - "cone": TRAFFIC_CONE 0.4 x 0.4 at (40, -0.9): the repaired ego (right side at -0.95) brushes it by 0.25 m
+      around frame 40, in the first window only. The closest track to the SDC's path.
+    - "barrier": TRAFFIC_BARRIER 2.0 x 0.4 at (70, -1.6): clear of the repaired ego by 0.45 m, touched by the
+      swapped one (right side at -2.3).
+    """
+    n = OTHER_SOURCE_FRAMES
+    every = np.ones(n, bool)
+    ego = track(straight(ORIGIN, (SDC_SPEED, 0.0), n), np.zeros(n), every, size=(1.9, 4.6, 1.7))
+    car = track(straight(ORIGIN + [30.0, 3.5], (5.0, 0.0), n), np.zeros(n), every, size=(4.5, 2.0, 1.6))
+    car["state"]["length"][50:60] = np.nan
+    car["state"]["width"][60] = 0.0
+    walker = track(straight(ORIGIN + [0.0, -15.0], (1.0, 0.0), n), np.zeros(n), every, "PEDESTRIAN")
+    for name in ("length", "width", "height"):
+        walker["state"][name][:] = np.nan
+    cone = track(np.tile(ORIGIN + [40.0, -0.9], (n, 1)), np.zeros(n), every, "TRAFFIC_CONE", (0.4, 0.4, 0.8))
+    barrier = track(np.tile(ORIGIN + [70.0, -1.6], (n, 1)), np.zeros(n), every, "TRAFFIC_BARRIER", (2.0, 0.4, 1.0))
+    return {
+        "id": scene_id,
+        "version": "test",
+        "length": n,
+        "tracks": {"ego": ego, "car": car, "walker": walker, "cone": cone, "barrier": barrier},
+        "dynamic_map_states": {},
+        "map_features": make_map(),
+        "metadata": {
+            "ts": (np.arange(n) * DT).astype(np.float32),
+            "sdc_id": "ego",
+            "dataset": dataset,
+            "scenario_id": scene_id,
+            "coordinate": "right-handed",
+            "metadrive_processed": False,
+        },
+    }

@@ -25,6 +25,7 @@ from scenarionet_records import (
 
 from catbench.scenario.bank import Bank
 from catbench.scenario.importer import (
+    DEFAULT_SIZES,
     MAX_LANE_HALF_WIDTH,
     MPH,
     RecordError,
@@ -101,6 +102,62 @@ def test_missing_height_gets_default_and_missing_velocity_is_derived_from_positi
     assert s.height[s.sdc] == np.float32(1.5)  # DEFAULT_VEHICLE_HEIGHT
     np.testing.assert_allclose(s.vx[s.sdc], SDC_SPEED, atol=0.05)
     np.testing.assert_allclose(s.vy[s.sdc], 0.0, atol=0.05)
+
+
+def test_non_finite_or_non_positive_sizes_are_left_out_of_the_median_and_listed():
+    record = make_record()
+    record["tracks"]["adv"]["state"]["length"][60:70] = np.nan  # frames 40..44 are invalid: 86 valid frames
+    record["tracks"]["adv"]["state"]["width"][70] = -1.0
+    record["tracks"]["adv"]["state"]["height"][41] = np.nan  # an invalid frame: no repair
+    converted = convert_record(record, "set/0.pkl")
+    s = converted.scenarios[0]
+    adv = list(s.track_id).index("adv")
+    assert (s.length[adv], s.width[adv], s.height[adv]) == (np.float32(4.5), np.float32(2.0), np.float32(1.6))
+    assert [(r["track_id"], r["field"], r["action"]) for r in converted.repairs] == [
+        ("adv", "length", "median"),
+        ("adv", "width", "median"),
+    ]
+    assert converted.repairs[0]["detail"].startswith("10 of 86 valid frames non-finite or non-positive")
+
+
+def test_a_size_with_no_usable_frame_gets_the_type_default():
+    record = make_record()
+    record["tracks"]["cone"]["state"]["width"][:] = 0.0
+    record["tracks"]["ped"]["state"]["length"][:] = np.inf
+    converted = convert_record(record, "set/0.pkl")
+    s = converted.scenarios[0]
+    ids = list(s.track_id)
+    assert s.width[ids.index("cone")] == np.float32(DEFAULT_SIZES[AgentType.OTHER][1])
+    assert s.length[ids.index("ped")] == np.float32(DEFAULT_SIZES[AgentType.PEDESTRIAN][0])
+    assert {(r["track_id"], r["field"], r["action"]) for r in converted.repairs} == {
+        ("cone", "width", "default"),
+        ("ped", "length", "default"),
+    }
+
+
+def test_a_vehicle_wider_than_long_is_turned_round_but_not_a_pedestrian():
+    record = make_record()
+    state = record["tracks"]["adv"]["state"]
+    state["length"][:], state["width"][:] = 1.7, 4.1
+    record["tracks"]["ped"]["state"]["width"][:] = 0.7  # 0.6 long: a pedestrian's box may be wider than long
+    converted = convert_record(record, "set/0.pkl")
+    s = converted.scenarios[0]
+    adv, ped = list(s.track_id).index("adv"), list(s.track_id).index("ped")
+    assert (s.length[adv], s.width[adv]) == (np.float32(4.1), np.float32(1.7))
+    assert (s.length[ped], s.width[ped]) == (np.float32(0.6), np.float32(0.7))
+    assert converted.repairs == [
+        {
+            "scenario_id": "scene-a",
+            "track_id": "adv",
+            "field": "length/width",
+            "action": "swap",
+            "detail": "median width 4.1 m > median length 1.7 m; swapped",
+        }
+    ]
+
+
+def test_well_formed_boxes_need_no_repair():
+    assert convert_record(make_record(), "set/0.pkl").repairs == []
 
 
 def test_adversary_from_objects_of_interest():
