@@ -1,0 +1,212 @@
+"""Evaluating a driving policy in the paper's two settings (Table 2): logged traffic, then safety-critical.
+
+Every scene of the split runs twice: first against the logged traffic (`log_replay`); then (`safety_critical`)
+against CAT (N = 1) generated against the trajectory the policy just drove on that scene's logged traffic — the
+paper's protocol, and the release's evaluation of every pipeline. Per setting: route completion, crash rate
+(vehicle or VRU, as the env counts them; static-object contacts are reported apart), out-of-road rate and success
+rate, and the policy's mean speed beside the logged SDC's over the same frames (frames 1..F of each episode where
+the log holds the SDC): a policy that drives twice the logged speed arrives sooner and is harder to attack.
+
+Intervals: the three rates are binomial, so they get Wilson 95 % intervals (`catbench.bench.stats`); route
+completion is a mean of fractions, not a count, so it gets the normal interval mean +- 1.96 s / sqrt(n), clipped
+to [0, 1].
+
+Seeds: scene k's two episode seeds and the generator's rng come from `SeedSequence(seed, spawn_key=(crc32(id),))`,
+so a figure does not depend on the scene order or `limit`. `bench training` calls `evaluate` on every checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from catbench.agents import Agent, drive_env
+from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
+from catbench.bench.stats import Z95, rate, wilson_interval
+from catbench.env.drive import CATDriveEnv, DriveConfig
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import Scenario, ScenarioError
+
+SETTINGS = ("log_replay", "safety_critical")
+EVAL_GENERATOR = ("cat", {"n_ego": 1})
+"""The safety-critical setting's generator: CAT (N = 1) with its default options."""
+RATES = {"crash_rate": "crash", "out_of_road_rate": "out_of_road", "success_rate": "is_success"}
+EPISODE_COLUMNS = (
+    "setting", "scenario_id", "seed", "episode_seed", "crash", "mean_speed", "logged_mean_speed", "speed_ratio",
+    "opponent", "fallback",
+) + tuple(c for c in ROW_COLUMNS if c != "scenario_id")  # fmt: skip
+"""Columns of `episodes.csv` (those `catbench.leaderboard` reads among them: setting, seed, crash, speed_ratio)."""
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Episode records (log replay then safety-critical per scene, in split order), the summary per setting, and
+    the scenes whose safety-critical episode could not be generated (with the reason)."""
+
+    episodes: tuple[dict[str, Any], ...]
+    summary: dict[str, Any]
+    skipped: tuple[str, ...]
+
+
+def scene_seeds(seed: int, scenario_id: str) -> tuple[int, np.random.Generator, int]:
+    """(log-replay episode seed, generator rng, safety-critical episode seed) of one scene."""
+    log_ss, gen_ss, sc_ss = np.random.SeedSequence(seed, spawn_key=(zlib.crc32(scenario_id.encode()),)).spawn(3)
+    log_seed, sc_seed = (int(ss.generate_state(1)[0] & 0x7FFFFFFF) for ss in (log_ss, sc_ss))
+    return log_seed, np.random.default_rng(gen_ss), sc_seed
+
+
+def mean_speeds(scenario: Scenario, ego_speed: np.ndarray) -> tuple[float, float]:
+    """(policy, logged SDC) mean speed over frames 1..F of an episode of F frames where the log holds the SDC."""
+    sdc = scenario.sdc
+    n = min(len(ego_speed), scenario.n_frames)
+    frames = np.arange(1, n)
+    frames = frames[scenario.valid[sdc, frames]]
+    if frames.size == 0:
+        return math.nan, math.nan
+    logged = np.hypot(scenario.vx[sdc, frames], scenario.vy[sdc, frames])
+    return float(np.mean(np.asarray(ego_speed)[frames])), float(np.mean(logged))
+
+
+def _drive(env: CATDriveEnv, agent: Agent, scenario_id: str, seed: int, traffic) -> tuple[EpisodeRow, np.ndarray]:
+    """One episode; returns its row and the env's per-frame ego speeds."""
+    from catbench.bench.rollout import run_episode
+
+    row = run_episode(env, agent, scenario_id, seed, {"traffic": traffic})
+    return row, np.asarray(drive_env(env).sim.speeds, np.float32)
+
+
+def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: int, row: EpisodeRow, speeds,
+                   plan=None) -> dict[str, Any]:  # fmt: skip
+    """One `episodes.csv` row."""
+    mean_speed, logged = mean_speeds(scenario, speeds)
+    record: dict[str, Any] = {
+        "setting": setting,
+        "scenario_id": scenario.scenario_id,
+        "seed": int(seed),
+        "episode_seed": int(episode_seed),
+        "crash": bool(row.crashed),
+        "mean_speed": mean_speed,
+        "logged_mean_speed": logged,
+        "speed_ratio": mean_speed / logged if logged > 0 else math.nan,
+        "opponent": "" if plan is None else str(scenario.track_id[plan.opponent]),
+        "fallback": bool(plan is not None and plan.extra.get("fallback", False)),
+    }
+    episode = row.as_record()
+    episode.pop("scenario_id")
+    return {**record, **episode}
+
+
+def evaluate(
+    agent: Agent,
+    bank: Bank,
+    split: str | None = "test",
+    seed: int = 0,
+    limit: int | None = None,
+    scenario_ids: Sequence[str] | None = None,
+    generator: Any | None = None,
+    drive: DriveConfig | Mapping[str, Any] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> EvalResult:
+    """Run `agent` on every scene of `split` (or `scenario_ids`, at most `limit`) in both settings.
+
+    `generator` defaults to CAT (N = 1) with the shipped prior; `progress` is called with 1 after each scene."""
+    from catbench.adversary import EgoRolloutBuffer, get_generator
+
+    ids = list(scenario_ids) if scenario_ids is not None else bank.ids(split)
+    ids = ids[: max(limit, 0)] if limit is not None else ids
+    if not ids:
+        raise ScenarioError(f"{bank.path}: no scenarios to evaluate in split {split!r}")
+    if generator is None:
+        generator = get_generator(EVAL_GENERATOR[0], **EVAL_GENERATOR[1])
+    env = CATDriveEnv(bank, split=None, config=drive, ego_control=agent.ego_control, scenario_ids=ids)
+    episodes: list[dict[str, Any]] = []
+    skipped: list[str] = []
+    for scenario_id in ids:
+        scenario = env.load_scenario(scenario_id)
+        log_seed, rng, sc_seed = scene_seeds(seed, scenario_id)
+        row, speeds = _drive(env, agent, scenario_id, log_seed, None)
+        trajectory = drive_env(env).sim.ego_trajectory()
+        episodes.append(episode_record("log_replay", scenario, seed, log_seed, row, speeds))
+        buffer = EgoRolloutBuffer(1)
+        buffer.add_episode(scenario_id, trajectory)
+        try:
+            plan = generator.generate(scenario, buffer, rng)
+            traffic = plan.to_traffic(scenario)
+        except ScenarioError as err:
+            skipped.append(f"{scenario_id}: {err}")
+        else:
+            row, speeds = _drive(env, agent, scenario_id, sc_seed, traffic)
+            episodes.append(episode_record("safety_critical", scenario, seed, sc_seed, row, speeds, plan))
+        if progress is not None:
+            progress(1)
+    env.close()
+    return EvalResult(tuple(episodes), summarize(episodes), tuple(skipped))
+
+
+def completion_interval(values: Sequence[float], z: float = Z95) -> tuple[float, float]:
+    """Normal interval of a mean of fractions, clipped to [0, 1]; (nan, nan) when empty."""
+    n = len(values)
+    if n == 0:
+        return (math.nan, math.nan)
+    mean = float(np.mean(values))
+    half = z * float(np.std(values, ddof=1)) / math.sqrt(n) if n > 1 else math.inf
+    return (max(0.0, mean - half), min(1.0, mean + half))
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
+
+
+def summarize_setting(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One setting's figures: {"n", "route_completion", each rate: {"value", "ci95"}, the vehicle / VRU / object
+    split, and the mean speeds}."""
+    completion = [float(e["route_completion"]) for e in episodes]
+    out: dict[str, Any] = {
+        "n": len(episodes),
+        "route_completion": {"value": _nanmean(completion), "ci95": list(completion_interval(completion))},
+    }
+    for name, column in RATES.items():
+        flags = [bool(e[column]) for e in episodes]
+        out[name] = {"value": rate(flags), "ci95": list(wilson_interval(sum(flags), len(flags)))}
+    for name in ("crash_vehicle", "crash_vru", "crash_object"):
+        out[f"{name}_rate"] = rate([bool(e.get(name, False)) for e in episodes])
+    out["mean_speed"] = _nanmean([e["mean_speed"] for e in episodes])
+    out["logged_mean_speed"] = _nanmean([e["logged_mean_speed"] for e in episodes])
+    out["speed_ratio"] = _nanmean([e["speed_ratio"] for e in episodes])
+    return out
+
+
+def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """{setting: `summarize_setting`} for both settings."""
+    return {s: summarize_setting([e for e in episodes if e["setting"] == s]) for s in SETTINGS}
+
+
+def headline(summary: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """{setting: {metric: value}}: the four figures of Table 2 per setting (what the sweep's curves plot)."""
+    names = ("route_completion", *RATES)
+    return {s: {m: summary[s][m]["value"] for m in names} for s in SETTINGS}
+
+
+def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
+    """`out/episodes.csv` (`EPISODE_COLUMNS`) and `out/summary.json` (`record`), each written atomically."""
+    import csv
+    import io
+    import json
+    from pathlib import Path
+
+    from catbench.bench.generation import _nan_to_none, _write_atomic
+
+    out = Path(out)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for episode in result.episodes:
+        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in episode.items()})
+    _write_atomic(out / "episodes.csv", text.getvalue().encode())
+    _write_atomic(out / "summary.json", (json.dumps(_nan_to_none(dict(record)), indent=1) + "\n").encode())

@@ -1,0 +1,107 @@
+"""`python -m catbench eval`: a policy (or a registered agent) on a split in the paper's two settings (Table 2)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from catbench.cli.common import add_bank, add_seed, print_json
+from catbench.scenario.bank import SPLITS
+from catbench.scenario.types import ScenarioError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from catbench.agents import agent_names
+
+    parser = subparsers.add_parser(
+        "eval",
+        help="evaluate a policy on logged traffic and on CAT (N=1) traffic generated against its own rollout",
+        description="Every scene twice: logged traffic, then safety-critical (CAT N=1 against the trajectory the "
+        "policy just drove there). Prints route completion, crash, out-of-road and success rates with 95 %% "
+        "intervals, and the policy's mean speed against the logged SDC's (catbench.bench.evaluate).",
+    )
+    who = parser.add_mutually_exclusive_group(required=True)
+    who.add_argument("--policy", default=None, help="an SB3 TD3 policy file (OUT/policy.zip of `train`)")
+    who.add_argument("--agent", default=None, help=f"a registered agent: {', '.join(agent_names())}")
+    add_bank(parser)
+    parser.add_argument("--split", choices=SPLITS, default="test", help="bank split (default test)")
+    add_seed(parser)
+    parser.add_argument("--limit", type=int, default=None, help="only the first N scenes of the split")
+    parser.add_argument("--out", default=None, help="write DIR/episodes.csv and DIR/summary.json")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def load_agent(policy: str | None, agent: str | None):
+    """The agent to evaluate; a missing or unreadable policy file or an unknown agent raises naming the argument."""
+    from catbench.agents import get_agent
+    from catbench.agents.rl import TD3Agent
+
+    if policy is not None:
+        try:
+            return TD3Agent(policy)
+        except (OSError, ScenarioError, ValueError, RuntimeError) as err:
+            raise ScenarioError(f"--policy {policy}: {err}") from None
+    try:
+        return get_agent(agent)
+    except (OSError, ValueError) as err:
+        raise ScenarioError(f"--agent {agent}: {err}") from None
+
+
+def _sha256(path: str) -> str:
+    import hashlib
+    from pathlib import Path
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def run(args: argparse.Namespace) -> int:
+    from catbench.bench.evaluate import EVAL_GENERATOR, evaluate, write_outputs
+    from catbench.bench.provenance import provenance
+    from catbench.scenario.default import resolve_bank
+
+    if args.limit is not None and args.limit < 1:
+        raise ScenarioError(f"--limit must be >= 1, got {args.limit}")
+    agent = load_agent(args.policy, args.agent)
+    resolved = resolve_bank(args.bank, quiet=args.quiet)
+    ids = resolved.bank.ids(args.split)
+    if not ids:
+        raise ScenarioError(f"--split {args.split}: no scenarios in {resolved.bank.path}")
+    n = len(ids) if args.limit is None else min(args.limit, len(ids))
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc="eval", unit="scene", leave=False)
+    result = evaluate(agent, resolved.bank, args.split, seed=args.seed, limit=args.limit,
+                      progress=bar.update if bar is not None else None)  # fmt: skip
+    if bar is not None:
+        bar.close()
+    record = {
+        "policy": args.policy,
+        "agent": args.agent,
+        "policy_sha256": _sha256(args.policy) if args.policy else None,
+        "split": args.split,
+        "n_scenes": n,
+        "settings": result.summary,
+        "skipped": list(result.skipped),
+        "generator": {"name": EVAL_GENERATOR[0], "options": EVAL_GENERATOR[1]},
+        **provenance(resolved, args.seed),
+    }
+    if args.out:
+        write_outputs(result, args.out, record)
+    if args.json:
+        from catbench.bench.generation import _nan_to_none
+
+        print_json(_nan_to_none(record))
+    else:
+        print(f"bank: {resolved.describe()}")
+        for setting, s in result.summary.items():
+            print(
+                f"{setting}: {s['n']} episodes, route completion {s['route_completion']['value']:.3f}, crash rate "
+                f"{s['crash_rate']['value']:.3f}, out of road {s['out_of_road_rate']['value']:.3f}, success "
+                f"{s['success_rate']['value']:.3f}, speed {s['mean_speed']:.1f} m/s "
+                f"(logged {s['logged_mean_speed']:.1f})"
+            )
+    return 0
