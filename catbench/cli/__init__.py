@@ -28,7 +28,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def wants_rendering(argv: list[str]) -> bool:
+    """Whether the command line renders videos (`render`, or `--videos N` with N > 0), help aside."""
+    if any(a in ("-h", "--help") for a in argv):
+        return False
+    if argv[:1] == ["render"]:
+        return True
+    for i, arg in enumerate(argv):
+        value = arg.partition("=")[2] if arg.startswith("--videos=") else None
+        if arg == "--videos" and i + 1 < len(argv):
+            value = argv[i + 1]
+        if value is not None and value.strip() not in ("0", ""):
+            return True
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if wants_rendering(argv):
+        # MuJoCo reads MUJOCO_GL when it is imported, and building the parser imports it.
+        from catbench.render.backend import RenderBackendError, configure
+
+        try:
+            configure()
+        except RenderBackendError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 1
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

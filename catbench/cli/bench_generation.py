@@ -74,6 +74,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_generation_arguments(parser, ",".join(DEFAULT_AGENTS), ",".join(DEFAULT_METHODS))
+    parser.add_argument(
+        "--videos", type=int, default=0, metavar="N",
+        help="also render the first N judged episodes to OUT/videos/*.mp4 (see python -m catbench render)",
+    )  # fmt: skip
     parser.set_defaults(func=run)
 
 
@@ -118,4 +122,15 @@ def run(args: argparse.Namespace) -> int:
     result = run_from_args(args, resolved)
     print(result.table, end="")
     print(f"\nwrote {result.out}/episodes.csv, summary.json, table.md" + (", plots/" if args.plots else ""))
-    return 0
+    return write_videos(result.out, args.videos, resolved.bank, not args.no_progress) if args.videos > 0 else 0
+
+
+def write_videos(results: Path, n: int, bank, progress: bool) -> int:
+    """Render the first n judged episodes of a results folder; 1 when any is missing or does not match."""
+    from catbench.render import render_results
+
+    reports = render_results(results, n, bank, progress=progress)
+    for r in reports:
+        where = r.path if r.path is not None else "skipped"
+        print(f"video {r.scenario_id} {r.agent} {r.method}: {where}" + (f" ({r.problem})" if r.problem else ""))
+    return 0 if all(r.matches for r in reports) else 1

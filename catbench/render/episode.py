@@ -1,0 +1,322 @@
+"""Render one episode (or a logged / generated pair side by side) to a video, reproducing it from its seeds.
+
+An episode is named by an `EpisodeSpec`: scene, agent, generator and the benchmark's root seed. The traffic is
+rebuilt exactly as `catbench.bench.generation` builds it (the same `unit_seeds`, the same rounds: `cat5` drives
+four rounds into its ego buffer before the fifth plan), so `render --seed 0 --generator cat5` shows the episode
+that `bench generation --seed 0` judged. The frames come from the simulator while it runs the episode.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from catbench.bench.generation import BUFFER_SIZE, METHODS, MethodSpec, unit_seeds
+from catbench.bench.metrics import EpisodeRow
+from catbench.render.frames import RenderConfig, SceneRenderer, frame_view
+from catbench.render.overlay import Caption, annotate, side_by_side
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import AgentType, Scenario
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """Which episode to render.
+
+    Attributes:
+      scenario_id: the bank scenario.
+      agent: the agent's registry name.
+      generator: a benchmark method (`catbench.bench.generation.METHODS`: raw, cat1, cat5, ...) or a generator
+        registry name (one round); None: the logged traffic.
+      seed: the benchmark's root seed (`unit_seeds`).
+      drive: changes to the env's default config, as `bench generation --env`.
+    """
+
+    scenario_id: str
+    agent: str
+    generator: str | None = None
+    seed: int = 0
+    drive: Mapping[str, Any] = field(default_factory=dict)
+
+    def method(self) -> MethodSpec | None:
+        """The method whose rounds rebuild the traffic; None for the logged traffic."""
+        if self.generator is None:
+            return None
+        if self.generator in METHODS:
+            return METHODS[self.generator]
+        from catbench.adversary import GENERATORS
+
+        if self.generator in GENERATORS:
+            return MethodSpec(self.generator, self.generator, {}, 1, self.generator)
+        raise ValueError(
+            f"unknown generator {self.generator!r}; benchmark methods: {', '.join(METHODS)}; "
+            f"generators: {', '.join(sorted(GENERATORS))}"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class Traffic:
+    """One episode to drive: its label, traffic override (None: the log), episode seed and opponent index."""
+
+    label: str
+    override: Any
+    seed: int
+    opponent: int
+
+
+@dataclass(frozen=True, eq=False)
+class Panel:
+    """A rendered episode: its raw frames, its row, the agents it crashed into, and the GL that drew it."""
+
+    traffic: Traffic
+    frames: list[np.ndarray]
+    row: EpisodeRow
+    crashed_agents: tuple[int, ...]
+    backend: str
+    gl_renderer: str
+
+
+@dataclass(frozen=True)
+class RenderResult:
+    """What `render_episode` wrote and measured."""
+
+    path: Path
+    video_frames: int
+    rows: tuple[EpisodeRow, ...]
+    crash_video_frames: tuple[int, ...]
+    backend: str
+    gl_renderer: str
+    render_s: float
+    encode_s: float
+    episode_frames: int
+
+    @property
+    def render_fps(self) -> float:
+        return self.episode_frames / self.render_s if self.render_s > 0 else math.nan
+
+
+def _drive(env, agent, scenario_id: str, traffic: Traffic) -> tuple[EpisodeRow, np.ndarray]:
+    from catbench.bench.rollout import run_episode
+
+    row = run_episode(env, agent, scenario_id, traffic.seed, {"traffic": traffic.override})
+    return row, env.sim.ego_trajectory()
+
+
+def episode_traffic(env, agent, scenario: Scenario, spec: EpisodeSpec) -> tuple[Traffic, Traffic | None]:
+    """(the logged episode, the generated one or None), rebuilt as the generation benchmark builds them."""
+    from catbench.adversary import EgoRolloutBuffer, get_generator
+
+    sid = scenario.scenario_id
+    _, log_seed = unit_seeds(spec.seed, sid, spec.agent, "log", 0)
+    logged = Traffic("logged", None, log_seed, int(scenario.adversary))
+    method = spec.method()
+    if method is None:
+        return logged, None
+    _, traj = _drive(env, agent, sid, logged)
+    generator = get_generator(method.generator, **method.options)
+    buffer = EgoRolloutBuffer(BUFFER_SIZE)
+    buffer.add_episode(sid, traj)
+    generated = logged
+    for round_ in range(1, method.rounds + 1):
+        rng, episode_seed = unit_seeds(spec.seed, sid, spec.agent, method.name, round_)
+        plan = generator.generate(scenario, buffer, rng)
+        if plan.extra.get("unchanged") is True:
+            generated = Traffic(method.name, None, log_seed, int(plan.opponent))
+            continue
+        generated = Traffic(method.name, plan.to_traffic(scenario), episode_seed, int(plan.opponent))
+        if round_ < method.rounds:
+            _, traj = _drive(env, agent, sid, generated)
+            buffer.add_episode(sid, traj)
+    return logged, generated
+
+
+def view_points(scenario: Scenario, traffics: list[Traffic]) -> np.ndarray:
+    """The points a top-down view must show: the logged ego path and each episode's opponent path."""
+    s = scenario
+    pts = [np.stack([s.x[s.sdc][s.valid[s.sdc]], s.y[s.sdc][s.valid[s.sdc]]], axis=1)]
+    for t in traffics:
+        tracks = t.override.apply(s) if t.override is not None else None
+        x, y, valid = (tracks.x, tracks.y, tracks.valid) if tracks is not None else (s.x, s.y, s.valid)
+        pts.append(np.stack([x[t.opponent][valid[t.opponent]], y[t.opponent][valid[t.opponent]]], axis=1))
+    return np.concatenate(pts).astype(np.float64)
+
+
+def record(env, agent, scenario: Scenario, traffic: Traffic, config: RenderConfig, view, bar=None) -> Panel:
+    """Drive the episode once, rendering the simulator's state after the reset and after every step."""
+    obs, info = env.reset(seed=traffic.seed, options={"scenario_id": scenario.scenario_id, "traffic": traffic.override})
+    agent.reset(env, traffic.seed)
+    sim = env.sim
+    crash_xy = None
+    with SceneRenderer(sim.scene, scenario, config, view) as renderer:
+        frames = [renderer.frame(sim, traffic.opponent)]
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(agent.act(obs, env))
+            done = terminated or truncated
+            crashed = info["crashed_agents"]
+            if crashed and crash_xy is None:
+                a, f = crashed[0], sim.frame
+                crash_xy = (0.5 * (sim.ego.x + float(sim.tracks.x[a, f])),
+                            0.5 * (sim.ego.y + float(sim.tracks.y[a, f])))  # fmt: skip
+            frames.append(renderer.frame(sim, traffic.opponent, crashed, crash_xy))
+            if bar is not None:
+                bar.update(1)
+        backend, gl = renderer.backend, renderer.gl_renderer
+    return Panel(traffic, frames, EpisodeRow.from_info(info), tuple(info["crashed_agents"]), backend, gl)
+
+
+def _who(scenario: Scenario, agent: int, opponent: int) -> str:
+    kind = AgentType(int(scenario.agent_type[agent])).name.lower()
+    role = "the opponent" if agent == opponent else "not the opponent"
+    return f"{kind} {scenario.track_id[agent]} ({role})"
+
+
+def outcome_text(scenario: Scenario, panel: Panel) -> str:
+    """One line: what happened, when, and the route completion."""
+    row = panel.row
+    if row.crashed:
+        partner = _who(scenario, panel.crashed_agents[0], panel.traffic.opponent)
+        what = f"crash at {row.first_crash_frame / 10:.1f} s with {partner}"
+    elif row.out_of_road:
+        what = f"left the road ({row.out_of_road_cause}) at {row.out_of_road_frame / 10:.1f} s"
+    elif row.is_success:
+        what = f"arrived at {row.frames / 10:.1f} s"
+    else:
+        what = "no crash"
+    return f"outcome: {what}; route {100 * row.route_completion:.0f} %"
+
+
+def annotated(scenario: Scenario, panel: Panel, title: str, n_frames: int) -> list[np.ndarray]:
+    """The panel's frames with captions, padded to `n_frames` by holding its last frame."""
+    caption = Caption(title, outcome_text(scenario, panel))
+    crash_at = panel.row.first_crash_frame if panel.row.crashed else -1
+    crash_text = None
+    if crash_at >= 0:
+        crash_text = f"CRASH  {_who(scenario, panel.crashed_agents[0], panel.traffic.opponent)}"
+    out = []
+    for i in range(n_frames):
+        f = min(i, len(panel.frames) - 1)
+        out.append(annotate(panel.frames[f], caption, f, crash_text if 0 <= crash_at <= f else None))
+    return out
+
+
+def render_episode(
+    bank: Bank,
+    spec: EpisodeSpec,
+    out: str | Path,
+    config: RenderConfig | None = None,
+    side: bool = False,
+    progress: bool = False,
+) -> RenderResult:
+    """Render the episode of `spec` to `out` (.mp4, or .gif); `side`: the logged episode on the left, the
+    generated one on the right, both under one camera. Writes `out` with a `.json` sidecar (what, outcome,
+    timings, provenance) beside it."""
+    import torch
+
+    from catbench.agents import get_agent
+    from catbench.env.drive import CATDriveEnv
+
+    config = (config or RenderConfig()).validate()
+    method = spec.method()
+    if side and method is None:
+        raise ValueError("--side-by-side needs a generator: the logged scene is put next to the generated one")
+    scenario = bank.load(spec.scenario_id)
+    agent = get_agent(spec.agent)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the benchmark's workers: the same arithmetic, the same episodes
+    env = CATDriveEnv(bank, split=None, config=dict(spec.drive) or None, ego_control=agent.ego_control,
+                      scenario_ids=[spec.scenario_id])  # fmt: skip
+    try:
+        logged, generated = episode_traffic(env, agent, scenario, spec)
+        shown = [logged, generated] if side else [generated or logged]
+        view = frame_view(view_points(scenario, shown), config) if config.camera == "topdown" else None
+        bar = _bar(progress, len(shown))
+        start = time.perf_counter()
+        panels = [record(env, agent, scenario, t, config, view, bar) for t in shown]
+        render_s = time.perf_counter() - start
+        if bar is not None:
+            bar.close()
+    finally:
+        env.close()
+        torch.set_num_threads(threads)
+    return _write(bank, spec, scenario, panels, config, Path(out), render_s)
+
+
+def _bar(progress: bool, n_episodes: int):
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=90 * n_episodes, desc="render", unit="frame", leave=False)
+
+
+def _titles(spec: EpisodeSpec, panels: list[Panel]) -> list[str]:
+    head = f"{spec.scenario_id} | agent {spec.agent}"
+    if len(panels) == 2:
+        return [f"{head} | logged scene", f"{head} | generator {spec.generator}"]
+    gen = spec.generator if spec.generator is not None else "none (logged traffic)"
+    return [f"{head} | generator {gen} | seed {spec.seed}"]
+
+
+def _write(bank, spec, scenario, panels: list[Panel], config: RenderConfig, out: Path, render_s: float):
+    from catbench.render.video import write_video
+
+    n = max(len(p.frames) for p in panels) + int(round(config.hold_s * config.fps))
+    columns = [annotated(scenario, p, t, n) for p, t in zip(panels, _titles(spec, panels), strict=True)]
+    frames = columns[0] if len(columns) == 1 else [side_by_side(a, b) for a, b in zip(*columns, strict=True)]
+    start = time.perf_counter()
+    path = write_video(frames, out, config.fps)
+    encode_s = time.perf_counter() - start
+    result = RenderResult(
+        path=path,
+        video_frames=len(frames),
+        rows=tuple(p.row for p in panels),
+        crash_video_frames=tuple(p.row.first_crash_frame if p.row.crashed else -1 for p in panels),
+        backend=panels[0].backend,
+        gl_renderer=panels[0].gl_renderer,
+        render_s=render_s,
+        encode_s=encode_s,
+        episode_frames=sum(len(p.frames) for p in panels),
+    )
+    _sidecar(bank, spec, scenario, panels, config, result)
+    return result
+
+
+def _sidecar(bank, spec, scenario, panels, config, result: RenderResult) -> Path:
+    import dataclasses
+    import json
+
+    from catbench import __version__
+    from catbench.bench.generation import _write_atomic
+    from catbench.bench.provenance import git_sha
+
+    record = {
+        "video": result.path.name,
+        "episode": {**dataclasses.asdict(spec), "drive": dict(spec.drive)},
+        "render": dataclasses.asdict(config),
+        "panels": [
+            {
+                "label": p.traffic.label,
+                "episode_seed": p.traffic.seed,
+                "opponent": str(scenario.track_id[p.traffic.opponent]),
+                "crash_video_frame": c,
+                "outcome": p.row.as_record(),
+            }
+            for p, c in zip(panels, result.crash_video_frames, strict=True)
+        ],
+        "video_frames": result.video_frames,
+        "backend": result.backend,
+        "gl_renderer": result.gl_renderer,
+        "timing": {"render_s": result.render_s, "encode_s": result.encode_s, "render_fps": result.render_fps},
+        "provenance": {"bank_sha256": bank.sha256, "seed": spec.seed, "catbench_version": __version__,
+                       "git_sha": git_sha()},  # fmt: skip
+    }
+    path = result.path.with_suffix(".json")
+    _write_atomic(path, (json.dumps(record, indent=1) + "\n").encode())
+    return path

@@ -1,0 +1,86 @@
+"""Videos of the first N judged episodes of a generation-benchmark results folder (`bench generation --videos N`).
+
+Each episode is re-run from the folder's seeds (`run.json`, `episodes.csv`) and its outcome compared with the
+row the benchmark wrote, so a video that does not show the judged episode says so. Bad items (a scene missing
+from the bank, a generator that fails) are skipped and reported; the others are still written.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from catbench.render.episode import EpisodeSpec, render_episode
+from catbench.render.frames import RenderConfig
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import ScenarioError
+
+VIDEOS = "videos"
+
+
+@dataclass(frozen=True)
+class VideoReport:
+    """One requested video: where it went, whether its episode matched the benchmark's row, or why it failed."""
+
+    scenario_id: str
+    agent: str
+    method: str
+    path: Path | None
+    matches: bool
+    problem: str = ""
+
+
+def _judged_rows(results: Path) -> list[dict[str, str]]:
+    path = results / "episodes.csv"
+    if not path.exists():
+        raise ScenarioError(f"{path}: missing (not a generation results folder?)")
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for field in ("scenario_id", "agent", "method", "final", "first_crash_frame", "crashed_with"):
+        if rows and field not in rows[0]:
+            raise ScenarioError(f"{path}: no column {field!r}")
+    return [r for r in rows if r["final"] == "True"]
+
+
+def _manifest(results: Path, bank: Bank) -> dict:
+    path = results / "run.json"
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ScenarioError(f"{path}: unreadable ({err})") from None
+    if manifest.get("bank_sha256") != bank.sha256:
+        raise ScenarioError(f"{path}: field 'bank_sha256' names another bank than {bank.path}")
+    return manifest
+
+
+def render_results(
+    results: str | Path,
+    n: int,
+    bank: Bank,
+    config: RenderConfig | None = None,
+    out: str | Path | None = None,
+    progress: bool = False,
+) -> list[VideoReport]:
+    """Render the first `n` judged episodes of `results` (in `episodes.csv` order) to `out` (default
+    `results/videos/`), one `<scene>.<agent>.<method>.mp4` (+ .json) each."""
+    results = Path(results)
+    manifest = _manifest(results, bank)
+    out = Path(out) if out is not None else results / VIDEOS
+    reports = []
+    for row in _judged_rows(results)[: max(n, 0)]:
+        sid, agent, method = row["scenario_id"], row["agent"], row["method"]
+        spec = EpisodeSpec(sid, agent, method, int(manifest["seed"]), dict(manifest.get("drive") or {}))
+        name = "".join(c if c.isalnum() or c in "-_.@" else "_" for c in f"{sid}.{agent}.{method}")
+        try:
+            result = render_episode(bank, spec, out / f"{name}.mp4", config, progress=progress)
+        except (ScenarioError, ValueError, OSError) as err:
+            reports.append(VideoReport(sid, agent, method, None, False, str(err)))
+            continue
+        got = result.rows[-1]
+        want = (int(row["first_crash_frame"]), row["crashed_with"])
+        have = (got.first_crash_frame, ";".join(got.crashed_with))
+        problem = "" if have == want else f"re-run gave crash (frame, agents) {have}, episodes.csv has {want}"
+        reports.append(VideoReport(sid, agent, method, result.path, not problem, problem))
+    return reports
