@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 
 import pytest
@@ -34,6 +35,14 @@ ROWS = [
     row("d", vehicle=True, vru=True, completion=0.5, success=False, crashed_with=("7", "p1")),
     row("e", off=True, completion=0.1, success=False),
 ]
+
+
+def test_an_object_contact_is_reported_beside_the_crash_rate_never_in_it():
+    cone = dataclasses.replace(row("f", crashed_with=("cone",)), crash_object=True, first_object_crash_frame=30)
+    summary = summarize([*ROWS, cone])
+    assert summary["crash_rate"] == pytest.approx(3 / 6) and summary["crash_vehicle_rate"] == pytest.approx(2 / 6)
+    assert summary["crash_object_rate"] == pytest.approx(1 / 6)
+    assert cone.as_record()["crash_object"] is True and "crash_object" in ROW_COLUMNS
 
 
 def test_metrics_by_hand():
