@@ -317,6 +317,7 @@ class _Trainer:
         _, params, _ = load_from_zip_file(stem.with_suffix(".zip"), load_data=False, device="cpu")
         model.set_parameters(params, exact_match=True, device="cpu")
         model.num_timesteps = int(state["step"])
+        self.context.progress.num_timesteps = model.num_timesteps  # the first episode's p(t) is the checkpoint's
         model._n_updates = int(state["n_updates"])
         model._episode_num = int(state["episode_num"])
         self._wall_before = float(state["wall_s"])

@@ -1,0 +1,360 @@
+"""The Table-2 sweep: train every (pipeline, seed), evaluate each run every K steps in both settings, aggregate.
+
+Layout of the sweep folder `out`:
+- `sweep.json`: what the folder holds (protocol, steps, eval_every, bank sha256, ...); a rerun with other settings
+  is refused, a rerun with the same ones resumes.
+- `runs/<pipeline>-s<seed>/`: the run's `train` folder (policy.zip, metadata.json, episodes.csv, checkpoints/),
+  `evals.jsonl` (one JSON line per evaluation: step and the `catbench.bench.evaluate` summary) and `done.json`
+  once the run and its final evaluation are complete. A finished run is never redone; an unfinished one resumes
+  from its latest checkpoint (and first evaluates that checkpoint if the interruption came during its evaluation).
+- `summary.json`, `table.md`, `curves.png`: the aggregate, rewritten (atomically) at the end of every sweep.
+
+Every run checkpoints every `eval_every` steps and is evaluated there (`catbench.bench.evaluate.evaluate`, the code
+of `python -m catbench eval`), with the evaluation's wall time left out of the run's training time. Runs go to
+W worker processes (`executor="local"`) or to Ray tasks (`executor="ray"`; `ray.init(address=$RAY_ADDRESS)` when
+set, else a local instance), each with one torch thread: a run's results do not depend on the executor.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import math
+import multiprocessing
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import ScenarioError
+
+SWEEP_FORMAT = "catbench-training-sweep/1"
+PROTOCOLS: dict[str, dict[str, int]] = {
+    "paper": {"steps": 1_000_000, "eval_every": 25_000},
+    "cpu": {"steps": 150_000, "eval_every": 10_000},
+}
+"""`paper`: the paper's 1M steps, evaluated every 25k (a GPU or a large machine); `cpu`: the committed sweep, sized
+for two cores (the release's curves separate after ~150k steps; see the README for its measured cost)."""
+DEFAULT_PIPELINES = ("replay", "rule", "open_loop", "closed_loop")
+LAST_EVALS = 3
+"""Each run's figure is the mean of its last 3 evaluations (single evaluations swing by about +-5 points)."""
+METRICS = ("route_completion", "crash_rate", "out_of_road_rate", "success_rate")
+PAPER_TABLE2 = {
+    "replay": {"log_replay": (72.91, 19.89), "safety_critical": (63.48, 43.33)},
+    "rule": {"log_replay": (62.42, 15.61), "safety_critical": (56.68, 30.31)},
+    "open_loop": {"log_replay": (68.89, 17.15), "safety_critical": (63.48, 36.96)},
+    "closed_loop": {"log_replay": (72.47, 13.43), "safety_critical": (67.62, 28.15)},
+}
+"""The paper's Table 2, (route completion %, crash rate %) per setting (cat_notes.md)."""
+RUN_ENV_VARS = ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS", "CATBENCH_PRETRAINED")
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """One sweep.
+
+    Attributes:
+      pipelines, seeds: the runs are their product.
+      steps: env steps per run; eval_every: steps between evaluations (and checkpoints).
+      protocol: the preset the defaults came from ("paper", "cpu" or "custom").
+      eval_limit: evaluate on the first N scenes of `eval_split` only (None: all).
+      workers: runs at once; executor: "local" (processes) or "ray".
+      update: the TD3 update path; loop: the training-loop preset (`catbench.train.config.LOOP_PRESETS`).
+    """
+
+    pipelines: tuple[str, ...] = DEFAULT_PIPELINES
+    seeds: tuple[int, ...] = (0, 1, 2)
+    steps: int = PROTOCOLS["cpu"]["steps"]
+    eval_every: int = PROTOCOLS["cpu"]["eval_every"]
+    protocol: str = "cpu"
+    eval_split: str = "test"
+    eval_limit: int | None = None
+    workers: int = 2
+    executor: str = "local"
+    update: str = "lean"
+    loop: str = "paper"
+
+    def validate(self) -> SweepConfig:
+        from catbench.train.config import LOOP_PRESETS
+        from catbench.train.pipelines import pipeline_names
+
+        unknown = [p for p in self.pipelines if p not in pipeline_names()]
+        if unknown or not self.pipelines:
+            raise ScenarioError(f"--pipelines: unknown or none {unknown}; known: {', '.join(pipeline_names())}")
+        if not self.seeds:
+            raise ScenarioError("--seeds: at least one seed is needed")
+        if len(set(self.seeds)) != len(self.seeds) or len(set(self.pipelines)) != len(self.pipelines):
+            raise ScenarioError("--pipelines / --seeds: must not repeat")
+        if self.steps < 1:
+            raise ScenarioError(f"--steps: must be >= 1, got {self.steps}")
+        if not 1 <= self.eval_every <= self.steps:
+            raise ScenarioError(f"--eval-every: must be in [1, steps = {self.steps}], got {self.eval_every}")
+        if self.workers < 1:
+            raise ScenarioError(f"--workers: must be >= 1, got {self.workers}")
+        if self.executor not in ("local", "ray"):
+            raise ScenarioError(f"--executor: must be local or ray, got {self.executor!r}")
+        if self.eval_limit is not None and self.eval_limit < 1:
+            raise ScenarioError(f"--eval-limit: must be >= 1, got {self.eval_limit}")
+        if self.loop not in LOOP_PRESETS:
+            raise ScenarioError(f"--loop: must be one of {', '.join(LOOP_PRESETS)}, got {self.loop!r}")
+        return self
+
+    def manifest(self, bank: Bank) -> dict[str, Any]:
+        """What must match for a rerun to resume (pipelines and seeds may change between reruns)."""
+        keys = ("steps", "eval_every", "eval_split", "eval_limit", "update", "loop")
+        return {"format": SWEEP_FORMAT, "bank_sha256": bank.sha256, **{k: getattr(self, k) for k in keys}}
+
+
+def run_name(pipeline: str, seed: int) -> str:
+    return f"{pipeline}-s{seed}"
+
+
+# ---------------------------------------------------------------------- one run (in a worker)
+def _evals(path: Path) -> list[dict[str, Any]]:
+    from catbench.bench.generation import load_records
+
+    return load_records(path, repair=True)
+
+
+def _evaluate_checkpoint(bank: Bank, config: SweepConfig, seed: int, step: int, policy: Path, evals: Path) -> None:
+    from catbench.agents.rl import TD3Agent
+    from catbench.bench.evaluate import evaluate
+    from catbench.bench.generation import _nan_to_none, append_record
+
+    if any(r["step"] == step for r in _evals(evals)):
+        return
+    result = evaluate(TD3Agent(policy), bank, config.eval_split, seed=seed, limit=config.eval_limit)
+    append_record(evals, _nan_to_none({"step": int(step), "summary": result.summary, "skipped": list(result.skipped)}))
+
+
+def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, seed: int, out: str,
+            env: Mapping[str, str]) -> dict[str, Any]:  # fmt: skip
+    """Train and evaluate one (pipeline, seed) into `out/runs/<name>` (resuming); returns its `done.json`."""
+    import torch
+
+    from catbench.bench.generation import _write_atomic
+    from catbench.train.config import LOOP_PRESETS, default_config
+    from catbench.train.td3 import train
+
+    os.environ.update(env)
+    torch.set_num_threads(1)
+    config = SweepConfig(**{**config_record, "pipelines": tuple(config_record["pipelines"]),
+                            "seeds": tuple(config_record["seeds"])})  # fmt: skip
+    run_dir = Path(out) / "runs" / run_name(pipeline, seed)
+    done = run_dir / "done.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    bank = Bank(bank_path)
+    evals = run_dir / "evals.jsonl"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    latest = sorted((run_dir / "checkpoints").glob("step_?????????.json"))
+    if latest:  # an evaluation cut short by the interruption is done first
+        step = int(latest[-1].stem.split("_")[1])
+        if step % config.eval_every == 0 or step == config.steps:
+            _evaluate_checkpoint(bank, config, seed, step, latest[-1].with_suffix(".zip"), evals)
+
+    def on_checkpoint(step: int, stem: Path) -> None:
+        if step % config.eval_every == 0 or step == config.steps:
+            _evaluate_checkpoint(bank, config, seed, step, stem.with_suffix(".zip"), evals)
+
+    result = train(
+        bank, config.steps, seed, run_dir, pipeline=pipeline, resume=bool(latest),
+        config=default_config().for_steps(config.steps), checkpoint_every=config.eval_every, threads=1,
+        command=["python", "-m", "catbench", "bench", "training", "(run)", pipeline, str(seed)],
+        loop=LOOP_PRESETS[config.loop], update=config.update, on_checkpoint=on_checkpoint,
+    )  # fmt: skip
+    record = {"pipeline": pipeline, "seed": seed, "metadata": result.metadata, "evals": _evals(evals)}
+    _write_atomic(done, (json.dumps(record, indent=1) + "\n").encode())
+    return record
+
+
+# ---------------------------------------------------------------------- the sweep
+def _submit_local(jobs: list[tuple], workers: int) -> list[dict[str, Any]]:
+    if workers == 1:
+        return [run_one(*job) for job in jobs]
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        return list(pool.map(run_one, *zip(*jobs, strict=True)))
+
+
+def _submit_ray(jobs: list[tuple], workers: int) -> list[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise ScenarioError("--executor ray: ray is not installed (pip install 'catbench[ray]')") from None
+    started = not ray.is_initialized()
+    if started:
+        address = os.environ.get("RAY_ADDRESS")
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(run_one)
+        return ray.get([task.remote(*job) for job in jobs])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any]) -> dict[str, Any]:
+    """Run (or resume) every run of the sweep, then write `summary.json`, `table.md` and `curves.png`."""
+    from catbench.bench.generation import _write_atomic
+
+    config.validate()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest_path = out / "sweep.json"
+    manifest = config.manifest(bank)
+    if manifest_path.is_file():
+        before = json.loads(manifest_path.read_text())
+        diff = sorted(k for k in manifest if before.get(k) != manifest[k])
+        if diff:
+            raise ScenarioError(f"{out}: holds a sweep with other settings ({', '.join(diff)}); use a new --out")
+    else:
+        _write_atomic(manifest_path, (json.dumps(manifest, indent=1) + "\n").encode())
+    env = {k: os.environ[k] for k in RUN_ENV_VARS if k in os.environ}
+    record = {**asdict(config), "pipelines": list(config.pipelines), "seeds": list(config.seeds)}
+    jobs = [(str(bank.path), record, p, s, str(out), env) for p in config.pipelines for s in config.seeds]
+    submit = _submit_ray if config.executor == "ray" else _submit_local
+    runs = submit(jobs, config.workers)
+    summary = aggregate(runs, config, bank, provenance)
+    from catbench.bench.generation import _nan_to_none
+
+    _write_atomic(out / "summary.json", (json.dumps(_nan_to_none(summary), indent=1) + "\n").encode())
+    _write_atomic(out / "table.md", table_markdown(summary).encode())
+    plot_curves(runs, config, out / "curves.png")
+    return summary
+
+
+# ---------------------------------------------------------------------- aggregation
+def run_figures(run: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """{setting: {metric: mean over the run's last `LAST_EVALS` evaluations}}."""
+    from catbench.bench.evaluate import SETTINGS
+
+    evals = sorted(run["evals"], key=lambda r: r["step"])[-LAST_EVALS:]
+    out: dict[str, dict[str, float]] = {}
+    for setting in SETTINGS:
+        out[setting] = {}
+        for metric in METRICS:
+            values = [e["summary"][setting][metric]["value"] for e in evals]
+            values = [v for v in values if v is not None]
+            out[setting][metric] = float(np.mean(values)) if values else math.nan
+    return out
+
+
+def _stat(per_seed: Mapping[str, float]) -> dict[str, Any]:
+    values = np.array(list(per_seed.values()), float)
+    return {"mean": float(np.mean(values)), "std": float(np.std(values)), "per_seed": dict(per_seed)}
+
+
+def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank,
+              provenance: Mapping[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """The `summary.json` contract: per pipeline the seeds' mean, std and values of each run's figures."""
+    from catbench.bench.evaluate import SETTINGS
+
+    pipelines: dict[str, Any] = {}
+    for pipeline in config.pipelines:
+        mine = sorted((r for r in runs if r["pipeline"] == pipeline), key=lambda r: r["seed"])
+        figures = {str(r["seed"]): run_figures(r) for r in mine}
+        walls = [r["metadata"]["wall_s"] / r["metadata"]["steps"] for r in mine]
+        rates = [r["metadata"]["steps_per_s"] for r in mine]
+        settings = {
+            s: {m: _stat({seed: f[s][m] for seed, f in figures.items()}) for m in METRICS} for s in SETTINGS
+        }
+        pipelines[pipeline] = {
+            "n_runs": len(mine),
+            "wall_s_per_step": float(np.mean(walls)),
+            "env_steps_per_s": float(np.mean(rates)),
+            "steps": [int(r["metadata"]["steps"]) for r in mine],
+            "wall_s": [float(r["metadata"]["wall_s"]) for r in mine],
+            "n_evals": [len(r["evals"]) for r in mine],
+            "settings": settings,
+        }
+    summary: dict[str, Any] = {
+        "protocol": config.protocol,
+        "bank_sha256": bank.sha256,
+        "steps": config.steps,
+        "eval_every": config.eval_every,
+        "seeds": list(config.seeds),
+        "pipelines": pipelines,
+    }
+    if "replay" in pipelines and "closed_loop" in pipelines:
+        summary["closed_loop_wall_per_step_vs_replay"] = (
+            pipelines["closed_loop"]["wall_s_per_step"] / pipelines["replay"]["wall_s_per_step"]
+        )
+    summary["eval"] = {"split": config.eval_split, "limit": config.eval_limit, "last_evals": LAST_EVALS}
+    summary["training"] = {"update": config.update, "loop": config.loop, "workers": config.workers,
+                           "executor": config.executor}  # fmt: skip
+    summary["provenance"] = dict(provenance)
+    return summary
+
+
+def _pct(stat: Mapping[str, Any]) -> str:
+    return f"{100 * stat['mean']:.1f} ± {100 * stat['std']:.1f}"
+
+
+def table_markdown(summary: Mapping[str, Any]) -> str:
+    """Table-2-shaped: route completion / crash rate per pipeline and setting (mean ± std over seeds, %), and
+    the paper's numbers beside them."""
+    labels = {"replay": "No Adv (replay)", "rule": "Rule-based", "open_loop": "Open-loop", "closed_loop": "Closed-loop"}
+    lines = [
+        f"Protocol {summary['protocol']}: {summary['steps']} env steps per run, evaluation every "
+        f"{summary['eval_every']} on split {summary['eval']['split']}, seeds {summary['seeds']}; each run's figure "
+        f"is the mean of its last {summary['eval']['last_evals']} evaluations, then mean ± std over seeds (%).",
+        "",
+        "| Pipeline | Log replay: route completion | crash rate | Safety-critical: route completion | crash rate "
+        "| Paper (log / safety-critical: RC, CR) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, p in summary["pipelines"].items():
+        lr, sc = p["settings"]["log_replay"], p["settings"]["safety_critical"]
+        paper = PAPER_TABLE2.get(name)
+        ref = (f"{paper['log_replay'][0]} / {paper['log_replay'][1]}; {paper['safety_critical'][0]} / "
+               f"{paper['safety_critical'][1]}") if paper else ""  # fmt: skip
+        lines.append(
+            f"| {labels.get(name, name)} | {_pct(lr['route_completion'])} | {_pct(lr['crash_rate'])} | "
+            f"{_pct(sc['route_completion'])} | {_pct(sc['crash_rate'])} | {ref} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_curves(runs: Sequence[Mapping[str, Any]], config: SweepConfig, path: Path) -> None:
+    """Route completion and crash rate against steps, both settings, one line per pipeline (mean over seeds) with
+    the seeds' min-max shaded; written atomically."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from catbench.bench.evaluate import SETTINGS
+    from catbench.bench.generation import _write_atomic
+
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for col, setting in enumerate(SETTINGS):
+        for row, metric in enumerate(("route_completion", "crash_rate")):
+            ax = axes[row][col]
+            for pipeline in config.pipelines:
+                series = [{e["step"]: e["summary"][setting][metric]["value"] for e in r["evals"]}
+                          for r in runs if r["pipeline"] == pipeline]  # fmt: skip
+                steps = sorted(set.intersection(*(set(s) for s in series))) if series else []
+                if not steps:
+                    continue
+                values = np.array([[s[k] if s[k] is not None else np.nan for k in steps] for s in series], float)
+                ax.plot(steps, np.nanmean(values, 0), label=pipeline)
+                ax.fill_between(steps, np.nanmin(values, 0), np.nanmax(values, 0), alpha=0.2)
+            ax.set_title(f"{setting.replace('_', ' ')}: {metric.replace('_', ' ')}")
+            ax.set_xlabel("env steps")
+            ax.grid(alpha=0.3)
+    axes[0][0].legend()
+    fig.tight_layout()
+    blob = io.BytesIO()
+    fig.savefig(blob, format="png", dpi=100)
+    plt.close(fig)
+    _write_atomic(path, blob.getvalue())

@@ -1,0 +1,78 @@
+"""`python -m catbench bench training`: the Table-2 sweep (train every pipeline x seed, evaluate, aggregate)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from catbench.cli.common import add_bank, print_json
+from catbench.scenario.types import ScenarioError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    from catbench.bench.training import DEFAULT_PIPELINES, PROTOCOLS
+
+    parser = subparsers.add_parser(
+        "training",
+        help="the Table-2 sweep: train each pipeline x seed, evaluate every K steps in both settings (resumable)",
+        description="Trains every (pipeline, seed) on the train split and evaluates each run every --eval-every "
+        "steps and at the end on the test split, with logged and with CAT traffic (catbench.bench.training). "
+        "Rerunning into the same --out resumes unfinished runs; finished runs are never redone. Presets: "
+        + "; ".join(f"{k}: {v['steps']} steps, eval every {v['eval_every']}" for k, v in PROTOCOLS.items()),
+    )
+    parser.add_argument("--pipelines", default=",".join(DEFAULT_PIPELINES), help="comma-separated pipelines")
+    parser.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds (default 0,1,2)")
+    parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="cpu", help="preset (default cpu)")
+    parser.add_argument("--steps", type=int, default=None, help="env steps per run (overrides the protocol)")
+    parser.add_argument("--eval-every", type=int, default=None, help="steps between evaluations (overrides it)")
+    parser.add_argument("--eval-limit", type=int, default=None, help="evaluate on the first N test scenes only")
+    parser.add_argument("--out", required=True, help="sweep folder (keep it outside the work tree)")
+    parser.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or Ray")
+    parser.add_argument("--workers", type=int, default=2, help="runs at once (default 2: one per core here)")
+    parser.add_argument("--update", choices=("lean", "sb3"), default="lean", help="TD3 update path (default lean)")
+    parser.add_argument("--loop", default="paper", help="training-loop preset: paper (default) or release")
+    add_bank(parser)
+    parser.add_argument("--json", action="store_true", help="print summary.json")
+    parser.set_defaults(func=run)
+
+
+def parse_list(text: str, name: str, cast=str) -> tuple:
+    """A comma-separated argument as a tuple; empty or malformed raises naming the argument."""
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise ScenarioError(f"{name}: empty")
+    try:
+        return tuple(cast(t) for t in items)
+    except ValueError:
+        raise ScenarioError(f"{name}: cannot read {text!r}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from catbench.bench.provenance import provenance
+    from catbench.bench.training import PROTOCOLS, SweepConfig, run_sweep, table_markdown
+    from catbench.scenario.default import resolve_bank
+
+    preset = PROTOCOLS[args.protocol]
+    overridden = args.steps is not None or args.eval_every is not None
+    config = SweepConfig(
+        pipelines=parse_list(args.pipelines, "--pipelines"),
+        seeds=parse_list(args.seeds, "--seeds", int),
+        steps=preset["steps"] if args.steps is None else args.steps,
+        eval_every=preset["eval_every"] if args.eval_every is None else args.eval_every,
+        protocol=f"{args.protocol}+custom" if overridden else args.protocol,
+        eval_limit=args.eval_limit,
+        workers=args.workers,
+        executor=args.executor,
+        update=args.update,
+        loop=args.loop,
+    ).validate()
+    resolved = resolve_bank(args.bank, quiet=True)
+    print(f"sweep on {resolved.describe()}: {len(config.pipelines) * len(config.seeds)} runs", file=sys.stderr)
+    summary = run_sweep(resolved.bank, config, args.out, provenance(resolved))
+    if args.json:
+        from catbench.bench.generation import _nan_to_none
+
+        print_json(_nan_to_none(summary))
+    else:
+        print(table_markdown(summary))
+    return 0
