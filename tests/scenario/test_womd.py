@@ -20,6 +20,7 @@ pytestmark = pytest.mark.womd
 
 POSITION_TOL = 0.01  # m
 HEADING_TOL = 1e-4  # rad
+SIZES = ("length", "width", "height")
 
 
 @dataclass
@@ -34,6 +35,7 @@ class ArchivePass:
     size_error: float = 0.0
     map_error: float = 0.0
     mismatches: list[str] = field(default_factory=list)
+    swapped: set[tuple[str, str]] = field(default_factory=set)
 
     def expect(self, condition: bool, scene: str, what: str) -> None:
         if not condition:
@@ -59,9 +61,16 @@ def compare(result: ArchivePass, record: dict, scenario) -> None:
     result.velocity_error = max(result.velocity_error, float(np.abs(stored_vel[v] - vel[v]).max()))
     for name in ("x", "y", "yaw", "vx", "vy"):
         result.expect(bool(np.all(getattr(scenario, name)[~v] == 0)), sid, f"{name} not zero on invalid frames")
-    for name in ("length", "width", "height"):
-        expected = np.array([np.median(s[name][s["valid"]].astype(np.float64)) for s in states])
-        result.size_error = max(result.size_error, float(np.abs(getattr(scenario, name) - expected).max()))
+    medians = {n: np.array([np.median(s[n][s["valid"]].astype(np.float64)) for s in states]) for n in SIZES}
+    # the importer's one repair WOMD needs: a vehicle whose median width exceeds its median length is turned round
+    wide = np.array([tracks[k]["type"] == "VEHICLE" for k in ids]) & (medians["width"] > medians["length"])
+    medians["length"], medians["width"] = (
+        np.where(wide, medians["width"], medians["length"]),
+        np.where(wide, medians["length"], medians["width"]),
+    )
+    result.swapped |= {(sid, ids[i]) for i in np.flatnonzero(wide)}
+    for name in SIZES:
+        result.size_error = max(result.size_error, float(np.abs(getattr(scenario, name) - medians[name]).max()))
     meta = record["metadata"]
     sdc = scenario.sdc
     result.expect(scenario.track_id[sdc] == meta["sdc_id"], sid, "sdc is not metadata.sdc_id")
@@ -141,6 +150,13 @@ def test_round_trip_against_the_source_pickles(archive_pass):
     assert archive_pass.velocity_error <= 1e-6
     assert archive_pass.size_error <= 1e-5
     assert archive_pass.map_error <= POSITION_TOL
+
+
+def test_the_only_box_repairs_are_the_swaps_of_vehicles_wider_than_long(womd_bank, archive_pass):
+    repairs = womd_bank.info()["repairs"]
+    assert {r["action"] for r in repairs} <= {"swap"}  # no NaN or non-positive size on a valid WOMD frame
+    assert {(r["scenario_id"], r["track_id"]) for r in repairs} == archive_pass.swapped
+    assert len(repairs) == len(archive_pass.swapped)
 
 
 def test_every_scene_validates_and_is_recentred(womd_bank):
