@@ -1,0 +1,106 @@
+"""Training throughput at the paper's TD3 settings (256-256, batch 256, one update per env step), measured.
+
+For a fixed short run on the bank's train split, in one process and one torch thread per run:
+- `bare_env_steps_per_s`: the env alone, uniformly random actions (resets included), measured in the same run;
+- `train_steps_per_s` per pipeline: env steps per second of the updating phase of a run (after its warm-up of
+  random actions, timed from the run's own wall clock), with the lean update path (`catbench.train.lean`);
+- `sb3_train_steps_per_s`: the same for `replay` with SB3's own update, the in-run reference for the lean path;
+- `sweep_steps_per_s`: `workers` runs at once (the sweep's default parallelism), their steps/s added up.
+The targets are the issue's: one run >= 1.5x and the sweep >= 2.5x the 73 steps/s of one plain SB3 process (measured
+on a quiet 2-core machine); on a machine shared with other jobs, compare the in-run SB3 reference instead.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from catbench.scenario.bank import Bank
+
+PLAIN_SB3_STEPS_PER_S = 73.0
+"""One plain SB3 TD3 process at the paper's settings on a quiet 2-core machine (the issue's measurement)."""
+RUN_TARGET = 1.5
+SWEEP_TARGET = 2.5
+
+
+def bare_env_steps_per_s(bank: Bank, steps: int, seed: int) -> float:
+    """Env steps per second with uniformly random actions on the train split (resets included)."""
+    from catbench.env.drive import CATDriveEnv
+
+    env = CATDriveEnv(bank, split="train")
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(rng.uniform(-1.0, 1.0, 2).astype(np.float32))
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def updating_steps_per_s(bank_path: str, pipeline: str, steps: int, warmup: int, seed: int, update: str,
+                         env: dict[str, str] | None = None) -> float:  # fmt: skip
+    """Steps/s of a run's updating phase: train to the end of the warm-up, then on to `steps`, and divide the
+    steps by the second part's training wall time (scene compilation during the warm-up is left out)."""
+    import torch
+
+    from catbench.train.config import default_config
+    from catbench.train.td3 import train
+
+    os.environ.update(env or {})
+    torch.set_num_threads(1)
+    bank = Bank(bank_path)
+    config = default_config().for_steps(steps, learning_starts=warmup)
+    with tempfile.TemporaryDirectory(prefix="catbench-train-speed-") as tmp:
+        kwargs = dict(pipeline=pipeline, config=config, checkpoint_every=0, threads=1, update=update, command=[])
+        first = train(bank, steps, seed, tmp, stop_at=warmup, **kwargs)
+        second = train(bank, steps, seed, tmp, resume=True, **kwargs)
+    return (steps - warmup) / (second.metadata["wall_s"] - first.metadata["wall_s"])
+
+
+def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000, warmup: int = 500,
+                        seed: int = 0, workers: int = 2) -> dict[str, Any]:  # fmt: skip
+    """The figures of the module docstring (see there), with the targets and the ratios to them."""
+    env = {k: os.environ[k] for k in ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS") if k in os.environ}
+    path = str(bank.path)
+    record: dict[str, Any] = {"steps": steps, "warmup": warmup, "workers": workers}
+    record["bare_env_steps_per_s"] = bare_env_steps_per_s(bank, steps, seed)
+    record["train_steps_per_s"] = {p: updating_steps_per_s(path, p, steps, warmup, seed, "lean") for p in pipelines}
+    record["sb3_train_steps_per_s"] = updating_steps_per_s(path, "replay", steps, warmup, seed, "sb3")
+    ctx = multiprocessing.get_context("spawn")
+    sweep_pipeline = "closed_loop" if "closed_loop" in pipelines else pipelines[0]
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        rates = list(pool.map(updating_steps_per_s, *zip(*[
+            (path, sweep_pipeline, steps, warmup, seed + i, "lean", env) for i in range(workers)], strict=True)))
+    record["sweep_pipeline"] = sweep_pipeline
+    record["sweep_steps_per_s"] = float(sum(rates))
+    best_run = min(record["train_steps_per_s"].values())
+    record["lean_vs_sb3"] = record["train_steps_per_s"].get("replay", best_run) / record["sb3_train_steps_per_s"]
+    record["targets"] = {
+        "plain_sb3_steps_per_s": PLAIN_SB3_STEPS_PER_S,
+        "run_steps_per_s": RUN_TARGET * PLAIN_SB3_STEPS_PER_S,
+        "sweep_steps_per_s": SWEEP_TARGET * PLAIN_SB3_STEPS_PER_S,
+        "slowest_run_vs_plain_sb3": best_run / PLAIN_SB3_STEPS_PER_S,
+        "sweep_vs_plain_sb3": record["sweep_steps_per_s"] / PLAIN_SB3_STEPS_PER_S,
+        "slowest_run_vs_in_run_sb3": best_run / record["sb3_train_steps_per_s"],
+        "sweep_vs_in_run_sb3": record["sweep_steps_per_s"] / record["sb3_train_steps_per_s"],
+    }
+    record["load_average_1min"] = os.getloadavg()[0]
+    record["cpu_count"] = os.cpu_count()
+    return record
+
+
+def write_json(record: dict[str, Any], path: str | Path) -> None:
+    import json
+
+    from catbench.bench.generation import _write_atomic
+
+    _write_atomic(Path(path), (json.dumps(record, indent=1) + "\n").encode())
