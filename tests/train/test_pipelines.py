@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from stable_baselines3.common.utils import set_random_seed
 
 from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES
 from catbench.constants import CURRENT_INDEX
@@ -171,7 +172,7 @@ def test_lean_update_does_sb3s_math(synthetic_bank):
         model.replay_buffer.pos = 500
     models["lean"].replay_buffer.rewards[:] = models["sb3"].replay_buffer.rewards
     for model in models.values():
-        np.random.seed(0)  # SB3's buffer samples from numpy's global state
+        set_random_seed(0)  # SB3's buffer samples from numpy's global state, which SB3 seeds
         model.train(gradient_steps=4, batch_size=64)
     for (name, a), b in zip(models["sb3"].policy.state_dict().items(), models["lean"].policy.state_dict().values(),
                             strict=True):  # fmt: skip
