@@ -1,0 +1,204 @@
+"""Offscreen videos: the framing, the backend choice, the captions, and real clips rendered by the CLI.
+
+The clips are rendered in a subprocess: MuJoCo fixes its GL backend when it is first imported, which the test
+process did long before (through other tests) without `MUJOCO_GL`; the CLI must choose one itself.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from catbench.render import backend
+from catbench.render.frames import CRASH_RGBA, RenderConfig, frame_view
+from catbench.render.overlay import BORDER, Caption, annotate
+
+SIZE = (320, 240)
+
+
+def test_frame_view_puts_the_long_side_across_the_frame() -> None:
+    # 100 m along 30 degrees: the long axis must run left to right (the image's up is the azimuth, so
+    # azimuth = 30 + 90), centred on the midpoint; half width 50 + 12 m margin over the 4:3 aspect sets the
+    # vertical extent: 2 * 62 / (4 / 3) = 93 m (the 0 + 12 m across is smaller).
+    c, s = math.cos(math.radians(30)), math.sin(math.radians(30))
+    pts = np.array([[0.0, 0.0], [100 * c, 100 * s], [50 * c, 50 * s]])
+    view = frame_view(pts, RenderConfig())
+    assert view.azimuth % 180 == pytest.approx(120.0)
+    assert view.center == pytest.approx((50 * c, 50 * s))
+    assert view.extent == pytest.approx(93.0)
+
+
+def test_frame_view_of_a_point_keeps_the_margin() -> None:
+    view = frame_view(np.array([[5.0, -3.0]]), RenderConfig(margin=10.0))
+    assert view.center == pytest.approx((5.0, -3.0))
+    assert view.extent == pytest.approx(20.0)
+
+
+@pytest.mark.parametrize("bad", [{"camera": "fisheye"}, {"width": 641}, {"height": 10}, {"fps": 0}, {"samples": 3}])
+def test_render_config_rejects_bad_values(bad: dict) -> None:
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        RenderConfig(**bad).validate()
+
+
+def test_configure_keeps_the_users_backend(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(backend.GL_ENV, "OSMesa")
+    monkeypatch.setattr(backend, "probe", lambda name, timeout=60.0: pytest.fail("must not probe"))
+    assert backend.configure() == "osmesa"
+
+
+def test_configure_refuses_when_mujoco_is_already_imported(monkeypatch: pytest.MonkeyPatch) -> None:
+    import mujoco  # noqa: F401
+
+    monkeypatch.delenv(backend.GL_ENV, raising=False)
+    with pytest.raises(backend.RenderBackendError, match="imported before MUJOCO_GL"):
+        backend.configure()
+
+
+def test_no_working_backend_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(backend.GL_ENV, raising=False)
+    monkeypatch.delitem(sys.modules, "mujoco", raising=False)
+    monkeypatch.setattr(backend, "probe", lambda name, timeout=60.0: "libEGL.so.1: cannot open shared object")
+    with pytest.raises(backend.RenderBackendError, match="libosmesa6") as err:
+        backend.configure()
+    assert "egl: libEGL.so.1" in str(err.value)
+    assert backend.GL_ENV not in os.environ
+
+
+def test_software_renderers_are_recognised() -> None:
+    assert backend.is_software("llvmpipe (LLVM 15.0.6, 256 bits)")
+    assert not backend.is_software("NVIDIA GeForce RTX 4090/PCIe/SSE2")
+
+
+def test_wants_rendering() -> None:
+    from catbench.cli import wants_rendering
+
+    assert wants_rendering(["render", "--scenario", "x"])
+    assert wants_rendering(["bench", "generation", "--videos", "3"])
+    assert wants_rendering(["bench", "generation", "--videos=2"])
+    assert not wants_rendering(["bench", "generation", "--videos", "0"])
+    assert not wants_rendering(["render", "--help"])
+    assert not wants_rendering(["rollout", "--agent", "idm"])
+
+
+def _magenta(pixels: np.ndarray, tol: int = 60) -> np.ndarray:
+    want = np.array([round(255 * c) for c in CRASH_RGBA[:3]])
+    return (np.abs(pixels.astype(int) - want) <= tol).all(axis=-1)
+
+
+def test_annotate_marks_only_crash_frames() -> None:
+    frame = np.full((240, 320, 3), 60, np.uint8)
+    caption = Caption("scene | agent idm", "outcome: crash")
+    plain = annotate(frame, caption, 3, None)
+    crash = annotate(frame, caption, 4, "CRASH vehicle 7")
+    assert plain.shape == crash.shape == frame.shape
+    assert _magenta(crash[:, :BORDER]).all() and _magenta(crash[-BORDER:]).all()
+    assert not _magenta(plain[:, :BORDER]).any()
+    assert (plain[:20] != frame[:20]).any()  # the caption band is drawn
+
+
+# ---------------------------------------------------------------------- real clips (subprocess)
+def _clip(bank, scenario_id: str, out, gl: str | None, *extra: str) -> tuple[list[np.ndarray], dict]:
+    env = {k: v for k, v in os.environ.items() if k not in (backend.GL_ENV, "PYOPENGL_PLATFORM")}
+    if gl is not None:
+        env[backend.GL_ENV] = gl
+    cmd = [
+        sys.executable, "-m", "catbench", "render", "--bank", str(bank.path), "--scenario", scenario_id,
+        "--agent", "replay", "--generator", "rule", "--out", str(out), "--width", str(SIZE[0]),
+        "--height", str(SIZE[1]), "--no-progress", *extra,
+    ]  # fmt: skip
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    w, h = meta["size"]
+    frames = [np.frombuffer(b, np.uint8).reshape(h, w, 3) for b in reader]
+    return frames, json.loads(out.with_suffix(".json").read_text())
+
+
+def _require_backend() -> None:
+    if all(backend.probe(name) is not None for name in backend.CANDIDATES):
+        message = "neither EGL nor OSMesa can render here (apt-get install libegl1 libgl1-mesa-dri)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+def _ego_centroid(frame: np.ndarray) -> np.ndarray:
+    """Centre (row, col) of the ego's red pixels below the caption band (the ego is the only red thing)."""
+    body = frame[40:-24].astype(int)
+    red = (body[..., 0] > 150) & (body[..., 1] < 90) & (body[..., 2] < 90)
+    assert red.sum() >= 4, "the ego is not visible"
+    return np.argwhere(red).mean(axis=0)
+
+
+def test_render_clip_shows_the_simulated_episode(synthetic_bank, tmp_path) -> None:
+    _require_backend()
+    from catbench.agents import get_agent
+    from catbench.bench.rollout import run_episode
+    from catbench.env.drive import CATDriveEnv
+    from catbench.render.episode import EpisodeSpec, episode_traffic
+
+    sid = next(s for s in synthetic_bank.ids(None) if s.endswith("straight"))
+    frames, meta = _clip(synthetic_bank, sid, tmp_path / "clip.mp4", None)
+
+    # The episode on its own, without any rendering: the clip must show this crash at this frame.
+    agent = get_agent("replay")
+    env = CATDriveEnv(synthetic_bank, split=None, ego_control="replay", scenario_ids=[sid])
+    _, generated = episode_traffic(env, agent, synthetic_bank.load(sid), EpisodeSpec(sid, "replay", "rule", 0))
+    row = run_episode(env, agent, sid, generated.seed, {"traffic": generated.override})
+    assert row.crashed, "the rule-based attack must crash the replayed ego in this scene"
+    crash = meta["panels"][0]["crash_video_frame"]
+    assert crash == row.first_crash_frame
+    assert meta["panels"][0]["outcome"]["crashed_with"] == ";".join(row.crashed_with)
+    assert meta["backend"] == next(name for name in backend.CANDIDATES if backend.probe(name) is None)
+    assert len(frames) == meta["video_frames"] == crash + 1 + 10  # frames 0..crash, then 1 s held
+
+    assert frames[0].shape == (SIZE[1], SIZE[0], 3)
+    for frame in frames:
+        assert frame.std() > 10, "a blank frame"
+    moved = np.linalg.norm(_ego_centroid(frames[crash - 5]) - _ego_centroid(frames[0]))
+    assert moved > 10, f"the ego moved {moved:.1f} px in {crash - 5} frames"
+    edge = BORDER // 2
+    assert _magenta(frames[crash][:, edge]).mean() > 0.9 and _magenta(frames[-1][edge]).mean() > 0.9
+    assert _magenta(frames[crash - 1][:, edge]).mean() < 0.1
+
+
+def test_render_with_osmesa_when_installed(synthetic_bank, tmp_path) -> None:
+    # The clip above runs with the backend the CLI chose itself (EGL where Mesa's EGL works); this one names
+    # OSMesa (Debian libosmesa6), which the CLI must use as given.
+    reason = backend.probe("osmesa")
+    if reason is not None:
+        pytest.skip(f"osmesa cannot render here: {reason}")
+    sid = next(s for s in synthetic_bank.ids(None) if s.endswith("straight"))
+    frames, meta = _clip(synthetic_bank, sid, tmp_path / "osmesa.mp4", "osmesa", "--camera", "chase")
+    assert meta["backend"] == "osmesa"
+    assert all(frame.std() > 10 for frame in frames)
+
+
+def test_render_rejects_bad_input(synthetic_bank, tmp_path, monkeypatch, capsys) -> None:
+    from catbench.cli import main
+
+    monkeypatch.setenv(backend.GL_ENV, "egl")  # respected as given: nothing is probed for commands that fail early
+    base = ["render", "--bank", str(synthetic_bank.path), "--agent", "replay"]
+    first = synthetic_bank.ids(None)[0]
+    for args, needle in (
+        (["--scenario", "nope", "--out", str(tmp_path / "a.mp4")], "nope"),
+        (["--scenario", first, "--out", str(tmp_path / "a.avi")], "--out"),
+        (["--scenario", first, "--out", str(tmp_path / "a.mp4"), "--generator", "zzz"], "zzz"),
+        (["--scenario", first, "--out", str(tmp_path / "a.mp4"), "--env", "no_such_field=1"], "no_such_field"),
+        (["--scenario", first, "--out", str(tmp_path / "a.mp4"), "--agent", "nobody"], "nobody"),
+    ):
+        assert main(base + args) == 2
+        assert needle in capsys.readouterr().err
+    with pytest.raises(SystemExit) as usage:
+        main(base + ["--scenario", first, "--out", str(tmp_path / "a.mp4"), "--width", "333"])
+    assert usage.value.code == 2
+    assert not list(tmp_path.iterdir())
