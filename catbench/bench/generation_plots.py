@@ -1,83 +1,228 @@
 """Bird's-eye PNGs of the generation benchmark: per scene, one panel per (agent, method) of its judged episode.
 
-Road edges dark grey, lane centres light grey, other agents' boxes at frame 10 grey; the ego red (its driven path
-solid, its logged path dashed, its box at the first crash), the opponent blue (the plan solid, its logged future
-dashed, its box at the ego's first crash). The `raw` column is the logged scene.
+Road edges dark grey, lane centres light grey, other agents' boxes at frame 10 grey; the ego red, the opponent
+blue. Solid lines are what the episode played (the ego's driven path, the opponent's plan), dashed ones the log;
+dots along them mark every second, labelled every 3 s, and an arrow at the end gives the direction. Filled boxes
+are where the ego and opponent stand at frame 10 (when the attack starts), outlined boxes where they are at the
+ego's first crash; an agent other than the opponent that the ego hits is outlined in magenta. Each panel's
+title names what the ego hit. The `raw` column is the logged scene.
+
+Every panel is rotated so that the scene's long axis runs left to right, and the figure's panels take the
+scene's aspect (clamped to 1:1 .. 3:1), so a long straight road fills its panel instead of becoming a strip.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from catbench.constants import CURRENT_INDEX
+from catbench.constants import CURRENT_INDEX, DT
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, Scenario
+from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, AgentType, Scenario
 from catbench.sim.geometry import box_corners, make_boxes
 
 EGO_COLOR = "#d62728"
 ADV_COLOR = "#1f77b4"
+PARTNER_COLOR = "#e020e0"
 MARGIN = 15.0
 """Metres of map shown around the ego's and opponent's paths."""
+MAX_ASPECT = 3.0
+"""Widest panel (width / height); longer scenes get map margin above and below."""
+TICK_EVERY = 10
+LABEL_EVERY = 30
+"""Frames between the time dots along a path, and between their labels (10 Hz: 1 s and 3 s)."""
 
 
-def _box(ax, x: float, y: float, yaw: float, length: float, width: float, **style) -> None:
+@dataclass(frozen=True)
+class PanelFrame:
+    """A rotation of scene coordinates into panel coordinates: the long axis of the paths along x.
+
+    Attributes:
+      center: [2] the rotation's centre (scene metres).
+      angle: the long axis' heading (rad); panel x = scene direction `angle`.
+      lo, hi: [2] panel-coordinate limits (m), `MARGIN` included, widened to the panel's aspect.
+    """
+
+    center: np.ndarray
+    angle: float
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def xy(self, points: np.ndarray) -> np.ndarray:
+        c, s = math.cos(self.angle), math.sin(self.angle)
+        d = np.asarray(points, np.float64) - self.center
+        return np.stack([d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c], axis=-1)
+
+    @property
+    def aspect(self) -> float:
+        span = self.hi - self.lo
+        return float(span[0] / span[1])
+
+
+def panel_frame(points: np.ndarray, forward: np.ndarray | None = None) -> PanelFrame:
+    """The frame that puts the points' principal axis along x (pointing along `forward`, the ego's direction
+    of travel, so that it drives left to right), with `MARGIN` around and the aspect clamped."""
+    pts = np.asarray(points, np.float64)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    center = pts.mean(axis=0)
+    angle = 0.0
+    if len(pts) > 1:
+        _, _, vt = np.linalg.svd(pts - center, full_matrices=False)
+        axis = vt[0] if forward is None or float(np.dot(vt[0], forward)) >= 0 else -vt[0]
+        angle = math.atan2(axis[1], axis[0])
+    frame = PanelFrame(center, angle, np.zeros(2), np.ones(2))
+    q = frame.xy(pts)
+    lo, hi = q.min(axis=0) - MARGIN, q.max(axis=0) + MARGIN
+    span, mid = hi - lo, 0.5 * (hi + lo)
+    aspect = float(np.clip(span[0] / span[1], 1.0, MAX_ASPECT))
+    width = max(span[0], span[1] * aspect)
+    height = width / aspect
+    half = 0.5 * np.array([width, height])
+    return PanelFrame(center, angle, mid - half, mid + half)
+
+
+def _box(ax, frame: PanelFrame, x: float, y: float, yaw: float, length: float, width: float, **style) -> None:
     corners = box_corners(make_boxes(np.array([x]), np.array([y]), np.array([yaw]), length, width)[0])
+    corners = frame.xy(corners)
     ax.fill(corners[:, 0], corners[:, 1], **style)
 
 
-def draw_panel(ax, scenario: Scenario, ego: np.ndarray | None, plan_xy: np.ndarray | None, row: Mapping | None):
-    """One panel: the map, frame-10 traffic, the ego's and the opponent's paths (see the module docstring)."""
+def _timed_path(ax, frame: PanelFrame, xy: np.ndarray, first_frame: int, color: str, **style) -> None:
+    """A path with a dot each second (labelled every 3 s) and an arrow at its end giving the direction."""
+    if len(xy) < 2:
+        return
+    q = frame.xy(xy)
+    ax.plot(q[:, 0], q[:, 1], color=color, **style)
+    frames = first_frame + np.arange(len(q))
+    dots = frames % TICK_EVERY == 0
+    ax.plot(q[dots, 0], q[dots, 1], "o", ms=2.2, color=color, zorder=style.get("zorder", 5))
+    for k in np.flatnonzero((frames % LABEL_EVERY == 0) & (frames > 0)):
+        ax.annotate(f"{frames[k] * DT:.0f}s", q[k], xytext=(3, 3), textcoords="offset points", fontsize=5.5,
+                    color=color, zorder=9)  # fmt: skip
+    end = q[-1]
+    back = q[max(len(q) - 4, 0)]
+    if np.linalg.norm(end - back) > 0.3:
+        ax.annotate("", end, xytext=back, arrowprops={"arrowstyle": "-|>", "color": color, "lw": 1.0}, zorder=9)
+
+
+def draw_panel(ax, scenario: Scenario, ego: np.ndarray | None, plan_xy: np.ndarray | None, row: Mapping | None,
+               frame: PanelFrame | None = None) -> PanelFrame:  # fmt: skip
+    """One panel: the map, frame-10 traffic, the ego's and the opponent's paths (see the module docstring);
+    returns the panel frame used (computed from this panel's paths when not given)."""
     s, sdc, opp, now = scenario, scenario.sdc, scenario.adversary, CURRENT_INDEX
-    pts = [np.stack([s.x[sdc][s.valid[sdc]], s.y[sdc][s.valid[sdc]]], axis=1)]
-    if ego is not None:
-        pts.append(ego[:, :2])
-    if plan_xy is not None:
-        pts.append(plan_xy)
-    allp = np.concatenate(pts)
-    lo, hi = allp.min(axis=0) - MARGIN, allp.max(axis=0) + MARGIN
+    if frame is None:
+        frame = panel_frame(_view_points(s, [ego], [plan_xy]), _travel(s))
     from matplotlib.collections import LineCollection, PolyCollection
 
+    lo, hi = frame.lo, frame.hi
+
     def in_view(segments: np.ndarray) -> np.ndarray:
-        inside = np.all((segments >= lo) & (segments <= hi), axis=-1).any(axis=-1)
-        return segments[inside]
+        q = frame.xy(segments)
+        return q[np.all((q >= lo) & (q <= hi), axis=-1).any(axis=-1)]
 
     lanes, edges = in_view(s.road_map.segments(LANE_TYPES)), in_view(s.road_map.segments(ROAD_EDGE_TYPES))
     ax.add_collection(LineCollection(lanes, colors="#dddddd", linewidths=0.5, zorder=1))
     ax.add_collection(LineCollection(edges, colors="#555555", linewidths=0.8, zorder=2))
     others = np.flatnonzero(s.valid[:, now] & (np.arange(s.n_agents) != sdc) & (np.arange(s.n_agents) != opp))
-    corners = box_corners(make_boxes(s.x[others, now], s.y[others, now], s.yaw[others, now], s.length[others],
-                                     s.width[others]))  # fmt: skip
+    corners = frame.xy(box_corners(make_boxes(s.x[others, now], s.y[others, now], s.yaw[others, now],
+                                              s.length[others], s.width[others])))  # fmt: skip
     visible = np.all((corners >= lo) & (corners <= hi), axis=-1).any(axis=-1)
     ax.add_collection(PolyCollection(corners[visible], facecolors="#bbbbbb", edgecolors="none", zorder=3))
     fut = slice(now + 1, None)
-    ax.plot(s.x[sdc, fut][s.valid[sdc, fut]], s.y[sdc, fut][s.valid[sdc, fut]], "--", color=EGO_COLOR, lw=0.8,
-            alpha=0.6, zorder=4)  # fmt: skip
-    ax.plot(s.x[opp, fut][s.valid[opp, fut]], s.y[opp, fut][s.valid[opp, fut]], "--", color=ADV_COLOR, lw=0.8,
-            alpha=0.6, zorder=4)  # fmt: skip
+    for agent, color in ((sdc, EGO_COLOR), (opp, ADV_COLOR)):
+        logged = np.stack([s.x[agent, fut], s.y[agent, fut]], axis=1)[s.valid[agent, fut]]
+        ax.plot(*frame.xy(logged).T, "--", color=color, lw=0.8, alpha=0.6, zorder=4)
     if plan_xy is not None:
-        ax.plot(plan_xy[:, 0], plan_xy[:, 1], color=ADV_COLOR, lw=1.6, zorder=5)
+        _timed_path(ax, frame, plan_xy, now + 1, ADV_COLOR, lw=1.6, zorder=5)
     if ego is not None:
-        ax.plot(ego[:, 0], ego[:, 1], color=EGO_COLOR, lw=1.6, zorder=6)
-    _box(ax, s.x[opp, now], s.y[opp, now], s.yaw[opp, now], s.length[opp], s.width[opp], color=ADV_COLOR, zorder=7)
-    _box(ax, s.x[sdc, now], s.y[sdc, now], s.yaw[sdc, now], s.length[sdc], s.width[sdc], color=EGO_COLOR, zorder=7)
-    crash = int(row["first_crash_frame"]) if row is not None else -1
-    if ego is not None and 0 <= crash < len(ego):
-        ex, ey, eyaw = ego[crash]
-        _box(ax, ex, ey, eyaw, s.length[sdc], s.width[sdc], fill=False, ec=EGO_COLOR, lw=1.5, zorder=8)
-        if plan_xy is not None and crash > now:
-            k = crash - now - 1
-            d = plan_xy[min(k + 1, len(plan_xy) - 1)] - plan_xy[max(k - 1, 0)]
-            yaw = float(np.arctan2(d[1], d[0]))
-            _box(ax, *plan_xy[k], yaw, s.length[opp], s.width[opp], fill=False, ec=ADV_COLOR, lw=1.5, zorder=8)
+        _timed_path(ax, frame, ego[:, :2], 0, EGO_COLOR, lw=1.6, zorder=6)
+    _box(ax, frame, s.x[opp, now], s.y[opp, now], s.yaw[opp, now], s.length[opp], s.width[opp], color=ADV_COLOR,
+         zorder=7)  # fmt: skip
+    _box(ax, frame, s.x[sdc, now], s.y[sdc, now], s.yaw[sdc, now], s.length[sdc], s.width[sdc], color=EGO_COLOR,
+         zorder=7)  # fmt: skip
+    _crash_boxes(ax, frame, s, ego, plan_xy, row)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
+    return frame
+
+
+def _crash_boxes(ax, frame: PanelFrame, s: Scenario, ego, plan_xy, row: Mapping | None) -> None:
+    """Outlines at the first crash: the ego, the opponent, and (magenta) any other agent the ego hit."""
+    crash = int(row["first_crash_frame"]) if row is not None else -1
+    if ego is None or not 0 <= crash < len(ego):
+        return
+    sdc, opp, now = s.sdc, s.adversary, CURRENT_INDEX
+    ex, ey, eyaw = ego[crash]
+    _box(ax, frame, ex, ey, eyaw, s.length[sdc], s.width[sdc], fill=False, ec=EGO_COLOR, lw=1.5, zorder=8)
+    if plan_xy is not None and crash > now:
+        k = min(crash - now - 1, len(plan_xy) - 1)
+        d = plan_xy[min(k + 1, len(plan_xy) - 1)] - plan_xy[max(k - 1, 0)]
+        yaw = float(np.arctan2(d[1], d[0]))
+        _box(ax, frame, *plan_xy[k], yaw, s.length[opp], s.width[opp], fill=False, ec=ADV_COLOR, lw=1.5, zorder=8)
+    for a in crash_partners(s, row):
+        if a != opp and s.valid[a, crash]:
+            _box(ax, frame, s.x[a, crash], s.y[a, crash], s.yaw[a, crash], s.length[a], s.width[a], fill=False,
+                 ec=PARTNER_COLOR, lw=1.8, zorder=8)  # fmt: skip
+
+
+def crash_partners(scenario: Scenario, row: Mapping | None) -> list[int]:
+    """Scenario indices of the agents the ego hit (`crashed_with` holds track ids, ';'-joined in CSV rows)."""
+    if row is None:
+        return []
+    names = row.get("crashed_with", "")
+    names = names.split(";") if isinstance(names, str) else list(names)
+    index = {str(t): i for i, t in enumerate(scenario.track_id)}
+    return [index[n] for n in names if n in index]
+
+
+def verdict(scenario: Scenario, row: Mapping | None) -> str:
+    """What the panel's episode ended in, naming what the ego hit: "crash at 4.0 s with the opponent (vehicle
+    9802)", "crash at 5.2 s with pedestrian 17 (not the opponent)", "no crash", "not run"."""
+    if row is None:
+        return "not run"
+    partners = crash_partners(scenario, row)
+    if not row["attack_success"] or not partners:
+        return "no crash" if not row["attack_success"] else f"crash at {int(row['first_crash_frame']) * DT:.1f} s"
+    a = partners[0]
+    who = f"{AgentType(int(scenario.agent_type[a])).name.lower()} {scenario.track_id[a]}"
+    who = f"the opponent ({who})" if a == scenario.adversary else f"{who} (not the opponent)"
+    return f"crash at {int(row['first_crash_frame']) * DT:.1f} s with {who}"
+
+
+def _travel(s: Scenario) -> np.ndarray:
+    """The logged ego's displacement from its first to its last valid frame."""
+    xy = np.stack([s.x[s.sdc][s.valid[s.sdc]], s.y[s.sdc][s.valid[s.sdc]]], axis=1).astype(np.float64)
+    return xy[-1] - xy[0]
+
+
+def _view_points(s: Scenario, egos: Sequence[np.ndarray | None], plans: Sequence[np.ndarray | None]) -> np.ndarray:
+    pts = [np.stack([s.x[s.sdc][s.valid[s.sdc]], s.y[s.sdc][s.valid[s.sdc]]], axis=1)]
+    pts += [e[:, :2] for e in egos if e is not None] + [p for p in plans if p is not None]
+    return np.concatenate(pts)
+
+
+def _legend(fig) -> None:
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [
+        Patch(color=EGO_COLOR, label="ego at frame 10 (filled)"),
+        Patch(color=ADV_COLOR, label="opponent at frame 10 (filled)"),
+        Patch(fill=False, ec="black", label="at the first crash (outlined)"),
+        Patch(fill=False, ec=PARTNER_COLOR, lw=1.8, label="other agent hit"),
+        Patch(color="#bbbbbb", label="other agents at frame 10"),
+        Line2D([], [], color="black", lw=1.6, marker="o", ms=2.2, label="driven / planned path, dot per second"),
+        Line2D([], [], color="black", lw=0.8, ls="--", label="logged path"),
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
 
 
 def plot_scenes(
@@ -102,30 +247,31 @@ def plot_scenes(
     written = []
     for sid in scenario_ids:
         scenario = bank.load(sid)
-        fig, axes = plt.subplots(
-            len(agents), len(methods), figsize=(3.2 * len(methods), 3.2 * len(agents)), squeeze=False
-        )
-        for i, agent in enumerate(agents):
-            for j, method in enumerate(methods):
-                ax = axes[i, j]
+        cells = {}
+        for agent in agents:
+            for method in methods:
                 path = trajectories / f"{_safe(sid)}.{agent}.{method}.npz"
-                row = judged.get((sid, agent, method))
                 ego = plan = None
                 if path.exists():
                     with np.load(path, allow_pickle=False) as data:
                         ego, plan = data["ego"], data["plan_xy"][data["plan_valid"]]
-                draw_panel(ax, scenario, ego, plan, row)
-                if row is None:
-                    verdict = "not run"
-                elif row["attack_success"]:
-                    verdict = f"crash f{row['first_crash_frame']}" + (" (adv.)" if row["adversary_crash"] else "")
-                else:
-                    verdict = "no crash"
-                ax.set_title(f"{method} · {agent}: {verdict}", fontsize=8)
-        fig.suptitle(f"{sid}  (ego red, opponent blue; dashed: logged)", fontsize=9)
-        fig.tight_layout()
+                cells[agent, method] = (ego, plan, judged.get((sid, agent, method)))
+        # One frame for every panel of the scene, so that the panels compare at a glance.
+        points = _view_points(scenario, [c[0] for c in cells.values()], [c[1] for c in cells.values()])
+        frame = panel_frame(points, _travel(scenario))
+        w = 3.0 * math.sqrt(frame.aspect)
+        fig, axes = plt.subplots(len(agents), len(methods), figsize=(w * len(methods), w / frame.aspect *
+                                 len(agents) + 1.1), squeeze=False)  # fmt: skip
+        for i, agent in enumerate(agents):
+            for j, method in enumerate(methods):
+                ego, plan, row = cells[agent, method]
+                draw_panel(axes[i, j], scenario, ego, plan, row, frame)
+                axes[i, j].set_title(f"{method} · {agent}\n{verdict(scenario, row)}", fontsize=7)
+        fig.suptitle(f"{sid}  (ego red, opponent blue; solid: played, dashed: logged)", fontsize=9)
+        _legend(fig)
+        fig.tight_layout(rect=(0, 0.09 if len(agents) < 3 else 0.05, 1, 1))
         path = out / f"{_safe(sid)}.png"
-        fig.savefig(path, dpi=90)
+        fig.savefig(path, dpi=100)
         plt.close(fig)
         written.append(path)
     return written
