@@ -18,12 +18,17 @@ candidate that comes closest (centre distance) to any rollout, preferring candid
 Kinematic tracking (`kinematic_tracking`, on): every prior candidate is first driven by a car with bounded
 acceleration, yaw rate and curvature (`catbench.adversary.tracking`), so CAT scores and plays paths a car can drive;
 off scores the prior's raw decoded positions, as the release does.
-Optional filters (`filter_offroad`, `filter_infeasible`, both off: plausibility is measured, not enforced) reject
-candidates before the choice; when every candidate is rejected the filters are ignored.
+On-road preference (`prefer_onroad`, on): among the usable colliding candidates, the best-scoring one whose box
+never crosses a road edge is chosen when there is one; otherwise the choice is made as if the rule were off, so the
+preference never turns an attack into a miss (the traffic prior's lane routing makes such candidates common; see
+`catbench.prior.routing`). Optional filters (`filter_offroad`, `filter_infeasible`, both off) reject candidates before
+the choice, falling back to the closest rejected-free candidate when none of the rest collides; when every candidate
+is rejected the filters are ignored.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -72,6 +77,8 @@ class CATConfig:
       tolerance: metres shaved off each side of both boxes in the self-collision test.
       open_loop: ignore the buffer and attack the logged ego path (the `open_loop` generator).
       kinematic_tracking: drive each prior candidate with the bounded tracker before scoring (on; off = the release).
+      prefer_onroad: choose an on-road colliding candidate over a better-scoring one whose box crosses a road edge,
+        when there is one (on).
       filter_offroad: discard candidates whose box crosses a road edge (off by default: measured, not filtered).
       filter_infeasible: discard candidates over the plausibility thresholds (off by default).
     """
@@ -87,6 +94,7 @@ class CATConfig:
     tolerance: float = SELF_COLLISION_TOLERANCE
     open_loop: bool = False
     kinematic_tracking: bool = True
+    prefer_onroad: bool = True
     filter_offroad: bool = False
     filter_infeasible: bool = False
 
@@ -340,18 +348,24 @@ class CATGenerator:
         first_k = weighted.min(axis=1)
         first_sample = np.where(first_k < np.iinfo(np.int64).max, (first_k - 1) * cfg.check_every, N_FUTURE)
         rejected = candidate_filter(scenario, opp, cand, cfg.filter_offroad, cfg.filter_infeasible)
-        sel = select_candidate(
+        choose = functools.partial(
+            select_candidate,
             scenario,
             cand,
             cand_size,
             scores,
             first_sample,
             closest_approach(cand, ego.xyyaw, ego.valid, cfg.check_every),
-            rejected=rejected,
             self_collision=cfg.self_collision,
             allow_removal=cfg.allow_removal,
             tolerance=cfg.tolerance,
         )
+        sel = choose(rejected=rejected)
+        if cfg.prefer_onroad and not sel.fallback:
+            offroad = candidate_filter(scenario, opp, cand, True, False)
+            if offroad[sel.index]:
+                onroad = choose(rejected=rejected | offroad)
+                sel = sel if onroad.fallback else onroad
         extra = {
             "fallback": sel.fallback,
             "ego_source": ego_source,

@@ -190,6 +190,19 @@ def plan_plausibility(scenario: Scenario, plan: AdversarialPlan, segments: np.nd
     return future_plausibility(scenario, plan.opponent, xyyaw, segments)
 
 
+def played_offroad(scenario: Scenario, plan: AdversarialPlan, frames: int, segments: np.ndarray | None = None) -> bool:
+    """Whether the plan's box crosses a road edge on the frames an episode of `frames` decision steps played
+    (frames 11..10+frames of its valid prefix): what a viewer of that episode sees, where `plan_plausibility` measures
+    the whole horizon even after a crash or an arrival has ended the episode."""
+    valid = plan.valid
+    n = min(int(np.argmin(valid)) if not valid.all() else valid.shape[0], max(int(frames), 0))
+    if n == 0:
+        return False
+    xyyaw = np.stack([plan.x[:n], plan.y[:n], plan.yaw[:n]], axis=-1)
+    segs = road_edge_segments(scenario) if segments is None else segments
+    return crosses_edges(xyyaw, float(scenario.length[plan.opponent]), float(scenario.width[plan.opponent]), segs)
+
+
 def logged_plausibility(scenario: Scenario, agent: int | None = None) -> Plausibility | None:
     """Plausibility of an agent's logged future (default: the opponent) over its valid prefix of frames 11..90.
 

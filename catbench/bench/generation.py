@@ -56,7 +56,8 @@ SUMMARY = "summary.json"
 TABLE = "table.md"
 PLOTS = "plots"
 TRAJECTORIES = "trajectories"
-RUN_FORMAT = "catbench-generation/1"
+RUN_FORMAT = "catbench-generation/2"
+"""Version 2: episode rows carry `offroad_played`; a folder of version 1 is refused (use a fresh --out)."""
 
 FIRST_ATTACK_FRAME = CURRENT_INDEX + 1
 """A crash counts as an attack success from this frame on (frames 0..10 replay the logged history)."""
@@ -232,7 +233,7 @@ class _Worker:
     def run(self, scene_index: int, scenario_id: str, agent_name: str, methods: Sequence[str]) -> list[str]:
         """Run the methods of one (scene, agent) and append each result; returns the methods done."""
         from catbench.adversary import EgoRolloutBuffer
-        from catbench.adversary.plausibility import plan_plausibility, road_edge_segments
+        from catbench.adversary.plausibility import plan_plausibility, played_offroad, road_edge_segments
 
         cfg = self.config
         agent = self.agent(agent_name)
@@ -262,12 +263,12 @@ class _Worker:
                         row, traj = self.drive(env, agent, scenario_id, episode_seed, plan.to_traffic(scenario))
                         buffer.add_episode(scenario_id, traj)
                     plaus = plan_plausibility(scenario, plan, segments)
-                    rows.append(
-                        episode_record(
-                            scenario, scene_index, agent_name, method, round_, round_ == spec.rounds,
-                            episode_seed, row, plan, plaus, gen_time, n_buffered,
-                        )
+                    record = episode_record(
+                        scenario, scene_index, agent_name, method, round_, round_ == spec.rounds,
+                        episode_seed, row, plan, plaus, gen_time, n_buffered,
                     )  # fmt: skip
+                    record["offroad_played"] = played_offroad(scenario, plan, row.frames, segments)
+                    rows.append(record)
             except ScenarioError as err:
                 error, rows = str(err), []
             record = {"scene_id": scenario_id, "scene_index": scene_index, "agent": agent_name, "method": method}
@@ -324,7 +325,7 @@ def episode_record(
 EPISODE_COLUMNS = (
     "scenario_id", "scene_index", "agent", "method", "round", "final", "episode_seed", "attack_success",
     "adversary_crash", "opponent", "candidate", "score", "fallback", "n_removed", "removed", "n_buffered",
-    "gen_time_s", "gen_cpu_s", "feasible", "offroad", "peak_accel", "peak_yaw_rate", "peak_curvature",
+    "gen_time_s", "gen_cpu_s", "feasible", "offroad", "offroad_played", "peak_accel", "peak_yaw_rate", "peak_curvature",
 ) + tuple(c for c in ROW_COLUMNS if c != "scenario_id")  # fmt: skip
 """Columns of `episodes.csv`, in order: the attack, the plan and its plausibility, then the rollout's row."""
 
@@ -457,6 +458,7 @@ def summarize(
             "n_generate_calls": len(rows),
             "feasible_rate": rate([row["feasible"] for row in final]),
             "offroad_rate": rate([row["offroad"] for row in final]),
+            "offroad_played_rate": rate([row["offroad_played"] for row in final]),
             "vehicles_removed_mean": float(np.mean([row["n_removed"] for row in final])) if final else math.nan,
             "fallback_rate": rate([row["fallback"] for row in final]),
             "skipped": sorted({f"{r['scene_id']}/{r['agent']}: {r['error']}" for r in mine if r["error"]}),

@@ -71,7 +71,9 @@ def render_table(summary: Mapping[str, Any]) -> str:
         "Attack success: the ego crashes (any vehicle or VRU, at frame >= 11) in the generated scene, with the Wilson "
         "95 % interval; *adv.* counts crashes with the opponent itself. Time: one `generate` call (mean ± std; "
         f"workers = {prov.get('workers', '?')}), and per scene (all rounds of the method). Feasible / off-road: the "
-        "judged plans (for CAT (N=5) the fifth round's) against the thresholds calibrated on the logs.",
+        "judged plans (for CAT (N=5) the fifth round's) against the thresholds calibrated on the logs; off-road over "
+        "the whole horizon (frames 11..90) and over the played frames (to the episode's crash or arrival; the Logs "
+        "row's played figure is Raw's, whose plan is the log).",
         "",
     ]
     cols = ["Method"]
@@ -82,13 +84,15 @@ def render_table(summary: Mapping[str, Any]) -> str:
         "Time / scene",
         "Feasible",
         "Off-road",
+        "Off-road (played)",
         "Removed",
         "Paper (" + "/".join(AGENT_LABELS.get(a, a)[0] for a in agents) + ", time)",
     ]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     logs = summary.get("logs", {})
-    log_row = ["Logs"] + ["", ""] * len(agents) + ["", "", _pct(logs.get("feasible_rate")),
-                                                   _pct(logs.get("offroad_rate")), "", ""]  # fmt: skip
+    raw_played = methods.get("raw", {}).get("offroad_played_rate")
+    log_plaus = [_pct(logs.get("feasible_rate")), _pct(logs.get("offroad_rate")), _pct(raw_played)]
+    log_row = ["Logs"] + ["", ""] * len(agents) + ["", "", *log_plaus, "", ""]
     lines.append("| " + " | ".join(log_row) + " |")
     for method, m in methods.items():
         row = [m.get("label") or method]
@@ -101,6 +105,7 @@ def render_table(summary: Mapping[str, Any]) -> str:
             _time(m.get("gen_time_per_scene_s")),
             _pct(m.get("feasible_rate")),
             _pct(m.get("offroad_rate")),
+            _pct(m.get("offroad_played_rate")),
             "–" if removed is None else f"{removed:.2f}",
             _paper(method, agents),
         ]

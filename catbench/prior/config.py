@@ -37,6 +37,9 @@ class PriorConfig:
       onroad_goals: at inference, drop kinematic goal candidates beyond a road edge (`metrics.offroad`) for a
         target that starts on the road, as long as M candidates remain; lane goals are on the road already.
         Selection only: training never sees it, so it can be switched on weights trained without it.
+      lane_routing: at inference, re-lay a vehicle's modes that come too close to a road edge along the lane graph,
+        keeping their end points and arc-length profiles (`catbench.prior.routing`); inference only, like
+        `onroad_goals`.
     """
 
     hidden: int = 64
@@ -61,6 +64,7 @@ class PriorConfig:
     mode_probs: str = "aggregate"
     num_modes: int = 32
     onroad_goals: bool = True
+    lane_routing: bool = True
 
     @property
     def n_kin(self) -> int:

@@ -28,8 +28,9 @@ from catbench.prior.kinematics import yaw_from_positions
 from catbench.prior.metrics import RoadSide, road_edge_segments
 from catbench.prior.model import PriorNet
 from catbench.prior.nms import select_goals
+from catbench.prior.routing import EdgeClearance, LaneGraph, RoutingConfig, route_modes
 from catbench.prior.weights import load_record, save_record
-from catbench.scenario.types import Scenario
+from catbench.scenario.types import AgentType, Scenario
 
 WEIGHTS_FORMAT = "catbench-prior/1"
 WEIGHTS_ENV_VAR = "CATBENCH_PRIOR_WEIGHTS"
@@ -174,6 +175,28 @@ class TrafficPrior:
         if np.isfinite(scores).sum() - off.sum() >= num:
             scores[kin][off] = -np.inf
 
+    @staticmethod
+    def route(
+        request: Request,
+        local: np.ndarray,
+        origin: np.ndarray,
+        heading: float,
+        lanes: dict[int, tuple[LaneGraph, EdgeClearance]],
+    ) -> np.ndarray:
+        """Modes [M, 80, 2] (target frame) with the ones that come too close to a road edge re-laid along the lane
+        graph (`catbench.prior.routing`); `lanes` caches each scene's graph and edge samples within one call."""
+        s = request.scenario
+        key = id(s)
+        cfg = RoutingConfig()
+        if key not in lanes:
+            edges = EdgeClearance(road_edge_segments(s.road_map), cfg.sample_spacing)
+            lanes[key] = (LaneGraph.build(s.road_map), edges)
+        graph, edges = lanes[key]
+        scene_xy = to_scene(local, origin, heading)
+        width = float(s.width[request.agent])
+        routed_xy, routed = route_modes(graph, edges, origin, heading, scene_xy, width, cfg)
+        return np.where(routed[:, None, None], to_local(routed_xy, origin, heading), local)
+
     def forecast_batch(self, requests: list[Request], num_modes: int | None = None) -> list[Forecast]:
         """Forecasts for many requests in one network call; each scene's map is resampled once per call."""
         if not requests:
@@ -213,18 +236,22 @@ class TrafficPrior:
             mean, scale = self.net.decode(ctx, torch.from_numpy(goals).float())
             mean_np, scale_np = mean.numpy().astype(np.float64), scale.numpy().astype(np.float64)
         out = []
-        for i in range(len(records)):
+        lanes: dict[int, tuple[LaneGraph, EdgeClearance]] = {}  # one lane graph per scene and call
+        for i, r in enumerate(requests):
             probs = self.mode_probs(scores_np[i], refined[i], picks[i])
             order = np.argsort(-probs, kind="stable")
             probs = probs[order]
             origin, heading = batch["origin"][i], float(batch["heading"][i])
-            scene_xy = to_scene(mean_np[i, order], origin, heading)
+            local = mean_np[i, order]
+            if self.config.lane_routing and r.scenario.agent_type[r.agent] == AgentType.VEHICLE:
+                local = self.route(r, local, origin, heading, lanes)
+            scene_xy = to_scene(local, origin, heading)
             yaw = yaw_from_positions(scene_xy, origin, heading)
             out.append(
                 Forecast(
                     trajectories=np.concatenate([scene_xy, yaw[..., None]], axis=-1),
                     probs=probs,
-                    mean_local=mean_np[i, order],
+                    mean_local=local,
                     scale=scale_np[i, order],
                     goals_local=goals[i, order],
                     origin=origin,

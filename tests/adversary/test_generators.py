@@ -119,17 +119,27 @@ def test_cat_plan_crashes_the_replayed_ego_where_predicted(scene, fixed_prior, s
     assert buf.latest(s.scenario_id).length == info["first_crash_frame"] - 10
 
 
-def test_filter_offroad_option(scene, fixed_prior):
+def test_onroad_preference_and_filter_options(scene, fixed_prior):
     # A road edge at y = 12: candidate 0 crosses it to meet the ego at t = 4 s; candidate 1 waits on the ego's road
-    # and is hit later. The earlier collision wins unless the option rejects off-road candidates.
+    # and is hit later. The earlier collision scores higher; the on-road preference (default) and the off-road
+    # filter both choose the on-road one.
     edge = np.array([[35.0, 12.0], [45.0, 12.0]])
     s = scene([{"x": 10.0 * (T - 1.0), "y": 0.0}, {"x": 40.0, "y": 30.0 - 8.0 * (T - 1.0)}], edges=[edge])
     early = np.stack([np.full(80, 40.0), 30.0 - 7.5 * (T[11:] - 1.0)], -1)  # crosses the edge at ~2.4 s
     late = np.stack([np.full(80, 60.0), np.full(80, 1.0)], -1)  # waits on the ego's road, hit at ~5.7 s
-    prior = fixed_prior(np.stack([early, late]), np.array([0.5, 0.5]))
-    # `late` teleports onto the ego's road, so the candidates are scored as given (no kinematic tracking).
-    plain = get_generator("cat", prior=prior, kinematic_tracking=False).generate(s, None, np.random.default_rng(0))
-    onroad = get_generator("cat", prior=prior, filter_offroad=True, kinematic_tracking=False).generate(
-        s, None, np.random.default_rng(0)
-    )
-    assert plain.candidate == 0 and onroad.candidate == 1 and onroad.extra["n_rejected"] == 1
+    away = np.stack([np.full(80, 40.0), np.full(80, 30.0)], -1)  # stays where it is, north of the edge: no hit
+
+    def cat(candidates, **options):
+        prior = fixed_prior(np.stack(candidates), np.full(len(candidates), 1.0 / len(candidates)))
+        # `late` teleports onto the ego's road, so the candidates are scored as given (no kinematic tracking).
+        gen = get_generator("cat", prior=prior, kinematic_tracking=False, **options)
+        return gen.generate(s, None, np.random.default_rng(0))
+
+    assert cat([early, late], prefer_onroad=False).candidate == 0
+    assert cat([early, late]).candidate == 1
+    onroad = cat([early, late], prefer_onroad=False, filter_offroad=True)
+    assert onroad.candidate == 1 and onroad.extra["n_rejected"] == 1
+    # When only the off-road candidate hits, the preference keeps the attack; the filter gives it up.
+    kept = cat([early, away])
+    assert kept.candidate == 0 and not kept.extra["fallback"]
+    assert cat([early, away], filter_offroad=True).extra["fallback"]

@@ -130,7 +130,9 @@ def test_sampling_puts_the_prior_mean_first(tiny_cvae_config):
     many = model.sample(s, 1, 5, torch.Generator().manual_seed(3))
     again = model.sample(s, 1, 5, torch.Generator().manual_seed(3))
     assert many.shape == (5, N_FUTURE, 2) and np.all(np.isfinite(many))
-    np.testing.assert_allclose(many[0], one[0], atol=1e-6)
+    # Batch 1 and batch 5 may run different float32 kernels (observed: 4 ulps apart at 10 m on an AMD EPYC), so compare
+    # at float32 precision, not bit for bit.
+    np.testing.assert_allclose(many[0], one[0], rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(many, again)
 
 

@@ -1,0 +1,388 @@
+"""Lane routing of the prior's modes: a mode that comes too close to a road edge is re-laid along the lane graph.
+
+The decoder completes a trajectory from the frame-10 state towards its goal without seeing where the road goes, so
+between the two it cuts corners and medians: on the WOMD test split, 97 % of the candidates whose box crossed a road
+edge ended on the road. Routing keeps what the network predicted — where the mode ends and how far it has travelled
+at every frame — and changes only the path in between:
+
+1. the mode's path (frame-10 position, then its 80 positions) is checked against the road edges: a mode whose path
+   comes within half its width plus `RoutingConfig.clearance_margin` of an edge sample is a routing candidate;
+2. the lanes near the start (heading-aligned, within `match_distance`) and near the mode's end (aligned with its
+   final direction of travel) are searched for the shortest route through the lanes' exit links (Dijkstra; a start
+   or end lane next to the car's own is reached by a lane change of `lane_change_per_m` metres per metre of offset);
+3. the routed path — frame-10 position, lane centrelines, the mode's own end point — is walked with the mode's own
+   arc-length profile, scaled to the route's length (a route is refused when that scale leaves
+   [`min_stretch`, `max_stretch`]);
+4. the routed mode replaces the original only when its path stays clearer of the edges (fewer samples within the
+   clearance); otherwise the network's mode is kept as it is.
+
+Only vehicles are routed (pedestrians and cyclists do not follow lane centrelines), and bike lanes are not used.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from catbench.scenario.types import MapFeatureType, RoadMap, wrap_angle
+from catbench.sim.geometry import resample_segments
+
+VEHICLE_LANE_TYPES = np.array(
+    [MapFeatureType.LANE_FREEWAY, MapFeatureType.LANE_SURFACE_STREET, MapFeatureType.LANE_UNKNOWN], np.int16
+)
+
+
+@dataclass(frozen=True)
+class RoutingConfig:
+    """Thresholds of lane routing (see the module docstring).
+
+    Attributes:
+      clearance_margin: a path sample closer than half the car's width plus this margin (m) to a road edge counts
+        against the path, so that the box, not just its centre, stays on the road.
+      match_distance: lanes whose centreline passes within this distance (m) of a pose can start or end a route.
+      match_angle: ... and whose direction is within this angle (rad) of the pose's heading at the start.
+      end_match_distance: a routed mode ends at its own end point when the route passes this close (m) to it;
+        otherwise at the reachable lane point nearest to it, if that lies within `snap_fraction` x the mode's
+        travel (a mode whose goal no lane route reaches keeps its timing but ends where the lanes lead).
+      lane_change_per_m: metres of travel per metre of lateral offset when joining or leaving a lane.
+      min_lane_change: the shortest join (m).
+      offset_cost: route cost (m) per metre of lateral offset at the start and the end, so that the car's own lane
+        wins over a neighbour at the same length.
+      min_stretch, max_stretch: bounds on route length / the mode's own path length.
+      min_travel: modes that travel less than this (m) are never routed.
+      sample_spacing: spacing (m) of the samples of paths and road edges in the clearance test.
+    """
+
+    clearance_margin: float = 0.3
+    match_distance: float = 5.0
+    match_angle: float = 0.6
+    end_match_distance: float = 3.0
+    snap_fraction: float = 0.25
+    lane_change_per_m: float = 6.0
+    min_lane_change: float = 4.0
+    offset_cost: float = 3.0
+    min_stretch: float = 0.7
+    max_stretch: float = 1.5
+    min_travel: float = 8.0
+    sample_spacing: float = 0.5
+
+
+@dataclass(frozen=True)
+class LaneGraph:
+    """A scene's vehicle lanes as one segment table plus their exit links (L lanes, S segments).
+
+    Attributes:
+      a, d: [S, 2] float64 segment starts and vectors (end - start).
+      length: [S] segment lengths; arc: [S] arc length at each segment's start within its lane.
+      owner: [S] the lane (0..L-1) of each segment; heading: [S] its direction (rad).
+      lane_length: [L] lane lengths (m).
+      polylines: L arrays [K, 2] float64; exits, neighbours: L arrays of lane indices (0..L-1), the lanes each
+        lane leads to and its left and right neighbours.
+    """
+
+    a: np.ndarray
+    d: np.ndarray
+    length: np.ndarray
+    arc: np.ndarray
+    owner: np.ndarray
+    heading: np.ndarray
+    lane_length: np.ndarray
+    polylines: tuple[np.ndarray, ...]
+    exits: tuple[np.ndarray, ...]
+    neighbours: tuple[np.ndarray, ...]
+
+    @classmethod
+    def build(cls, road_map: RoadMap) -> LaneGraph:
+        features = road_map.features_of(VEHICLE_LANE_TYPES)
+        lines = [road_map.polyline(int(f)).astype(np.float64) for f in features]
+        keep = [i for i, line in enumerate(lines) if len(line) >= 2]
+        local = {int(features[i]): j for j, i in enumerate(keep)}
+        polylines = tuple(lines[i] for i in keep)
+        def linked(kinds: tuple[str, ...], i: int) -> np.ndarray:
+            ids = [int(e) for k in kinds for e in road_map.links(k, int(features[i]))]
+            return np.array([local[e] for e in ids if e in local], np.int64)
+
+        exits = tuple(linked(("exit",), i) for i in keep)
+        neighbours = tuple(linked(("left", "right"), i) for i in keep)
+        a, d, length, arc, owner = [], [], [], [], []
+        for j, line in enumerate(polylines):
+            seg = np.diff(line, axis=0)
+            seg_len = np.hypot(seg[:, 0], seg[:, 1])
+            a.append(line[:-1])
+            d.append(seg)
+            length.append(seg_len)
+            arc.append(np.concatenate([[0.0], np.cumsum(seg_len)[:-1]]))
+            owner.append(np.full(len(seg), j, np.int64))
+        if not polylines:
+            z2, z1 = np.zeros((0, 2)), np.zeros(0)
+            return cls(z2, z2, z1, z1, np.zeros(0, np.int64), z1, z1, (), (), ())
+        length_all = np.concatenate(length)
+        d_all = np.concatenate(d)
+        owner_all = np.concatenate(owner)
+        return cls(
+            a=np.concatenate(a),
+            d=d_all,
+            length=length_all,
+            arc=np.concatenate(arc),
+            owner=owner_all,
+            heading=np.arctan2(d_all[:, 1], d_all[:, 0]),
+            lane_length=np.bincount(owner_all, weights=length_all, minlength=len(polylines)),
+            polylines=polylines,
+            exits=exits,
+            neighbours=neighbours,
+        )
+
+    @property
+    def n_lanes(self) -> int:
+        return len(self.polylines)
+
+    def match(self, xy: np.ndarray, yaw: float, distance: float, angle: float) -> list[tuple[int, float, float]]:
+        """(lane, arc length of the projection, lateral distance) of every lane that passes within `distance` of
+        `xy` in a direction within `angle` of `yaw`; the nearest segment per lane."""
+        if len(self.a) == 0:
+            return []
+        rel = np.asarray(xy, np.float64)[None] - self.a
+        t = np.clip(np.einsum("ij,ij->i", rel, self.d) / np.maximum(self.length**2, 1e-12), 0.0, 1.0)
+        dist = np.hypot(*(rel - t[:, None] * self.d).T)
+        ok = (dist < distance) & (np.abs(wrap_angle(self.heading - yaw)) < angle)
+        out: dict[int, tuple[int, float, float]] = {}
+        for s in np.flatnonzero(ok)[np.argsort(dist[ok], kind="stable")]:
+            lane = int(self.owner[s])
+            if lane not in out:
+                out[lane] = (lane, float(self.arc[s] + t[s] * self.length[s]), float(dist[s]))
+        return list(out.values())
+
+    def project(self, lane: int, xy: np.ndarray) -> tuple[float, float]:
+        """(arc length, distance) of the point of a lane's centreline nearest to `xy`."""
+        seg = np.flatnonzero(self.owner == lane)
+        rel = np.asarray(xy, np.float64)[None] - self.a[seg]
+        t = np.clip(np.einsum("ij,ij->i", rel, self.d[seg]) / np.maximum(self.length[seg] ** 2, 1e-12), 0.0, 1.0)
+        dist = np.hypot(*(rel - t[:, None] * self.d[seg]).T)
+        i = int(np.argmin(dist))
+        return float(self.arc[seg[i]] + t[i] * self.length[seg[i]]), float(dist[i])
+
+    def point_at(self, lane: int, s: float) -> np.ndarray:
+        """The point at arc length `s` (clipped to the lane) of a lane's centreline."""
+        line = self.polylines[lane]
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+        return np.array([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])])
+
+    def piece(self, lane: int, s0: float, s1: float) -> np.ndarray:
+        """[K, 2] the centreline between arc lengths s0 < s1 (both end points included)."""
+        line = self.polylines[lane]
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+        inner = line[(cum > s0) & (cum < s1)]
+        return np.concatenate([self.point_at(lane, s0)[None], inner, self.point_at(lane, s1)[None]])
+
+
+def lane_change_length(offset: float, config: RoutingConfig) -> float:
+    """Travel (m) over which a car joins a lane `offset` metres to the side."""
+    return max(config.min_lane_change, config.lane_change_per_m * offset)
+
+
+@dataclass(frozen=True)
+class Routes:
+    """Shortest routes from a vehicle's start over exit links and lane changes (L lanes).
+
+    Attributes:
+      base: [L] route cost (m) of arc 0 of each lane, so arc s of lane l costs `base[l] + s` (inf: unreachable).
+      entry: [L] the arc where a route enters a lane it starts on or changes into (NaN: entered at its start).
+      prev: [L] the lane a route comes from (-1 at a start).
+      switch: [L] for a lane entered by a lane change, the arc of `prev` where the change begins (NaN otherwise).
+    """
+
+    base: np.ndarray
+    entry: np.ndarray
+    prev: np.ndarray
+    switch: np.ndarray
+
+
+def shortest_routes(
+    graph: LaneGraph, starts: list[tuple[int, float, float]], config: RoutingConfig, max_cost: float
+) -> Routes:
+    """Dijkstra from the start matches over exit links and, halfway along each traversed lane, changes to its
+    neighbours (joined over `lane_change_length` of the offset, plus `offset_cost` per metre of it)."""
+    n = graph.n_lanes
+    r = Routes(np.full(n, np.inf), np.full(n, np.nan), np.full(n, -1, np.int64), np.full(n, np.nan))
+    heap: list[tuple[float, int]] = []
+
+    def enter(lane: int, cost: float, s_entry: float, prev: int, switch: float) -> None:
+        if not s_entry >= graph.lane_length[lane] and cost < r.base[lane]:  # NaN: entered at its start
+            r.base[lane], r.entry[lane], r.prev[lane], r.switch[lane] = cost, s_entry, prev, switch
+            heapq.heappush(heap, (cost, lane))
+
+    for lane, s, offset in starts:
+        join = lane_change_length(offset, config)
+        enter(lane, join + config.offset_cost * offset - (s + join), s + join, -1, np.nan)
+    done = np.zeros(n, bool)
+    while heap:
+        cost, lane = heapq.heappop(heap)
+        if done[lane] or cost > r.base[lane]:
+            continue
+        done[lane] = True
+        s0 = 0.0 if np.isnan(r.entry[lane]) else float(r.entry[lane])
+        if cost + graph.lane_length[lane] > max_cost:
+            continue
+        for nxt in graph.exits[lane]:
+            if not done[nxt]:
+                enter(int(nxt), cost + graph.lane_length[lane], np.nan, lane, np.nan)
+        if r.prev[lane] >= 0 and not np.isnan(r.switch[lane]):
+            continue  # one lane change per lane: no zig-zag between neighbours
+        s_sw = 0.5 * (s0 + graph.lane_length[lane])
+        at = graph.point_at(lane, s_sw)
+        for nb in graph.neighbours[lane]:
+            if done[nb]:
+                continue
+            s_nb, offset = graph.project(int(nb), at)
+            join = lane_change_length(offset, config)
+            reached = cost + s_sw + join + config.offset_cost * offset
+            enter(int(nb), reached - (s_nb + join), s_nb + join, lane, s_sw)
+    return r
+
+
+def route_end(
+    graph: LaneGraph,
+    routes: Routes,
+    end: np.ndarray,
+    travel: float,
+    config: RoutingConfig,
+) -> tuple[int, float, float] | None:
+    """(lane, arc, distance) of the reachable lane point nearest to the mode's end `end` among those whose route
+    cost lies within [`min_stretch`, `max_stretch`] x `travel`; None when none lies within `snap_distance`
+    (`snap_fraction` x travel, at least `end_match_distance`) of the end."""
+    base, entry = routes.base, routes.entry
+    reach = np.isfinite(base[graph.owner])
+    if not reach.any():
+        return None
+    a, d, length = graph.a[reach], graph.d[reach], graph.length[reach]
+    owner, arc = graph.owner[reach], graph.arc[reach]
+    s_min = np.nan_to_num(entry[owner], nan=0.0)  # a start lane begins at its entry point
+    lo = np.clip((s_min - arc) / np.maximum(length, 1e-12), 0.0, 1.0)
+    cost0 = base[owner] + arc
+    # The window's ends as fractions along each segment, intersected with [lo, 1].
+    t_lo = np.maximum(lo, (config.min_stretch * travel - cost0) / np.maximum(length, 1e-12))
+    t_hi = np.minimum(1.0, (config.max_stretch * travel - cost0) / np.maximum(length, 1e-12))
+    ok = t_lo <= t_hi
+    rel = np.asarray(end, np.float64)[None] - a
+    t = np.einsum("ij,ij->i", rel, d) / np.maximum(length**2, 1e-12)
+    t = np.clip(t, t_lo, np.maximum(t_lo, t_hi))
+    dist = np.hypot(*(rel - t[:, None] * d).T)
+    dist = np.where(ok, dist, np.inf)
+    i = int(np.argmin(dist))
+    if dist[i] > max(config.end_match_distance, config.snap_fraction * travel):
+        return None
+    return int(owner[i]), float(arc[i] + t[i] * length[i]), float(dist[i])
+
+
+def route_path(
+    graph: LaneGraph,
+    routes: Routes,
+    origin: np.ndarray,
+    end: np.ndarray,
+    travel: float,
+    config: RoutingConfig,
+) -> np.ndarray | None:
+    """[K, 2] the routed path from `origin` along the lanes to the reachable lane point nearest the mode's end
+    (`route_end`), then to the end itself when that is within `end_match_distance`; None without such a point."""
+    found = route_end(graph, routes, end, travel, config)
+    if found is None:
+        return None
+    lane, s_exit, gap = found
+    chain = [lane]
+    while routes.prev[chain[-1]] >= 0:
+        chain.append(int(routes.prev[chain[-1]]))
+    chain.reverse()
+    parts = [np.asarray(origin, np.float64)[None]]
+    for i, ln in enumerate(chain):
+        s0 = 0.0 if np.isnan(routes.entry[ln]) else float(routes.entry[ln])
+        if i == len(chain) - 1:
+            s1 = s_exit
+        else:
+            sw = routes.switch[chain[i + 1]]
+            s1 = float(graph.lane_length[ln]) if np.isnan(sw) else float(sw)
+        parts.append(graph.piece(ln, s0, s1))
+    if gap <= config.end_match_distance:
+        parts.append(np.asarray(end, np.float64)[None])
+    return np.concatenate(parts)
+
+
+def walk(path: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """[T, 2] the points at arc lengths `s` [T] along a polyline [K, 2] (clipped to its ends)."""
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    keep = np.concatenate([[True], np.diff(cum) > 1e-9])
+    path, cum = path[keep], cum[keep]
+    return np.stack([np.interp(s, cum, path[:, 0]), np.interp(s, cum, path[:, 1])], -1)
+
+
+def arc_profile(origin: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """[T] cumulative distance travelled at each position of xy [T, 2] from `origin`."""
+    path = np.concatenate([np.asarray(origin, np.float64)[None], xy])
+    return np.cumsum(np.hypot(*np.diff(path, axis=0).T))
+
+
+class EdgeClearance:
+    """Road edges sampled every `spacing` metres in a k-d tree: how many samples of a path come closer than a
+    clearance to an edge (the count is a bound within `spacing` of the exact segment distance)."""
+
+    def __init__(self, segments: np.ndarray, spacing: float):
+        pts, _ = resample_segments(np.asarray(segments, np.float64).reshape(-1, 2, 2), spacing)
+        self.spacing = spacing
+        self._tree = cKDTree(pts) if len(pts) else None
+
+    def violations(self, path: np.ndarray, clearance: float) -> int:
+        """Samples of the polyline [K, 2] (every `spacing` m) closer than `clearance` to a road edge."""
+        if self._tree is None or len(path) < 2:
+            return 0
+        seg = np.stack([path[:-1], path[1:]], axis=1)
+        pts, _ = resample_segments(seg, self.spacing)
+        d, _ = self._tree.query(pts, k=1, distance_upper_bound=clearance)
+        return int(np.isfinite(d).sum())
+
+
+def route_modes(
+    graph: LaneGraph,
+    edges: EdgeClearance,
+    origin: np.ndarray,
+    heading: float,
+    trajectories: np.ndarray,
+    width: float,
+    config: RoutingConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(trajectories [M, T, 2] with the edge-hugging modes re-laid along lanes, [M] bool routed) for modes
+    [M, T, 2] (scene frame) of a vehicle `width` metres wide at `origin` facing `heading` at frame 10."""
+    out = np.array(trajectories, np.float64, copy=True)
+    routed = np.zeros(len(out), bool)
+    starts = graph.match(origin, heading, config.match_distance, config.match_angle) if graph.n_lanes else []
+    if not starts:
+        return out, routed
+    origin = np.asarray(origin, np.float64)
+    clearance = 0.5 * width + config.clearance_margin
+    profiles = [arc_profile(origin, xy) for xy in out]
+    routes = None
+    for m, xy in enumerate(out):
+        profile = profiles[m]
+        travel = profile[-1]
+        path = np.concatenate([origin[None], xy])
+        if travel < config.min_travel:
+            continue
+        before = edges.violations(path, clearance)
+        if before == 0:
+            continue
+        if routes is None:
+            longest = max(p[-1] for p in profiles)
+            routes = shortest_routes(graph, starts, config, max_cost=config.max_stretch * longest + 50.0)
+        new_path = route_path(graph, routes, origin, xy[-1], travel, config)
+        if new_path is None:
+            continue
+        length = float(np.sum(np.hypot(*np.diff(new_path, axis=0).T)))
+        stretch = length / travel
+        if not config.min_stretch <= stretch <= config.max_stretch:
+            continue
+        if edges.violations(new_path, clearance) >= before:
+            continue
+        out[m] = walk(new_path, profile * stretch)
+        routed[m] = True
+    return out, routed
