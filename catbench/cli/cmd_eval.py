@@ -30,6 +30,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default=None, help="write DIR/episodes.csv and DIR/summary.json")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--videos", type=int, default=0, metavar="N",
+        help="also render the first N episodes to OUT/videos/*.mp4 (needs --out; see python -m catbench render)",
+    )  # fmt: skip
     parser.set_defaults(func=run)
 
 
@@ -63,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.limit is not None and args.limit < 1:
         raise ScenarioError(f"--limit must be >= 1, got {args.limit}")
+    if args.videos and not args.out:
+        raise ScenarioError("--videos needs --out (the videos go to OUT/videos)")
     agent = load_agent(args.policy, args.agent)
     resolved = resolve_bank(args.bank, quiet=args.quiet)
     ids = resolved.bank.ids(args.split)
@@ -91,6 +97,13 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.out:
         write_outputs(result, args.out, record)
+        if args.videos > 0:
+            from catbench.render.results import render_eval_results
+
+            for r in render_eval_results(args.out, args.videos, resolved.bank, progress=not args.quiet):
+                where = r.path if r.path is not None else "skipped"
+                print(f"video {r.scenario_id} {r.method}: {where}" + (f" ({r.problem})" if r.problem else ""),
+                      file=sys.stderr)  # fmt: skip
     if args.json:
         from catbench.bench.generation import _nan_to_none
 

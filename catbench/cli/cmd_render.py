@@ -34,7 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_bank(parser)
     add_seed(parser)
     parser.add_argument("--scenario", required=True, help="scenario id in the bank")
-    parser.add_argument("--agent", required=True, help="agent registry name (replay, idm, pretrained, ...)")
+    parser.add_argument("--agent", required=True, help="agent name (replay, idm, pretrained, ...) or a policy .zip")
     parser.add_argument("--generator", default=None, help="benchmark method or generator (default: logged traffic)")
     parser.add_argument("--camera", choices=("topdown", "chase"), default="topdown", help="default topdown")
     parser.add_argument("--side-by-side", action="store_true", help="the logged episode left, the generated right")
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         result = render_episode(
             resolved.bank, spec, args.out, config, side=args.side_by_side, progress=not args.no_progress
         )
-    except ValueError as err:
+    except (ValueError, OSError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except RenderBackendError as err:

@@ -24,6 +24,8 @@ from catbench.render.overlay import Caption, annotate, side_by_side
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import AgentType, Scenario
 
+PROTOCOLS = ("generation", "eval")
+
 
 @dataclass(frozen=True)
 class EpisodeSpec:
@@ -36,6 +38,9 @@ class EpisodeSpec:
         registry name (one round); None: the logged traffic.
       seed: the benchmark's root seed (`unit_seeds`).
       drive: changes to the env's default config, as `bench generation --env`.
+      protocol: whose seeds rebuild the episode: "generation" (`bench generation`) or "eval" (`eval`: the
+        logged episode, or with generator "cat1" the safety-critical one, seeded by
+        `catbench.bench.evaluate.scene_seeds`).
     """
 
     scenario_id: str
@@ -43,11 +48,18 @@ class EpisodeSpec:
     generator: str | None = None
     seed: int = 0
     drive: Mapping[str, Any] = field(default_factory=dict)
+    protocol: str = "generation"
 
     def method(self) -> MethodSpec | None:
         """The method whose rounds rebuild the traffic; None for the logged traffic."""
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
         if self.generator is None:
             return None
+        if self.protocol == "eval":
+            if self.generator != "cat1":
+                raise ValueError(f"eval episodes are logged (no generator) or cat1, got {self.generator!r}")
+            return METHODS["cat1"]
         if self.generator in METHODS:
             return METHODS[self.generator]
         from catbench.adversary import GENERATORS
@@ -113,9 +125,11 @@ def episode_traffic(env, agent, scenario: Scenario, spec: EpisodeSpec) -> tuple[
     from catbench.adversary import EgoRolloutBuffer, get_generator
 
     sid = scenario.scenario_id
+    method = spec.method()
+    if spec.protocol == "eval":
+        return _eval_traffic(env, agent, scenario, spec.seed, method is not None)
     _, log_seed = unit_seeds(spec.seed, sid, spec.agent, "log", 0)
     logged = Traffic("logged", None, log_seed, int(scenario.adversary))
-    method = spec.method()
     if method is None:
         return logged, None
     _, traj = _drive(env, agent, sid, logged)
@@ -134,6 +148,33 @@ def episode_traffic(env, agent, scenario: Scenario, spec: EpisodeSpec) -> tuple[
             _, traj = _drive(env, agent, sid, generated)
             buffer.add_episode(sid, traj)
     return logged, generated
+
+
+def _eval_traffic(env, agent, scenario: Scenario, seed: int, attack: bool) -> tuple[Traffic, Traffic | None]:
+    """The two episodes of `catbench.bench.evaluate.evaluate` on one scene: logged, then CAT (N = 1) against it."""
+    from catbench.adversary import EgoRolloutBuffer, get_generator
+    from catbench.bench.evaluate import EVAL_GENERATOR, scene_seeds
+
+    log_seed, rng, sc_seed = scene_seeds(seed, scenario.scenario_id)
+    logged = Traffic("logged", None, log_seed, int(scenario.adversary))
+    if not attack:
+        return logged, None
+    _, traj = _drive(env, agent, scenario.scenario_id, logged)
+    buffer = EgoRolloutBuffer(1)
+    buffer.add_episode(scenario.scenario_id, traj)
+    plan = get_generator(EVAL_GENERATOR[0], **EVAL_GENERATOR[1]).generate(scenario, buffer, rng)
+    return logged, Traffic("cat1", plan.to_traffic(scenario), sc_seed, int(plan.opponent))
+
+
+def load_agent(name: str):
+    """A registered agent, or a policy file (`*.zip`, e.g. OUT/policy.zip of `train`) driven by TD3Agent."""
+    if name.endswith(".zip"):
+        from catbench.agents.rl import TD3Agent
+
+        return TD3Agent(name)
+    from catbench.agents import get_agent
+
+    return get_agent(name)
 
 
 def view_points(scenario: Scenario, traffics: list[Traffic]) -> np.ndarray:
@@ -219,7 +260,6 @@ def render_episode(
     timings, provenance) beside it."""
     import torch
 
-    from catbench.agents import get_agent
     from catbench.env.drive import CATDriveEnv
 
     config = (config or RenderConfig()).validate()
@@ -227,7 +267,7 @@ def render_episode(
     if side and method is None:
         raise ValueError("--side-by-side needs a generator: the logged scene is put next to the generated one")
     scenario = bank.load(spec.scenario_id)
-    agent = get_agent(spec.agent)
+    agent = load_agent(spec.agent)
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the benchmark's workers: the same arithmetic, the same episodes
     env = CATDriveEnv(bank, split=None, config=dict(spec.drive) or None, ego_control=agent.ego_control,

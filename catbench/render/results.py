@@ -55,6 +55,35 @@ def _manifest(results: Path, bank: Bank) -> dict:
     return manifest
 
 
+def _name(*parts: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_.@" else "_" for c in ".".join(parts))
+
+
+def render_specs(
+    bank: Bank,
+    items: list[tuple[EpisodeSpec, dict[str, str], str]],
+    out: Path,
+    config: RenderConfig | None = None,
+    progress: bool = False,
+) -> list[VideoReport]:
+    """Render each (spec, its results row, file stem) to `out/<stem>.mp4` and compare the re-run's crash
+    (frame and agents hit) with the row's `first_crash_frame` / `crashed_with`; failures are reported, not raised."""
+    reports = []
+    for spec, row, stem in items:
+        label = spec.generator or "logged"
+        try:
+            result = render_episode(bank, spec, out / f"{stem}.mp4", config, progress=progress)
+        except (ScenarioError, ValueError, OSError) as err:
+            reports.append(VideoReport(spec.scenario_id, spec.agent, label, None, False, str(err)))
+            continue
+        got = result.rows[-1]
+        want = (int(row["first_crash_frame"]), row["crashed_with"])
+        have = (got.first_crash_frame, ";".join(got.crashed_with))
+        problem = "" if have == want else f"re-run gave crash (frame, agents) {have}, the results have {want}"
+        reports.append(VideoReport(spec.scenario_id, spec.agent, label, result.path, not problem, problem))
+    return reports
+
+
 def render_results(
     results: str | Path,
     n: int,
@@ -63,24 +92,44 @@ def render_results(
     out: str | Path | None = None,
     progress: bool = False,
 ) -> list[VideoReport]:
-    """Render the first `n` judged episodes of `results` (in `episodes.csv` order) to `out` (default
-    `results/videos/`), one `<scene>.<agent>.<method>.mp4` (+ .json) each."""
+    """Render the first `n` judged episodes of a `bench generation` folder (in `episodes.csv` order) to `out`
+    (default `results/videos/`), one `<scene>.<agent>.<method>.mp4` (+ .json) each."""
     results = Path(results)
     manifest = _manifest(results, bank)
-    out = Path(out) if out is not None else results / VIDEOS
-    reports = []
+    items = []
     for row in _judged_rows(results)[: max(n, 0)]:
         sid, agent, method = row["scenario_id"], row["agent"], row["method"]
         spec = EpisodeSpec(sid, agent, method, int(manifest["seed"]), dict(manifest.get("drive") or {}))
-        name = "".join(c if c.isalnum() or c in "-_.@" else "_" for c in f"{sid}.{agent}.{method}")
-        try:
-            result = render_episode(bank, spec, out / f"{name}.mp4", config, progress=progress)
-        except (ScenarioError, ValueError, OSError) as err:
-            reports.append(VideoReport(sid, agent, method, None, False, str(err)))
-            continue
-        got = result.rows[-1]
-        want = (int(row["first_crash_frame"]), row["crashed_with"])
-        have = (got.first_crash_frame, ";".join(got.crashed_with))
-        problem = "" if have == want else f"re-run gave crash (frame, agents) {have}, episodes.csv has {want}"
-        reports.append(VideoReport(sid, agent, method, result.path, not problem, problem))
-    return reports
+        items.append((spec, row, _name(sid, agent, method)))
+    return render_specs(bank, items, Path(out) if out is not None else results / VIDEOS, config, progress)
+
+
+def render_eval_results(
+    results: str | Path,
+    n: int,
+    bank: Bank,
+    config: RenderConfig | None = None,
+    out: str | Path | None = None,
+    progress: bool = False,
+) -> list[VideoReport]:
+    """Render the first `n` episodes of an `eval --out` folder (`episodes.csv` order: per scene the logged
+    episode, then the safety-critical one) to `out` (default `results/videos/`), `<scene>.<setting>.mp4` each."""
+    results = Path(results)
+    path = results / "summary.json"
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ScenarioError(f"{path}: unreadable ({err})") from None
+    if record.get("bank_sha256") != bank.sha256:
+        raise ScenarioError(f"{path}: field 'bank_sha256' names another bank than {bank.path}")
+    agent = record.get("policy") or record.get("agent")
+    if not agent:
+        raise ScenarioError(f"{path}: names neither 'policy' nor 'agent'")
+    with open(results / "episodes.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))[: max(n, 0)]
+    items = []
+    for row in rows:
+        generator = None if row["setting"] == "log_replay" else "cat1"
+        spec = EpisodeSpec(row["scenario_id"], agent, generator, int(row["seed"]), protocol="eval")
+        items.append((spec, row, _name(row["scenario_id"], row["setting"])))
+    return render_specs(bank, items, Path(out) if out is not None else results / VIDEOS, config, progress)

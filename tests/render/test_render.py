@@ -202,3 +202,22 @@ def test_render_rejects_bad_input(synthetic_bank, tmp_path, monkeypatch, capsys)
         main(base + ["--scenario", first, "--out", str(tmp_path / "a.mp4"), "--width", "333"])
     assert usage.value.code == 2
     assert not list(tmp_path.iterdir())
+
+
+def test_bench_generation_videos_show_the_judged_episodes(synthetic_bank, tmp_path) -> None:
+    _require_backend()
+    import csv
+
+    out = tmp_path / "gen"
+    env = {k: v for k, v in os.environ.items() if k != backend.GL_ENV}
+    cmd = [
+        sys.executable, "-m", "catbench", "bench", "generation", "--bank", str(synthetic_bank.path), "--agents",
+        "replay", "--methods", "rule", "--limit", "1", "--out", str(out), "--videos", "1", "--no-progress",
+    ]  # fmt: skip
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr  # 1 would mean a re-run that differs from episodes.csv
+    rows = [r for r in csv.DictReader(open(out / "episodes.csv")) if r["final"] == "True"]
+    for row in rows:
+        meta = json.loads((out / "videos" / f"{row['scenario_id']}.replay.{row['method']}.json").read_text())
+        assert meta["panels"][0]["crash_video_frame"] == int(row["first_crash_frame"])
+    assert [r["method"] for r in rows] == ["rule"] and int(rows[0]["first_crash_frame"]) > 0
