@@ -5,7 +5,8 @@ against CAT (N = 1) generated against the trajectory the policy just drove on th
 paper's protocol, and the release's evaluation of every pipeline. Per setting: route completion, crash rate
 (vehicle or VRU, as the env counts them; static-object contacts are reported apart), out-of-road rate and success
 rate, and the policy's mean speed beside the logged SDC's over the same frames (frames 1..F of each episode where
-the log holds the SDC): a policy that drives twice the logged speed arrives sooner and is harder to attack.
+the log holds the SDC; the summary's `speed_ratio` is the ratio of the two means): a policy that drives twice the
+logged speed arrives sooner and is harder to attack.
 
 Intervals: the three rates are binomial, so they get Wilson 95 % intervals (`catbench.bench.stats`); route
 completion is a mean of fractions, not a count, so it gets the normal interval mean +- 1.96 s / sqrt(n), clipped
@@ -178,7 +179,8 @@ def summarize_setting(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         out[f"{name}_rate"] = rate([bool(e.get(name, False)) for e in episodes])
     out["mean_speed"] = _nanmean([e["mean_speed"] for e in episodes])
     out["logged_mean_speed"] = _nanmean([e["logged_mean_speed"] for e in episodes])
-    out["speed_ratio"] = _nanmean([e["speed_ratio"] for e in episodes])
+    # The ratio of the means: per-episode ratios explode where the logged SDC barely moves (a parked SDC).
+    out["speed_ratio"] = out["mean_speed"] / out["logged_mean_speed"] if out["logged_mean_speed"] > 0 else math.nan
     return out
 
 

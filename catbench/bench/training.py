@@ -121,13 +121,21 @@ def _evals(path: Path) -> list[dict[str, Any]]:
 
 
 def _evaluate_checkpoint(bank: Bank, config: SweepConfig, seed: int, step: int, policy: Path, evals: Path) -> None:
+    import torch
+
     from catbench.agents.rl import TD3Agent
     from catbench.bench.evaluate import evaluate
     from catbench.bench.generation import _nan_to_none, append_record
 
     if any(r["step"] == step for r in _evals(evals)):
         return
-    result = evaluate(TD3Agent(policy), bank, config.eval_split, seed=seed, limit=config.eval_limit)
+    # The evaluation must leave the training's global RNG states as it found them: building networks (the
+    # agent's, the prior's on first use) draws from torch's, so a run would otherwise depend on what its process
+    # had loaded before (and differ between executors).
+    numpy_state = np.random.get_state()  # noqa: NPY002 (SB3 samples its replay buffer from numpy's global state)
+    with torch.random.fork_rng(devices=[]):
+        result = evaluate(TD3Agent(policy), bank, config.eval_split, seed=seed, limit=config.eval_limit)
+    np.random.set_state(numpy_state)  # noqa: NPY002
     append_record(evals, _nan_to_none({"step": int(step), "summary": result.summary, "skipped": list(result.skipped)}))
 
 

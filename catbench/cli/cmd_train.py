@@ -7,7 +7,8 @@ import sys
 
 from catbench.cli.common import add_bank, add_seed, print_json
 from catbench.scenario.default import resolve_bank
-from catbench.train.config import default_config
+from catbench.scenario.types import ScenarioError
+from catbench.train.config import LOOP_PRESETS, default_config
 from catbench.train.pipelines import get_pipeline, pipeline_names
 
 
@@ -48,6 +49,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="stop cleanly after this long (policy and checkpoint written, steps actually run recorded)",
     )
     parser.add_argument("--threads", type=int, default=1, help="torch threads (fixed, for repeatable runs)")
+    parser.add_argument(
+        "--loop", choices=sorted(LOOP_PRESETS), default="paper",
+        help="training loop: paper (default: a crash ends the episode, no arrival bonus, time-outs bootstrapped) "
+        "or release (the authors' code: crashes train on, +10 on arrival, time-outs terminal)",
+    )  # fmt: skip
+    parser.add_argument("--update", choices=("lean", "sb3"), default="lean", help="TD3 update path (default lean)")
+    parser.add_argument(
+        "--pipeline-option", action="append", default=[], metavar="KEY=VALUE",
+        help="a pipeline option, e.g. ego_weighting=policy for closed_loop (repeatable)",
+    )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -61,9 +72,24 @@ def command_line(args: argparse.Namespace) -> list[str]:
     if args.warmup is not None:
         command += ["--warmup", str(args.warmup)]
     command += ["--checkpoint-every", str(args.checkpoint_every), "--threads", str(args.threads)]
+    if args.loop != "paper" or args.update != "lean":
+        command += ["--loop", args.loop, "--update", args.update]
+    for option in args.pipeline_option:
+        command += ["--pipeline-option", option]
     if args.time_limit is not None:
         command += ["--time-limit", str(args.time_limit)]
     return command + (["--resume"] if args.resume else [])
+
+
+def pipeline_options(items: list[str]) -> dict[str, str]:
+    """KEY=VALUE items as a dict; a malformed one raises naming the argument."""
+    options = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ScenarioError(f"--pipeline-option: expected KEY=VALUE, got {item!r}")
+        options[key] = value
+    return options
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,6 +110,9 @@ def run(args: argparse.Namespace) -> int:
         progress_bar=not args.no_progress,
         command=command_line(args),
         time_limit_s=args.time_limit,
+        loop=LOOP_PRESETS[args.loop],
+        update=args.update,
+        pipeline_options=pipeline_options(args.pipeline_option),
     )
     meta = result.metadata
     print_json({k: meta[k] for k in ("steps", "seed", "wall_s", "steps_per_s", "episodes", "last_100_episodes")})

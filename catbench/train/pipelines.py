@@ -215,7 +215,10 @@ def _rule_provider(context: PipelineContext) -> TrafficProvider:
 def _closed_loop_provider(context: PipelineContext) -> TrafficProvider:
     from catbench.adversary import get_generator
 
-    generator = get_generator("cat", n_ego=CLOSED_LOOP_N, ego_weighting=context.options["ego_weighting"])
+    try:
+        generator = get_generator("cat", n_ego=CLOSED_LOOP_N, ego_weighting=context.options["ego_weighting"])
+    except ValueError as err:
+        raise ScenarioError(f"pipeline 'closed_loop': {err}") from None
     return _buffer_attack_provider(context, generator, maxlen=CLOSED_LOOP_N, copies=CLOSED_LOOP_N)
 
 

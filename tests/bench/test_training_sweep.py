@@ -1,0 +1,101 @@
+"""`bench training`: a tiny sweep gives the summary contract, resumes after an interruption, never redoes a
+finished run, gets the same per-run results on Ray as on local processes, and refuses bad arguments."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from catbench.bench.training import SweepConfig, run_sweep
+from catbench.cli import main
+
+TINY = dict(pipelines=("replay", "rule"), seeds=(0,), steps=120, eval_every=60, eval_limit=1, workers=1)
+METRIC_KEYS = {"route_completion", "crash_rate", "out_of_road_rate", "success_rate"}
+
+
+@pytest.fixture(scope="module")
+def local_sweep(synthetic_bank, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "local"
+    summary = run_sweep(synthetic_bank, SweepConfig(**TINY), out, {"test": True})
+    return out, summary
+
+
+def _evals(out, name):
+    return [json.loads(line) for line in (out / "runs" / name / "evals.jsonl").read_text().splitlines()]
+
+
+def test_summary_follows_the_contract(local_sweep, synthetic_bank):
+    out, summary = local_sweep
+    assert {"protocol", "bank_sha256", "steps", "eval_every", "seeds", "pipelines", "provenance"} <= summary.keys()
+    assert summary["bank_sha256"] == synthetic_bank.sha256 and summary["steps"] == 120
+    for pipeline in ("replay", "rule"):
+        p = summary["pipelines"][pipeline]
+        assert p["n_runs"] == 1 and p["wall_s_per_step"] > 0 and p["env_steps_per_s"] > 0
+        for setting in ("log_replay", "safety_critical"):
+            assert set(p["settings"][setting]) == METRIC_KEYS
+            stat = p["settings"][setting]["crash_rate"]
+            assert set(stat) == {"mean", "std", "per_seed"} and stat["std"] == 0.0
+        assert [e["step"] for e in _evals(out, f"{pipeline}-s0")] == [60, 120]
+        assert (out / "runs" / f"{pipeline}-s0" / "policy.zip").is_file()
+    assert (out / "curves.png").read_bytes()[:4] == b"\x89PNG"
+    assert "Closed-loop" not in (out / "table.md").read_text() and "72.91" in (out / "table.md").read_text()
+    # The run's figure is the mean of its (here two) evaluations.
+    evals = _evals(out, "replay-s0")
+    expected = sum(e["summary"]["log_replay"]["route_completion"]["value"] for e in evals) / 2
+    assert summary["pipelines"]["replay"]["settings"]["log_replay"]["route_completion"]["mean"] == pytest.approx(
+        expected
+    )
+
+
+def test_an_interrupted_sweep_resumes_and_finished_runs_stay(local_sweep, synthetic_bank, tmp_path):
+    from catbench.train.config import default_config
+    from catbench.train.td3 import train
+
+    out, summary = local_sweep
+    interrupted = tmp_path / "sweep"
+    shutil.copytree(out, interrupted)
+    # The rule run was killed during its evaluation at step 60: a checkpoint, no evaluation, no done.json; its
+    # evaluation log ends in a torn line.
+    run = interrupted / "runs" / "rule-s0"
+    shutil.rmtree(run)
+    train(synthetic_bank, 120, 0, run, pipeline="rule", config=default_config().for_steps(120), checkpoint_every=60,
+          stop_at=60)  # fmt: skip
+    (run / "evals.jsonl").write_text('{"step": 60, "summ')
+    done_replay = (interrupted / "runs" / "replay-s0" / "done.json").read_text()
+    resumed = run_sweep(synthetic_bank, SweepConfig(**TINY), interrupted, {"test": True})
+    assert [e["step"] for e in _evals(interrupted, "rule-s0")] == [60, 120]
+    assert (run / "done.json").is_file() and json.loads((run / "metadata.json").read_text())["resumed_from"] == [60]
+    assert (interrupted / "runs" / "replay-s0" / "done.json").read_text() == done_replay  # never redone
+    assert resumed["pipelines"]["replay"] == summary["pipelines"]["replay"]
+    assert (interrupted / "curves.png").is_file() and (interrupted / "table.md").is_file()
+    with pytest.raises(Exception, match="other settings"):
+        run_sweep(synthetic_bank, SweepConfig(**{**TINY, "steps": 240}), interrupted, {})
+
+
+def test_ray_gives_the_same_runs_as_local_processes(local_sweep, synthetic_bank, tmp_path):
+    pytest.importorskip("ray")
+    out, _ = local_sweep
+    ray_out = tmp_path / "ray"
+    run_sweep(synthetic_bank, SweepConfig(**{**TINY, "executor": "ray", "workers": 2}), ray_out, {})
+    for name in ("replay-s0", "rule-s0"):
+        assert _evals(ray_out, name) == _evals(out, name)
+        episodes = "episodes.csv"
+        assert (ray_out / "runs" / name / episodes).read_text() == (out / "runs" / name / episodes).read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "named"),
+    [
+        (["--pipelines", "replay,nope"], "--pipelines"),
+        (["--seeds", ""], "--seeds"),
+        (["--seeds", "0,x"], "--seeds"),
+        (["--steps", "0"], "--steps"),
+        (["--steps", "100", "--eval-every", "200"], "--eval-every"),
+    ],
+)
+def test_bad_sweep_arguments_exit_2_naming_them(tmp_path, capsys, args, named):
+    assert main(["bench", "training", "--out", str(tmp_path / "s"), *args]) == 2
+    assert named in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
