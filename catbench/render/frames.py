@@ -7,7 +7,7 @@ MjData is the simulator's own, read after every step, so a frame shows exactly t
 Colours are set per frame in the `mjvScene` (not in the model): the ego red, the episode's opponent orange,
 other vehicles blue, pedestrians and cyclists green, the agent the ego crashed into magenta from the crash
 on. Agents the compiler left out of the collision model (they can never reach the ego) are drawn as pale
-boxes from the episode's tracks, so the picture shows the whole traffic. The crash spot gets a magenta ring.
+boxes from the episode's tracks, so the picture shows the whole traffic. The crash spot gets a magenta disc.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ VEHICLE_RGBA = (0.20, 0.42, 0.92, 1.0)
 VRU_RGBA = (0.15, 0.78, 0.30, 1.0)
 OUTSIDE_RGBA = (0.62, 0.68, 0.80, 1.0)
 CRASH_RGBA = (0.95, 0.10, 0.95, 1.0)
-"""Magenta: the crash partner from the crash frame on, the ring at the crash spot and the crash frame's border."""
+"""Magenta: the crash partner from the crash frame on, the disc at the crash spot and the crash frame's border."""
 
 
 @dataclass(frozen=True)
@@ -198,7 +198,7 @@ class SceneRenderer:
     def frame(
         self, sim: Simulation, opponent: int, crashed: Sequence[int] = (), crash_xy: tuple[float, float] | None = None
     ) -> np.ndarray:
-        """[H, W, 3] uint8: the simulator's current state; `crashed` agents magenta, a ring at `crash_xy`."""
+        """[H, W, 3] uint8: the simulator's current state; `crashed` agents magenta, a disc at `crash_xy`."""
         self._place_camera(sim)
         r = self.renderer
         r.update_scene(sim.data, camera=self.camera, scene_option=self.option)
@@ -222,8 +222,9 @@ class SceneRenderer:
             g.rgba[:] = rgba
         self._add_outside_agents(sim)
         if crash_xy is not None:
-            self._add_geom(mujoco.mjtGeom.mjGEOM_CYLINDER, (3.0, 3.0, 0.02), (*crash_xy, 0.03), 0.0,
-                           (CRASH_RGBA[0], CRASH_RGBA[1], CRASH_RGBA[2], 0.45))  # fmt: skip
+            # A flat disc (cylinder size: radius, half-height) under the boxes, so the two cars stay visible.
+            self._add_geom(mujoco.mjtGeom.mjGEOM_CYLINDER, (3.0, 0.02, 0.0), (*crash_xy, 0.03), 0.0,
+                           (CRASH_RGBA[0], CRASH_RGBA[1], CRASH_RGBA[2], 0.5))  # fmt: skip
         return r.render()
 
     def _add_geom(self, kind, size, pos, yaw: float, rgba) -> None:
