@@ -18,8 +18,8 @@ if TYPE_CHECKING:
 
 EPISODES_FILE = "episodes.csv"
 
-_BOOL = ("final", "attack_success", "adversary_crash", "fallback", "feasible", "offroad", "crash_vehicle", "crash_vru",
-         "crash_object", "out_of_road", "is_success", "crashed")  # fmt: skip
+_BOOL = ("final", "attack_success", "adversary_crash", "fallback", "feasible", "offroad", "offroad_played",
+         "crash_vehicle", "crash_vru", "crash_object", "out_of_road", "is_success", "crashed", "crash")  # fmt: skip
 _INT = ("scene_index", "round", "episode_seed", "seed", "candidate", "n_removed", "n_buffered", "first_crash_frame",
         "first_object_crash_frame", "out_of_road_frame", "frames", "spawn_overlaps", "step", "steps")  # fmt: skip
 _FLOAT = ("score", "gen_time_s", "gen_cpu_s", "peak_accel", "peak_yaw_rate", "peak_curvature", "route_completion",

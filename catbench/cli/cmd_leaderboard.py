@@ -50,7 +50,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
 
     p = actions.add_parser("submit", help="build submissions from a benchmark output folder")
-    p.add_argument("--results", type=Path, required=True, help="output folder of bench generation / eval / training")
+    p.add_argument(
+        "--results",
+        type=Path,
+        action="append",
+        required=True,
+        help="output folder of bench generation, or of eval (repeat: one folder per seed)",
+    )
     p.add_argument("--name", required=True, help="submission name; {method} is replaced by each method's name")
     p.add_argument("--track", choices=("generator", "policy"), default=None, help="default: from the folder")
     p.add_argument("--description", default=None, help="default: the method's label")
@@ -101,17 +107,22 @@ def resolve_banks(paths: list[str]):
 
 def _submit(args: argparse.Namespace) -> int:
     from catbench.leaderboard.board import write_submission
+    from catbench.leaderboard.policy import policy_submission
     from catbench.leaderboard.submit import detect_track, generator_submissions
 
-    track = args.track or detect_track(args.results)
-    if track != "generator":
-        raise ScenarioError(f"--track {track}: this checkout builds policy submissions from `eval` output only")
-    if detect_track(args.results) != track:
-        raise ScenarioError(f"--results {args.results}: not {track} output")
+    tracks = {detect_track(r) for r in args.results}
+    track = args.track or next(iter(tracks))
+    if tracks != {track}:
+        raise ScenarioError(f"--results: not all {track} output ({', '.join(map(str, args.results))})")
     fields = {"description": args.description, "url": args.url,
               "authors": [a.strip() for a in args.authors.split(",") if a.strip()]}  # fmt: skip
     try:
-        subs = generator_submissions(args.results, args.name, fields)
+        if track == "generator":
+            if len(args.results) > 1:
+                raise ValueError("--results: give one bench generation folder")
+            subs = generator_submissions(args.results[0], args.name, fields)
+        else:
+            subs = [policy_submission(args.results, args.name, fields)]
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -182,7 +182,8 @@ class PolicyEpisode(_Strict):
     crash: bool
     out_of_road: bool
     is_success: bool
-    speed_ratio: NonNegative
+    speed_ratio: NonNegative | None
+    """The policy's mean speed over the logged SDC's (None where the log holds no moving SDC)."""
 
 
 # ---------------------------------------------------------------------- submissions

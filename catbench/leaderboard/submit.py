@@ -80,11 +80,20 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 def detect_track(results: Path) -> str:
-    """ "generator" for `bench generation` output (its `run.json` says so)."""
+    """The track of a results folder: "generator" for `bench generation` output (its `run.json` says so),
+    "policy" for `eval` output."""
+    from catbench.leaderboard.policy import is_eval_output
+
     run = results / "run.json"
     if run.is_file() and _read_json(run).get("format", "").startswith("catbench-generation/"):
         return "generator"
-    raise ScenarioError(f"{results}: not the output of `bench generation` (no run.json of that format)")
+    if is_eval_output(results):
+        return "policy"
+    if (results / "sweep.json").is_file():
+        raise ScenarioError(f"{results}: a `bench training` sweep keeps evaluation summaries, not episodes; run "
+                            "`eval --policy runs/<pipeline>-s<seed>/policy.zip --seed <seed> --out DIR` per run "
+                            "and submit those folders together")  # fmt: skip
+    raise ScenarioError(f"{results}: not the output of `bench generation` or `eval`")
 
 
 def generator_episodes(table: pd.DataFrame, method: str, agents: Sequence[str], seed: int) -> pd.DataFrame:

@@ -111,6 +111,10 @@ def _check_parameters(sub: GeneratorSubmission, config) -> None:
             raise ScenarioError(f"$.artifacts.weights_sha256.{name}: {claimed}, this checkout loads {digest}")
 
 
+def _same(a: Any, b: Any) -> bool:
+    return bool(a == b) or (pd.isna(a) and pd.isna(b))
+
+
 def _compare(claimed: pd.DataFrame, rerun: pd.DataFrame, keys: Sequence[str], fields: Sequence[str]) -> list[str]:
     """One line per episode whose outcome fields differ (or that one side lacks)."""
     joined = claimed.merge(rerun, on=list(keys), how="outer", suffixes=("", "_rerun"), indicator=True)
@@ -120,7 +124,7 @@ def _compare(claimed: pd.DataFrame, rerun: pd.DataFrame, keys: Sequence[str], fi
         if row["_merge"] != "both":
             out.append(f"{where}: only in the {'submission' if row['_merge'] == 'left_only' else 're-run'}")
             continue
-        diffs = [f"{f} {row[f]!r} -> {row[f + '_rerun']!r}" for f in fields if row[f] != row[f + "_rerun"]]
+        diffs = [f"{f} {row[f]!r} -> {row[f + '_rerun']!r}" for f in fields if not _same(row[f], row[f + "_rerun"])]
         if diffs:
             out.append(f"{where}: " + ", ".join(diffs))
     return out
@@ -178,9 +182,12 @@ def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: i
     if problems:
         raise ScenarioError(f"{path} is not valid (run `leaderboard validate`): {problems[0]}")
     bank = next(b for b in banks if b.sha256 == sub.benchmark.bank_sha256)
-    if not isinstance(sub, GeneratorSubmission):
-        raise ScenarioError(f"{path}: re-running policy submissions needs `catbench eval`, not in this checkout yet")
-    report = verify_generator(sub, bank, limit, workers)
+    if isinstance(sub, GeneratorSubmission):
+        report = verify_generator(sub, bank, limit, workers)
+    else:
+        from catbench.leaderboard.policy import verify_policy
+
+        report = verify_policy(sub, bank, limit, path)
     report = dataclasses.replace(report, file=path)
     if write and report.agrees:
         record = Verification(

@@ -1,0 +1,142 @@
+"""The policy track: submissions from `python -m catbench eval` output, and their re-run.
+
+One `eval --out DIR` folder is one seed; `submit --results DIR1 --results DIR2 ...` merges the seeds of one policy
+(the same policy file or registered agent, bank and split) into one submission. For a `bench training` sweep, a
+pipeline's submission is the `eval` of each run's final `runs/<pipeline>-s<seed>/policy.zip` with `--seed <seed>`
+(the sweep's own evaluations keep summaries, not episodes). `verify` re-evaluates every seed with
+`catbench.bench.evaluate.evaluate` (the code of `eval`), after checking each policy file against its sha256.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from catbench import __version__
+from catbench.bench.episodes import load_episodes
+from catbench.leaderboard import aggregate
+from catbench.leaderboard.schema import SCHEMA_VERSION, SETTINGS, SUBMISSION, PolicyEpisode, PolicySubmission
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import ScenarioError
+
+EVAL_PROTOCOL = (
+    "catbench eval: every test scene with logged traffic (log_replay), then against CAT (N = 1) generated against "
+    "the trajectory the policy just drove there (safety_critical); crash = vehicle or VRU crash"
+)
+
+
+def is_eval_output(results: Path) -> bool:
+    path = results / "summary.json"
+    try:
+        return path.is_file() and "settings" in json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return False
+
+
+def _relative(path: str) -> str:
+    """A policy path relative to the checkout when it lies inside it (so the submission works in any clone)."""
+    checkout = Path(__file__).resolve().parents[2]
+    resolved = Path(path).resolve()
+    return str(resolved.relative_to(checkout)) if resolved.is_relative_to(checkout) else str(path)
+
+
+def _episodes(results: Path, seed: int) -> pd.DataFrame:
+    table = load_episodes(results)
+    if set(table["seed"]) != {seed}:
+        raise ScenarioError(f"{results}/episodes.csv: seeds {sorted(set(table['seed']))}, summary.json says {seed}")
+    return table[list(PolicyEpisode.model_fields)]  # a NaN speed ratio becomes null in JSON
+
+
+def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, Any]) -> PolicySubmission:
+    """One policy submission from one `eval` output folder per seed."""
+    from catbench.leaderboard.submit import _read_json, environment, utc_now
+
+    summaries = [_read_json(r / "summary.json") for r in results]
+    first = summaries[0]
+    for key in ("policy_sha256", "agent", "bank_sha256", "split", "n_scenes"):
+        values = {json.dumps(s.get(key)) for s in summaries}
+        if len(values) > 1:
+            raise ScenarioError(f"--results: the folders disagree on {key!r} ({', '.join(sorted(values))})")
+    seeds = [int(s["seed"]) for s in summaries]
+    if len(set(seeds)) != len(seeds):
+        raise ScenarioError(f"--results: seeds {seeds} repeat; one folder per seed")
+    episodes = pd.concat([_episodes(r, s) for r, s in zip(results, seeds, strict=True)], ignore_index=True)
+    if first.get("agent"):
+        params: dict[str, Any] = {"agent": first["agent"]}
+        artifacts = {"path": None, "url": None, "sha256": None}
+    else:
+        files = {str(s["seed"]): {"path": _relative(s["policy"]), "sha256": s["policy_sha256"]} for s in summaries}
+        params = {"policy_files": files}
+        artifacts = {"path": files[str(seeds[0])]["path"], "url": None, "sha256": first["policy_sha256"]}
+    record = {
+        "schema_version": SCHEMA_VERSION,
+        "track": "policy",
+        "method": {"name": name, "description": fields.get("description") or (first.get("agent") or name),
+                   "authors": list(fields.get("authors") or []), "url": fields.get("url"), "parameters": params,
+                   "num_parameters": None},  # fmt: skip
+        "benchmark": {"bank_sha256": first["bank_sha256"], "split": first["split"], "n_scenarios": first["n_scenes"],
+                      "catbench_version": first.get("catbench_version", __version__), "protocol": EVAL_PROTOCOL},
+        "seeds": seeds,
+        "metrics": aggregate.policy_metrics(episodes),
+        "episodes": json.loads(episodes.to_json(orient="records")),
+        "artifacts": {**artifacts, "weights_sha256": {}},
+        "environment": environment(),
+        "code": {"git_sha": first.get("git_sha"), "dirty": first.get("git_dirty")},
+        "created_utc": utc_now(),
+        "status": "self-reported",
+        "verification": None,
+    }  # fmt: skip
+    return SUBMISSION.validate_json(json.dumps(record))
+
+
+def _agent(sub: PolicySubmission, seed: int, root: Path):
+    """The agent of one seed: the registered agent, or the seed's policy file once its sha256 matches."""
+    from catbench.agents import get_agent
+    from catbench.agents.rl import TD3Agent
+
+    params = sub.method.parameters
+    if isinstance(params.get("agent"), str):
+        return get_agent(params["agent"])
+    entry = (params.get("policy_files") or {}).get(str(seed))
+    if not isinstance(entry, dict):
+        raise ScenarioError(f"$.method.parameters.policy_files: no policy file for seed {seed}")
+    path = Path(str(entry["path"]))
+    path = path if path.is_absolute() else root / path
+    digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    if digest != entry.get("sha256"):
+        raise ScenarioError(f"$.method.parameters.policy_files.{seed}: {path} has sha256 {digest}, "
+                            f"the submission says {entry.get('sha256')}")  # fmt: skip
+    return TD3Agent(path)
+
+
+def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Path):
+    """Re-evaluate every seed (the first `limit` scenes) and compare episode by episode."""
+    from catbench.bench.evaluate import evaluate, write_outputs
+    from catbench.leaderboard.verify import VerifyReport, _compare, _rate_check
+
+    root = Path(__file__).resolve().parents[2]
+    started = time.perf_counter()
+    frames = []
+    for seed in sub.seeds:
+        result = evaluate(_agent(sub, seed, root), bank, sub.benchmark.split, seed=seed, limit=limit)
+        with tempfile.TemporaryDirectory(prefix="catbench-verify-") as tmp:
+            write_outputs(result, tmp, {})  # the same CSV rounding as the submitted episodes
+            frames.append(_episodes(Path(tmp), seed))
+    rerun = pd.concat(frames, ignore_index=True)
+    claimed = aggregate.frame(sub.episodes)
+    claimed = claimed[claimed["scenario_id"].isin(set(bank.ids(sub.benchmark.split)[: limit or None]))]
+    differing = _compare(claimed, rerun, ("scenario_id", "seed", "setting"), aggregate.POLICY_OUTCOMES)
+    checks = [
+        _rate_check(f"{name} ({setting})", claimed.loc[claimed["setting"] == setting, column],
+                    rerun.loc[rerun["setting"] == setting, column])
+        for setting in SETTINGS for name, column in aggregate.POLICY_RATES.items()
+    ]  # fmt: skip
+    n = max(len(claimed), len(rerun))
+    return VerifyReport(file, n, n - len(differing), differing, checks, time.perf_counter() - started)

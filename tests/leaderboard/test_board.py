@@ -1,0 +1,105 @@
+"""The committed leaderboard: its schema file, its submissions (valid, reproducible), its rendered board, and
+`load_episodes`' typed columns."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from catbench.bench import load_episodes
+from catbench.leaderboard.board import default_root, render_board
+from catbench.leaderboard.checks import check_file
+from catbench.leaderboard.schema import schema_text
+from catbench.leaderboard.verify import verify_file
+from catbench.scenario.types import ScenarioError
+
+ROOT = default_root()
+SUBMISSIONS = sorted((ROOT / "submissions").glob("*/*.json"))
+
+
+@pytest.fixture(scope="module")
+def banks():
+    """The built-in synthetic bank (what the committed synthetic-bank entries ran on)."""
+    from catbench.scenario.default import synthetic_bank
+
+    return [synthetic_bank(quiet=True).bank]
+
+
+def test_schema_json_is_the_models_export():
+    assert (ROOT / "schema.json").read_text() == schema_text()
+
+
+def test_there_are_committed_submissions():
+    assert {p.parent.name for p in SUBMISSIONS} >= {"generator"}
+
+
+@pytest.mark.parametrize("path", SUBMISSIONS, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_committed_submission_validates(path, banks):
+    _, problems = check_file(path, banks)
+    assert problems == []
+
+
+def test_render_reproduces_the_committed_board(banks, tmp_path):
+    assert render_board(ROOT, banks, check=True) == []
+    copy = tmp_path / "board"
+    shutil.copytree(ROOT, copy)
+    (copy / "README.md").unlink()
+    render_board(copy, banks)
+    assert (copy / "README.md").read_bytes() == (ROOT / "README.md").read_bytes()
+    assert (copy / "index.html").read_bytes() == (ROOT / "index.html").read_bytes()
+    page = (copy / "index.html").read_text()
+    assert "<table>" in page and "http" not in page.replace("https://json-schema.org", "")  # no external assets
+
+
+def test_render_refuses_an_invalid_submission(banks, tmp_path):
+    copy = tmp_path / "board"
+    shutil.copytree(ROOT, copy)
+    path = sorted((copy / "submissions" / "generator").glob("*.json"))[0]
+    data = json.loads(path.read_text())
+    data["metrics"]["feasible_rate"] = 0.123
+    path.write_text(json.dumps(data))
+    with pytest.raises(ScenarioError, match=r"\$\.metrics\.feasible_rate"):
+        render_board(copy, banks)
+
+
+@pytest.mark.parametrize("name", ["synthetic-rule", "synthetic-cat5"])
+def test_verify_reproduces_committed_episodes(name, banks):
+    report = verify_file(ROOT / "submissions" / "generator" / f"{name}.json", banks, limit=2)
+    assert report.n_episodes == 2 * 3  # two scenes, three reference agents
+    assert report.n_identical == report.n_episodes, report.differing
+    assert report.agrees
+
+
+def test_verify_lists_a_differing_episode(banks, tmp_path):
+    path = tmp_path / "synthetic-rule.json"
+    data = json.loads((ROOT / "submissions" / "generator" / "synthetic-rule.json").read_text())
+    data["episodes"][0]["crashed_with"] = "not-an-agent"  # an outcome no aggregate reads
+    data["status"], data["verification"] = "self-reported", None
+    path.write_text(json.dumps(data))
+    report = verify_file(path, banks, limit=1)
+    assert report.n_identical == report.n_episodes - 1
+    assert len(report.differing) == 1 and "crashed_with 'not-an-agent'" in report.differing[0]
+    assert not report.agrees  # 2 of 3 identical is under 99 %
+
+
+def test_load_episodes_types_the_columns(tmp_path):
+    src = tmp_path / "episodes.csv"
+    src.write_text(
+        "scenario_id,agent,method,round,final,attack_success,crashed_with,route_completion,opponent,extra\n"
+        "s-1,idm,cat5,5,True,False,,0.5,0042,7\n"
+        "s-2,replay,cat5,5,True,True,12;13,1,7,8\n"
+    )
+    frame = load_episodes(tmp_path)
+    assert frame["final"].dtype == bool and frame["attack_success"].tolist() == [False, True]
+    assert frame["round"].dtype == "int64" and frame["route_completion"].tolist() == [0.5, 1.0]
+    assert frame["crashed_with"].tolist() == ["", "12;13"]  # empty stays a string, not NaN
+    assert frame["opponent"].tolist() == ["0042", "7"]  # track ids keep their text
+    assert frame["extra"].tolist() == [7, 8]  # an undeclared column keeps pandas' inference
+    src.write_text("scenario_id,final\ns-1,maybe\n")
+    with pytest.raises(ScenarioError, match="row 1, column 'final'"):
+        load_episodes(src)
+    with pytest.raises(ScenarioError, match="no episode table"):
+        load_episodes(Path(tmp_path / "nowhere"))
