@@ -338,14 +338,16 @@ def compile_scene(
     agents: np.ndarray,
     config: CompilerConfig,
     substeps: int,
+    timestep: float,
     key: tuple = (),
 ) -> CompiledScene:
     """Build and compile the model of `scenario` with the given agents (scenario indices) in it; `substeps` per
-    frame is the resolution at which the logged SDC is replayed (for `drop_logged_crossings`)."""
+    frame is the resolution at which the logged SDC is replayed (for `drop_logged_crossings`), and `timestep` the
+    model's physics step (s), `SimConfig.substep_dt`, so that the model's clock agrees with the simulation's."""
     t0 = time.perf_counter()
     spec = mujoco.MjSpec()
     spec.modelname = "catbench_scene"
-    spec.option.timestep = 0.02
+    spec.option.timestep = timestep
     world = spec.worldbody
     route_pts = route_samples(route)
     ego = scenario.sdc
@@ -483,9 +485,10 @@ class SceneCache:
         agents: np.ndarray,
         config: CompilerConfig,
         substeps: int,
+        timestep: float,
     ) -> CompiledScene:
         key = (
-            scenario.scenario_id, content_hash(scenario), route.config, config, round(reach, 6), substeps,
+            scenario.scenario_id, content_hash(scenario), route.config, config, round(reach, 6), substeps, timestep,
             tuple(int(a) for a in agents),
         )  # fmt: skip
         scene = self._items.get(key)
@@ -494,7 +497,7 @@ class SceneCache:
             self._items.move_to_end(key)
             return scene
         self.misses += 1
-        scene = compile_scene(scenario, route, reach, agents, config, substeps, key)
+        scene = compile_scene(scenario, route, reach, agents, config, substeps, timestep, key)
         self._items[key] = scene
         while len(self._items) > self.maxsize:
             self._items.popitem(last=False)

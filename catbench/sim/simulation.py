@@ -308,7 +308,8 @@ class Simulation:
                 tracks = None
         agents.discard(int(scenario.sdc))
         scene = self.cache.get(
-            scenario, route, cfg.reach, np.array(sorted(agents), np.int64), cfg.compiler, cfg.substeps
+            scenario, route, cfg.reach, np.array(sorted(agents), np.int64), cfg.compiler, cfg.substeps,
+            cfg.substep_dt,
         )
         logged = AgentTracks.logged(scenario)
 

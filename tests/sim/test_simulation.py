@@ -182,3 +182,11 @@ def test_lidar_hand_cases():
     edges = EdgeSensor(np.array([[[-10.0, 3.0], [10.0, 3.0]], [[-10.0, -5.0], [10.0, -5.0]]]), 10.0)
     assert edges.distances(0.0, 0.0, 0.0) == pytest.approx((3.0, 5.0))
     assert edges.distances(0.0, 0.0, math.pi) == pytest.approx((5.0, 3.0))
+
+
+@pytest.mark.parametrize("substeps", [5, 4])
+def test_model_timestep_is_the_configured_substep(substeps):
+    # 0.1 s decisions cut into `substeps` pieces: the model's clock runs at 0.1 / substeps s.
+    sim = Simulation(SimConfig(substeps=substeps), SceneCache())
+    sim.reset(head_on(), ego_control="replay")
+    assert sim.model.opt.timestep == pytest.approx(0.1 / substeps)
