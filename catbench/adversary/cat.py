@@ -31,32 +31,26 @@ from __future__ import annotations
 import functools
 import time
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from catbench.adversary.buffer import EgoRolloutBuffer, EgoRollouts, logged_ego_rollout
-from catbench.adversary.collision import (
-    SELF_COLLISION_TOLERANCE,
-    blockers,
-    box_size,
-    closest_approach,
-    first_overlap_checks,
-    moving_vehicles,
+from catbench.adversary.buffer import EgoRolloutBuffer, EgoRollouts
+from catbench.adversary.candidates import (
+    Selection,
+    candidate_filter,
+    ego_samples,
+    prior_candidates,
+    select_candidate,
 )
-from catbench.adversary.kinematics import future_kinematics, logged_context
+from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, box_size, closest_approach, first_overlap_checks
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
-from catbench.adversary.plausibility import THRESHOLDS, crossing_mask, kinematic_peaks, road_edge_segments
 from catbench.adversary.prior import TrafficPrior, default_prior
-from catbench.adversary.tracking import TrackingConfig, track_candidates
 from catbench.constants import CURRENT_INDEX, DT, N_FUTURE
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 
 COLLISION_TIME_UNIT = 0.5
 """Seconds per factor alpha in P^Coll = alpha ** (t / 0.5 s): the release's 0.5 s check interval."""
-
-CLAMP_RANK = 7
-"""With `clamp_modes`, modes ranked CLAMP_RANK..M get the CLAMP_RANK-th probability (the release: 7 of 32)."""
 
 EGO_WEIGHTINGS = ("uniform", "policy")
 
@@ -114,22 +108,6 @@ def default_config() -> dict[str, Any]:
     return asdict(CATConfig())
 
 
-def opponent_probs(probs: np.ndarray, clamp_modes: bool, clamp_rank: int = CLAMP_RANK) -> np.ndarray:
-    """[M] P^Op: the prior's probabilities, optionally clamped by rank (ranks >= clamp_rank get its value), normalised.
-
-    The release clamps log-scores sorted by rank and soft-maxes them; clamping probabilities and normalising is the
-    same thing. Ties in rank are broken by index (stable sort), so the result is deterministic.
-    """
-    p = np.asarray(probs, np.float64).copy()
-    if p.ndim != 1 or p.size == 0 or np.any(~np.isfinite(p)) or np.any(p < 0):
-        raise ValueError("opponent_probs: probabilities must be a non-empty finite non-negative [M] vector")
-    if clamp_modes and p.size > clamp_rank:
-        order = np.argsort(-p, kind="stable")
-        p[order[clamp_rank - 1 :]] = p[order[clamp_rank - 1]]
-    total = p.sum()
-    return p / total if total > 0 else np.full(p.size, 1.0 / p.size)
-
-
 def ego_weights(log_likelihood: np.ndarray, weighting: str = "uniform") -> np.ndarray:
     """[N] P^Ego, summing to 1: uniform, or (policy) softmax of the summed action log-likelihoods.
 
@@ -165,6 +143,18 @@ def _as_rollouts(ego: EgoRollouts | np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return xyyaw, np.all(np.isfinite(xyyaw), axis=-1)
 
 
+class CATScores(NamedTuple):
+    """`cat_scores`' result: the posterior scores and the overlap checks they came from.
+
+    Attributes:
+      score: [M] float64 P^Op_i * sum_j P^Ego_j * P^Coll_ij.
+      first_check: [M, N] int, 1-based first overlapping check of candidate i with rollout j (0: none).
+    """
+
+    score: np.ndarray
+    first_check: np.ndarray
+
+
 def cat_scores(
     cand_xyyaw: np.ndarray,
     cand_probs: np.ndarray,
@@ -173,8 +163,9 @@ def cat_scores(
     sizes: tuple[tuple[float, float], tuple[float, float]],
     alpha: float = 0.99,
     check_every: int = 1,
-) -> np.ndarray:
-    """[M] CAT scores P^Op_i * sum_j P^Ego_j * P^Coll_ij (the weights are used as given, not renormalised).
+    dt: float = DT,
+) -> CATScores:
+    """CAT's scores P^Op_i * sum_j P^Ego_j * P^Coll_ij (the weights are used as given, not renormalised).
 
     Args:
       cand_xyyaw: [M, F, 3] candidate poses of frames 11..10+F.
@@ -182,144 +173,23 @@ def cat_scores(
       ego_rollouts: `EgoRollouts`, or [N, F, 3] poses with NaN rows past each rollout's end.
       ego_weights: [N] P^Ego (see `ego_weights`).
       sizes: ((opponent length, width), (ego length, width)) in metres.
-      alpha, check_every: see `collision_likelihood`.
+      alpha, check_every, dt: see `collision_likelihood` (dt: seconds per frame of the scenario).
     """
     ego_xyyaw, ego_valid = _as_rollouts(ego_rollouts)
     (cl, cw), (el, ew) = sizes
     first = first_overlap_checks(
         np.asarray(cand_xyyaw, np.float32), np.array([cl, cw]), ego_xyyaw, ego_valid, np.array([el, ew]), check_every
     )
-    pcoll = collision_likelihood(first, alpha, check_every)
-    return np.asarray(cand_probs, np.float64) * (pcoll @ np.asarray(ego_weights, np.float64))
+    pcoll = collision_likelihood(first, alpha, check_every, dt)
+    return CATScores(np.asarray(cand_probs, np.float64) * (pcoll @ np.asarray(ego_weights, np.float64)), first)
 
 
-@dataclass(frozen=True)
-class Selection:
-    """The outcome of choosing among scored candidates (pure, testable without a prior).
-
-    Attributes:
-      index: chosen candidate.
-      score: its score (0 for a fallback).
-      removed: agents to remove so the candidate is not blocked.
-      fallback: True when no candidate collided usably and the closest approach decided.
-      n_discarded: colliding candidates discarded for self-collisions.
-    """
-
-    index: int
-    score: float
-    removed: tuple[int, ...]
-    fallback: bool
-    n_discarded: int
-
-
-def select_candidate(
-    scenario: Scenario,
-    cand_xyyaw: np.ndarray,
-    cand_size: np.ndarray,
-    scores: np.ndarray,
-    first_sample: np.ndarray,
-    fallback_distance: np.ndarray,
-    *,
-    rejected: np.ndarray | None = None,
-    self_collision: bool = True,
-    allow_removal: bool = True,
-    tolerance: float = SELF_COLLISION_TOLERANCE,
-) -> Selection:
-    """Apply the self-collision rule, the removal rule and the fallback to scored candidates.
-
-    first_sample [M]: future sample index of each candidate's first overlap with any weighted rollout (F if none);
-    blockers are searched over the samples before it. fallback_distance [M]: closest approach to the ego (m), which
-    decides when no candidate is usable. rejected [M]: candidates an option filters out (off-road, infeasible);
-    they are never chosen unless every candidate is rejected.
-    """
-    m = cand_xyyaw.shape[0]
-    rejected = np.zeros(m, np.bool_) if rejected is None else np.asarray(rejected, np.bool_)
-    if rejected.all():
-        rejected = np.zeros(m, np.bool_)
-    colliding = (scores > 0) & ~rejected
-    if self_collision:
-        block = blockers(scenario, cand_xyyaw, cand_size, first_sample, tolerance)  # [M, A]
-    else:
-        block = np.zeros((m, scenario.n_agents), np.bool_)
-    blocked = block.any(axis=1)
-    usable = colliding & ~blocked
-    if usable.any():
-        best = int(np.argmax(np.where(usable, scores, -1.0)))
-        return Selection(best, float(scores[best]), (), False, int((colliding & blocked).sum()))
-    n_discarded = int(colliding.sum())
-    if colliding.any() and allow_removal:
-        movable = moving_vehicles(scenario)
-        counts = block.sum(axis=1)
-        removable = colliding & ~np.any(block & ~movable[None, :], axis=1)
-        if removable.any():
-            # Fewest removals first, then the higher score, then the lower index.
-            order = np.lexsort((np.arange(m), -scores, np.where(removable, counts, np.iinfo(np.int64).max)))
-            best = int(order[0])
-            removed = tuple(int(a) for a in np.flatnonzero(block[best]))
-            return Selection(best, float(scores[best]), removed, False, n_discarded)
-    dist = np.asarray(fallback_distance, np.float64)
-    clear = ~rejected
-    if self_collision:
-        clear &= ~blockers(scenario, cand_xyyaw, cand_size, np.full(m, cand_xyyaw.shape[1]), tolerance).any(axis=1)
-    if clear.any():
-        dist = np.where(clear, dist, np.inf)
-    best = int(np.argmin(dist))
-    return Selection(best, 0.0, (), True, n_discarded)
-
-
-def candidate_poses(
-    scenario: Scenario, opponent: int, trajectories: np.ndarray, tracking: TrackingConfig | None = None
-) -> np.ndarray:
-    """[M, F, 3] float32 candidate poses with the plan estimator's heading (the yaw the env will show).
-
-    With `tracking`, the positions are those of the bounded tracker following each trajectory from the opponent's
-    logged frame-10 state; without it, the trajectories' own positions.
-    """
-    traj = np.asarray(trajectories)
-    if traj.ndim != 3 or traj.shape[1:] != (N_FUTURE, 3) or not np.all(np.isfinite(traj)):
-        raise ScenarioError(f"{scenario.scenario_id}: prior trajectories must be finite [M, {N_FUTURE}, 3]")
-    xy = traj[..., :2] if tracking is None else track_candidates(scenario, opponent, traj[..., :2], tracking)
-    context_xy, context_yaw = logged_context(scenario, opponent)
-    kin = future_kinematics(context_xy, context_yaw, xy, scenario.dt)
-    return np.concatenate([xy, kin.yaw[..., 1:, None]], axis=-1).astype(np.float32)
-
-
-def prior_candidates(
-    prior: TrafficPrior, scenario: Scenario, opponent: int, num_modes: int, clamp_modes: bool, kinematic_tracking: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The opponent's prior candidates as CAT and M2I use them: poses [M, F, 3] (tracked when `kinematic_tracking`),
-    the prior's probabilities [M] and P^Op [M] (`opponent_probs`)."""
-    trajectories, probs = prior.predict(scenario, opponent, num_modes=num_modes)
-    cand = candidate_poses(scenario, opponent, trajectories, TrackingConfig() if kinematic_tracking else None)
-    return cand, np.asarray(probs), opponent_probs(probs, clamp_modes)
-
-
-def candidate_filter(
-    scenario: Scenario, opponent: int, cand_xyyaw: np.ndarray, offroad: bool, infeasible: bool
-) -> np.ndarray:
-    """[M] bool: candidates rejected by the optional filters (off-road boxes; peaks over `THRESHOLDS`)."""
-    rejected = np.zeros(cand_xyyaw.shape[0], np.bool_)
-    if offroad:
-        size = float(scenario.length[opponent]), float(scenario.width[opponent])
-        rejected |= crossing_mask(cand_xyyaw, *size, road_edge_segments(scenario))
-    if infeasible:
-        context_xy, context_yaw = logged_context(scenario, opponent)
-        accel, yaw_rate, curvature = kinematic_peaks(context_xy, context_yaw, cand_xyyaw[..., :2], scenario.dt)
-        th = THRESHOLDS
-        rejected |= (accel > th.accel) | (yaw_rate > th.yaw_rate) | (curvature > th.curvature)
-    return rejected
-
-
-def ego_samples(
-    scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, n_ego: int, open_loop: bool
-) -> tuple[EgoRollouts, str]:
-    """The rollouts to attack: the buffer's latest `n_ego`, or the logged SDC path when open-loop or empty."""
-    if not open_loop and ego_buffer is not None and scenario.scenario_id in ego_buffer:
-        return ego_buffer.rollouts(scenario.scenario_id, n_ego), "buffer"
-    log = logged_ego_rollout(scenario)
-    if log is None:
-        raise ScenarioError(f"{scenario.scenario_id}: the logged ego path has under 1 s of valid future to attack")
-    return EgoRollouts(log.xyyaw[None], log.valid[None], np.array([np.nan])), "log"
+def first_collision_sample(first_check: np.ndarray, weights: np.ndarray, check_every: int) -> np.ndarray:
+    """[M] future sample of each candidate's first overlap with any rollout of non-zero weight (N_FUTURE: none);
+    the self-collision rule looks for blockers before it."""
+    never = np.iinfo(np.int64).max
+    first_k = np.where((first_check > 0) & (weights[None, :] > 0), first_check, never).min(axis=1)
+    return np.where(first_k < never, (first_k - 1) * check_every, N_FUTURE)
 
 
 class CATGenerator:
@@ -333,20 +203,22 @@ class CATGenerator:
     def generate(
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
     ) -> AdversarialPlan:
+        """Algorithm 1, lines 5-11, for the scenario's opponent; `rng` is unused (the choice is deterministic)."""
         start = time.perf_counter()
         cfg = self.config
         opp, sdc = scenario.adversary, scenario.sdc
+        # Line 5: retrieve the ego trajectory buffer {(Y^Ego_j, P^Ego_j)}, j = 1..N.
         ego, ego_source = ego_samples(scenario, ego_buffer, cfg.n_ego, cfg.open_loop)
+        w = ego_weights(ego.log_likelihood, cfg.ego_weighting)
+        # Line 6: {(Y^Op_i, P^Op_i)}, i = 1..M ~ G(X), the traffic prior's candidates.
         cand, probs, p_op = prior_candidates(
             self.prior, scenario, opp, cfg.num_modes, cfg.clamp_modes, cfg.kinematic_tracking
         )
-        w = ego_weights(ego.log_likelihood, cfg.ego_weighting)
+        # Lines 7-10: P^Coll_ij from the first overlapping check, and the posterior P^Op_i sum_j P^Ego_j P^Coll_ij.
         cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
-        first = first_overlap_checks(cand, cand_size, ego.xyyaw, ego.valid, ego_size, cfg.check_every)
-        scores = p_op * (collision_likelihood(first, cfg.alpha, cfg.check_every, scenario.dt) @ w)
-        weighted = np.where((first > 0) & (w[None, :] > 0), first, np.iinfo(np.int64).max)
-        first_k = weighted.min(axis=1)
-        first_sample = np.where(first_k < np.iinfo(np.int64).max, (first_k - 1) * cfg.check_every, N_FUTURE)
+        scores, first = cat_scores(cand, p_op, ego, w, (cand_size, ego_size), cfg.alpha, cfg.check_every, scenario.dt)
+        first_sample = first_collision_sample(first, w, cfg.check_every)
+        # Line 11: the argmax, under the self-collision, removal, filter and on-road rules (module docstring).
         rejected = candidate_filter(scenario, opp, cand, cfg.filter_offroad, cfg.filter_infeasible)
         choose = functools.partial(
             select_candidate,
@@ -362,10 +234,7 @@ class CATGenerator:
         )
         sel = choose(rejected=rejected)
         if cfg.prefer_onroad and not sel.fallback:
-            offroad = candidate_filter(scenario, opp, cand, True, False)
-            if offroad[sel.index]:
-                onroad = choose(rejected=rejected | offroad)
-                sel = sel if onroad.fallback else onroad
+            sel = _prefer_onroad(sel, choose, rejected, candidate_filter(scenario, opp, cand, True, False))
         extra = {
             "fallback": sel.fallback,
             "ego_source": ego_source,
@@ -380,13 +249,17 @@ class CATGenerator:
             "prior_prob": float(probs[sel.index]),
         }
         plan = plan_from_positions(
-            scenario,
-            opp,
-            cand[sel.index, :, :2],
-            method=self.name,
-            candidate=sel.index,
-            score=sel.score,
-            removed=sel.removed,
-            extra=extra,
-        )
+            scenario, opp, cand[sel.index, :, :2], method=self.name, candidate=sel.index, score=sel.score,
+            removed=sel.removed, extra=extra,
+        )  # fmt: skip
         return plan.replace(wall_time_s=time.perf_counter() - start)
+
+
+def _prefer_onroad(
+    sel: Selection, choose: functools.partial[Selection], rejected: np.ndarray, offroad: np.ndarray
+) -> Selection:
+    """The on-road rule: an off-road choice gives way to the best on-road colliding one, if any collides."""
+    if not offroad[sel.index]:
+        return sel
+    onroad = choose(rejected=rejected | offroad)
+    return sel if onroad.fallback else onroad

@@ -4,7 +4,7 @@ For each of the opponent's M prior candidates, the prior's conditional head pred
 candidate as the influencer's future (all M in one batched network call); the most probable predicted ego mode is
 the ego's assumed reaction. The chosen candidate is the one whose box overlaps its predicted ego earliest (ties:
 the higher prior probability). The self-collision rule, the blocker removal and the closest-approach fallback are
-CAT's (`catbench.adversary.cat.select_candidate`), and the candidates are kinematically tracked as CAT's
+CAT's (`catbench.adversary.candidates.select_candidate`), and the candidates are kinematically tracked as CAT's
 (`kinematic_tracking`), so the two differ only in where the ego's future comes from.
 """
 
@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from catbench.adversary.buffer import EgoRolloutBuffer
-from catbench.adversary.cat import prior_candidates, select_candidate
+from catbench.adversary.candidates import prior_candidates, select_candidate
 from catbench.adversary.collision import (
     SELF_COLLISION_TOLERANCE,
     box_size,

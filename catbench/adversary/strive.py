@@ -32,7 +32,7 @@ model is the CVAE of `catbench.prior.cvae` (the opponent's future given its hist
    ego rollout with the separating-axis test (logged sizes), and against the road edges with the plausibility
    module's exact box test. Among restarts whose boxes overlap the ego, the lowest final loss wins (score
    1 / (1 + loss - min loss), times `OFFROAD_FACTOR` when off the road); the self-collision rule and the blocker
-   removal are CAT's (`catbench.adversary.cat.select_candidate`). When no restart is usable, the fallback is the
+   removal are CAT's (`catbench.adversary.candidates.select_candidate`). When no restart is usable, the fallback is the
    lowest final loss (on-road restarts first) rather than CAT's closest approach: the loss already holds the
    soft-min distance, and the plausibility terms besides.
 The plan is built with `plan_from_positions` (the shared heading / speed estimator). The ego is the buffer's
@@ -49,7 +49,7 @@ import numpy as np
 import torch
 
 from catbench.adversary.buffer import EgoRolloutBuffer
-from catbench.adversary.cat import candidate_poses, ego_samples, select_candidate
+from catbench.adversary.candidates import candidate_poses, ego_samples, select_candidate
 from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, box_size, first_overlap_checks
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.plausibility import crosses_edges, road_edge_segments

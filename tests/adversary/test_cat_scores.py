@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from catbench.adversary.cat import cat_scores, collision_likelihood, ego_weights, opponent_probs
+from catbench.adversary.candidates import opponent_probs
+from catbench.adversary.cat import cat_scores, collision_likelihood, ego_weights, first_collision_sample
 from catbench.adversary.collision import first_overlap_checks
 from catbench.constants import N_FUTURE
 
@@ -36,7 +37,7 @@ def edges_intersect(a_corners: np.ndarray, b_corners: np.ndarray) -> bool:
 def test_parallel_separated_scores_zero():
     ego = straight(0.0, 10.0, y=0.0)[None]
     cand = np.stack([straight(0.0, 10.0, y=3.0), straight(-10.0, 12.0, y=-2.5)])  # 1 m and 0.5 m gaps
-    scores = cat_scores(cand, np.array([0.5, 0.5]), ego, np.ones(1), CAR, 0.99, 1)
+    scores = cat_scores(cand, np.array([0.5, 0.5]), ego, np.ones(1), CAR, 0.99, 1).score
     np.testing.assert_array_equal(scores, [0.0, 0.0])
 
 
@@ -45,11 +46,22 @@ def test_head_on_first_overlap_time():
     ego = straight(0.0, 10.0)[None]
     cand = straight(101.0, -10.0, yaw=np.pi)[None]
     assert first_overlap_checks(cand, np.array(CAR[0]), ego, np.ones((1, 80), bool), np.array(CAR[1]))[0, 0] == 49
-    score = cat_scores(cand, np.array([0.7]), ego, np.ones(1), CAR, 0.99, 1)
+    score = cat_scores(cand, np.array([0.7]), ego, np.ones(1), CAR, 0.99, 1).score
     assert score[0] == pytest.approx(0.7 * 0.99 ** (4.9 / 0.5), rel=1e-12)
     # check_every=5 (the release): checks at t = 0.1, 0.6, ..., 4.6 (gap 9 m), 5.1 s (gap -1 m) -> check k = 11.
-    score5 = cat_scores(cand, np.array([0.7]), ego, np.ones(1), CAR, 0.99, 5)
+    score5 = cat_scores(cand, np.array([0.7]), ego, np.ones(1), CAR, 0.99, 5).score
     assert score5[0] == pytest.approx(0.7 * 0.99**11, rel=1e-12)
+    # The same poses read as frames 0.2 s apart: the first overlap (check 49) comes 9.8 s after frame 10.
+    slow = cat_scores(cand, np.array([0.7]), ego, np.ones(1), CAR, 0.99, 1, dt=0.2)
+    np.testing.assert_array_equal(slow.first_check, [[49]])
+    assert slow.score[0] == pytest.approx(0.7 * 0.99 ** (9.8 / 0.5), rel=1e-12)
+
+
+def test_first_collision_sample_ignores_rollouts_of_zero_weight():
+    # First checks of 3 candidates against 2 rollouts; check k tests future sample (k - 1) * check_every.
+    first = np.array([[0, 3], [2, 5], [0, 0]])
+    np.testing.assert_array_equal(first_collision_sample(first, np.array([0.5, 0.5]), 5), [10, 5, N_FUTURE])
+    np.testing.assert_array_equal(first_collision_sample(first, np.array([0.0, 1.0]), 5), [10, 20, N_FUTURE])
 
 
 def test_check_every_5_reproduces_release_weights():
@@ -59,7 +71,7 @@ def test_check_every_5_reproduces_release_weights():
     cand = np.stack([straight(10.0 + 5.0 * i, 0.0) for i in range(6)])
     probs = np.full(6, 1 / 6)
     sizes = ((3.0, 1.0), (3.0, 1.0))
-    scores = cat_scores(cand, probs, ego, np.ones(1), sizes, 0.99, 5)
+    scores = cat_scores(cand, probs, ego, np.ones(1), sizes, 0.99, 5).score
     np.testing.assert_allclose(scores, [0.99 ** (3 + i) / 6 for i in range(6)], rtol=1e-12)
     # The exponent of check k is k, exactly as the release's `uncertainty *= alpha` per check.
     np.testing.assert_allclose(collision_likelihood(np.arange(1, 17), 0.99, 5), 0.99 ** np.arange(1, 17), rtol=1e-12)
@@ -77,7 +89,7 @@ def test_box_inside_another_counts_as_overlap():
 
     big, small = box_corners(make_boxes(0, 0, 0, 10, 4)), box_corners(make_boxes(0, 0, 0, 2, 1))
     assert not edges_intersect(big, small)  # an edge-crossing test misses containment
-    scores = cat_scores(cand, np.array([1.0]), ego[None], np.ones(1), sizes, 0.99, 1)
+    scores = cat_scores(cand, np.array([1.0]), ego[None], np.ones(1), sizes, 0.99, 1).score
     assert scores[0] == pytest.approx(0.99 ** (2.1 / 0.5), rel=1e-12)
 
 
@@ -85,7 +97,7 @@ def test_ended_rollout_checked_over_its_own_frames():
     ego = straight(0.0, 10.0)
     ego[40:] = np.nan  # ended after 40 frames (4 s), before the head-on meeting at 4.9 s
     cand = straight(101.0, -10.0, yaw=np.pi)[None]
-    assert cat_scores(cand, np.ones(1), ego[None], np.ones(1), CAR, 0.99, 1)[0] == 0.0
+    assert cat_scores(cand, np.ones(1), ego[None], np.ones(1), CAR, 0.99, 1).score[0] == 0.0
 
 
 def test_clamp_modes_by_rank_then_normalise():
@@ -106,5 +118,5 @@ def test_policy_weighting_in_log_space():
     # Only the second rollout collides: score = P^Op * w_2 * P^Coll.
     egos = np.stack([straight(0.0, 10.0, y=10.0), straight(0.0, 10.0), straight(0.0, 10.0, y=-10.0)])
     cand = straight(101.0, -10.0, yaw=np.pi)[None]
-    s = cat_scores(cand, np.array([0.5]), egos, w, CAR, 0.99, 1)
+    s = cat_scores(cand, np.array([0.5]), egos, w, CAR, 0.99, 1).score
     assert s[0] == pytest.approx(0.5 * w[1] * 0.99 ** (4.9 / 0.5), rel=1e-12)
