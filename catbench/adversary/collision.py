@@ -1,6 +1,6 @@
 """Box-overlap queries the generators share: first ego overlap per candidate, blockers, closest approach.
 
-All overlap tests go through the simulator's separating-axis check (`catbench.sim.geometry`), batched so that the
+All overlap tests go through the simulator's separating-axis check (`catbench.geometry`), batched so that the
 32 candidates x N rollouts x 80 frames of a CAT call are one vectorised call. Boxes use the logged length and width
 of each track (the release used simulator vehicle classes instead).
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from catbench.scenario.types import AgentType, Scenario
-from catbench.sim.geometry import boxes_overlap
+from catbench.geometry import boxes_overlap
 
 SELF_COLLISION_TOLERANCE = 0.2
 """Metres shaved off every side of both boxes when testing a candidate against non-target agents.

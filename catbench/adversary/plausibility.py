@@ -10,7 +10,7 @@ A future is *feasible* when all three stay at or below `THRESHOLDS`, which are c
 logged opponent futures of the train split are feasible (`calibrate_thresholds`; the stored values came from
 `python -m catbench.adversary.calibrate --bank /tmp/womd_bank --split train`, the WOMD bank of the CAT paper's 500
 scenes). Off-road: the future's box (logged length x width) crosses a road-edge segment at a frame 11..90 (exact
-segment-box separating-axis test on the map's road edges, `catbench.sim.geometry`). Feasibility is reported, never
+segment-box separating-axis test on the map's road edges, `catbench.geometry`). Feasibility is reported, never
 used to filter plans.
 """
 
@@ -25,7 +25,7 @@ from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.adversary.plan import AdversarialPlan
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.scenario.types import ROAD_EDGE_TYPES, Scenario
-from catbench.sim.geometry import boxes_overlap, make_boxes, split_segments
+from catbench.geometry import boxes_overlap, make_boxes, split_segments
 
 CURVATURE_MIN_SPEED = 2.0
 """Curvature (yaw rate / speed) is measured only above this speed (m/s): below it the ratio is noise."""

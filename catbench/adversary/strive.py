@@ -56,7 +56,7 @@ from catbench.adversary.plausibility import crosses_edges, road_edge_segments
 from catbench.constants import CURRENT_INDEX, N_FUTURE, SLOW_SPEED
 from catbench.prior.cvae import AgentContext, CVAEModel, load_default_cvae
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, Scenario
-from catbench.sim.geometry import douglas_peucker
+from catbench.geometry import douglas_peucker
 
 REGION_MARGIN = 30.0
 """Metres around the initial candidates and the ego rollout within which agents and map segments are considered."""

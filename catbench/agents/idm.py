@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 from catbench.agents.base import Agent, drive_env
 from catbench.scenario.types import LANE_TYPES, RoadMap, wrap_angle
 from catbench.sim.dynamics import BicycleConfig
-from catbench.sim.geometry import box_corners, boxes_overlap, make_boxes, resample_segments, segments_to_boxes
+from catbench.geometry import box_corners, boxes_overlap, make_boxes, resample_segments, segments_to_boxes
 from catbench.sim.route import Route
 
 KMH = 1.0 / 3.6

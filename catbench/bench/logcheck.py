@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from catbench.scenario.types import Scenario
-from catbench.sim.geometry import boxes_overlap, make_boxes
+from catbench.geometry import boxes_overlap, make_boxes
 from catbench.sim.simulation import interpolate_tracks
 
 

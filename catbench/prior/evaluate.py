@@ -31,7 +31,7 @@ from catbench.prior.predictor import Request, TrafficPrior
 from catbench.prior.reference import REFERENCES
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import AgentType, Scenario
-from catbench.sim.geometry import boxes_overlap, make_boxes
+from catbench.geometry import boxes_overlap, make_boxes
 
 MOVING_TRAVEL = 2.0
 """Metres over the future above which an agent counts as moving even if it starts at rest."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from catbench.scenario.types import ROAD_EDGE_TYPES, RoadMap
-from catbench.sim.geometry import split_segments
+from catbench.geometry import split_segments
 
 MISS_THRESHOLD = 2.0
 """Final displacement (m) above which a forecast misses (issue 4: > 2 m at K = 6)."""

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from catbench.scenario.types import MapFeatureType, RoadMap, wrap_angle
-from catbench.sim.geometry import resample_segments
+from catbench.geometry import resample_segments
 
 VEHICLE_LANE_TYPES = np.array(
     [MapFeatureType.LANE_FREEWAY, MapFeatureType.LANE_SURFACE_STREET, MapFeatureType.LANE_UNKNOWN], np.int16

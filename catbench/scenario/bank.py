@@ -64,6 +64,14 @@ def safe_file_name(scenario_id: str) -> str:
     return re.sub(r"[^A-Za-z0-9._@-]", "_", scenario_id) + ".npz"
 
 
+def hash_split(scene_id: str, test_fraction: float) -> str:
+    """ "test" when sha256(id) as a fraction of 2**64 is below `test_fraction`, else "train": stable, independent
+    of the bank's size and order. The importer uses it for sources without their own split, the synthetic bank
+    for every scene."""
+    fraction = int.from_bytes(hashlib.sha256(scene_id.encode()).digest()[:8], "big") / 2.0**64
+    return "test" if fraction < test_fraction else "train"
+
+
 def bank_sha256(entries: Iterable[BankEntry]) -> str:
     lines = sorted(f"{e.id} {e.split} {e.sha256}" for e in entries)
     return hashlib.sha256("\n".join(lines).encode()).hexdigest()

@@ -43,7 +43,6 @@ in several files are kept once (the first file in natural order) and listed in `
 
 from __future__ import annotations
 
-import hashlib
 import lzma
 import posixpath
 import re
@@ -66,7 +65,7 @@ from catbench.constants import (
     DT_TOLERANCE,
     N_FRAMES,
 )
-from catbench.scenario.bank import BankReport, write_bank
+from catbench.scenario.bank import BankReport, hash_split, write_bank
 from catbench.scenario.types import (
     AgentType,
     LaneState,
@@ -748,12 +747,6 @@ def _window(
 
 # ----------------------------------------------------------------------------------------------------------------
 # Splits and the bank
-
-
-def hash_split(source_scene_id: str, test_fraction: float) -> str:
-    """ "test" when sha256(id) as a fraction of 2**64 is below `test_fraction`, else "train"."""
-    fraction = int.from_bytes(hashlib.sha256(source_scene_id.encode()).digest()[:8], "big") / 2.0**64
-    return "test" if fraction < test_fraction else "train"
 
 
 def resolve_split_rule(split_rule: str, source_files: Iterable[str]) -> str:

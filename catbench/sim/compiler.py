@@ -42,7 +42,7 @@ import mujoco
 import numpy as np
 
 from catbench.scenario.types import ROAD_EDGE_TYPES, MapFeatureType, Scenario
-from catbench.sim.geometry import (
+from catbench.geometry import (
     boxes_overlap,
     douglas_peucker,
     make_boxes,

@@ -85,7 +85,7 @@ def test_box_inside_another_counts_as_overlap():
     ego[20:, 1] = 0.0
     cand = straight(0.0, 0.0)[None]
     sizes = ((10.0, 4.0), (2.0, 1.0))
-    from catbench.sim.geometry import box_corners, make_boxes
+    from catbench.geometry import box_corners, make_boxes
 
     big, small = box_corners(make_boxes(0, 0, 0, 10, 4)), box_corners(make_boxes(0, 0, 0, 2, 1))
     assert not edges_intersect(big, small)  # an edge-crossing test misses containment

@@ -23,14 +23,13 @@ from scenarionet_records import (
     write_zip,
 )
 
-from catbench.scenario.bank import Bank
+from catbench.scenario.bank import Bank, hash_split
 from catbench.scenario.importer import (
     DEFAULT_SIZES,
     MAX_LANE_HALF_WIDTH,
     MPH,
     RecordError,
     convert_record,
-    hash_split,
     import_scenes,
     iter_source_records,
     natural_key,

@@ -14,14 +14,13 @@ import pytest
 from scipy.spatial import cKDTree
 
 from catbench.constants import CURRENT_INDEX, DT, N_FRAMES
-from catbench.scenario.bank import Bank
+from catbench.scenario.bank import Bank, hash_split
 from catbench.scenario.io import scenario_to_arrays
 from catbench.scenario.synth import (
     ADVERSARY_NEAR,
     LAYOUTS,
     build_synthetic_bank,
     generate_scenario,
-    split_of,
     synthetic_scenarios,
 )
 from catbench.scenario.types import (
@@ -150,7 +149,7 @@ def test_splits_follow_the_documented_hash_rule(synthetic_bank: Bank):
     for row in manifest["scenarios"]:
         u = int(hashlib.sha256(row["id"].encode()).hexdigest()[:16], 16) / 2**64
         assert row["split"] == ("test" if u < 0.2 else "train")
-    assert split_of("anything", 0.0) == "train" and split_of("anything", 1.0) == "test"
+    assert hash_split("anything", 0.0) == "train" and hash_split("anything", 1.0) == "test"
     assert manifest["synthetic"] == {"n": 12, "seed": 0, "test_fraction": 0.2, "generator": 1}
 
 
@@ -351,15 +350,15 @@ def test_pedestrians_walk_on_crosswalks_or_beside_the_road(scenes):
 
 def test_idm_follower_stops_behind_a_parked_car_at_the_jam_gap():
     """A car approaching a parked car on a free straight lane comes to rest at IDM's jam gap s0 = 2 m."""
-    from catbench.scenario import synth
+    from catbench.scenario.synth import roads, shapes, traffic
 
-    m = synth._Map()
-    fwd, _ = synth._road(m, synth._line((0.0, 0.0), (300.0, 0.0)), 1, 0, 3.6, 15.0)
+    m = roads._Map()
+    fwd, _ = roads._road(m, shapes._line((0.0, 0.0), (300.0, 0.0)), 1, 0, 3.6, 15.0)
     rng = np.random.default_rng(0)
-    parked = synth._vehicle(m, rng, fwd[0], 40.0, static=True)
-    car = synth._vehicle(m, rng, fwd[0], 10.0)
+    parked = traffic._vehicle(m, rng, fwd[0], 40.0, static=True)
+    car = traffic._vehicle(m, rng, fwd[0], 10.0)
     car.v_frac = 1.0
-    s, v, alive = synth._simulate(m, synth._Junction.of(m), [parked, car])
+    s, v, alive = traffic._simulate(m, traffic._Junction.of(m), [parked, car])
     assert alive.all()
     bumper_gap = s[0] - s[1] - 0.5 * (parked.length + car.length)
     assert v[1, -1] < 0.1 and 1.9 < bumper_gap[-1] < 2.2 and bumper_gap.min() > 1.9

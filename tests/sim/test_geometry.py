@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from catbench.sim.geometry import (
+from catbench.geometry import (
     box_corners,
     boxes_overlap,
     douglas_peucker,

@@ -3,7 +3,7 @@
 import mujoco
 import numpy as np
 
-from catbench.sim.geometry import boxes_overlap, make_boxes
+from catbench.geometry import boxes_overlap, make_boxes
 
 PAIRS = 100_000
 BATCH = 500  # pairs per model (compile time grows faster than linearly with the bodies)

@@ -7,7 +7,7 @@ import pytest
 
 from catbench.scenario.types import AgentType
 from catbench.sim.compiler import CompilerConfig, SceneCache
-from catbench.sim.geometry import boxes_overlap, make_boxes
+from catbench.geometry import boxes_overlap, make_boxes
 from catbench.sim.handmade import constant_track, handmade_scenario
 from catbench.sim.simulation import AgentTracks, SimConfig, Simulation, interpolate_tracks
 

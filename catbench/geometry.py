@@ -1,9 +1,11 @@
-"""Planar geometry on recentred float32 coordinates: oriented boxes, segments, polylines.
+"""Planar geometry shared by every stage: oriented boxes, their overlap test, segments, polylines.
 
-Boxes are `[..., 5]` arrays `(x, y, yaw, length, width)`: centre, heading, full length along the heading and full
+It sits below the scenario stage (it imports nothing from catbench), so that the synthetic bank, the simulator, the
+prior and the adversaries all use one overlap test and one set of segment helpers. Boxes are `[..., 5]` arrays `(x, y, yaw, length, width)`: centre, heading, full length along the heading and full
 width across it. Every function broadcasts over leading dimensions, so that e.g. 32 candidates x 5 rollouts x 80
-frames of box pairs are one call. The separating-axis check here is the project's exact overlap test: the MuJoCo
-contacts of the simulator are tested against it, and the adversary stage scores candidates with it.
+frames of box pairs are one call. The separating-axis check here is the project's one overlap test: the MuJoCo
+contacts of the simulator are tested against it (`tests/sim/test_sat_vs_mujoco.py`), the adversary stage scores
+candidates with it and the synthetic bank keeps its agents apart with it.
 """
 
 from __future__ import annotations
@@ -124,6 +126,12 @@ def douglas_peucker(points: np.ndarray, tolerance: float) -> np.ndarray:
             stack.append((lo, mid))
             stack.append((mid, hi))
     return points[keep]
+
+
+def polyline_segments(line: np.ndarray) -> np.ndarray:
+    """[K - 1, 2, 2] consecutive point pairs of a `[K, 2]` polyline, in its drawn direction."""
+    line = np.asarray(line)
+    return np.stack([line[:-1], line[1:]], axis=1)
 
 
 def segments_to_boxes(segments: np.ndarray, thickness: float) -> np.ndarray:
