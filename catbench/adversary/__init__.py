@@ -5,7 +5,15 @@
 
 from catbench.adversary.buffer import EgoRollout, EgoRolloutBuffer, EgoRollouts
 from catbench.adversary.plan import AdversarialPlan
-from catbench.adversary.registry import GENERATORS, Generator, get_generator, register_generator
+from catbench.adversary.registry import (
+    GENERATORS,
+    Generator,
+    MethodSpec,
+    benchmark_methods,
+    get_generator,
+    register_generator,
+    unregister_generator,
+)
 
 __all__ = [
     "GENERATORS",
@@ -14,6 +22,9 @@ __all__ = [
     "EgoRolloutBuffer",
     "EgoRollouts",
     "Generator",
+    "MethodSpec",
+    "benchmark_methods",
     "get_generator",
     "register_generator",
+    "unregister_generator",
 ]

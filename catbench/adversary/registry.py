@@ -1,4 +1,5 @@
-"""Generators by name, behind one interface: `generate(scenario, ego_buffer, rng) -> AdversarialPlan`.
+"""Generators by name, each beside its label and its benchmark methods, behind one interface:
+`generate(scenario, ego_buffer, rng) -> AdversarialPlan`.
 
     from catbench.adversary import get_generator
     gen = get_generator("cat", n_ego=5, check_every=5)
@@ -6,25 +7,31 @@
     obs, info = env.reset(options={"scenario_id": scenario.scenario_id, "traffic": plan.to_traffic(scenario)})
 
 Names: `raw` (the log, unchanged), `cat` (Algorithm 1), `open_loop` (CAT against the logged ego path only),
-`rule` (appendix F), `m2i` (M2I-adv), `strive` (STRIVE-like latent optimisation of a CVAE, `model=`).
-Later generators join with `register_generator(name, factory)`.
-Generators that need the traffic prior take `prior=` (default: the shipped one, loaded once per process).
+`rule` (appendix F), `m2i` (M2I-adv), `strive` (STRIVE-like latent optimisation of a CVAE).
+Every generator takes its learned model as `prior=` (the traffic prior; strive's CVAE), defaulting to the shipped
+one, loaded once per process; generators without one accept and ignore it.
+
+Factories are "module:attribute" strings resolved at first use (as `catbench.agents.registry` does), so looking
+up `raw` never imports torch. A new generator joins with one call, and becomes a benchmark method
+(`python -m catbench bench generation --methods NAME`) under its own name, one round, with its label:
+
+    register_generator("mine", "mypackage.mine:MineGenerator", label="Mine (adv)")
+
+`methods=` gives a generator several benchmark methods instead (CAT's `cat1`, `cat5`, ...): `MethodSpec`s naming it.
 """
 
 from __future__ import annotations
 
+import importlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
 from catbench.adversary.buffer import EgoRolloutBuffer
-from catbench.adversary.cat import CATGenerator
-from catbench.adversary.m2i import M2IGenerator
 from catbench.adversary.plan import AdversarialPlan, logged_plan
-from catbench.adversary.rule import RuleGenerator
-from catbench.adversary.strive import StriveGenerator
 from catbench.scenario.types import Scenario
 
 
@@ -51,32 +58,124 @@ class RawGenerator:
         return plan.replace(wall_time_s=time.perf_counter() - start)
 
 
-def _open_loop(**options: Any) -> CATGenerator:
-    return CATGenerator(name="open_loop", open_loop=True, **options)
+@dataclass(frozen=True)
+class MethodSpec:
+    """A benchmark method: a registered generator with options, run for some generate-drive rounds.
+
+    Attributes:
+      name: the method's name in tables and `summary.json` ("cat5").
+      generator: the registry name of its generator ("cat").
+      options: keyword options of the generator.
+      rounds: generate-drive rounds; success is the last round's.
+      label: the row label of the paper's Table 1.
+    """
+
+    name: str
+    generator: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    rounds: int = 1
+    label: str = ""
 
 
-GENERATORS: dict[str, Callable[..., Generator]] = {
-    "raw": RawGenerator,
-    "cat": CATGenerator,
-    "open_loop": _open_loop,
-    "rule": RuleGenerator,
-    "m2i": M2IGenerator,
-    "strive": StriveGenerator,
-}
-"""Factory per generator name; each takes keyword options (see its config class)."""
+@dataclass(frozen=True)
+class GeneratorEntry:
+    """A registered generator: its factory, the options its name fixes, its label and its benchmark methods."""
+
+    factory: str | Callable[..., Generator]
+    label: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    methods: tuple[MethodSpec, ...] = ()
+
+    def resolve(self) -> Callable[..., Generator]:
+        if isinstance(self.factory, str):
+            module, _, attr = self.factory.partition(":")
+            return getattr(importlib.import_module(module), attr)
+        return self.factory
 
 
-def register_generator(name: str, factory: Callable[..., Generator]) -> None:
-    """Add a generator under a new name (e.g. a learned one living in its own module)."""
+GENERATORS: dict[str, GeneratorEntry] = {}
+"""Entries by generator name; add with `register_generator`."""
+
+
+def register_generator(
+    name: str,
+    factory: str | Callable[..., Generator],
+    *,
+    label: str = "",
+    options: Mapping[str, Any] | None = None,
+    methods: tuple[MethodSpec, ...] = (),
+) -> None:
+    """Add a generator: `factory(**options) -> Generator` or a "module:attribute" path to one; `options` are
+    fixed by the name (e.g. `open_loop=True`); `methods` its benchmark methods (default: itself, one round)."""
     if name in GENERATORS:
         raise ValueError(f"generator {name!r} is already registered")
-    GENERATORS[name] = factory
+    wrong = [m.name for m in methods if m.generator != name]
+    if wrong:
+        raise ValueError(f"generator {name!r}: methods {', '.join(wrong)} name another generator")
+    taken = [m for m in (m.name for m in methods) if m in benchmark_methods()]
+    if not methods and name in benchmark_methods():
+        taken = [name]
+    if taken:
+        raise ValueError(f"generator {name!r}: benchmark method(s) {', '.join(taken)} already exist")
+    GENERATORS[name] = GeneratorEntry(factory, label or name, dict(options or {}), tuple(methods))
+
+
+def unregister_generator(name: str) -> None:
+    """Remove a generator and its methods (a plug-in's or a test's registration)."""
+    if GENERATORS.pop(name, None) is None:
+        raise ValueError(f"generator {name!r} is not registered")
 
 
 def get_generator(name: str, **options: Any) -> Generator:
     """A generator by registry name, configured with keyword options; unknown names list the known ones."""
     try:
-        factory = GENERATORS[name]
+        entry = GENERATORS[name]
     except KeyError:
         raise ValueError(f"unknown generator {name!r}; known: {', '.join(sorted(GENERATORS))}") from None
-    return factory(**options)
+    return entry.resolve()(**{**entry.options, **options})
+
+
+def benchmark_methods() -> dict[str, MethodSpec]:
+    """Every benchmark method, in registration order: each generator's `methods`, else the generator itself."""
+    out: dict[str, MethodSpec] = {}
+    for name, entry in GENERATORS.items():
+        for spec in entry.methods or (MethodSpec(name, name, {}, 1, entry.label),):
+            out[spec.name] = spec
+    return out
+
+
+class MethodTable(Mapping[str, MethodSpec]):
+    """A live read-only view of `benchmark_methods()`: registrations made after import show up."""
+
+    def __getitem__(self, name: str) -> MethodSpec:
+        return benchmark_methods()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(benchmark_methods())
+
+    def __len__(self) -> int:
+        return len(benchmark_methods())
+
+
+_CAT = "catbench.adversary.cat:CATGenerator"
+register_generator("raw", RawGenerator, label="Raw data")
+register_generator("rule", "catbench.adversary.rule:RuleGenerator", label="Rule-based")
+register_generator("m2i", "catbench.adversary.m2i:M2IGenerator", label="M2I (adv)")
+register_generator("strive", "catbench.adversary.strive:StriveGenerator", label="STRIVE-like")
+register_generator(
+    "cat",
+    _CAT,
+    label="CAT",
+    methods=(
+        MethodSpec("cat1", "cat", {"n_ego": 1}, 1, "CAT (N=1)"),
+        MethodSpec("cat5", "cat", {"n_ego": 5}, 5, "CAT (N=5)"),
+        # Not run by default: CAT (N=5) scoring and playing the prior's decoded positions as they are, as the
+        # release does (docs/paper_vs_release.md), which shows what kinematic tracking changes.
+        MethodSpec("cat5_untracked", "cat", {"n_ego": 5, "kinematic_tracking": False}, 5,
+                   "CAT (N=5), untracked candidates (the release)"),
+        # Not run by default: only candidates whose box never crosses a road edge, what keeping on the road costs.
+        MethodSpec("cat5_onroad", "cat", {"n_ego": 5, "filter_offroad": True}, 5,
+                   "CAT (N=5), on-road candidates only"),
+    ),
+)  # fmt: skip
+register_generator("open_loop", _CAT, label="CAT (open loop)", options={"name": "open_loop", "open_loop": True})

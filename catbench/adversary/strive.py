@@ -376,11 +376,11 @@ class StriveObjective:
 
 
 class StriveGenerator:
-    """The `strive` generator; `model` defaults to the shipped CVAE (`assets/strive/cvae.pt`)."""
+    """The `strive` generator; `prior`, its learned model, defaults to the shipped CVAE (`assets/strive/cvae.pt`)."""
 
-    def __init__(self, model: CVAEModel | None = None, name: str = "strive", **options: Any):
+    def __init__(self, prior: CVAEModel | None = None, name: str = "strive", **options: Any):
         self.config = StriveConfig(**options).validate()
-        self.model = model if model is not None else load_default_cvae()
+        self.model = prior if prior is not None else load_default_cvae()
         self.name = name
 
     def _decode(self, context: AgentContext, eps: torch.Tensor, objective: StriveObjective | None):

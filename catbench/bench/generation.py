@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from catbench import __version__
+from catbench.adversary.registry import MethodSpec, MethodTable
 from catbench.bench.metrics import ROW_COLUMNS
 from catbench.constants import CURRENT_INDEX
 from catbench.scenario.bank import Bank
@@ -66,42 +67,10 @@ BUFFER_SIZE = 5
 """Rollouts kept per scene (the paper's N = 5)."""
 
 
-@dataclass(frozen=True)
-class MethodSpec:
-    """A benchmark method: a registry generator with options, run for some rounds.
-
-    Attributes:
-      name: the method's name in tables and `summary.json` ("cat5").
-      generator: the `catbench.adversary` registry name ("cat").
-      options: keyword options of the generator.
-      rounds: generate-drive rounds; success is the last round's.
-      label: the row label of the paper's Table 1.
-    """
-
-    name: str
-    generator: str
-    options: Mapping[str, Any] = field(default_factory=dict)
-    rounds: int = 1
-    label: str = ""
-
-
-METHODS: dict[str, MethodSpec] = {
-    "raw": MethodSpec("raw", "raw", {}, 1, "Raw data"),
-    "rule": MethodSpec("rule", "rule", {}, 1, "Rule-based"),
-    "m2i": MethodSpec("m2i", "m2i", {}, 1, "M2I (adv)"),
-    "strive": MethodSpec("strive", "strive", {}, 1, "STRIVE-like"),
-    "cat1": MethodSpec("cat1", "cat", {"n_ego": 1}, 1, "CAT (N=1)"),
-    "cat5": MethodSpec("cat5", "cat", {"n_ego": 5}, 5, "CAT (N=5)"),
-    "cat5_untracked": MethodSpec("cat5_untracked", "cat", {"n_ego": 5, "kinematic_tracking": False}, 5,
-                                 "CAT (N=5), untracked candidates (the release)"),
-    "cat5_onroad": MethodSpec("cat5_onroad", "cat", {"n_ego": 5, "filter_offroad": True}, 5,
-                              "CAT (N=5), on-road candidates only"),
-}  # fmt: skip
-"""The methods of Table 1 (rule-based is the paper's Table 2 baseline, here measured the same way), and
-`cat5_untracked`, not run by default: CAT (N=5) scoring and playing the prior's decoded positions as they are, as
-the release does, instead of their kinematically tracked versions (`kinematic_tracking`); it shows what tracking
-changes in attack success and plausibility; and `cat5_onroad`, CAT (N=5) choosing only among candidates whose box
-never crosses a road edge (`filter_offroad`), which shows what keeping the opponent on the road costs."""
+METHODS: Mapping[str, MethodSpec] = MethodTable()
+"""The benchmark's methods by name, live from the generator registry (`catbench.adversary.registry`): Table 1's
+(rule-based is the paper's Table 2 baseline, here measured the same way), CAT's variants `cat5_untracked` and
+`cat5_onroad` (not run by default) and every registered generator without methods of its own."""
 
 DEFAULT_METHODS = ("raw", "rule", "m2i", "strive", "cat1", "cat5")
 DEFAULT_AGENTS = ("replay", "idm", "pretrained")
@@ -531,7 +500,7 @@ def weight_digests(config: GenerationConfig) -> dict[str, str | None]:
         from catbench.prior.predictor import default_weights_path
 
         out["prior"] = _sha256(default_weights_path())
-    if any(config.spec(m).generator == "strive" and "model" not in config.spec(m).options for m in config.methods):
+    if any(config.spec(m).generator == "strive" and "prior" not in config.spec(m).options for m in config.methods):
         from catbench.prior.cvae import default_weights_path as cvae_path
 
         out["strive_cvae"] = _sha256(cvae_path())

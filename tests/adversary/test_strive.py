@@ -115,9 +115,9 @@ def test_optimisation_brings_the_opponent_to_the_ego(scene):
     buf = EgoRolloutBuffer()
     buf.seed_with_log(s)
     model = load_default_cvae()
-    mean_only = StriveGenerator(model=model, iterations=0, restarts=1, init_samples=0)
+    mean_only = StriveGenerator(prior=model, iterations=0, restarts=1, init_samples=0)
     base = mean_only.generate(s, buf, np.random.default_rng(0))
-    plan = StriveGenerator(model=model).generate(s, buf, np.random.default_rng(0))
+    plan = StriveGenerator(prior=model).generate(s, buf, np.random.default_rng(0))
     ego = np.stack([s.x[0, 11:], s.y[0, 11:]], -1)
     gap_mean = np.hypot(base.x - ego[:, 0], base.y - ego[:, 1]).min()
     gap_plan = np.hypot(plan.x - ego[:, 0], plan.y - ego[:, 1]).min()
@@ -133,7 +133,7 @@ def test_optimisation_brings_the_opponent_to_the_ego(scene):
 
 def test_deterministic_per_seed_and_a_valid_plan(scene, tiny_cvae_config):
     s = oncoming_scene(scene)
-    gen = get_generator("strive", model=tiny_model(tiny_cvae_config), iterations=15, init_samples=8, restarts=3)
+    gen = get_generator("strive", prior=tiny_model(tiny_cvae_config), iterations=15, init_samples=8, restarts=3)
     a = gen.generate(s, None, np.random.default_rng(7))
     b = gen.generate(s, None, np.random.default_rng(7))
     for field in ("x", "y", "yaw", "speed", "vx", "vy"):
@@ -147,8 +147,8 @@ def test_deterministic_per_seed_and_a_valid_plan(scene, tiny_cvae_config):
 
 
 def test_registry_and_options(tiny_cvae_config):
-    assert GENERATORS["strive"] is StriveGenerator
+    assert GENERATORS["strive"].resolve() is StriveGenerator
     with pytest.raises(ValueError, match="lr"):
-        get_generator("strive", model=tiny_model(tiny_cvae_config), lr=0.0)
+        get_generator("strive", prior=tiny_model(tiny_cvae_config), lr=0.0)
     with pytest.raises(TypeError):
-        get_generator("strive", model=tiny_model(tiny_cvae_config), no_such_option=1)
+        get_generator("strive", prior=tiny_model(tiny_cvae_config), no_such_option=1)

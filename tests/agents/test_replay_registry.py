@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from catbench.agents import Agent, agent_names, get_agent, register_agent
+from catbench.agents import registry as agent_registry
 from catbench.agents.idm import IDMAgent
 from catbench.agents.replay import ReplayAgent
 from catbench.bench.rollout import rollout
@@ -22,7 +23,10 @@ def test_registry():
         register_agent("idm", IDMAgent)
 
 
-def test_register_a_new_agent():
+def test_register_a_new_agent(monkeypatch):
+    # A copy of the registry for this test only: the entry does not outlive it.
+    monkeypatch.setattr(agent_registry, "_REGISTRY", dict(agent_registry._REGISTRY))
+
     class Still(Agent):
         name = "still-test"
 
@@ -60,3 +64,7 @@ def test_idm_stays_on_every_synthetic_layout(synthetic_bank):
     for row in result.rows:
         assert not row.out_of_road, row
         assert row.route_completion > 0.3, row  # it drives on, even if slower than the log
+
+
+def test_no_test_agent_outlives_its_test():
+    assert "still-test" not in agent_names()
