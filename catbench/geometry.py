@@ -1,7 +1,9 @@
 """Planar geometry shared by every stage: oriented boxes, their overlap test, segments, polylines.
 
 It sits below the scenario stage (it imports nothing from catbench), so that the synthetic bank, the simulator, the
-prior and the adversaries all use one overlap test and one set of segment helpers. Boxes are `[..., 5]` arrays `(x, y, yaw, length, width)`: centre, heading, full length along the heading and full
+prior and the adversaries all use one overlap test and one set of segment helpers.
+
+Boxes are `[..., 5]` arrays `(x, y, yaw, length, width)`: centre, heading, full length along the heading and full
 width across it. Every function broadcasts over leading dimensions, so that e.g. 32 candidates x 5 rollouts x 80
 frames of box pairs are one call. The separating-axis check here is the project's one overlap test: the MuJoCo
 contacts of the simulator are tested against it (`tests/sim/test_sat_vs_mujoco.py`), the adversary stage scores
@@ -132,6 +134,14 @@ def polyline_segments(line: np.ndarray) -> np.ndarray:
     """[K - 1, 2, 2] consecutive point pairs of a `[K, 2]` polyline, in its drawn direction."""
     line = np.asarray(line)
     return np.stack([line[:-1], line[1:]], axis=1)
+
+
+def polylines_to_segments(lines: list[np.ndarray], tolerance: float | None = None) -> np.ndarray:
+    """[S, 2, 2] float32 segments of `[K, 2]` polylines (K >= 2), in order; each polyline Douglas-Peucker
+    simplified to `tolerance` (m) first when given (the simulator's curbs and STRIVE's penalties use fewer
+    segments; an unsimplified map is what the metrics measure)."""
+    parts = [polyline_segments(line if tolerance is None else douglas_peucker(line, tolerance)) for line in lines]
+    return np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 2, 2), np.float32)
 
 
 def segments_to_boxes(segments: np.ndarray, thickness: float) -> np.ndarray:

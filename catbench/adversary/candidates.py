@@ -19,7 +19,7 @@ import numpy as np
 from catbench.adversary.buffer import EgoRolloutBuffer, EgoRollouts, logged_ego_rollout
 from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, blockers, moving_vehicles
 from catbench.adversary.kinematics import future_kinematics, logged_context
-from catbench.adversary.plausibility import THRESHOLDS, crossing_mask, kinematic_peaks, road_edge_segments
+from catbench.adversary.plausibility import THRESHOLDS, crossing_mask, kinematic_peaks
 from catbench.adversary.prior import TrafficPrior
 from catbench.adversary.tracking import TrackingConfig, track_candidates
 from catbench.constants import N_FUTURE
@@ -153,7 +153,7 @@ def candidate_filter(
     rejected = np.zeros(cand_xyyaw.shape[0], np.bool_)
     if offroad:
         size = float(scenario.length[opponent]), float(scenario.width[opponent])
-        rejected |= crossing_mask(cand_xyyaw, *size, road_edge_segments(scenario))
+        rejected |= crossing_mask(cand_xyyaw, *size, scenario.road_map.edge_segments())
     if infeasible:
         context_xy, context_yaw = logged_context(scenario, opponent)
         accel, yaw_rate, curvature = kinematic_peaks(context_xy, context_yaw, cand_xyyaw[..., :2], scenario.dt)

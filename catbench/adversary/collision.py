@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from catbench.scenario.types import AgentType, Scenario
 from catbench.geometry import boxes_overlap
+from catbench.scenario.types import AgentType, Scenario
 
 SELF_COLLISION_TOLERANCE = 0.2
 """Metres shaved off every side of both boxes when testing a candidate against non-target agents.

@@ -24,8 +24,8 @@ import numpy as np
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.adversary.plan import AdversarialPlan
 from catbench.constants import CURRENT_INDEX, N_FUTURE
-from catbench.scenario.types import ROAD_EDGE_TYPES, Scenario
 from catbench.geometry import boxes_overlap, make_boxes, split_segments
+from catbench.scenario.types import Scenario
 
 CURVATURE_MIN_SPEED = 2.0
 """Curvature (yaw rate / speed) is measured only above this speed (m/s): below it the ratio is noise."""
@@ -90,11 +90,6 @@ def kinematic_peaks(
     fast = kin.speed > CURVATURE_MIN_SPEED
     curvature = np.where(fast, np.abs(kin.yaw_rate) / np.maximum(kin.speed, CURVATURE_MIN_SPEED), 0.0)
     return np.abs(kin.accel).max(axis=-1), np.abs(kin.yaw_rate).max(axis=-1), curvature.max(axis=-1)
-
-
-def road_edge_segments(scenario: Scenario) -> np.ndarray:
-    """[S, 2, 2] float32 road-edge segments of the scenario's map."""
-    return scenario.road_map.segments(ROAD_EDGE_TYPES)
 
 
 def _near_pairs(points: np.ndarray, centres: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
@@ -164,7 +159,11 @@ def crossing_mask(xyyaw: np.ndarray, length: float, width: float, segments: np.n
 
 
 def crosses_edges(xyyaw: np.ndarray, length: float, width: float, segments: np.ndarray) -> bool:
-    """True when any box of poses [F, 3] (length x width) intersects one of the segments [S, 2, 2]."""
+    """Whether a box of length x width at any pose [F, 3] intersects a road-edge segment [S, 2, 2].
+
+    The adversary's meaning of off-road, for boxes; a point beyond an edge is the prior's
+    (`catbench.prior.metrics.beyond_edge`).
+    """
     return bool(crossing_mask(np.asarray(xyyaw)[None], length, width, segments)[0])
 
 
@@ -175,7 +174,7 @@ def future_plausibility(
     future_xyyaw = np.asarray(future_xyyaw, np.float64)
     context_xy, context_yaw = logged_context(scenario, agent)
     peaks = kinematic_peaks(context_xy, context_yaw, future_xyyaw[:, :2], scenario.dt)
-    segs = road_edge_segments(scenario) if segments is None else segments
+    segs = scenario.road_map.edge_segments() if segments is None else segments
     off = crosses_edges(future_xyyaw, float(scenario.length[agent]), float(scenario.width[agent]), segs)
     return Plausibility(*(float(v) for v in peaks), off, int(future_xyyaw.shape[0]))
 
@@ -199,7 +198,7 @@ def played_offroad(scenario: Scenario, plan: AdversarialPlan, frames: int, segme
     if n == 0:
         return False
     xyyaw = np.stack([plan.x[:n], plan.y[:n], plan.yaw[:n]], axis=-1)
-    segs = road_edge_segments(scenario) if segments is None else segments
+    segs = scenario.road_map.edge_segments() if segments is None else segments
     return crosses_edges(xyyaw, float(scenario.length[plan.opponent]), float(scenario.width[plan.opponent]), segs)
 
 

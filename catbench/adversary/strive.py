@@ -52,11 +52,11 @@ from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.candidates import candidate_poses, ego_samples, select_candidate
 from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, box_size, first_overlap_checks
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
-from catbench.adversary.plausibility import crosses_edges, road_edge_segments
+from catbench.adversary.plausibility import crosses_edges
 from catbench.constants import CURRENT_INDEX, N_FUTURE, SLOW_SPEED
+from catbench.geometry import polylines_to_segments
 from catbench.prior.cvae import AgentContext, CVAEModel, load_default_cvae
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, Scenario
-from catbench.geometry import douglas_peucker
 
 REGION_MARGIN = 30.0
 """Metres around the initial candidates and the ego rollout within which agents and map segments are considered."""
@@ -160,19 +160,13 @@ def default_config() -> dict[str, Any]:
 
 def _simplified_segments(scenario: Scenario, types: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """[S, 2, 2] float32 segments of the simplified polylines of `types` whose bounding boxes touch [lo, hi]."""
-    road_map = scenario.road_map
-    parts = []
-    for f in road_map.features_of(types):
-        line = road_map.polyline(int(f))
-        if len(line) < 2 or np.any(line.min(axis=0) > hi) or np.any(line.max(axis=0) < lo):
-            continue
-        line = douglas_peucker(line, SIMPLIFY_TOLERANCE)
-        seg = np.stack([line[:-1], line[1:]], axis=1)
-        touch = np.all((seg.min(axis=1) <= hi) & (seg.max(axis=1) >= lo), axis=1)
-        parts.append(seg[touch])
-    if not parts:
-        return np.zeros((0, 2, 2), np.float32)
-    return np.concatenate(parts).astype(np.float32)
+    lines = [
+        line
+        for line in scenario.road_map.polylines(types)
+        if np.all(line.min(axis=0) <= hi) and np.all(line.max(axis=0) >= lo)
+    ]
+    seg = polylines_to_segments(lines, SIMPLIFY_TOLERANCE)
+    return seg[np.all((seg.min(axis=1) <= hi) & (seg.max(axis=1) >= lo), axis=1)]
 
 
 def segment_distance(points: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -187,7 +181,7 @@ def segment_distance(points: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> 
 def signed_edge_distance(points: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """[...] distance from points [..., 2] to the nearest of segments a -> b [..., k, 2], negative off the road.
 
-    WOMD draws road edges with the road on their left (`catbench.prior.metrics.offroad` relies on the same rule), so
+    WOMD draws road edges with the road on their left (`catbench.prior.metrics.beyond_edge` relies on the same rule), so
     a point to the right of its nearest edge segment is off the road. The sign makes the penalty grow with the
     depth off the road instead of vanishing once a disc is wholly across the edge.
     """
@@ -440,7 +434,7 @@ class StriveGenerator:
         cand = candidate_poses(scenario, opp, np.concatenate([traj, np.zeros(traj.shape[:2] + (1,))], axis=-1))
         cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
         first = first_overlap_checks(cand, cand_size, ego_xyyaw[None], ego_valid[None], ego_size, cfg.check_every)[:, 0]
-        segments = road_edge_segments(scenario)
+        segments = scenario.road_map.edge_segments()
         offroad = np.array([crosses_edges(c, float(cand_size[0]), float(cand_size[1]), segments) for c in cand])
         scores = np.where(first > 0, 1.0 / (1.0 + loss - loss.min()), 0.0) * np.where(offroad, OFFROAD_FACTOR, 1.0)
         first_sample = np.where(first > 0, (first - 1) * cfg.check_every, N_FUTURE)

@@ -32,9 +32,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from catbench.agents.base import Agent, drive_env
+from catbench.geometry import box_corners, boxes_overlap, make_boxes, resample_segments, segments_to_boxes
 from catbench.scenario.types import LANE_TYPES, RoadMap, wrap_angle
 from catbench.sim.dynamics import BicycleConfig
-from catbench.geometry import box_corners, boxes_overlap, make_boxes, resample_segments, segments_to_boxes
 from catbench.sim.route import Route
 
 KMH = 1.0 / 3.6

@@ -202,13 +202,13 @@ class _Worker:
     def run(self, scene_index: int, scenario_id: str, agent_name: str, methods: Sequence[str]) -> list[str]:
         """Run the methods of one (scene, agent) and append each result; returns the methods done."""
         from catbench.adversary import EgoRolloutBuffer
-        from catbench.adversary.plausibility import plan_plausibility, played_offroad, road_edge_segments
+        from catbench.adversary.plausibility import plan_plausibility, played_offroad
 
         cfg = self.config
         agent = self.agent(agent_name)
         env = self.env(agent.ego_control)
         scenario = env.load_scenario(scenario_id)
-        segments = road_edge_segments(scenario)
+        segments = scenario.road_map.edge_segments()
         _, log_seed = unit_seeds(cfg.seed, scenario_id, agent_name, "log", 0)
         log_row, log_traj = self.drive(env, agent, scenario_id, log_seed, None)
         done = []

@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from catbench.constants import CURRENT_INDEX, DT
+from catbench.geometry import box_corners, make_boxes
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, AgentType, Scenario
-from catbench.geometry import box_corners, make_boxes
 
 EGO_COLOR = "#d62728"
 ADV_COLOR = "#1f77b4"

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from catbench.scenario.types import Scenario
 from catbench.geometry import boxes_overlap, make_boxes
+from catbench.scenario.types import Scenario
 from catbench.sim.simulation import interpolate_tracks
 
 

@@ -34,7 +34,7 @@ class PriorConfig:
       mode_probs: "aggregate" (a mode's probability is the softmax mass of the candidates nearest to its goal) or
         "selected" (softmax over the selected goals' scores); see `TrafficPrior.mode_probs`.
       num_modes: default number of modes M.
-      onroad_goals: at inference, drop kinematic goal candidates beyond a road edge (`metrics.offroad`) for a
+      onroad_goals: at inference, drop kinematic goal candidates beyond a road edge (`metrics.beyond_edge`) for a
         target that starts on the road, as long as M candidates remain; lane goals are on the road already.
         Selection only: training never sees it, so it can be switched on weights trained without it.
       lane_routing: at inference, re-lay a vehicle's modes that come too close to a road edge along the lane graph,

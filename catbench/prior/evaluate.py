@@ -5,7 +5,7 @@ Evaluated agents: the split's vehicles valid at frame 10 and at every future fra
   over the 8 s (so a car waiting at a light that then drives counts as moving);
 - `opponents`: each scene's adversary (the CAT opponent), where it has a full future.
 Per predictor: minADE/minFDE at K = 6 and 32, miss rate (minFDE@6 > 2 m), and the off-road rate: the fraction of
-the top-6 predicted endpoints on the outer side of the nearest road edge (`metrics.offroad`); `logs_offroad_rate`
+the top-6 predicted endpoints on the outer side of the nearest road edge (`metrics.beyond_edge`); `logs_offroad_rate`
 is the same for the logged endpoints.
 
 Conditional prediction: the ego's (SDC's) minFDE@6 given the opponent's logged future (the M2I use), beside the
@@ -26,12 +26,12 @@ import numpy as np
 from tqdm import tqdm
 
 from catbench.constants import CURRENT_INDEX, N_FRAMES, SLOW_SPEED
-from catbench.prior.metrics import is_miss, min_ade, min_fde, offroad, road_edge_segments
+from catbench.geometry import boxes_overlap, make_boxes
+from catbench.prior.metrics import beyond_edge, is_miss, min_ade, min_fde
 from catbench.prior.predictor import Request, TrafficPrior
 from catbench.prior.reference import REFERENCES
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import AgentType, Scenario
-from catbench.geometry import boxes_overlap, make_boxes
 
 MOVING_TRAVEL = 2.0
 """Metres over the future above which an agent counts as moving even if it starts at rest."""
@@ -69,7 +69,7 @@ def agent_metrics(pred: np.ndarray, gt: np.ndarray, segments: np.ndarray) -> dic
         "minADE32": min_ade(pred, gt, 32),
         "minFDE32": min_fde(pred, gt, 32),
         "miss_rate6": float(is_miss(pred, gt, 6)),
-        "offroad_rate": float(offroad(pred[:6, -1, :2], segments).mean()),
+        "offroad_rate": float(beyond_edge(pred[:6, -1, :2], segments).mean()),
     }
 
 
@@ -118,7 +118,7 @@ def evaluate(
     ids = (bank.ids(split) if ids is None else list(ids))[:limit]
     for sid in tqdm(ids, desc="prior eval", unit="scene", disable=not progress):
         scenario = bank.load(sid)
-        segments = road_edge_segments(scenario.road_map)
+        segments = scenario.road_map.edge_segments()
         agents = eval_agents(scenario)
         ego, opp = scenario.sdc, scenario.adversary
         requests = [Request(scenario, int(a)) for a in agents] + [Request(scenario, opp)]
@@ -133,7 +133,7 @@ def evaluate(
                 rows[name].append(agent_metrics(fn(scenario, int(a))[0], gt, segments))
             moving.append(is_moving(scenario, int(a)))
             opponent.append(int(a) == opp)
-            logs_off.append(float(offroad(gt[-1:], segments)[0]))
+            logs_off.append(float(beyond_edge(gt[-1:], segments)[0]))
         coverage["model"].append(covers(forecasts[len(agents)].trajectories, scenario))
         for name, fn in predictors.items():
             coverage[name].append(covers(fn(scenario, opp)[0], scenario))

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from catbench.scenario.types import ROAD_EDGE_TYPES, RoadMap
 from catbench.geometry import split_segments
 
 MISS_THRESHOLD = 2.0
@@ -36,13 +35,11 @@ def is_miss(pred: np.ndarray, gt: np.ndarray, k: int = 6, threshold: float = MIS
     return min_fde(pred, gt, k) > threshold
 
 
-def road_edge_segments(road_map: RoadMap) -> np.ndarray:
-    """[S, 2, 2] float64 road-edge segments, in the direction the source draws them."""
-    return road_map.segments(ROAD_EDGE_TYPES).astype(np.float64)
+def beyond_edge(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """[N] bool: points [N, 2] on the outer side of their nearest road-edge segment (`RoadMap.edge_segments`).
 
-
-def offroad(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """[N] bool: points [N, 2] on the outer side of their nearest road-edge segment.
+    The prior's meaning of off-road, for points (forecast endpoints, goals); a box that crosses an edge is the
+    adversary's (`catbench.adversary.plausibility.crosses_edges`).
 
     WOMD draws road edges with the road on their left (checked on the logs: with this rule
     the logged vehicle positions are almost all on the road), so a point lies off the road when it is to the
@@ -51,6 +48,7 @@ def offroad(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     This is the reference, exhaustive over all segments; `RoadSide` answers the same for many points faster.
     """
     points = np.asarray(points, np.float64)
+    segments = np.asarray(segments, np.float64).reshape(-1, 2, 2)
     if len(segments) == 0 or len(points) == 0:
         return np.zeros(len(points), bool)
     a, b = segments[:, 0], segments[:, 1]
@@ -89,7 +87,7 @@ def _outer_side(points: np.ndarray, segments: np.ndarray, i: np.ndarray, t: np.n
 
 
 class RoadSide:
-    """A map's road edges prepared for many `offroad` queries: the same rule, found through a k-d tree.
+    """A map's road edges prepared for many `beyond_edge` queries: the same rule, found through a k-d tree.
 
     The edges are cut into pieces of at most `PIECE` metres (in order, so chains stay chains and the side rule is
     unchanged); the nearest piece's midpoint lies within (its distance + PIECE / 2) of a point, itself at most the
@@ -105,8 +103,8 @@ class RoadSide:
         self.pieces = split_segments(seg, self.PIECE) if len(seg) else seg
         self._tree = cKDTree(self.pieces.mean(axis=1)) if len(seg) else None
 
-    def offroad(self, points: np.ndarray) -> np.ndarray:
-        """[N] bool, as `offroad(points, segments)`."""
+    def beyond_edge(self, points: np.ndarray) -> np.ndarray:
+        """[N] bool, as `beyond_edge(points, segments)`."""
         points = np.asarray(points, np.float64).reshape(-1, 2)
         if self._tree is None or len(points) == 0:
             return np.zeros(len(points), bool)

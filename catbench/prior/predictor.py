@@ -25,7 +25,7 @@ from catbench.constants import N_FUTURE
 from catbench.prior.config import PriorConfig
 from catbench.prior.features import MapChunks, map_chunks, stack, target_features, to_local, to_scene
 from catbench.prior.kinematics import yaw_from_positions
-from catbench.prior.metrics import RoadSide, road_edge_segments
+from catbench.prior.metrics import RoadSide
 from catbench.prior.model import PriorNet
 from catbench.prior.nms import select_goals
 from catbench.prior.routing import EdgeClearance, LaneGraph, RoutingConfig, route_modes
@@ -167,11 +167,11 @@ class TrafficPrior:
 
         Without it, about half of the 32 selected goals are kinematic endpoints and 65 % of those lie off the road
         (WOMD test opponents), which the adversaries then turn into plans that cross curbs."""
-        if side.offroad(np.asarray(origin, np.float64)[None])[0]:
+        if side.beyond_edge(np.asarray(origin, np.float64)[None])[0]:
             return
         kin = slice(n_lane_goals, None)
         alive = np.isfinite(scores[kin])
-        off = alive & side.offroad(to_scene(goals[kin], origin, heading))
+        off = alive & side.beyond_edge(to_scene(goals[kin], origin, heading))
         if np.isfinite(scores).sum() - off.sum() >= num:
             scores[kin][off] = -np.inf
 
@@ -189,7 +189,7 @@ class TrafficPrior:
         key = id(s)
         cfg = RoutingConfig()
         if key not in lanes:
-            edges = EdgeClearance(road_edge_segments(s.road_map), cfg.sample_spacing)
+            edges = EdgeClearance(s.road_map.edge_segments(), cfg.sample_spacing)
             lanes[key] = (LaneGraph.build(s.road_map), edges)
         graph, edges = lanes[key]
         scene_xy = to_scene(local, origin, heading)
@@ -223,7 +223,7 @@ class TrafficPrior:
                 sides: dict[int, RoadSide] = {}  # one k-d tree per scene and call
                 for i, r in enumerate(requests):
                     if id(r.scenario) not in sides:
-                        sides[id(r.scenario)] = RoadSide(road_edge_segments(r.scenario.road_map))
+                        sides[id(r.scenario)] = RoadSide(r.scenario.road_map.edge_segments())
                     origin, heading = batch["origin"][i], float(batch["heading"][i])
                     self.mask_offroad_goals(
                         scores_np[i], refined[i], n_lane_goals, origin, heading, sides[id(r.scenario)], m

@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from catbench.scenario.types import MapFeatureType, RoadMap, wrap_angle
 from catbench.geometry import resample_segments
+from catbench.scenario.types import MapFeatureType, RoadMap, wrap_angle
 
 VEHICLE_LANE_TYPES = np.array(
     [MapFeatureType.LANE_FREEWAY, MapFeatureType.LANE_SURFACE_STREET, MapFeatureType.LANE_UNKNOWN], np.int16

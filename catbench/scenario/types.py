@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 
 from catbench.constants import CURRENT_INDEX, DT, DT_TOLERANCE
+from catbench.geometry import polylines_to_segments
 
 
 class ScenarioError(ValueError):
@@ -160,14 +162,25 @@ class RoadMap:
         """Indices of the features whose type is in `types` (e.g. `ROAD_EDGE_TYPES`)."""
         return np.flatnonzero(np.isin(self.feature_type, types))
 
-    def segments(self, types: np.ndarray) -> np.ndarray:
-        """[S, 2, 2] float32 consecutive point pairs of every polyline of the given types (edges, lines)."""
-        parts = []
-        for f in self.features_of(types):
-            line = self.polyline(int(f))
-            if len(line) >= 2:
-                parts.append(np.stack([line[:-1], line[1:]], axis=1))
-        return np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 2, 2), np.float32)
+    def polylines(self, types: Iterable[int]) -> list[np.ndarray]:
+        """The [K, 2] polylines (K >= 2) of the features whose type is in `types` (any iterable of type values),
+        in feature order."""
+        lines = (self.polyline(int(f)) for f in self.features_of(np.array([int(v) for v in types], np.int16)))
+        return [line for line in lines if len(line) >= 2]
+
+    def segments(self, types: Iterable[int], tolerance: float | None = None) -> np.ndarray:
+        """[S, 2, 2] float32 consecutive point pairs of every polyline of the given types (edges, lines), each
+        polyline Douglas-Peucker simplified to `tolerance` (m) first when given; see `polylines_to_segments`."""
+        return polylines_to_segments(self.polylines(types), tolerance)
+
+    def edge_segments(self) -> np.ndarray:
+        """[S, 2, 2] float32 road-edge segments, in the direction the source draws them (the road on their left).
+
+        The one source of road edges for every stage: the prior's "beyond an edge" test on points
+        (`catbench.prior.metrics.beyond_edge`) and the adversary's "box crossing an edge" test
+        (`catbench.adversary.plausibility.crosses_edges`) read the same segments.
+        """
+        return self.segments(ROAD_EDGE_TYPES)
 
     def validate(self) -> None:
         n_f, n_p = self.n_features, self.points.shape[0]

@@ -41,15 +41,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from catbench.scenario.types import ROAD_EDGE_TYPES, MapFeatureType, Scenario
 from catbench.geometry import (
     boxes_overlap,
-    douglas_peucker,
     make_boxes,
     min_distance_to_points,
+    polylines_to_segments,
     resample_segments,
     segments_to_boxes,
 )
+from catbench.scenario.types import ROAD_EDGE_TYPES, MapFeatureType, Scenario
 from catbench.sim.route import Route, logged_ego_poses
 
 GROUP_CURB = 0
@@ -145,25 +145,6 @@ class CompiledScene:
     curb_segments: np.ndarray
     reach: float
     stats: dict[str, float] = field(default_factory=dict)
-
-
-def _polylines(scenario: Scenario, types) -> list[np.ndarray]:
-    road_map = scenario.road_map
-    out = []
-    for f in road_map.features_of(np.asarray(sorted(int(t) for t in types), np.int16)):
-        line = road_map.polyline(int(f))
-        if len(line) >= 2:
-            out.append(line)
-    return out
-
-
-def _segments(polylines: list[np.ndarray], tolerance: float | None) -> np.ndarray:
-    parts = []
-    for line in polylines:
-        if tolerance is not None:
-            line = douglas_peucker(line, tolerance)
-        parts.append(np.stack([line[:-1], line[1:]], axis=1))
-    return np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 2, 2), np.float32)
 
 
 def _segment_distances(segments: np.ndarray, route_pts: np.ndarray, cutoff: float) -> np.ndarray:
@@ -280,7 +261,7 @@ def _add_visuals(spec: mujoco.MjSpec, scenario: Scenario, route_pts: np.ndarray,
         ("lines_white", _WHITE_LINES, [0.9, 0.9, 0.9, 1]),
         ("lines_yellow", _YELLOW_LINES, [0.95, 0.8, 0.1, 1]),
     ):
-        segments = _near(_segments(_polylines(scenario, types), config.edge_tolerance), route_pts, radius)
+        segments = _near(scenario.road_map.segments(types, config.edge_tolerance), route_pts, radius)
         if _quad_mesh(spec, name, segments, config.line_width, 0.01):
             world.add_geom(
                 type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, contype=0, conaffinity=0, group=GROUP_VISUAL,
@@ -288,7 +269,7 @@ def _add_visuals(spec: mujoco.MjSpec, scenario: Scenario, route_pts: np.ndarray,
             )  # fmt: skip
     crosswalks = [
         p
-        for p in _polylines(scenario, {MapFeatureType.CROSSWALK})
+        for p in scenario.road_map.polylines([MapFeatureType.CROSSWALK])
         if min_distance_to_points(p, route_pts, radius).min() <= radius
     ]
     if _polygon_mesh(spec, "crosswalks", crosswalks, 0.005):
@@ -353,14 +334,14 @@ def compile_scene(
     ego = scenario.sdc
     ego_hd = float(half_diagonal(scenario.length[ego], scenario.width[ego]))
 
-    edges = _polylines(scenario, ROAD_EDGE_TYPES)
-    raw = _segments(edges, None)
+    edges = scenario.road_map.polylines(ROAD_EDGE_TYPES)
+    raw = polylines_to_segments(edges)
     curb_radius = reach + ego_hd + 0.5 * config.curb_thickness + 2 * CULL_SPACING
     raw_distance = _segment_distances(raw, route_pts, max(curb_radius, 50.0))
     # Only edges that come within reach are simplified (most of a scene's edges are far from the route).
     owner = np.repeat(np.arange(len(edges)), [len(e) - 1 for e in edges])
     near_edges = np.unique(owner[raw_distance <= curb_radius])
-    simplified = _segments([edges[i] for i in near_edges], config.edge_tolerance)
+    simplified = polylines_to_segments([edges[i] for i in near_edges], config.edge_tolerance)
     curbs = _near(simplified, route_pts, curb_radius)
     culled = len(curbs)
     crossed = dropped = 0

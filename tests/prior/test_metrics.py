@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from prior_scenes import two_car_scene
 
-from catbench.prior.metrics import displacement, is_miss, min_ade, min_fde, offroad, road_edge_segments
+from catbench.prior.metrics import beyond_edge, displacement, is_miss, min_ade, min_fde
 
 
 def test_min_ade_fde_and_miss():
@@ -23,31 +23,31 @@ def test_min_ade_fde_and_miss():
     np.testing.assert_allclose(min_ade(pred[2:], gt, 1, mask), np.mean(np.arange(10) * 0.5))
 
 
-def test_offroad_against_the_straight_road():
-    segments = road_edge_segments(two_car_scene().road_map)
+def test_beyond_edge_against_the_straight_road():
+    segments = two_car_scene().road_map.edge_segments()
     pts = np.array([[0.0, 0.0], [10.0, 3.9], [10.0, -3.9], [10.0, 4.2], [5.0, -6.0], [100.0, 50.0]])
-    np.testing.assert_array_equal(offroad(pts, segments), [False, False, False, True, True, True])
-    assert not offroad(pts, np.zeros((0, 2, 2))).any()
+    np.testing.assert_array_equal(beyond_edge(pts, segments), [False, False, False, True, True, True])
+    assert not beyond_edge(pts, np.zeros((0, 2, 2))).any()
 
 
-def test_offroad_at_a_shared_vertex():
+def test_beyond_edge_at_a_shared_vertex():
     # An L-shaped edge (road inside the corner, on the left of the drawing direction): (0,0) -> (10,0) -> (10,10).
     seg = np.array([[[0.0, 0.0], [10.0, 0.0]], [[10.0, 0.0], [10.0, 10.0]]])
     inside = np.array([[9.0, 1.0], [5.0, 5.0]])
     outside = np.array([[11.0, -1.0], [12.0, -0.5], [10.5, -2.0]])  # nearest point is the corner vertex
-    assert not offroad(inside, seg).any()
-    assert offroad(outside, seg).all()
+    assert not beyond_edge(inside, seg).any()
+    assert beyond_edge(outside, seg).all()
 
 
 def test_road_side_answers_as_the_exhaustive_rule():
     from catbench.prior.metrics import RoadSide
 
-    segments = road_edge_segments(two_car_scene().road_map)
+    segments = two_car_scene().road_map.edge_segments()
     pts = np.array([[0.0, 0.0], [10.0, 3.9], [10.0, -3.9], [10.0, 4.2], [5.0, -6.0], [100.0, 50.0]])
-    np.testing.assert_array_equal(RoadSide(segments).offroad(pts), offroad(pts, segments))
+    np.testing.assert_array_equal(RoadSide(segments).beyond_edge(pts), beyond_edge(pts, segments))
     corner = np.array([[[0.0, 0.0], [10.0, 0.0]], [[10.0, 0.0], [10.0, 10.0]]])
     near_corner = np.array([[9.0, 1.0], [5.0, 5.0], [11.0, -1.0], [12.0, -0.5], [10.5, -2.0]])
-    np.testing.assert_array_equal(RoadSide(corner).offroad(near_corner), [False, False, True, True, True])
+    np.testing.assert_array_equal(RoadSide(corner).beyond_edge(near_corner), [False, False, True, True, True])
     # Random wiggly chains of long and short segments, and points all around them.
     rng = np.random.default_rng(0)
     chains = []
@@ -56,5 +56,5 @@ def test_road_side_answers_as_the_exhaustive_rule():
         chains.append(np.stack([vertices[:-1], vertices[1:]], axis=1))
     segments = np.concatenate(chains)
     pts = rng.uniform(-80, 80, (3000, 2))
-    np.testing.assert_array_equal(RoadSide(segments).offroad(pts), offroad(pts, segments))
-    assert not RoadSide(np.zeros((0, 2, 2))).offroad(pts).any()
+    np.testing.assert_array_equal(RoadSide(segments).beyond_edge(pts), beyond_edge(pts, segments))
+    assert not RoadSide(np.zeros((0, 2, 2))).beyond_edge(pts).any()

@@ -115,9 +115,9 @@ def test_save_and_load_round_trip(prior, tmp_path):
 
 
 def test_offroad_kinematic_goals_are_dropped_for_a_car_on_the_road():
-    from catbench.prior.metrics import RoadSide, road_edge_segments
+    from catbench.prior.metrics import RoadSide
 
-    side = RoadSide(road_edge_segments(two_car_scene().road_map))  # edges at y = +-4
+    side = RoadSide(two_car_scene().road_map.edge_segments())  # edges at y = +-4
     # Two lane goals (one off the road: lane goals are never dropped), then four kinematic goals in the target frame
     # of a car at (60, 2) heading west (local x points to -x of the scene).
     goals = np.array([[10.0, 0.0], [0.0, 9.0], [20.0, 0.0], [20.0, 4.0], [20.0, -5.0], [30.0, -1.0]])

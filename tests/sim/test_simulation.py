@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from catbench.geometry import boxes_overlap, make_boxes
 from catbench.scenario.types import AgentType
 from catbench.sim.compiler import CompilerConfig, SceneCache
-from catbench.geometry import boxes_overlap, make_boxes
 from catbench.sim.handmade import constant_track, handmade_scenario
 from catbench.sim.simulation import AgentTracks, SimConfig, Simulation, interpolate_tracks
 
