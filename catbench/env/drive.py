@@ -25,6 +25,9 @@ from catbench.sim.simulation import EGO_CONTROLS, SimConfig, Simulation
 TrafficProvider = Callable[[Scenario, np.random.Generator], "TrafficOverride | None"]
 """(scenario, rng) -> the episode's traffic override, or None for logged traffic."""
 
+REWARD_TERMS = ("reward_progress", "reward_crash", "reward_object_crash", "reward_offroad")
+"""The reward's terms, reported in `info` each step (as Gymnasium's MuJoCo envs report theirs)."""
+
 ScenarioSampler = Callable[[Sequence[str], np.random.Generator], str]
 """(scenario ids, rng) -> the id of the next episode's scenario."""
 
@@ -150,6 +153,8 @@ class CATDriveEnv(gym.Env):
     | `scenario_id`, `adversarial`, `traffic_label` | the episode's scenario and traffic |
     | `frame`, `spawn_overlaps` | decision steps so far; agents born overlapping the ego (not crashes) |
     | `lateral`, `progress` | offset from the route (m, positive left); progress along it this step (m) |
+    | `reward_progress`, `reward_crash`, | this step's reward terms, signed: they sum to the reward (0 after reset) |
+    | `reward_object_crash`, `reward_offroad` | |
 
     At the episode's end also `ego_trajectory` ([F + 1, 3] float32 x, y, yaw at frames 0..F) and `ego_speed`
     ([F + 1] float32).
@@ -168,6 +173,12 @@ class CATDriveEnv(gym.Env):
     `reset(seed=..., options={"scenario_id": id, "traffic": TrafficOverride | None, "scenario": Scenario})`:
     `scenario_id` picks a bank scenario (any split), `scenario` passes one directly, `traffic` fixes the
     episode's traffic (None: the log) instead of asking the provider.
+
+    ## Version History
+    - v0: the reward's terms in `info` (`reward_progress`, `reward_crash`, `reward_object_crash`,
+      `reward_offroad`); registered on `import catbench`. Rewards, observations and episodes are unchanged by
+      these additions.
+    - v0 (first): the observation, action, reward and episode end above.
     """
 
     metadata = {"render_modes": [], "render_fps": 10}
@@ -273,6 +284,7 @@ class CATDriveEnv(gym.Env):
         self._out_of_road_frame = -1
         self._success = False
         self._progress = 0.0
+        self._reward_terms = dict.fromkeys(REWARD_TERMS, 0.0)
         proj = sim.projection
         self._completion = sim.route.completion(proj.s, sim.ego.x, sim.ego.y) if not sim.route.is_short else 0.0
         return self._observation(), self._info(False)
@@ -304,11 +316,16 @@ class CATDriveEnv(gym.Env):
         arrived = self._completion >= ARRIVAL_COMPLETION and (last or not route.is_short)
         self._success = self._success or arrived
         self._progress = proj.s - s_prev
+        self._reward_terms = {
+            "reward_progress": cfg.progress_weight * self._progress,
+            "reward_crash": -cfg.crash_penalty * float(crash),
+            "reward_object_crash": -cfg.object_crash_penalty * float(touched),
+            "reward_offroad": -cfg.out_of_road_penalty * float(off_road),
+        }
+        # Summed in this order, as the reward always was (x + (-y) is x - y exactly).
+        terms = self._reward_terms
         reward = (
-            cfg.progress_weight * self._progress
-            - cfg.crash_penalty * float(crash)
-            - cfg.object_crash_penalty * float(touched)
-            - cfg.out_of_road_penalty * float(off_road)
+            terms["reward_progress"] + terms["reward_crash"] + terms["reward_object_crash"] + terms["reward_offroad"]
         )
         terminated = (
             off_road
@@ -391,6 +408,7 @@ class CATDriveEnv(gym.Env):
             "spawn_overlaps": sim.spawn_overlaps,
             "lateral": sim.projection.lateral,
             "progress": self._progress,
+            **self._reward_terms,
         }
         if done:
             info["ego_trajectory"] = sim.ego_trajectory()

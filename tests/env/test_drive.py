@@ -173,3 +173,43 @@ def test_replay_arrives_on_synthetic_scenes(synthetic_bank):
         _, _, _, _, info = rollout(env, options={"scenario_id": scenario_id})
         assert not (info["crash_vehicle"] or info["crash_vru"] or info["out_of_road"]), (scenario_id, info)
         assert info["is_success"], (scenario_id, info["route_completion"])
+
+
+def _rollout_infos(env, action=(0.0, 0.0), **reset):
+    _, info = env.reset(**reset)
+    infos, rewards = [info], []
+    while True:
+        _, reward, terminated, truncated, info = env.step(np.asarray(action, np.float32))
+        infos.append(info)
+        rewards.append(reward)
+        if terminated or truncated:
+            return infos, rewards
+
+
+TERMS = ("reward_progress", "reward_crash", "reward_object_crash", "reward_offroad")
+
+
+def test_info_reports_the_reward_terms(bank):
+    env = CATDriveEnv(bank, split="test")
+    infos, rewards = _rollout_infos(env, options={"scenario_id": "head_on"})
+    assert all(infos[0][k] == 0.0 for k in TERMS)
+    for info, reward in zip(infos[1:], rewards, strict=True):
+        assert sum(info[k] for k in TERMS) == pytest.approx(reward, abs=1e-12)
+    # Head-on at 10 m/s: 1 m of progress per step, the crash penalty (1) on the last step only.
+    assert infos[-1]["reward_crash"] == -1.0 and all(i["reward_crash"] == 0.0 for i in infos[1:-1])
+    assert infos[-1]["reward_progress"] == pytest.approx(1.0, abs=1e-6)
+    env = CATDriveEnv(bank, split="train")
+    infos, _ = _rollout_infos(env, action=(0.3, 0.0), options={"scenario_id": "empty"})
+    assert infos[-1]["reward_offroad"] == -10.0 and all(i["reward_offroad"] == 0.0 for i in infos[:-1])
+
+
+def test_import_catbench_registers_the_env_without_loading_mujoco_or_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, gymnasium as gym, catbench; gym.register_envs(catbench); "
+        "print(catbench.ENV_ID in gym.registry, 'mujoco' in sys.modules, 'torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["True", "False", "False"]
