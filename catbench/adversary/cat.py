@@ -211,15 +211,12 @@ class CATGenerator:
         ego, ego_source = ego_samples(scenario, ego_buffer, cfg.n_ego, cfg.open_loop)
         w = ego_weights(ego.log_likelihood, cfg.ego_weighting)
         # Line 6: {(Y^Op_i, P^Op_i)}, i = 1..M ~ G(X), the traffic prior's candidates.
-        cand, probs, p_op = prior_candidates(
-            self.prior, scenario, opp, cfg.num_modes, cfg.clamp_modes, cfg.kinematic_tracking
-        )
+        cand, probs, p_op, rejected = self.scene_candidates(scenario, opp)
         # Lines 7-10: P^Coll_ij from the first overlapping check, and the posterior P^Op_i sum_j P^Ego_j P^Coll_ij.
         cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
         scores, first = cat_scores(cand, p_op, ego, w, (cand_size, ego_size), cfg.alpha, cfg.check_every, scenario.dt)
         first_sample = first_collision_sample(first, w, cfg.check_every)
         # Line 11: the argmax, under the self-collision, removal, filter and on-road rules (module docstring).
-        rejected = candidate_filter(scenario, opp, cand, cfg.filter_offroad, cfg.filter_infeasible)
         choose = functools.partial(
             select_candidate,
             scenario,
@@ -234,7 +231,7 @@ class CATGenerator:
         )
         sel = choose(rejected=rejected)
         if cfg.prefer_onroad and not sel.fallback:
-            sel = _prefer_onroad(sel, choose, rejected, candidate_filter(scenario, opp, cand, True, False))
+            sel = _prefer_onroad(sel, choose, rejected, self.offroad_mask(scenario, opp, cand))
         extra = {
             "fallback": sel.fallback,
             "ego_source": ego_source,
@@ -253,6 +250,22 @@ class CATGenerator:
             removed=sel.removed, extra=extra,
         )  # fmt: skip
         return plan.replace(wall_time_s=time.perf_counter() - start)
+
+    def scene_candidates(
+        self, scenario: Scenario, opp: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The part of `generate` that depends on the scene alone, never on the ego rollouts: the candidate poses,
+        the prior's probabilities, P^Op and the optional filters' rejections (a training loop that attacks the
+        same scenes again and again may memoise it per scene)."""
+        cfg = self.config
+        cand, probs, p_op = prior_candidates(
+            self.prior, scenario, opp, cfg.num_modes, cfg.clamp_modes, cfg.kinematic_tracking
+        )
+        return cand, probs, p_op, candidate_filter(scenario, opp, cand, cfg.filter_offroad, cfg.filter_infeasible)
+
+    def offroad_mask(self, scenario: Scenario, opp: int, cand: np.ndarray) -> np.ndarray:
+        """[M] bool, the candidates whose box crosses a road edge (the on-road rule's; scene-only, as above)."""
+        return candidate_filter(scenario, opp, cand, True, False)
 
 
 def _prefer_onroad(
