@@ -18,6 +18,11 @@ BOX_FIELDS = ("x", "y", "yaw", "length", "width")
 """Order of the last axis of a box array."""
 
 
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to [-pi, pi); use it on every heading and every heading difference."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def make_boxes(x, y, yaw, length, width) -> np.ndarray:
     """Stack broadcastable components into a float32 `[..., 5]` box array."""
     parts = np.broadcast_arrays(*(np.asarray(v, np.float32) for v in (x, y, yaw, length, width)))

@@ -20,9 +20,9 @@ import time
 import numpy as np
 
 from catbench.adversary.buffer import EgoRolloutBuffer, logged_ego_rollout
-from catbench.adversary.kinematics import track_kinematics
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.kinematics import track_kinematics
 from catbench.scenario.types import Scenario, ScenarioError
 
 HORIZON_FRACTION = 0.75

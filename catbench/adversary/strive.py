@@ -53,8 +53,9 @@ from catbench.adversary.candidates import candidate_poses, ego_samples, select_c
 from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, box_size, first_overlap_checks
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.plausibility import crosses_edges
-from catbench.constants import CURRENT_INDEX, N_FUTURE, SLOW_SPEED
+from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.geometry import polylines_to_segments
+from catbench.kinematics import last_moving_index
 from catbench.prior.cvae import AgentContext, CVAEModel, load_default_cvae
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, Scenario
 
@@ -217,11 +218,9 @@ def nearest(dist: torch.Tensor, k: int) -> torch.Tensor:
 def held_heading(vel: torch.Tensor, heading0: float) -> torch.Tensor:
     """[R, T] headings of velocities [R, T, 2] (scene frame), held below SLOW_SPEED from `heading0`; no gradient."""
     vel = vel.detach()
-    r, t = vel.shape[:2]
-    ang = torch.cat([torch.full((r, 1), heading0), torch.atan2(vel[..., 1], vel[..., 0])], dim=1)
-    moving = torch.cat([torch.ones(r, 1, dtype=torch.bool), vel.norm(dim=-1) >= SLOW_SPEED], dim=1)
-    idx = torch.where(moving, torch.arange(t + 1).expand(r, t + 1), 0).cummax(dim=1).values
-    return ang.gather(1, idx)[:, 1:]
+    last = torch.from_numpy(last_moving_index(vel.norm(dim=-1).numpy()))  # the rule of `catbench.kinematics`
+    ang = torch.atan2(vel[..., 1], vel[..., 0]).gather(1, last.clamp(min=0))
+    return torch.where(last >= 0, ang, torch.tensor(heading0, dtype=ang.dtype))
 
 
 def disc_centres(xy: torch.Tensor, heading: torch.Tensor, length: torch.Tensor) -> torch.Tensor:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from catbench.adversary.kinematics import smooth_derivative
+from catbench.kinematics import savgol_derivative
 from catbench.scenario.types import Scenario, ScenarioError, wrap_angle
 
 
@@ -87,7 +87,7 @@ def track_paths(
     start = np.asarray(start_xy, np.float64)
     # The reference's own smoothed speed at frames 1..F, then midway through each frame (a jump from the start is a
     # position error for the speed loop, not a speed), and the reference from frame 0 (the start) on.
-    speed = np.hypot(smooth_derivative(ref[..., 0], 1, dt), smooth_derivative(ref[..., 1], 1, dt))
+    speed = np.hypot(savgol_derivative(ref[..., 0], 1, dt), savgol_derivative(ref[..., 1], 1, dt))
     ref_speed = np.concatenate([speed[:, :1], 0.5 * (speed[:, :-1] + speed[:, 1:])], axis=1)
     path = np.concatenate([np.broadcast_to(start, (m, 1, 2)), ref], axis=1)
     x = np.full(m, start[0])

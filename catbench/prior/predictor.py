@@ -22,9 +22,9 @@ import numpy as np
 import torch
 
 from catbench.constants import N_FUTURE
+from catbench.kinematics import moving_average_yaw
 from catbench.prior.config import PriorConfig
 from catbench.prior.features import MapChunks, map_chunks, stack, target_features, to_local, to_scene
-from catbench.prior.kinematics import yaw_from_positions
 from catbench.prior.metrics import RoadSide
 from catbench.prior.model import PriorNet
 from catbench.prior.nms import select_goals
@@ -246,7 +246,7 @@ class TrafficPrior:
             if self.config.lane_routing and r.scenario.agent_type[r.agent] == AgentType.VEHICLE:
                 local = self.route(r, local, origin, heading, lanes)
             scene_xy = to_scene(local, origin, heading)
-            yaw = yaw_from_positions(scene_xy, origin, heading)
+            yaw = moving_average_yaw(scene_xy, origin, heading)
             out.append(
                 Forecast(
                     trajectories=np.concatenate([scene_xy, yaw[..., None]], axis=-1),

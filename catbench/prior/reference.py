@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from catbench.constants import CURRENT_INDEX, DT, N_FUTURE
-from catbench.prior.kinematics import yaw_from_positions
+from catbench.kinematics import moving_average_yaw
 from catbench.scenario.types import LANE_TYPES, RoadMap, Scenario
 
 KINEMATIC6 = ((0.0, 0.0), (0.6, 0.0), (1.0, 0.0), (1.25, 0.0), (0.85, 0.12), (0.85, -0.12))
@@ -40,7 +40,7 @@ def _state(scenario: Scenario, agent: int) -> tuple[np.ndarray, float, np.ndarra
 
 
 def _with_yaw(xy: np.ndarray, p0: np.ndarray, yaw0: float) -> tuple[np.ndarray, np.ndarray]:
-    yaw = yaw_from_positions(xy, p0, yaw0)
+    yaw = moving_average_yaw(xy, p0, yaw0)
     probs = np.full(len(xy), 1.0 / len(xy))
     return np.concatenate([xy, yaw[..., None]], axis=-1), probs
 

@@ -65,6 +65,7 @@ from catbench.constants import (
     DT_TOLERANCE,
     N_FRAMES,
 )
+from catbench.kinematics import finite_difference_velocity
 from catbench.scenario.bank import BankReport, hash_split, write_bank
 from catbench.scenario.types import (
     AgentType,
@@ -333,19 +334,6 @@ def _finite_on_valid(arr: np.ndarray, valid: np.ndarray, path: str, file: str) -
         raise RecordError(file, f"{path}: NaN or inf on {len(frames)} valid frame(s) (first: frame {frames[0]})")
 
 
-def _velocity_from_positions(pos: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """[T, 2] finite differences on consecutive valid frames (central where both neighbours are valid), 0 alone."""
-    vel = np.zeros_like(pos)
-    step = valid[1:] & valid[:-1]
-    diff = np.where(step[:, None], (pos[1:] - pos[:-1]) / DT, 0.0)
-    count = np.zeros(len(pos))
-    vel[1:] += diff
-    count[1:] += step
-    vel[:-1] += diff
-    count[:-1] += step
-    return np.where(count[:, None] > 0, vel / np.maximum(count, 1)[:, None], 0.0)
-
-
 # ----------------------------------------------------------------------------------------------------------------
 # Conversion of one record
 
@@ -380,7 +368,7 @@ def _parse_tracks(tracks: object, n_frames: int, file: str) -> _Tracks:
             u = _array(state["velocity"], f"{spath}.velocity", file, np.float64, n_frames, 2)
             _finite_on_valid(u, v, f"{spath}.velocity", file)
         else:
-            u = _velocity_from_positions(p, v)
+            u = finite_difference_velocity(p, v)
         dims = []
         for name in ("length", "width", "height"):
             if name == "height" and name not in state:

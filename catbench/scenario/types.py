@@ -16,6 +16,7 @@ import numpy as np
 
 from catbench.constants import CURRENT_INDEX, DT, DT_TOLERANCE
 from catbench.geometry import polylines_to_segments
+from catbench.geometry import wrap_angle as wrap_angle  # re-exported: the scenario datatypes' angle convention
 
 
 class ScenarioError(ValueError):
@@ -83,11 +84,6 @@ class LaneState(enum.IntEnum):
     GO = 6
     FLASHING_STOP = 7
     FLASHING_CAUTION = 8
-
-
-def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to [-pi, pi); use it on every heading and every heading difference."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def _csr_ok(start: np.ndarray, index: np.ndarray, n_rows: int, n_targets: int) -> bool:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from catbench.adversary.kinematics import track_kinematics
 from catbench.adversary.plan import plan_from_positions
 from catbench.adversary.plausibility import (
     Plausibility,
@@ -14,6 +13,7 @@ from catbench.adversary.plausibility import (
     logged_plausibility,
     plan_plausibility,
 )
+from catbench.kinematics import track_kinematics
 
 T = np.arange(91) * 0.1  # time of frames 0..90 (s)
 

@@ -8,7 +8,7 @@ import torch
 from prior_scenes import two_car_scene
 from scipy import stats
 
-from catbench.prior.kinematics import yaw_from_positions
+from catbench.kinematics import moving_average_yaw
 from catbench.prior.model import PriorNet
 from catbench.prior.predictor import Forecast, Request, TrafficPrior
 
@@ -26,7 +26,7 @@ def test_predict_shapes_probabilities_and_yaw_rule(prior):
     assert np.all(np.isfinite(traj)) and abs(probs.sum() - 1.0) < 1e-9
     assert np.all(np.diff(probs) <= 1e-12)  # most probable first
     start = np.array([s.x[1, 10], s.y[1, 10]], np.float64)
-    np.testing.assert_allclose(traj[..., 2], yaw_from_positions(traj[..., :2], start, float(s.yaw[1, 10])))
+    np.testing.assert_allclose(traj[..., 2], moving_average_yaw(traj[..., :2], start, float(s.yaw[1, 10])))
     assert len({tuple(np.round(t[-1, :2], 6)) for t in traj}) == 32  # distinct goals, no duplicates
 
 
