@@ -13,8 +13,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from catbench.cli.common import add_bank, add_seed
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, add_workers
 from catbench.scenario.default import cache_dir
+from catbench.scenario.types import ScenarioError
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -42,16 +43,14 @@ def add_generation_arguments(parser: argparse.ArgumentParser, agents: str, metho
 
     add_bank(parser)
     add_seed(parser)
-    parser.add_argument("--split", default="test", choices=("train", "test"), help="bank split (default test)")
+    add_split(parser)
     parser.add_argument("--agents", type=_names, default=_names(agents), help=f"agents (default {agents})")
     parser.add_argument(
         "--methods", type=_names, default=_names(methods), help=f"methods of {', '.join(METHODS)} (default {methods})"
     )
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: a folder in the cache)")
-    parser.add_argument("--limit", type=int, default=None, help="run only the first N scenes of the split")
-    parser.add_argument(
-        "--workers", type=int, default=1, help="processes over scenes (default 1: generation times need it)"
-    )
+    add_limit(parser)
+    add_workers(parser, 1, "processes over scenes (1: generation times need it)")
     parser.add_argument("--plots", action="store_true", help="write a bird's-eye PNG per scene to OUT/plots")
     parser.add_argument(
         "--env",
@@ -102,7 +101,7 @@ def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"
     try:
         config.validate()
     except ValueError as err:
-        raise SystemExit(f"error: {err}") from None
+        raise ScenarioError(str(err)) from None  # a usage error: exit 2
     out = args.out or default_out(resolved.bank.sha256, args.split, args.seed, prefix)
     print(f"output: {out}", file=sys.stderr)
     return run_generation(

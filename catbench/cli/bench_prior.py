@@ -13,16 +13,16 @@ import time
 import numpy as np
 import torch
 
-from catbench.cli.common import add_bank, print_json
+from catbench.cli.common import add_bank, add_limit, add_split, print_json
 from catbench.scenario.default import resolve_bank
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("prior", help="traffic-prior inference time per scene (opponent, M = 32)")
     add_bank(parser)
-    parser.add_argument("--split", default="test", choices=("train", "test"))
+    add_split(parser)
     parser.add_argument("--weights", default=None, help="weights file (default: the shipped one)")
-    parser.add_argument("--limit", type=int, default=None, help="only the first N scenes")
+    add_limit(parser)
     parser.add_argument("--num-modes", type=int, default=32)
     parser.add_argument("--json", action="store_true")
     parser.set_defaults(func=run)

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from catbench.cli.common import add_bank, add_seed, print_json
-from catbench.scenario.bank import SPLITS
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
 from catbench.scenario.types import ScenarioError
 
 
@@ -17,9 +16,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(substeps x mj_kinematics + mj_collision) on the same compiled scenes, measured in the same process.",
     )
     add_bank(parser)
-    parser.add_argument("--split", choices=SPLITS, default="test", help="bank split (default test)")
+    add_split(parser)
     parser.add_argument("--steps", type=int, default=200, help="timed decision steps per scene (default 200)")
-    parser.add_argument("--limit", type=int, default=None, help="only the first N scenes of the split")
+    add_limit(parser)
     add_seed(parser)
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.set_defaults(func=run)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from catbench.cli.common import add_bank, add_seed, print_json
+from catbench.cli.common import add_bank, add_seed, add_workers, print_json
 from catbench.scenario.types import ScenarioError
 
 
@@ -20,7 +20,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--pipelines", default="replay,rule,open_loop,closed_loop", help="comma-separated")
     parser.add_argument("--steps", type=int, default=2_000, help="env steps per timed run (default 2000)")
     parser.add_argument("--warmup", type=int, default=500, help="random warm-up steps, not timed (default 500)")
-    parser.add_argument("--workers", type=int, default=2, help="runs at once for sweep_steps_per_s (default 2)")
+    add_workers(parser, 2, "runs at once for sweep_steps_per_s")
     add_seed(parser)
     parser.add_argument("--out", default=None, help="also write the figures to this JSON file")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")

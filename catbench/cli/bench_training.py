@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from catbench.cli.common import add_bank, print_json
+from catbench.cli.common import add_bank, add_workers, positive_int, print_json
 from catbench.scenario.types import ScenarioError
 
 
@@ -25,10 +25,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="cpu", help="preset (default cpu)")
     parser.add_argument("--steps", type=int, default=None, help="env steps per run (overrides the protocol)")
     parser.add_argument("--eval-every", type=int, default=None, help="steps between evaluations (overrides it)")
-    parser.add_argument("--eval-limit", type=int, default=None, help="evaluate on the first N test scenes only")
+    parser.add_argument(
+        "--eval-limit", type=positive_int, default=None, metavar="N", help="evaluate on the first N test scenes only"
+    )
     parser.add_argument("--out", required=True, help="sweep folder (keep it outside the work tree)")
     parser.add_argument("--executor", choices=("local", "ray"), default="local", help="local processes or Ray")
-    parser.add_argument("--workers", type=int, default=2, help="runs at once (default 2: one per core here)")
+    add_workers(parser, 2, "runs at once (2: one per core here)")
     parser.add_argument("--update", choices=("lean", "sb3"), default="lean", help="TD3 update path (default lean)")
     parser.add_argument("--loop", default="paper", help="training-loop preset: paper (default) or release")
     add_bank(parser)

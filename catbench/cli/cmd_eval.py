@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from catbench.cli.common import add_bank, add_seed, print_json
-from catbench.scenario.bank import SPLITS
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
 from catbench.scenario.types import ScenarioError
 
 
@@ -24,9 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     who.add_argument("--policy", default=None, help="an SB3 TD3 policy file (OUT/policy.zip of `train`)")
     who.add_argument("--agent", default=None, help=f"a registered agent: {', '.join(agent_names())}")
     add_bank(parser)
-    parser.add_argument("--split", choices=SPLITS, default="test", help="bank split (default test)")
+    add_split(parser)
     add_seed(parser)
-    parser.add_argument("--limit", type=int, default=None, help="only the first N scenes of the split")
+    add_limit(parser)
     parser.add_argument("--out", default=None, help="write DIR/episodes.csv and DIR/summary.json")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -65,8 +64,6 @@ def run(args: argparse.Namespace) -> int:
     from catbench.bench.provenance import provenance
     from catbench.scenario.default import resolve_bank
 
-    if args.limit is not None and args.limit < 1:
-        raise ScenarioError(f"--limit must be >= 1, got {args.limit}")
     if args.videos and not args.out:
         raise ScenarioError("--videos needs --out (the videos go to OUT/videos)")
     agent = load_agent(args.policy, args.agent)

@@ -16,13 +16,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from catbench.cli.common import add_seed
+from catbench.cli.common import add_seed, bank_source
 from catbench.scenario.types import ScenarioError
 
 
 def _add_banks(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--bank", action="append", default=[], metavar="PATH",
+        "--bank", action="append", type=bank_source, default=[], metavar="PATH",
         help="bank(s) the submissions ran on (repeatable); default: $CATBENCH_SCENARIOS, else the synthetic bank",
     )  # fmt: skip
 

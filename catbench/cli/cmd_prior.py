@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from catbench.cli.common import add_bank, add_seed, print_json
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
 from catbench.scenario.default import resolve_bank
 
 
@@ -30,16 +30,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="torch threads (default 1; the same seed and thread count give the same weights)",
     )
-    train.add_argument("--limit", type=int, default=None, help="use only the first N train scenes")
+    add_limit(train, "train scenes")
     train.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     train.add_argument("--quiet", action="store_true", help="no progress bars")
     train.set_defaults(func=run_train)
 
     ev = sub.add_parser("eval", help="figures against the reference predictors, conditional head, attack coverage")
     add_bank(ev)
-    ev.add_argument("--split", default="test", choices=("train", "test"))
+    add_split(ev)
     ev.add_argument("--weights", default=None, help="weights file (default: the shipped assets/prior/prior.pt)")
-    ev.add_argument("--limit", type=int, default=None, help="evaluate only the first N scenes of the split")
+    add_limit(ev)
     ev.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ev.add_argument("--json", action="store_true", help="print the record as JSON")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")

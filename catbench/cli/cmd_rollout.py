@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from catbench.cli.common import add_bank, add_seed, print_json
-from catbench.scenario.bank import SPLITS
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
 from catbench.scenario.types import ScenarioError
 
 
@@ -20,10 +19,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "VRU) and optionally write one CSV row per episode.",
     )
     add_bank(parser)
-    parser.add_argument("--split", choices=SPLITS, default="test", help="bank split (default test)")
+    add_split(parser)
     parser.add_argument("--agent", default="idm", help=f"agent name: {', '.join(agent_names())} (default idm)")
     add_seed(parser)
-    parser.add_argument("--limit", type=int, default=None, help="run only the first N scenes of the split")
+    add_limit(parser)
     parser.add_argument("--out", default=None, help="write one row per episode to this CSV file")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -45,8 +44,6 @@ def run(args: argparse.Namespace) -> int:
     from catbench.bench.rollout import rollout, write_rows_csv
     from catbench.scenario.default import resolve_bank
 
-    if args.limit is not None and args.limit < 1:
-        raise ScenarioError(f"--limit must be >= 1, got {args.limit}")
     try:
         agent = get_agent(args.agent)
     except ValueError as err:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from catbench.cli.common import add_bank, add_seed
+from catbench.cli.common import add_bank, add_limit, add_seed, add_workers
 from catbench.scenario.types import AgentType, ScenarioError
 
 RUN_AGENTS = ("replay", "idm", "pretrained")
@@ -47,8 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_seed(parser)
     parser.add_argument("--agents", default=None, help=f"agents (default {','.join(RUN_AGENTS)})")
     parser.add_argument("--methods", default=None, help="methods (default: see above)")
-    parser.add_argument("--limit", type=int, default=None, help="run only the first N test scenes")
-    parser.add_argument("--workers", type=int, default=None, help="processes (default 1, or 2 on a large bank)")
+    add_limit(parser, "test scenes")
+    add_workers(parser, None, "processes (default 1, or 2 on a large bank)")
     parser.add_argument("--out", default=None, help="results folder (default: one in the cache, resumed)")
     parser.add_argument("--fresh", action="store_true", help="discard the results folder's earlier results")
     parser.add_argument("--plots", action="store_true", help="write a bird's-eye PNG per scene")
@@ -126,8 +126,6 @@ def run(args: argparse.Namespace) -> int:
     from catbench.cli.bench_generation import default_out
     from catbench.scenario.default import resolve_bank
 
-    if args.limit is not None and args.limit < 1:
-        raise ScenarioError(f"--limit must be >= 1, got {args.limit}")
     resolved = resolve_bank(args.bank, quiet=args.quiet)
     print(bank_summary(resolved), flush=True)
     n_test = len(resolved.bank.ids("test"))

@@ -7,7 +7,7 @@ import os
 import sys
 import time
 
-from catbench.cli.common import add_seed, print_json
+from catbench.cli.common import add_bank, add_seed, bank_source, positive_int, print_json
 from catbench.constants import DEFAULT_TEST_FRACTION, N_FRAMES, SCENARIOS_ENV_VAR
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -53,13 +53,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     imp.set_defaults(func=run_import)
 
     info = commands.add_parser("info", help="print a bank's size, splits, skipped files, duplicates and box repairs")
-    info.add_argument("bank", help="bank folder")
+    info.add_argument(
+        "bank_arg", nargs="?", type=bank_source, default=None, metavar="BANK", help="the same as --bank"
+    )
+    add_bank(info)
     info.add_argument("--json", action="store_true", help="print the record as JSON")
     info.set_defaults(func=run_info)
 
     synth = commands.add_parser("synth", help="build a synthetic bank (five road layouts, deterministic per seed)")
     synth.add_argument("--out", required=True, help="bank folder to write")
-    synth.add_argument("--n", type=int, default=40, help="number of scenarios (default 40)")
+    synth.add_argument("--n", type=positive_int, default=40, help="number of scenarios (default 40)")
     add_seed(synth)
     synth.set_defaults(func=run_synth)
 
@@ -101,7 +104,13 @@ def run_import(args: argparse.Namespace) -> int:
 
 
 def run_info(args: argparse.Namespace) -> int:
-    bank = Bank(args.bank)
+    """Any bank a command accepts: a bank folder, scenes to import (an archive: imported once into the cache),
+    `$CATBENCH_SCENARIOS`, else the synthetic bank."""
+    from catbench.scenario.default import resolve_bank
+
+    if args.bank_arg and args.bank:
+        raise ScenarioError("scenarios info: give the bank as BANK or as --bank, not both")
+    bank = resolve_bank(args.bank_arg or args.bank, quiet=True).bank
     if args.json:
         print_json(bank.info())
     else:
@@ -112,8 +121,6 @@ def run_info(args: argparse.Namespace) -> int:
 def run_synth(args: argparse.Namespace) -> int:
     from catbench.scenario.synth import build_synthetic_bank
 
-    if args.n < 1:
-        raise ScenarioError(f"--n must be >= 1, got {args.n}")
     out = build_synthetic_bank(args.out, n=args.n, seed=args.seed)
     print(_summary(Bank(out)))
     return 0

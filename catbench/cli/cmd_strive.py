@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from catbench.cli.common import add_bank, add_seed, print_json
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
 from catbench.scenario.default import resolve_bank
 
 
@@ -177,17 +177,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output folder (cvae.pt, history.json)")
     p.add_argument("--epochs", type=int, default=None, help="epochs (default: the shipped model's)")
     p.add_argument("--threads", type=int, default=None, help="torch threads (default 1)")
-    p.add_argument("--limit", type=int, default=None, help="use the first N train scenes")
+    add_limit(p, "train scenes")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
 
     p = sub.add_parser("eval", help="held-out minADE of the CVAE vs constant velocity")
     add_bank(p)
     add_seed(p)
-    p.add_argument("--split", default="test")
+    add_split(p)
     p.add_argument("--weights", default=None, help="CVAE weights (default: the shipped assets/strive/cvae.pt)")
     p.add_argument("--k", type=int, default=6, help="samples per agent (the prior mean is the first)")
-    p.add_argument("--limit", type=int, default=None, help="evaluate the first N scenes")
+    add_limit(p)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_eval)
@@ -195,10 +195,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = sub.add_parser("attack", help="attack success of generators against the logged ego path (no simulation)")
     add_bank(p)
     add_seed(p)
-    p.add_argument("--split", default="test")
+    add_split(p)
     p.add_argument("--methods", default="strive,m2i,cat", help="comma-separated generator names")
     p.add_argument("--options", default=None, help='JSON options per method, e.g. \'{"strive": {"restarts": 4}}\'')
-    p.add_argument("--limit", type=int, default=None, help="the first N scenes")
+    add_limit(p)
     p.add_argument("--out", default=None, help="also write the record with per-scene rows to this JSON file")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_attack)

@@ -46,9 +46,10 @@ def test_rollout_text_and_errors(synthetic_bank, capsys):
     assert "idm: 1 episodes" in text and "crash rate" in text
     assert main(["rollout", "--bank", str(synthetic_bank.path), "--agent", "nope"]) == 2
     assert "unknown agent 'nope'" in capsys.readouterr().err
-    assert main(["rollout", "--bank", str(synthetic_bank.path), "--limit", "0"]) == 2
-    with pytest.raises(SystemExit):
-        main(["rollout", "--split", "val"])
+    for bad in (["--limit", "0"], ["--split", "val"]):  # usage errors, as argparse reports them
+        with pytest.raises(SystemExit) as exit_:
+            main(["rollout", "--bank", str(synthetic_bank.path), *bad])
+        assert exit_.value.code == 2
 
 
 def test_bench_sim_json(synthetic_bank, capsys):

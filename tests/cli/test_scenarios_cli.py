@@ -81,8 +81,8 @@ def test_errors_exit_2_with_a_message(tmp_path, monkeypatch, capsys):
     empty.mkdir()
     assert main(["scenarios", "import", "--src", str(empty), "--out", str(tmp_path / "b")]) == 2
     assert "no scene pickles" in capsys.readouterr().err
-    assert main(["scenarios", "info", str(empty), "--json"]) == 2
-    assert "not a catbench bank" in capsys.readouterr().err
+    assert main(["scenarios", "info", str(empty), "--json"]) == 2  # not a bank: a source to import, and empty
+    assert "no scene pickles" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("command", [[], ["import"], ["info"], ["synth"]])
@@ -105,3 +105,19 @@ def test_synth_is_deterministic_per_seed(tmp_path, capsys):
         assert main(["scenarios", "synth", "--out", str(tmp_path / name), "--n", "3", "--seed", "7"]) == 0
     assert "3 scenarios" in capsys.readouterr().out
     assert Bank(tmp_path / "a").sha256 == Bank(tmp_path / "b").sha256
+
+
+def test_info_resolves_a_bank_like_every_command(tmp_path, source, monkeypatch, capsys):
+    # The tarball is imported once into the cache, as --bank does elsewhere: two good scenes plus the duplicate's
+    # first copy give 3 scenarios, the truncated file is skipped.
+    monkeypatch.delenv(SCENARIOS_ENV_VAR, raising=False)
+    assert main(["scenarios", "info", str(source), "--json"]) == 0
+    from_tarball = json.loads(capsys.readouterr().out)
+    assert from_tarball["n_scenarios"] == 3 and len(from_tarball["skipped"]) == 1
+    assert main(["scenarios", "info", "--bank", str(source), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["sha256"] == from_tarball["sha256"]
+    monkeypatch.setenv(SCENARIOS_ENV_VAR, str(source))
+    assert main(["scenarios", "info", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["sha256"] == from_tarball["sha256"]
+    assert main(["scenarios", "info", str(source), "--bank", str(source)]) == 2
+    assert "not both" in capsys.readouterr().err
