@@ -1,5 +1,8 @@
 """CAT: factorized safety-critical resampling (the paper's Algorithm 1), and `open_loop` (CAT against the log only).
 
+"The release" below is the authors' public code; docs/paper_vs_release.md lists each point where it and the paper
+differ, and which one catbench follows by default.
+
 score_i = P^Op_i * sum_j P^Ego_j * P^Coll_ij, argmax over the M prior candidates of the opponent, where
 - P^Op comes from the traffic prior; with `clamp_modes` (the release) the probabilities of the modes ranked 7..M are
   set to the 7th's before normalising, which lifts the tail of unlikely modes;

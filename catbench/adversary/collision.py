@@ -2,7 +2,7 @@
 
 All overlap tests go through the simulator's separating-axis check (`catbench.geometry`), batched so that the
 32 candidates x N rollouts x 80 frames of a CAT call are one vectorised call. Boxes use the logged length and width
-of each track (the release used simulator vehicle classes instead).
+of each track (the release, the authors' code, used simulator vehicle classes: docs/paper_vs_release.md).
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 Every scene of the split runs twice: first against the logged traffic (`log_replay`); then (`safety_critical`)
 against CAT (N = 1) generated against the trajectory the policy just drove on that scene's logged traffic — the
-paper's protocol, and the release's evaluation of every pipeline. Per setting: route completion, crash rate
+paper's protocol, and the release's evaluation of every pipeline (docs/paper_vs_release.md).
+Per setting: route completion, crash rate
 (vehicle or VRU, as the env counts them; static-object contacts are reported apart), out-of-road rate and success
 rate, and the policy's mean speed beside the logged SDC's over the same frames (frames 1..F of each episode where
 the log holds the SDC; the summary's `speed_ratio` is the ratio of the two means): a policy that drives twice the

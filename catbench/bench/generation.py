@@ -5,7 +5,8 @@ For every scene of a split, every agent and every method:
 2. a method of one round (`raw`, `rule`, `m2i`, `strive`, `cat1`) generates one plan from that buffer and the agent
    drives the generated scene once; `cat5` runs five rounds — generate from the buffer, drive, add the rollout to the
    buffer — and is judged on its fifth episode. `raw`'s plan is the log, so its episode *is* the first rollout.
-3. An attack succeeds when the ego crashes at or after frame 11 (any vehicle or VRU crash, the release's definition;
+3. An attack succeeds when the ego crashes at or after frame 11 (any vehicle or VRU crash, the release's definition
+   in docs/paper_vs_release.md;
    the env ends the episode at the first crash); the crash with the opponent itself is a second column. A contact
    with a static object (cone, barrier) is `crash_object` (episodes.csv column, `crash_object_rate` per agent in the
    summary): neither a success nor the episode's end.
@@ -20,7 +21,7 @@ Resumability: each (scene, method, agent) result is appended as one JSON line to
 folder (under an exclusive lock, fsync'ed); a rerun with the same bank, split, seed and methods skips those
 units. `run.json` records what the folder holds and a rerun with different settings is refused.
 
-Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (the contract of issue 5 plus
+Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (`summarize`'s figures plus
 provenance), `table.md` (`catbench.bench.table`), and with `plots` one bird's-eye PNG per scene in `plots/`.
 """
 

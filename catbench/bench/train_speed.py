@@ -6,7 +6,7 @@ For a fixed short run on the bank's train split, in one process and one torch th
   random actions, timed from the run's own wall clock), with the lean update path (`catbench.train.lean`);
 - `sb3_train_steps_per_s`: the same for `replay` with SB3's own update, the in-run reference for the lean path;
 - `sweep_steps_per_s`: `workers` runs at once (the sweep's default parallelism), their steps/s added up.
-The targets are the issue's: one run >= 1.5x and the sweep >= 2.5x the 73 steps/s of one plain SB3 process (measured
+The targets are the project's: one run >= 1.5x and the sweep >= 2.5x the 73 steps/s of one plain SB3 process (measured
 on a quiet 2-core machine); on a machine shared with other jobs, compare the in-run SB3 reference instead.
 """
 
@@ -26,7 +26,7 @@ import numpy as np
 from catbench.scenario.bank import Bank
 
 PLAIN_SB3_STEPS_PER_S = 73.0
-"""One plain SB3 TD3 process at the paper's settings on a quiet 2-core machine (the issue's measurement)."""
+"""One plain SB3 TD3 process at the paper's settings on a quiet 2-core machine (the project's reference measurement)."""
 RUN_TARGET = 1.5
 SWEEP_TARGET = 2.5
 

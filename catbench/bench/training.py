@@ -38,7 +38,8 @@ PROTOCOLS: dict[str, dict[str, int]] = {
     "cpu": {"steps": 150_000, "eval_every": 10_000},
 }
 """`paper`: the paper's 1M steps, evaluated every 25k (a GPU or a large machine); `cpu`: the committed sweep, sized
-for two cores (the release's curves separate after ~150k steps; see the README for its measured cost)."""
+for two cores (the authors' released curves separate after ~150k steps, docs/paper_vs_release.md; the README
+holds its measured cost)."""
 DEFAULT_PIPELINES = ("replay", "rule", "open_loop", "closed_loop")
 LAST_EVALS = 3
 """Each run's figure is the mean of its last 3 evaluations (single evaluations swing by about +-5 points)."""
@@ -49,7 +50,7 @@ PAPER_TABLE2 = {
     "open_loop": {"log_replay": (68.89, 17.15), "safety_critical": (63.48, 36.96)},
     "closed_loop": {"log_replay": (72.47, 13.43), "safety_critical": (67.62, 28.15)},
 }
-"""The paper's Table 2, (route completion %, crash rate %) per setting (cat_notes.md)."""
+"""The paper's Table 2, (route completion %, crash rate %) per setting, as the paper prints them."""
 RUN_ENV_VARS = ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS", "CATBENCH_PRETRAINED")
 
 

@@ -3,7 +3,7 @@ the generation benchmark (the CAT paper's Table 1) against the replay, IDM and p
 
 The bank is `--bank`, else `$CATBENCH_SCENARIOS` (the WOMD scenes), else the built-in synthetic bank. Every method
 of Table 1 runs on every test scene; on a bank of more than 40 test scenes (WOMD's 98) on two worker processes, so
-that the job fits in ten minutes on two cores (measured: 6.4 min on the WOMD bank, 40 s on the synthetic one);
+that the job fits in ten minutes on two cores (the README holds the measured times);
 `--methods`, `--limit` and `--workers` override. `raw` always runs: its episodes are the agents' logged-traffic
 rollouts. Default agents or methods whose weights are missing are skipped with a warning; named ones must load.
 The attack figures equal those of `python -m catbench bench generation` with the same seed whatever the workers;

@@ -11,7 +11,7 @@ import numpy as np
 from catbench.geometry import split_segments
 
 MISS_THRESHOLD = 2.0
-"""Final displacement (m) above which a forecast misses (issue 4: > 2 m at K = 6)."""
+"""Final displacement (m) above which a forecast misses (> 2 m at K = 6: docs/paper_vs_release.md)."""
 
 
 def displacement(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:

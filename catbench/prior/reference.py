@@ -1,4 +1,5 @@
-"""The three reference predictors the learned prior is measured against (issue 4), built from the log alone.
+"""The three reference predictors the learned prior is measured against, built from the log alone (the project's
+choice, docs/paper_vs_release.md).
 
 - `constant_velocity`: one mode, p(t) = p0 + v0 t with the logged frame-10 velocity.
 - `kinematic6`: six fixed modes at the logged heading: straight at 0, 0.6, 1 and 1.25 x the current speed, and

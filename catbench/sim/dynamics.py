@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class BicycleConfig:
-    """Bicycle parameters (the issue's values).
+    """Bicycle parameters (the project's choice: docs/paper_vs_release.md, "Measurement targets").
 
     Attributes:
       wheelbase_fraction: wheelbase as a fraction of the ego's logged length.

@@ -14,7 +14,7 @@ from catbench.scenario.types import ScenarioError
 
 @dataclass(frozen=True)
 class TD3Config:
-    """TD3 as in cat_notes.md ("Training loop as released").
+    """TD3 as the release trains it (docs/paper_vs_release.md, "Training loop").
 
     Attributes:
       net_arch: hidden layers of the actor and of each of the two critics.
@@ -78,7 +78,7 @@ def default_config() -> TD3Config:
 @dataclass(frozen=True)
 class LoopConfig:
     """Where the authors' release and the paper (and catbench's env) differ in the training loop
-    (cat_notes.md, "Training loop as released"); the reward itself stays the paper's.
+    (docs/paper_vs_release.md, "Training loop"); the reward itself stays the paper's.
 
     Attributes:
       crash_ends_episode: a crash ends the training episode (the paper's env and catbench's evaluation; the

@@ -3,7 +3,7 @@
 A pipeline turns a `PipelineContext` (bank, seed, total steps, a live step counter, its options) into the env's
 `traffic_provider`: None drives every episode against the logged traffic (`replay`, the pretrained agent's
 pipeline). The adversarial pipelines make an episode adversarial with probability p(t) = min(1.8 t / T, 0.9) at env
-step t of T (the release's schedule, cat_notes.md "Training loop as released": 0 -> 0.9 over the first half, then
+step t of T (the release's schedule, docs/paper_vs_release.md "Training loop": 0 -> 0.9 over the first half, then
 flat), drawn from the rng the env passes at reset, so the schedule is seeded with the run:
 - `rule`: the rule-based generator against the scene's latest training rollout (the logged path until it has one);
 - `open_loop`: CAT against the logged ego path, computed once per train scene before training and then fixed

@@ -65,7 +65,7 @@ is not counted as training time."""
 
 
 class ArrivalBonus(gym.Wrapper):
-    """Adds `bonus` to the reward of the step on which the ego arrives (the release's +10)."""
+    """Adds `bonus` to the reward of the step on which the ego arrives (the release's +10: docs/paper_vs_release.md)."""
 
     def __init__(self, env: gym.Env, bonus: float):
         super().__init__(env)
