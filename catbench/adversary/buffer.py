@@ -10,8 +10,6 @@ Rollouts shorter than `MIN_ROLLOUT_FRAMES` (1 s) are dropped, as in the authors'
 from __future__ import annotations
 
 import io
-import os
-import tempfile
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.io import write_atomic
 from catbench.scenario.types import Scenario, ScenarioError
 
 MIN_ROLLOUT_FRAMES = 10
@@ -187,16 +186,7 @@ class EgoRolloutBuffer:
         }
         blob = io.BytesIO()
         np.savez(blob, **arrays)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(blob.getvalue())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return write_atomic(path, blob.getvalue())
 
     @classmethod
     def load(cls, path: str | Path) -> EgoRolloutBuffer:

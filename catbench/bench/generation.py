@@ -34,7 +34,6 @@ import json
 import math
 import multiprocessing
 import os
-import tempfile
 import time
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -48,6 +47,7 @@ from catbench import __version__
 from catbench.adversary.registry import MethodSpec, MethodTable
 from catbench.bench.metrics import ROW_COLUMNS
 from catbench.constants import CURRENT_INDEX
+from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 
@@ -338,25 +338,13 @@ def load_records(path: Path, repair: bool = False) -> list[dict[str, Any]]:
     return records
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_trajectories(out: Path, scenario_id: str, agent: str, method: str, ego: np.ndarray, plan) -> None:
     """The final episode's ego trajectory and the plan, for the plots."""
     import io
 
     blob = io.BytesIO()
     np.savez(blob, ego=np.asarray(ego, np.float32), plan_xy=plan.xy(), plan_valid=plan.valid)
-    _write_atomic(out / TRAJECTORIES / f"{_safe(scenario_id)}.{agent}.{method}.npz", blob.getvalue())
+    write_atomic(out / TRAJECTORIES / f"{_safe(scenario_id)}.{agent}.{method}.npz", blob.getvalue())
 
 
 def _safe(name: str) -> str:
@@ -463,7 +451,7 @@ def write_episodes_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     writer.writeheader()
     for row in rows:
         writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    _write_atomic(path, text.getvalue().encode())
+    write_atomic(path, text.getvalue().encode())
     return path
 
 
@@ -574,7 +562,7 @@ def _check_manifest(out: Path, manifest: Mapping[str, Any]) -> None:
         }
     else:
         merged = dict(manifest)
-    _write_atomic(path, (json.dumps(merged, indent=1, sort_keys=True) + "\n").encode())
+    write_atomic(path, (json.dumps(merged, indent=1, sort_keys=True) + "\n").encode())
 
 
 _WORKER: _Worker | None = None
@@ -602,8 +590,8 @@ def run_generation(
     on_task: Callable[[tuple[int, str, str, list[str]]], None] | None = None,
 ) -> GenerationResult:
     """Run (or resume) the benchmark into `out` and write its episodes, summary, table and plots."""
-    from catbench.bench.provenance import git_sha
     from catbench.bench.table import render_table
+    from catbench.io import git_sha
 
     config = config.validate()
     out = Path(out)
@@ -688,8 +676,8 @@ def run_generation(
     }
     table = render_table(summary)
     write_episodes_csv(rows, out / EPISODES)
-    _write_atomic(out / SUMMARY, (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
-    _write_atomic(out / TABLE, table.encode())
+    write_atomic(out / SUMMARY, (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
+    write_atomic(out / TABLE, table.encode())
     if config.plots:
         from catbench.bench.generation_plots import plot_scenes
 

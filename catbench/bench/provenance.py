@@ -2,26 +2,9 @@
 
 from __future__ import annotations
 
-import subprocess
-from functools import cache
-from pathlib import Path
-
 from catbench import __version__
+from catbench.io import git_sha
 from catbench.scenario.default import ResolvedBank
-
-
-@cache
-def git_sha() -> str | None:
-    """The commit of the catbench checkout, or None when it is not a git checkout (an installed wheel)."""
-    try:
-        out = subprocess.run(
-            ["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
-            capture_output=True, text=True, timeout=5, check=True,
-        )  # fmt: skip
-    except (OSError, subprocess.SubprocessError):
-        return None
-    sha = out.stdout.strip()
-    return sha or None
 
 
 def provenance(resolved: ResolvedBank, seed: int | None = None) -> dict[str, object]:

@@ -7,8 +7,7 @@ Episode i of a run gets seed `episode_seeds(seed, n)[i]`, drawn from `np.random.
 from __future__ import annotations
 
 import csv
-import os
-import tempfile
+import io
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ import numpy as np
 from catbench.agents import Agent, get_agent
 from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow, summarize
 from catbench.env.drive import CATDriveEnv, DriveConfig, TrafficProvider
+from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
 
 
@@ -96,17 +96,9 @@ def rollout(
 
 def write_rows_csv(rows: Sequence[EpisodeRow], path: str | Path) -> Path:
     """Write rows as CSV (columns `ROW_COLUMNS`), atomically: a temporary sibling renamed into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=ROW_COLUMNS)
-            writer.writeheader()
-            for row in rows:
-                writer.writerow(row.as_record())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=ROW_COLUMNS)
+    writer.writeheader()
+    for row in rows:
+        writer.writerow(row.as_record())
+    return write_atomic(path, text.getvalue())

@@ -101,6 +101,6 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
 def write_json(record: dict[str, Any], path: str | Path) -> None:
     import json
 
-    from catbench.bench.generation import _write_atomic
+    from catbench.io import write_atomic
 
-    _write_atomic(Path(path), (json.dumps(record, indent=1) + "\n").encode())
+    write_atomic(Path(path), (json.dumps(record, indent=1) + "\n").encode())

@@ -145,7 +145,7 @@ def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, see
     """Train and evaluate one (pipeline, seed) into `out/runs/<name>` (resuming); returns its `done.json`."""
     import torch
 
-    from catbench.bench.generation import _write_atomic
+    from catbench.io import write_atomic
     from catbench.train.config import LOOP_PRESETS, default_config
     from catbench.train.td3 import train
 
@@ -177,7 +177,7 @@ def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, see
         loop=LOOP_PRESETS[config.loop], update=config.update, on_checkpoint=on_checkpoint,
     )  # fmt: skip
     record = {"pipeline": pipeline, "seed": seed, "metadata": result.metadata, "evals": _evals(evals)}
-    _write_atomic(done, (json.dumps(record, indent=1) + "\n").encode())
+    write_atomic(done, (json.dumps(record, indent=1) + "\n").encode())
     return record
 
 
@@ -212,7 +212,7 @@ def _submit_ray(jobs: list[tuple], workers: int) -> list[dict[str, Any]]:
 
 def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any]) -> dict[str, Any]:
     """Run (or resume) every run of the sweep, then write `summary.json`, `table.md` and `curves.png`."""
-    from catbench.bench.generation import _write_atomic
+    from catbench.io import write_atomic
 
     config.validate()
     out = Path(out)
@@ -225,7 +225,7 @@ def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapp
         if diff:
             raise ScenarioError(f"{out}: holds a sweep with other settings ({', '.join(diff)}); use a new --out")
     else:
-        _write_atomic(manifest_path, (json.dumps(manifest, indent=1) + "\n").encode())
+        write_atomic(manifest_path, (json.dumps(manifest, indent=1) + "\n").encode())
     env = {k: os.environ[k] for k in RUN_ENV_VARS if k in os.environ}
     record = {**asdict(config), "pipelines": list(config.pipelines), "seeds": list(config.seeds)}
     jobs = [(str(bank.path), record, p, s, str(out), env) for p in config.pipelines for s in config.seeds]
@@ -234,8 +234,8 @@ def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapp
     summary = aggregate(runs, config, bank, provenance)
     from catbench.bench.generation import _nan_to_none
 
-    _write_atomic(out / "summary.json", (json.dumps(_nan_to_none(summary), indent=1) + "\n").encode())
-    _write_atomic(out / "table.md", table_markdown(summary).encode())
+    write_atomic(out / "summary.json", (json.dumps(_nan_to_none(summary), indent=1) + "\n").encode())
+    write_atomic(out / "table.md", table_markdown(summary).encode())
     plot_curves(runs, config, out / "curves.png")
     return summary
 
@@ -343,7 +343,7 @@ def plot_curves(runs: Sequence[Mapping[str, Any]], config: SweepConfig, path: Pa
     import matplotlib.pyplot as plt
 
     from catbench.bench.evaluate import SETTINGS
-    from catbench.bench.generation import _write_atomic
+    from catbench.io import write_atomic
 
     fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
     for col, setting in enumerate(SETTINGS):
@@ -366,4 +366,4 @@ def plot_curves(runs: Sequence[Mapping[str, Any]], config: SweepConfig, path: Pa
     blob = io.BytesIO()
     fig.savefig(blob, format="png", dpi=100)
     plt.close(fig)
-    _write_atomic(path, blob.getvalue())
+    write_atomic(path, blob.getvalue())

@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 from pydantic import ValidationError
 
-from catbench.bench.generation import _write_atomic
+from catbench.io import write_atomic
 from catbench.leaderboard.checks import check_file, schema_problems
 from catbench.leaderboard.schema import CrossMatrix, GeneratorSubmission, PolicySubmission, dump
 from catbench.scenario.bank import Bank
@@ -36,7 +36,7 @@ def default_root() -> Path:
 
 def write_submission(sub: Submission, folder: Path) -> Path:
     path = Path(folder) / f"{sub.method.name}.json"
-    _write_atomic(path, dump(sub).encode())
+    write_atomic(path, dump(sub).encode())
     return path
 
 
@@ -251,5 +251,5 @@ def render_board(root: Path, banks: Sequence[Bank], check: bool = False) -> list
         if not path.exists() or path.read_text() != text:
             changed.append(path)
             if not check:
-                _write_atomic(path, text.encode())
+                write_atomic(path, text.encode())
     return changed

@@ -68,7 +68,7 @@ def cross_cell(
 
 def run_cross(root: Path, banks: Sequence[Bank], seed: int = 0, limit: int | None = None) -> CrossMatrix:
     """Cross every generator with every policy submission on the first named bank; writes `root/cross.json`."""
-    from catbench.bench.generation import _write_atomic
+    from catbench.io import write_atomic
 
     bank = banks[0]
     subs = [s for s in load_submissions(root, banks) if s.benchmark.bank_sha256 == bank.sha256]
@@ -84,5 +84,5 @@ def run_cross(root: Path, banks: Sequence[Bank], seed: int = 0, limit: int | Non
     cells = [cross_cell(g, agents[p.method.name], p.method.name, bank, seed, limit) for g in gens for p in pols]
     matrix = CrossMatrix(schema_version=1, bank_sha256=bank.sha256, split=splits.pop(), seed=seed, limit=limit,
                          cells=cells)  # fmt: skip
-    _write_atomic(root / CROSS_FILE, (matrix.model_dump_json(indent=1) + "\n").encode())
+    write_atomic(root / CROSS_FILE, (matrix.model_dump_json(indent=1) + "\n").encode())
     return matrix

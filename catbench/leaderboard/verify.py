@@ -172,8 +172,7 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
 
 def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: int = 1, write: bool = False):
     """Verify one submission file (refusing an invalid one); with `write`, mark an agreeing file verified."""
-    from catbench.bench.generation import _write_atomic
-    from catbench.bench.provenance import git_sha
+    from catbench.io import git_sha, write_atomic
     from catbench.leaderboard.submit import environment
 
     sub, problems = parse(path)
@@ -198,6 +197,6 @@ def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: i
             n_identical=report.n_identical,
         )
         verified = sub.model_copy(update={"status": "verified", "verification": record})
-        _write_atomic(path, dump(verified).encode())
+        write_atomic(path, dump(verified).encode())
         report.written = True
     return report

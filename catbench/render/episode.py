@@ -333,8 +333,7 @@ def _sidecar(bank, spec, scenario, panels, config, result: RenderResult) -> Path
     import json
 
     from catbench import __version__
-    from catbench.bench.generation import _write_atomic
-    from catbench.bench.provenance import git_sha
+    from catbench.io import git_sha, write_atomic
 
     record = {
         "video": result.path.name,
@@ -358,5 +357,5 @@ def _sidecar(bank, spec, scenario, panels, config, result: RenderResult) -> Path
                        "git_sha": git_sha()},  # fmt: skip
     }
     path = result.path.with_suffix(".json")
-    _write_atomic(path, (json.dumps(record, indent=1) + "\n").encode())
+    write_atomic(path, (json.dumps(record, indent=1) + "\n").encode())
     return path

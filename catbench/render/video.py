@@ -5,13 +5,13 @@ Files are written to a temporary sibling and renamed into place, so an interrupt
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
+
+from catbench.io import atomic_path
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -61,17 +61,10 @@ def write_video(frames: list[np.ndarray], path: str | Path, fps: int) -> Path:
         if why is not None:
             path = path.with_suffix(".gif")
             print(f"warning: {why}; writing {path} instead", file=sys.stderr)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         if path.suffix.lower() == ".mp4":
             h, w = frames[0].shape[:2]
-            _mp4(frames, tmp, fps, (w, h))
+            _mp4(frames, str(tmp), fps, (w, h))
         else:
-            _gif(frames, tmp, fps)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+            _gif(frames, str(tmp), fps)
     return path

@@ -13,15 +13,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import re
-import shutil
-import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from catbench import __version__
+from catbench.io import atomic_dir
 from catbench.scenario.io import load_scenario, scenario_bytes
 from catbench.scenario.types import Scenario, ScenarioError
 
@@ -91,10 +89,8 @@ def write_bank(
     bank at `out` is replaced. Scenario ids must be unique; splits must be in `SPLITS`.
     """
     out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
     report = report or BankReport()
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
-    try:
+    with atomic_dir(out) as tmp:
         (tmp / "scenarios").mkdir()
         entries: list[BankEntry] = []
         seen: set[str] = set()
@@ -135,16 +131,6 @@ def write_bank(
             **(extra or {}),
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

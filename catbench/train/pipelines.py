@@ -313,7 +313,7 @@ def load_open_loop_plans(path: Path) -> dict[str, np.ndarray] | None:
 
 def open_loop_plans(bank: Bank, generator: Any, prior_sha256: str, options: Mapping[str, Any]) -> dict[str, Any]:
     """The fixed open-loop traffic per train scene, from the cache or computed (and cached atomically)."""
-    from catbench.bench.generation import _write_atomic
+    from catbench.io import write_atomic
 
     path = open_loop_cache_path(bank, prior_sha256, options)
     arrays = load_open_loop_plans(path)
@@ -323,7 +323,7 @@ def open_loop_plans(bank: Bank, generator: Any, prior_sha256: str, options: Mapp
         arrays = compute_open_loop_plans(bank, generator)
         blob = io.BytesIO()
         np.savez(blob, **arrays)
-        _write_atomic(path, blob.getvalue())
+        write_atomic(path, blob.getvalue())
     frames = np.arange(CURRENT_INDEX + 1, CURRENT_INDEX + 1 + N_FUTURE)
     plans = {}
     for i, scenario_id in enumerate(arrays["scenario_id"]):

@@ -23,9 +23,8 @@ the RNG states are not saved). Nothing is unpickled on resume: weights and optim
 from __future__ import annotations
 
 import csv
+import io
 import json
-import os
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -44,6 +43,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 
 import catbench
 from catbench.env import ENV_ID, DriveConfig
+from catbench.io import atomic_path, git_sha, write_atomic
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 from catbench.train.config import LoopConfig, TD3Config, default_config
@@ -195,7 +195,7 @@ class _Trainer:
         self.time_limit_s = time_limit_s
         self.options = options
         self.stop_at = steps if options.stop_at is None else min(options.stop_at, steps)
-        self.git_sha = _git_sha()  # the code this invocation runs, read before the checkout can change
+        self.git_sha = git_sha(mark_dirty=True) or "unknown"  # read before the checkout can change
         self.stopped_early = False
         pipeline_options = self.pipeline.resolve_options(options.pipeline_options)
         self.context = PipelineContext(bank=bank, seed=seed, total_steps=steps, options=pipeline_options)
@@ -259,12 +259,11 @@ class _Trainer:
         )
 
     def write_episodes(self) -> None:
-        tmp = self.out / "episodes.csv.tmp"
-        with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=EPISODE_COLUMNS)
-            writer.writeheader()
-            writer.writerows(self.episodes)
-        os.replace(tmp, self.out / "episodes.csv")
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS)
+        writer.writeheader()
+        writer.writerows(self.episodes)
+        write_atomic(self.out / "episodes.csv", text.getvalue())
 
     # --- checkpoints ---------------------------------------------------------------------------------------------
     @property
@@ -276,15 +275,13 @@ class _Trainer:
         step = model.num_timesteps
         stem = self.checkpoint_dir / f"step_{step:09d}"
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        with open(f"{stem}.zip.tmp", "wb") as f:
+        with atomic_path(f"{stem}.zip") as tmp, open(tmp, "wb") as f:
             model.save(f)
-        os.replace(f"{stem}.zip.tmp", f"{stem}.zip")
         buffer = model.replay_buffer
         filled = buffer.buffer_size if buffer.full else buffer.pos
-        with open(f"{stem}.npz.tmp", "wb") as f:
+        with atomic_path(f"{stem}.npz") as tmp, open(tmp, "wb") as f:
             arrays = {name: getattr(buffer, name)[:filled] for name in BUFFER_FIELDS}
             np.savez(f, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
-        os.replace(f"{stem}.npz.tmp", f"{stem}.npz")
         for name, pipeline_state in self.context.state.items():
             pipeline_state.save(Path(f"{stem}.{name}.npz"))
         state = {
@@ -367,9 +364,8 @@ class _Trainer:
         if self.latest_checkpoint() != self.checkpoint_dir / f"step_{self.model.num_timesteps:09d}":
             self.checkpoint()
         policy_path = self.out / "policy.zip"
-        with open(self.out / "policy.zip.tmp", "wb") as f:
+        with atomic_path(policy_path) as tmp, open(tmp, "wb") as f:
             self.model.save(f)
-        os.replace(self.out / "policy.zip.tmp", policy_path)
         self.write_episodes()
         metadata = self.metadata()
         _write_json(self.out / "metadata.json", metadata)
@@ -448,20 +444,7 @@ def _typed_row(row: dict) -> dict:
 
 
 def _write_json(path: Path, record: dict) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(record, indent=1) + "\n")
-    os.replace(tmp, path)
-
-
-def _git_sha() -> str:
-    """HEAD of the checkout catbench runs from, "+dirty" with uncommitted changes; "unknown" outside git."""
-    root = Path(catbench.__file__).resolve().parents[1]
-    try:
-        sha = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain"], capture_output=True, text=True)
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return sha.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    write_atomic(path, json.dumps(record, indent=1) + "\n")
 
 
 def train(
