@@ -49,7 +49,7 @@ import numpy as np
 import torch
 
 from catbench.adversary.buffer import EgoRolloutBuffer
-from catbench.adversary.candidates import candidate_poses, ego_samples, select_candidate
+from catbench.adversary.candidates import Selection, candidate_poses, ego_samples, select_candidate
 from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, box_size, first_overlap_checks
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.plausibility import crosses_edges
@@ -384,16 +384,12 @@ class StriveGenerator:
             return local, vel, acc
         return objective.to_scene(local) + objective.origin, objective.to_scene(vel), objective.to_scene(acc)
 
-    def generate(
-        self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
-    ) -> AdversarialPlan:
-        start = time.perf_counter()
+    def _screen(
+        self, context: AgentContext, ego_xyyaw: np.ndarray, ego_valid: np.ndarray, gen: torch.Generator
+    ) -> tuple[np.ndarray, torch.Tensor, tuple[np.ndarray, np.ndarray]]:
+        """Step 2's screen: the prior mean and `init_samples` draws ranked by the cheap terms (attack + prior);
+        (the `init_candidates` best indices, their eps, the region of the map and agents the objective sees)."""
         cfg = self.config
-        opp, sdc = scenario.adversary, scenario.sdc
-        ego, ego_source = ego_samples(scenario, ego_buffer, 1, False)
-        ego_xyyaw, ego_valid = ego.xyyaw[-1], ego.valid[-1]
-        gen = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
-        context = self.model.context(scenario, opp)
         n_latent = self.model.config.latent
         pool = torch.cat([torch.zeros(1, n_latent), torch.randn(cfg.init_samples, n_latent, generator=gen)])
         ego_xy = torch.from_numpy(np.nan_to_num(ego_xyyaw[:, :2]).astype(np.float32))
@@ -404,10 +400,16 @@ class StriveGenerator:
             cheap = cfg.w_attack * soft_min_distance(scene, ego_xy, ego_ok, cfg.temperature)
             cheap = cheap + cfg.w_prior * 0.5 * (pool * pool).sum(-1)
         screen = np.lexsort((np.arange(len(pool)), cheap.numpy()))[: cfg.init_candidates]
-        eps0 = pool[torch.from_numpy(screen)]
         pts = np.concatenate([scene[torch.from_numpy(screen)].numpy().reshape(-1, 2), ego_xyyaw[ego_valid, :2]])
         region = (pts.min(axis=0) - REGION_MARGIN, pts.max(axis=0) + REGION_MARGIN)
-        objective = StriveObjective(scenario, context, ego_xyyaw[:, :2], ego_valid, region, cfg)
+        return screen, pool[torch.from_numpy(screen)], region
+
+    def _optimise(
+        self, context: AgentContext, eps0: torch.Tensor, objective: StriveObjective
+    ) -> tuple[np.ndarray, torch.Tensor, np.ndarray, dict[str, torch.Tensor], np.ndarray]:
+        """Steps 2 (the full loss picks the `restarts`) and 3 (Adam); (restart order, initial losses, final
+        positions [R, F, 2], final loss terms, final losses [R])."""
+        cfg = self.config
         with torch.no_grad():
             decoded = self._decode(context, eps0, objective)
             objective.refresh(decoded[0])
@@ -429,9 +431,16 @@ class StriveGenerator:
             objective.refresh(pos)
             terms = objective.terms(pos, vel, acc, final)
             loss = objective.total(terms).numpy().astype(np.float64)
-        traj = pos.numpy().astype(np.float64)
+        return order, init_loss, pos.numpy().astype(np.float64), terms, loss
+
+    def _select(
+        self, scenario: Scenario, traj: np.ndarray, ego_xyyaw: np.ndarray, ego_valid: np.ndarray, loss: np.ndarray
+    ) -> tuple[Selection, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step 4: (the selection, first overlap checks [R], their future samples, off-road flags, scores)."""
+        cfg = self.config
+        opp = scenario.adversary
         cand = candidate_poses(scenario, opp, np.concatenate([traj, np.zeros(traj.shape[:2] + (1,))], axis=-1))
-        cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
+        cand_size, ego_size = box_size(scenario, opp), box_size(scenario, scenario.sdc)
         first = first_overlap_checks(cand, cand_size, ego_xyyaw[None], ego_valid[None], ego_size, cfg.check_every)[:, 0]
         segments = scenario.road_map.edge_segments()
         offroad = np.array([crosses_edges(c, float(cand_size[0]), float(cand_size[1]), segments) for c in cand])
@@ -448,6 +457,23 @@ class StriveGenerator:
             allow_removal=cfg.allow_removal,
             tolerance=cfg.tolerance,
         )
+        return sel, first, first_sample, offroad, scores
+
+    def generate(
+        self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
+    ) -> AdversarialPlan:
+        """Steps 1-4 of the module docstring for the scenario's opponent."""
+        start = time.perf_counter()
+        cfg = self.config
+        opp = scenario.adversary
+        ego, ego_source = ego_samples(scenario, ego_buffer, 1, False)
+        ego_xyyaw, ego_valid = ego.xyyaw[-1], ego.valid[-1]
+        gen = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
+        context = self.model.context(scenario, opp)
+        screen, eps0, region = self._screen(context, ego_xyyaw, ego_valid, gen)
+        objective = StriveObjective(scenario, context, ego_xyyaw[:, :2], ego_valid, region, cfg)
+        order, init_loss, traj, terms, loss = self._optimise(context, eps0, objective)
+        sel, first, first_sample, offroad, scores = self._select(scenario, traj, ego_xyyaw, ego_valid, loss)
         i = sel.index
         extra = {
             "fallback": sel.fallback,
@@ -467,13 +493,7 @@ class StriveGenerator:
             "n_lane_segments": len(objective.lanes),
         }
         plan = plan_from_positions(
-            scenario,
-            opp,
-            traj[i],
-            method=self.name,
-            candidate=i,
-            score=float(scores[i]),
-            removed=sel.removed,
+            scenario, opp, traj[i], method=self.name, candidate=i, score=float(scores[i]), removed=sel.removed,
             extra=extra,
-        )
+        )  # fmt: skip
         return plan.replace(wall_time_s=time.perf_counter() - start)
