@@ -312,6 +312,90 @@ def _quat(yaw: float) -> list[float]:
     return [math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]
 
 
+def _reachable_curbs(
+    scenario: Scenario, route_pts: np.ndarray, reach: float, config: CompilerConfig, substeps: int
+) -> tuple[np.ndarray, dict[str, float]]:
+    """[C, 2, 2] curb segments within reach of the route (simplified, logged crossings dropped) and their counts."""
+    ego = scenario.sdc
+    ego_hd = float(half_diagonal(scenario.length[ego], scenario.width[ego]))
+    edges = scenario.road_map.polylines(ROAD_EDGE_TYPES)
+    raw = polylines_to_segments(edges)
+    curb_radius = reach + ego_hd + 0.5 * config.curb_thickness + 2 * CULL_SPACING
+    raw_distance = _segment_distances(raw, route_pts, max(curb_radius, 50.0))
+    # Only edges that come within reach are simplified (most of a scene's edges are far from the route).
+    owner = np.repeat(np.arange(len(edges)), [len(e) - 1 for e in edges])
+    near_edges = np.unique(owner[raw_distance <= curb_radius])
+    simplified = polylines_to_segments([edges[i] for i in near_edges], config.edge_tolerance)
+    curbs = _near(simplified, route_pts, curb_radius)
+    culled = len(curbs)
+    crossed = dropped = 0
+    if config.drop_logged_crossings:
+        curbs, crossed, dropped = drop_logged_crossings(curbs, scenario, substeps, config)
+    stats = {
+        "edge_points": float(sum(len(e) for e in edges)),
+        "edge_segments": float(len(raw)),
+        "edge_segments_50m": float(np.count_nonzero(raw_distance <= 50.0)),
+        "edge_segments_near_raw": float(np.count_nonzero(raw_distance <= curb_radius)),
+        "edge_segments_near_simplified": float(len(simplified)),
+        "edge_segments_reachable": float(culled),
+        "curb_segments_crossed_by_log": float(crossed),
+        "curb_pieces_dropped": float(dropped),
+        "curbs": float(len(curbs)),
+    }
+    return curbs, stats
+
+
+def _add_bodies(
+    spec: mujoco.MjSpec, scenario: Scenario, curbs: np.ndarray, agents: np.ndarray, config: CompilerConfig
+) -> bool:
+    """Curb, agent and ego geoms (and the ego's contact pairs unless it is free); returns whether the ego is free."""
+    world = spec.worldbody
+    box = mujoco.mjtGeom.mjGEOM_BOX
+    half_h = 0.5 * config.curb_height
+    for i, (cx, cy, cyaw, clen, cwid) in enumerate(segments_to_boxes(curbs, config.curb_thickness)):
+        world.add_geom(
+            name=f"curb{i}", type=box, size=[0.5 * clen, 0.5 * cwid, half_h], pos=[cx, cy, half_h],
+            quat=_quat(float(cyaw)), contype=0, conaffinity=1, group=GROUP_CURB, rgba=[0.55, 0.5, 0.45, 1],
+        )  # fmt: skip
+    for j, a in enumerate(agents):
+        a = int(a)
+        body = world.add_body(name=f"agent{j}", mocap=True, pos=[0, 0, PARK_Z - j])
+        body.add_geom(
+            name=f"agent{j}", type=box,
+            size=[0.5 * scenario.length[a], 0.5 * scenario.width[a], 0.5 * scenario.height[a]],
+            contype=0, conaffinity=1, group=GROUP_AGENT, rgba=[0.2, 0.4, 0.9, 1],
+        )  # fmt: skip
+    ego = scenario.sdc
+    ego_size = [0.5 * scenario.length[ego], 0.5 * scenario.width[ego], 0.5 * scenario.height[ego]]
+    free = config.ego_variant == "free"
+    ego_body = world.add_body(name="ego", mocap=not free, pos=[0, 0, ego_size[2]])
+    if free:
+        ego_body.add_freejoint(name="ego")
+    ego_body.add_geom(
+        name="ego", type=box, size=ego_size, contype=1 if free else 0, conaffinity=1 if free else 0,
+        group=GROUP_EGO, rgba=[0.9, 0.2, 0.2, 1],
+    )  # fmt: skip
+    if not free:
+        for i in range(len(curbs)):
+            spec.add_pair(geomname1="ego", geomname2=f"curb{i}")
+        for j in range(len(agents)):
+            spec.add_pair(geomname1="ego", geomname2=f"agent{j}")
+    return free
+
+
+def _geom_owners(model: mujoco.MjModel, agents: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """Per geom its agent index (or GEOM_CURB / GEOM_EGO / GEOM_OTHER), the ego's geom id and its body id."""
+    geom_agent = np.full(model.ngeom, GEOM_OTHER, np.int64)
+    geom_agent[model.geom_group == GROUP_CURB] = GEOM_CURB
+    ego_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ego")
+    geom_agent[ego_geom] = GEOM_EGO
+    for j, a in enumerate(agents):
+        geom_agent[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"agent{j}")] = int(a)
+        if int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"agent{j}")]) != j:
+            raise AssertionError("agent mocap ids must follow the agent order")
+    return geom_agent, int(ego_geom), mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ego")
+
+
 def compile_scene(
     scenario: Scenario,
     route: Route,
@@ -329,87 +413,22 @@ def compile_scene(
     spec = mujoco.MjSpec()
     spec.modelname = "catbench_scene"
     spec.option.timestep = timestep
-    world = spec.worldbody
     route_pts = route_samples(route)
-    ego = scenario.sdc
-    ego_hd = float(half_diagonal(scenario.length[ego], scenario.width[ego]))
-
-    edges = scenario.road_map.polylines(ROAD_EDGE_TYPES)
-    raw = polylines_to_segments(edges)
-    curb_radius = reach + ego_hd + 0.5 * config.curb_thickness + 2 * CULL_SPACING
-    raw_distance = _segment_distances(raw, route_pts, max(curb_radius, 50.0))
-    # Only edges that come within reach are simplified (most of a scene's edges are far from the route).
-    owner = np.repeat(np.arange(len(edges)), [len(e) - 1 for e in edges])
-    near_edges = np.unique(owner[raw_distance <= curb_radius])
-    simplified = polylines_to_segments([edges[i] for i in near_edges], config.edge_tolerance)
-    curbs = _near(simplified, route_pts, curb_radius)
-    culled = len(curbs)
-    crossed = dropped = 0
-    if config.drop_logged_crossings:
-        curbs, crossed, dropped = drop_logged_crossings(curbs, scenario, substeps, config)
-    stats: dict[str, float] = {
-        "edge_points": float(sum(len(e) for e in edges)),
-        "edge_segments": float(len(raw)),
-        "edge_segments_50m": float(np.count_nonzero(raw_distance <= 50.0)),
-        "edge_segments_near_raw": float(np.count_nonzero(raw_distance <= curb_radius)),
-        "edge_segments_near_simplified": float(len(simplified)),
-        "edge_segments_reachable": float(culled),
-        "curb_segments_crossed_by_log": float(crossed),
-        "curb_pieces_dropped": float(dropped),
-        "curbs": float(len(curbs)),
-        "agents_total": float(scenario.n_agents - 1),
-        "agents_in_model": float(len(agents)),
-    }
-
+    curbs, stats = _reachable_curbs(scenario, route_pts, reach, config, substeps)
+    stats["agents_total"] = float(scenario.n_agents - 1)
+    stats["agents_in_model"] = float(len(agents))
     if config.visual:
         _add_visuals(spec, scenario, route_pts, config)
-    box = mujoco.mjtGeom.mjGEOM_BOX
-    half_h = 0.5 * config.curb_height
-    for i, (cx, cy, cyaw, clen, cwid) in enumerate(segments_to_boxes(curbs, config.curb_thickness)):
-        world.add_geom(
-            name=f"curb{i}", type=box, size=[0.5 * clen, 0.5 * cwid, half_h], pos=[cx, cy, half_h],
-            quat=_quat(float(cyaw)), contype=0, conaffinity=1, group=GROUP_CURB, rgba=[0.55, 0.5, 0.45, 1],
-        )  # fmt: skip
-    for j, a in enumerate(agents):
-        a = int(a)
-        body = world.add_body(name=f"agent{j}", mocap=True, pos=[0, 0, PARK_Z - j])
-        body.add_geom(
-            name=f"agent{j}", type=box,
-            size=[0.5 * scenario.length[a], 0.5 * scenario.width[a], 0.5 * scenario.height[a]],
-            contype=0, conaffinity=1, group=GROUP_AGENT, rgba=[0.2, 0.4, 0.9, 1],
-        )  # fmt: skip
-    ego_size = [0.5 * scenario.length[ego], 0.5 * scenario.width[ego], 0.5 * scenario.height[ego]]
-    free = config.ego_variant == "free"
-    ego_body = world.add_body(name="ego", mocap=not free, pos=[0, 0, ego_size[2]])
-    if free:
-        ego_body.add_freejoint(name="ego")
-    ego_body.add_geom(
-        name="ego", type=box, size=ego_size, contype=1 if free else 0, conaffinity=1 if free else 0,
-        group=GROUP_EGO, rgba=[0.9, 0.2, 0.2, 1],
-    )  # fmt: skip
-    if not free:
-        for i in range(len(curbs)):
-            spec.add_pair(geomname1="ego", geomname2=f"curb{i}")
-        for j in range(len(agents)):
-            spec.add_pair(geomname1="ego", geomname2=f"agent{j}")
+    free = _add_bodies(spec, scenario, curbs, agents, config)
     model = spec.compile()
-
-    geom_agent = np.full(model.ngeom, GEOM_OTHER, np.int64)
-    geom_agent[model.geom_group == GROUP_CURB] = GEOM_CURB
-    ego_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ego")
-    geom_agent[ego_geom] = GEOM_EGO
-    for j, a in enumerate(agents):
-        geom_agent[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"agent{j}")] = int(a)
-        if int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"agent{j}")]) != j:
-            raise AssertionError("agent mocap ids must follow the agent order")
-    ego_body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ego")
+    geom_agent, ego_geom, ego_body_id = _geom_owners(model, agents)
     stats["compile_s"] = time.perf_counter() - t0
     return CompiledScene(
         model=model,
         key=key,
         agents=np.asarray(agents, np.int64),
         geom_agent=geom_agent,
-        ego_geom=int(ego_geom),
+        ego_geom=ego_geom,
         ego_qpos=int(model.jnt_qposadr[model.body_jntadr[ego_body_id]]) if free else -1,
         ego_mocap=-1 if free else int(model.body_mocapid[ego_body_id]),
         curb_segments=curbs,

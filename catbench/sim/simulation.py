@@ -269,6 +269,90 @@ class Simulation:
         key = (scenario.scenario_id, content_hash(scenario), self.config.route, self.config.reach)
         return self._lru(self._assets, key, make, self._assets_size)
 
+    def _model_agents(
+        self, scenario: Scenario, assets: _SceneAssets, tracks: AgentTracks | None, changed: np.ndarray | None
+    ) -> tuple[np.ndarray, AgentTracks | None, np.ndarray | None]:
+        """The agents the model must hold (those that come within reach, logged or in `tracks`, and the adversary),
+        and `tracks` / `changed` as the tables need them (tracks None when no agent differs from the log)."""
+        agents = set(assets.logged_reach.tolist())
+        agents.add(int(scenario.adversary))
+        if tracks is not None:
+            if tracks.x.shape != scenario.x.shape:
+                raise ScenarioError(f"{scenario.scenario_id}: tracks must be {scenario.x.shape}, got {tracks.x.shape}")
+            if changed is None:
+                differs = (tracks.valid != scenario.valid) | (
+                    tracks.valid & ((tracks.x != scenario.x) | (tracks.y != scenario.y) | (tracks.yaw != scenario.yaw))
+                )
+                changed = np.flatnonzero(differs.any(axis=1))
+            changed = np.asarray(changed, np.int64)
+            if len(changed):
+                mask = reachable_mask(
+                    tracks.x[changed], tracks.y[changed], tracks.valid[changed], scenario.length[changed],
+                    scenario.width[changed], _ego_size(scenario), assets.route, self.config.reach,
+                )  # fmt: skip
+                agents.update(int(a) for a in changed[mask])
+            else:
+                tracks = None
+        agents.discard(int(scenario.sdc))
+        return np.array(sorted(agents), np.int64), tracks, changed
+
+    def _bind_scene(
+        self, scenario: Scenario, scene: CompiledScene, tracks: AgentTracks | None, changed: np.ndarray | None
+    ) -> None:
+        """The episode's tables (the scene's logged ones, re-tabulated for `changed` agents) and the MjData views."""
+        cfg = self.config
+        logged = AgentTracks.logged(scenario)
+
+        def make():
+            tables = _episode_tables(scenario, scene, logged, cfg.substeps, self.lidar)
+            return tables, EdgeSensor(scene.curb_segments, cfg.side_range), mujoco.MjData(scene.model)
+
+        base, self.edges, self.data = self._lru(self._tables, scene.key, make, self._assets_size)
+        if tracks is None:
+            self.tracks, tables = logged, base
+        else:
+            self.tracks, tables = (
+                tracks,
+                _episode_tables(scenario, scene, tracks, cfg.substeps, self.lidar, base, changed),
+            )
+        self.model = scene.model
+        self._t = tables
+        self._col_of = {int(a): j for j, a in enumerate(scene.agents)}
+        self._mocap_pos_view = self.data.mocap_pos
+        self._mocap_quat_view = self.data.mocap_quat
+        n_a = len(scene.agents)
+        if scene.ego_qpos >= 0:
+            self._ego_qpos = self.data.qpos[scene.ego_qpos : scene.ego_qpos + 7]
+            self._agent_pos, self._agent_quat = self._mocap_pos_view, self._mocap_quat_view
+        else:
+            self._ego_qpos = None
+            self._agent_pos, self._agent_quat = self._mocap_pos_view[:n_a], self._mocap_quat_view[:n_a]
+
+    def _reset_ego(self, scenario: Scenario, ego_control: str) -> None:
+        """The ego at its first logged pose (replay: the logged table's first substep) and the episode's records."""
+        cfg = self.config
+        sdc = scenario.sdc
+        self.wheelbase = cfg.dynamics.wheelbase_fraction * float(scenario.length[sdc])
+        self._ego_z = 0.5 * float(scenario.height[sdc])
+        if ego_control == "replay":
+            self._ego_table = logged_ego_poses(scenario, cfg.substeps)
+            ex, ey, eyaw, espeed = (float(v[0]) for v in self._ego_table)
+        else:
+            first = int(np.flatnonzero(scenario.valid[sdc])[0])
+            ex, ey = float(scenario.x[sdc, first]), float(scenario.y[sdc, first])
+            eyaw = float(scenario.yaw[sdc, first])
+            espeed = min(float(math.hypot(scenario.vx[sdc, first], scenario.vy[sdc, first])), cfg.dynamics.max_speed)
+        self.ego = BicycleState(ex, ey, eyaw, espeed)
+        self.frame = 0
+        self._k = 0
+        self.trajectory: list[tuple[float, float, float]] = [(ex, ey, eyaw)]
+        self.speeds: list[float] = [espeed]
+        self.projection: Projection = self.route.project(ex, ey)
+        # Overlaps at reset are spawn overlaps: the episode starts with them.
+        touching, _ = self._collide(0, ex, ey, eyaw)
+        self._excused: set[int] = set(touching)
+        self.spawn_overlaps = len(touching)
+
     def reset(
         self,
         scenario: Scenario,
@@ -286,81 +370,11 @@ class Simulation:
             raise ValueError(f"ego_control must be one of {EGO_CONTROLS}, got {ego_control!r}")
         cfg = self.config
         assets = self._scene_assets(scenario)
-        route = assets.route
-        agents = set(assets.logged_reach.tolist())
-        agents.add(int(scenario.adversary))
-        if tracks is not None:
-            if tracks.x.shape != scenario.x.shape:
-                raise ScenarioError(f"{scenario.scenario_id}: tracks must be {scenario.x.shape}, got {tracks.x.shape}")
-            if changed is None:
-                differs = (tracks.valid != scenario.valid) | (
-                    tracks.valid & ((tracks.x != scenario.x) | (tracks.y != scenario.y) | (tracks.yaw != scenario.yaw))
-                )
-                changed = np.flatnonzero(differs.any(axis=1))
-            changed = np.asarray(changed, np.int64)
-            if len(changed):
-                mask = reachable_mask(
-                    tracks.x[changed], tracks.y[changed], tracks.valid[changed], scenario.length[changed],
-                    scenario.width[changed], _ego_size(scenario), route, cfg.reach,
-                )  # fmt: skip
-                agents.update(int(a) for a in changed[mask])
-            else:
-                tracks = None
-        agents.discard(int(scenario.sdc))
-        scene = self.cache.get(
-            scenario, route, cfg.reach, np.array(sorted(agents), np.int64), cfg.compiler, cfg.substeps,
-            cfg.substep_dt,
-        )
-        logged = AgentTracks.logged(scenario)
-
-        def make():
-            tables = _episode_tables(scenario, scene, logged, cfg.substeps, self.lidar)
-            return tables, EdgeSensor(scene.curb_segments, cfg.side_range), mujoco.MjData(scene.model)
-
-        base, self.edges, self.data = self._lru(self._tables, scene.key, make, self._assets_size)
-        if tracks is None:
-            self.tracks, tables = logged, base
-        else:
-            self.tracks, tables = (
-                tracks,
-                _episode_tables(scenario, scene, tracks, cfg.substeps, self.lidar, base, changed),
-            )
-        self.scene, self.scenario, self.route, self.ego_control = scene, scenario, route, ego_control
-        self.model = scene.model
-        self._t = tables
-        self._col_of = {int(a): j for j, a in enumerate(scene.agents)}
-        self._mocap_pos_view = self.data.mocap_pos
-        self._mocap_quat_view = self.data.mocap_quat
-        n_a = len(scene.agents)
-        if scene.ego_qpos >= 0:
-            self._ego_qpos = self.data.qpos[scene.ego_qpos : scene.ego_qpos + 7]
-            self._agent_pos, self._agent_quat = self._mocap_pos_view, self._mocap_quat_view
-        else:
-            self._ego_qpos = None
-            self._agent_pos, self._agent_quat = self._mocap_pos_view[:n_a], self._mocap_quat_view[:n_a]
-
-        # The ego.
-        sdc = scenario.sdc
-        self.wheelbase = cfg.dynamics.wheelbase_fraction * float(scenario.length[sdc])
-        self._ego_z = 0.5 * float(scenario.height[sdc])
-        if ego_control == "replay":
-            self._ego_table = logged_ego_poses(scenario, cfg.substeps)
-            ex, ey, eyaw, espeed = (float(v[0]) for v in self._ego_table)
-        else:
-            first = int(np.flatnonzero(scenario.valid[sdc])[0])
-            ex, ey = float(scenario.x[sdc, first]), float(scenario.y[sdc, first])
-            eyaw = float(scenario.yaw[sdc, first])
-            espeed = min(float(math.hypot(scenario.vx[sdc, first], scenario.vy[sdc, first])), cfg.dynamics.max_speed)
-        self.ego = BicycleState(ex, ey, eyaw, espeed)
-        self.frame = 0
-        self._k = 0
-        self.trajectory: list[tuple[float, float, float]] = [(ex, ey, eyaw)]
-        self.speeds: list[float] = [espeed]
-        self.projection: Projection = route.project(ex, ey)
-        # Overlaps at reset are spawn overlaps: the episode starts with them.
-        touching, _ = self._collide(0, ex, ey, eyaw)
-        self._excused: set[int] = set(touching)
-        self.spawn_overlaps = len(touching)
+        agents, tracks, changed = self._model_agents(scenario, assets, tracks, changed)
+        scene = self.cache.get(scenario, assets.route, cfg.reach, agents, cfg.compiler, cfg.substeps, cfg.substep_dt)
+        self._bind_scene(scenario, scene, tracks, changed)
+        self.scene, self.scenario, self.route, self.ego_control = scene, scenario, assets.route, ego_control
+        self._reset_ego(scenario, ego_control)
 
     # ------------------------------------------------------------------ stepping
     def _collide(self, k: int, x: float, y: float, yaw: float) -> tuple[list[int], bool]:
