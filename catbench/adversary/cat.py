@@ -23,8 +23,9 @@ acceleration, yaw rate and curvature (`catbench.adversary.tracking`), so CAT sco
 off scores the prior's raw decoded positions, as the release does.
 On-road preference (`prefer_onroad`, on): among the usable colliding candidates, the best-scoring one whose box
 never crosses a road edge is chosen when there is one; otherwise the choice is made as if the rule were off, so the
-preference never turns an attack into a miss (the traffic prior's lane routing makes such candidates common; see
-`catbench.prior.routing`). Optional filters (`filter_offroad`, `filter_infeasible`, both off) reject candidates before
+preference never turns an attack into a miss; a fallback (nothing collides) takes the closest on-road candidate.
+The traffic prior's lane routing makes on-road candidates common (`catbench.prior.routing`).
+Optional filters (`filter_offroad`, `filter_infeasible`, both off) reject candidates before
 the choice, falling back to the closest rejected-free candidate when none of the rest collides; when every candidate
 is rejected the filters are ignored.
 """
@@ -233,7 +234,7 @@ class CATGenerator:
             tolerance=cfg.tolerance,
         )
         sel = choose(rejected=rejected)
-        if cfg.prefer_onroad and not sel.fallback:
+        if cfg.prefer_onroad:
             sel = _prefer_onroad(sel, choose, rejected, self.offroad_mask(scenario, opp, cand))
         extra = {
             "fallback": sel.fallback,
@@ -274,8 +275,9 @@ class CATGenerator:
 def _prefer_onroad(
     sel: Selection, choose: functools.partial[Selection], rejected: np.ndarray, offroad: np.ndarray
 ) -> Selection:
-    """The on-road rule: an off-road choice gives way to the best on-road colliding one, if any collides."""
+    """The on-road rule: an off-road choice gives way to the best on-road colliding one, if any collides; an off-road
+    fallback (nothing collides) to the closest on-road one."""
     if not offroad[sel.index]:
         return sel
     onroad = choose(rejected=rejected | offroad)
-    return sel if onroad.fallback else onroad
+    return onroad if sel.fallback or not onroad.fallback else sel

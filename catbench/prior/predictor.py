@@ -28,7 +28,7 @@ from catbench.prior.features import MapChunks, map_chunks, stack, target_feature
 from catbench.prior.metrics import RoadSide
 from catbench.prior.model import PriorNet
 from catbench.prior.nms import select_goals
-from catbench.prior.routing import EdgeClearance, LaneGraph, RoutingConfig, route_modes
+from catbench.prior.routing import RoutingConfig, route_modes, scene_lanes
 from catbench.prior.weights import load_record, save_record
 from catbench.scenario.types import AgentType, Scenario
 
@@ -176,25 +176,14 @@ class TrafficPrior:
             scores[kin][off] = -np.inf
 
     @staticmethod
-    def route(
-        request: Request,
-        local: np.ndarray,
-        origin: np.ndarray,
-        heading: float,
-        lanes: dict[int, tuple[LaneGraph, EdgeClearance]],
-    ) -> np.ndarray:
+    def route(request: Request, local: np.ndarray, origin: np.ndarray, heading: float) -> np.ndarray:
         """Modes [M, 80, 2] (target frame) with the ones that come too close to a road edge re-laid along the lane
-        graph (`catbench.prior.routing`); `lanes` caches each scene's graph and edge samples within one call."""
+        graph (`catbench.prior.routing`; each map's graph and edge samples are built once and cached)."""
         s = request.scenario
-        key = id(s)
-        cfg = RoutingConfig()
-        if key not in lanes:
-            edges = EdgeClearance(s.road_map.edge_segments(), cfg.sample_spacing)
-            lanes[key] = (LaneGraph.build(s.road_map), edges)
-        graph, edges = lanes[key]
+        graph, edges = scene_lanes(s.road_map)
         scene_xy = to_scene(local, origin, heading)
         width = float(s.width[request.agent])
-        routed_xy, routed = route_modes(graph, edges, origin, heading, scene_xy, width, cfg)
+        routed_xy, routed = route_modes(graph, edges, origin, heading, scene_xy, width, RoutingConfig())
         return np.where(routed[:, None, None], to_local(routed_xy, origin, heading), local)
 
     def forecast_batch(self, requests: list[Request], num_modes: int | None = None) -> list[Forecast]:
@@ -236,7 +225,6 @@ class TrafficPrior:
             mean, scale = self.net.decode(ctx, torch.from_numpy(goals).float())
             mean_np, scale_np = mean.numpy().astype(np.float64), scale.numpy().astype(np.float64)
         out = []
-        lanes: dict[int, tuple[LaneGraph, EdgeClearance]] = {}  # one lane graph per scene and call
         for i, r in enumerate(requests):
             probs = self.mode_probs(scores_np[i], refined[i], picks[i])
             order = np.argsort(-probs, kind="stable")
@@ -244,7 +232,7 @@ class TrafficPrior:
             origin, heading = batch["origin"][i], float(batch["heading"][i])
             local = mean_np[i, order]
             if self.config.lane_routing and r.scenario.agent_type[r.agent] == AgentType.VEHICLE:
-                local = self.route(r, local, origin, heading, lanes)
+                local = self.route(r, local, origin, heading)
             scene_xy = to_scene(local, origin, heading)
             yaw = moving_average_yaw(scene_xy, origin, heading)
             out.append(

@@ -22,6 +22,7 @@ Only vehicles are routed (pedestrians and cyclists do not follow lane centreline
 from __future__ import annotations
 
 import heapq
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -386,3 +387,16 @@ def route_modes(
         out[m] = walk(new_path, profile * stretch)
         routed[m] = True
     return out, routed
+
+
+_SCENE_LANES: weakref.WeakKeyDictionary[RoadMap, tuple[LaneGraph, EdgeClearance]] = weakref.WeakKeyDictionary()
+
+
+def scene_lanes(road_map: RoadMap) -> tuple[LaneGraph, EdgeClearance]:
+    """A map's lane graph and road-edge samples, built once per map object (held while the map lives): CAT asks the
+    prior about the same scene in every round."""
+    cached = _SCENE_LANES.get(road_map)
+    if cached is None:
+        cached = (LaneGraph.build(road_map), EdgeClearance(road_map.edge_segments(), RoutingConfig().sample_spacing))
+        _SCENE_LANES[road_map] = cached
+    return cached

@@ -143,3 +143,8 @@ def test_onroad_preference_and_filter_options(scene, fixed_prior):
     kept = cat([early, away])
     assert kept.candidate == 0 and not kept.extra["fallback"]
     assert cat([early, away], filter_offroad=True).extra["fallback"]
+    # Nothing hits: the fallback is the closest candidate, on the road first.
+    near = np.stack([np.full(80, 40.0), np.maximum(30.0 - 7.5 * (T[11:] - 1.0), 8.0)], -1)  # over the edge, stops
+    assert cat([near, away], prefer_onroad=False).candidate == 0
+    fallback = cat([near, away])
+    assert fallback.candidate == 1 and fallback.extra["fallback"]
