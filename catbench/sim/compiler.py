@@ -12,7 +12,7 @@ What the model holds:
   make it the only geom that collides (curbs and agents have contype 0, conaffinity 1, so they never collide with
   each other). `"mocap_pairs"`: a mocap body with an explicit <pair> to every curb and agent (two mocap bodies
   never collide through bits, MuJoCo treats them as static). On the test scenes the free joint is ~1.4x faster
-  (see `catbench.sim.timing`), hence the default.
+  (see `catbench.bench.sim_design`), hence the default.
 
 Reach. The simulation ends an episode once the ego centre is more than `lateral_limit` from the route (checked at
 every decision step, between which the ego moves at most `max_speed * dt`), so the ego's box never gets farther

@@ -4,7 +4,8 @@ The lidar is cast outside MuJoCo: `mj_multiRay` cannot skip the curbs and parked
 (its cost grows with every geom, filtered or not: 72 beams cost ~30 us among 30 boxes but ~150-200 us once 270
 parked boxes or 1,300 curbs are in the model), and a vehicles-only model would need its geom set changed every
 step. The slab test below runs on the agents within range only and sees every agent of the episode, whether or
-not the collision model holds it. `catbench.sim.timing` measures both on real scenes.
+not the collision model holds it. `python -m catbench bench sim-design` (`catbench.bench.sim_design`) measures
+both on real scenes.
 
 Both sensors are written for the per-step cost of a numpy call (~0.5-1 us each, whatever the array size here):
 everything that does not depend on the ego is tabulated once per episode (`LidarFrames`, `EdgeSensor`), and the
@@ -62,7 +63,7 @@ class Lidar:
         # No exact zeros (sin 0): then a beam is never exactly parallel to an axis-aligned box's side, and the
         # slab terms below stay finite (a parallel beam gets |t| ~ 1e15 instead of inf - inf).
         beams[beams == 0.0] = 1e-15
-        self._beams = beams
+        self.beams = beams
 
     def frames(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, valid: np.ndarray, half: np.ndarray) -> LidarFrames:
         """Tabulate boxes with poses `x, y, yaw, valid [T, M]` and half extents `half [M, 2]`."""
@@ -100,7 +101,7 @@ class Lidar:
         centre += 1e-12
         a = np.concatenate([axes / centre[:, None], frames.axes_over_half[f][rows]])
         c, s = math.cos(yaw), math.sin(yaw)
-        inv = a @ (np.array([[c, -s], [s, c]]) @ self._beams)
+        inv = a @ (np.array([[c, -s], [s, c]]) @ self.beams)
         np.reciprocal(inv, out=inv)
         mid = inv[: 2 * n]
         spread = np.abs(inv[2 * n :])

@@ -349,7 +349,7 @@ class Simulation:
         self.speeds: list[float] = [espeed]
         self.projection: Projection = self.route.project(ex, ey)
         # Overlaps at reset are spawn overlaps: the episode starts with them.
-        touching, _ = self._collide(0, ex, ey, eyaw)
+        touching, _ = self.collide(0, ex, ey, eyaw)
         self._excused: set[int] = set(touching)
         self.spawn_overlaps = len(touching)
 
@@ -377,7 +377,12 @@ class Simulation:
         self._reset_ego(scenario, ego_control)
 
     # ------------------------------------------------------------------ stepping
-    def _collide(self, k: int, x: float, y: float, yaw: float) -> tuple[list[int], bool]:
+    @property
+    def lidar_frames(self) -> LidarFrames:
+        """The episode's tabulated lidar boxes (what `Lidar.scan_frame` reads)."""
+        return self._t.lidar
+
+    def collide(self, k: int, x: float, y: float, yaw: float) -> tuple[list[int], bool]:
         """Place the agents at substep k and the ego at (x, y, yaw), run the collision pipeline; return the agents
         the ego penetrates and whether it penetrates a curb."""
         data = self.data
@@ -434,7 +439,7 @@ class Simulation:
                 yaw_rate = ((yaw - prev + math.pi) % (2.0 * math.pi) - math.pi) / dt
             else:
                 x, y, yaw, speed, yaw_rate = advance(x, y, yaw, speed, steer, accel, wheelbase, dt, dyn)
-            touching, curb = self._collide(k, x, y, yaw)
+            touching, curb = self.collide(k, x, y, yaw)
             curb_hit |= curb
             excused = self._excused
             if touching or excused:

@@ -1,27 +1,26 @@
-"""Timings behind the simulator's design choices, on real scenes (`python -m catbench.sim.timing --bank BANK`).
+"""Timings behind the simulator's design choices, on real scenes (`python -m catbench bench sim-design`).
 
 - `contact_variants`: the ego as a free-joint body with contype/conaffinity bits vs a mocap body with explicit
   <pair>s, per substep of `mj_kinematics` + `mj_collision` with the logged traffic moving.
 - `lidar_variants`: the numpy slab lidar vs `mj_multiRay` on a vehicles-only model (every agent but the SDC as a
   mocap box, invalid ones parked), per decision step, pose updates included.
-- `env_speed`: env decision steps per second with a fixed action (resets included), and bare
-  `mj_kinematics` + `mj_collision` on the same compiled model (per decision step = `substeps` calls each).
-Figures are medians over scenes in this process, in CPU time of this process (`time.process_time`), which on a
-shared machine estimates the code's cost better than wall-clock time; `env_speed` also reports wall-clock rates.
-They depend on the machine, so compare only figures from one run.
+- `design_timings`: per scene the compiled model's counts (curbs, agents, compile time) and both variants, as
+  medians over scenes, beside the env's speed from `catbench.bench.sim_speed` (the one env-speed measurement).
+Variant figures are best-of-3 CPU time of this process (`time.process_time`), which on a shared machine estimates
+the code's cost better than wall-clock time. They depend on the machine, so compare only figures from one run.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import replace
 
 import mujoco
 import numpy as np
 
+from catbench.bench.sim_speed import measure_sim_speed
+from catbench.scenario.bank import Bank
 from catbench.scenario.types import Scenario
 from catbench.sim.compiler import GROUP_AGENT, PARK_Z, SceneCache
 from catbench.sim.route import logged_ego_poses
@@ -53,7 +52,7 @@ def contact_variants(scenario: Scenario, config: SimConfig | None = None, n: int
 
         def substep(sim=sim, ex=ex, ey=ey, eyaw=eyaw, n_sub=n_sub, state=state) -> None:
             k = state["k"] = (state["k"] + 1) % n_sub
-            sim._collide(k, float(ex[k]), float(ey[k]), float(eyaw[k]))
+            sim.collide(k, float(ex[k]), float(ey[k]), float(eyaw[k]))
 
         out[f"{variant}_us_per_substep"] = 1e6 * per_call(substep, n)
         out["curbs"] = sim.scene.stats["curbs"]
@@ -77,10 +76,10 @@ def lidar_variants(scenario: Scenario, config: SimConfig | None = None, n: int =
     sim = Simulation(config, SceneCache())
     sim.reset(scenario, ego_control="replay")
     ex, ey, eyaw, _ = logged_ego_poses(scenario, 1)
-    frames = sim._t.lidar
+    frames = sim.lidar_frames
     model, others = _vehicles_model(scenario)
     data = mujoco.MjData(model)
-    beams = sim.lidar._beams
+    beams = sim.lidar.beams
     geomgroup = np.zeros(6, np.uint8)
     geomgroup[GROUP_AGENT] = 1
     geomid = np.zeros(config.lidar_beams, np.int32)
@@ -126,68 +125,19 @@ def lidar_variants(scenario: Scenario, config: SimConfig | None = None, n: int =
     }
 
 
-def env_speed(env, scenario_ids: Sequence[str], steps: int = 2000, action=(0.0, 0.0)) -> dict[str, float]:
-    """Median env decision steps per second (fixed action, resets on episode end included; wall clock and CPU)
-    and bare-MuJoCo decision steps per CPU second (`substeps` x kinematics + collision on the scene's compiled
-    model) over `scenario_ids`."""
-    env = env.unwrapped
-    act = np.asarray(action, np.float32)
-    rates, cpu_rates, bare = [], [], []
-    substeps = env.sim.config.substeps
-    for scenario_id in scenario_ids:
-        options = {"scenario_id": scenario_id}
-        env.reset(options=options)  # compiles (once) outside the timing
-        t0, c0 = time.perf_counter(), time.process_time()
-        for _ in range(steps):
-            _, _, terminated, truncated, _ = env.step(act)
-            if terminated or truncated:
-                env.reset(options=options)
-        rates.append(steps / (time.perf_counter() - t0))
-        cpu_rates.append(steps / (time.process_time() - c0))
-        model, data = env.sim.model, env.sim.data
-
-        def bare_step(model=model, data=data) -> None:
-            for _ in range(substeps):
-                mujoco.mj_kinematics(model, data)
-                mujoco.mj_collision(model, data)
-
-        bare.append(1.0 / per_call(bare_step, steps // 2))
-    return {
-        "env_steps_per_s": float(np.median(rates)),
-        "env_steps_per_cpu_s": float(np.median(cpu_rates)),
-        "bare_mujoco_steps_per_cpu_s": float(np.median(bare)),
-    }
-
-
-def main(argv: list[str] | None = None) -> int:
-    from catbench.env import CATDriveEnv
-    from catbench.scenario.default import resolve_bank
-
-    parser = argparse.ArgumentParser(prog="python -m catbench.sim.timing", description=__doc__.splitlines()[0])
-    parser.add_argument("--bank", default=None)
-    parser.add_argument("--split", default="test")
-    parser.add_argument("--limit", type=int, default=20, help="scenes to time (first N of the split)")
-    parser.add_argument("--steps", type=int, default=2000)
-    args = parser.parse_args(argv)
-    bank = resolve_bank(args.bank, quiet=True).bank
-    ids = bank.ids(args.split)[: args.limit]
+def design_timings(bank: Bank, split: str | None, limit: int, steps: int, seed: int) -> dict[str, object]:
+    """Medians over the first `limit` scenes of `split`: compile counts and times, both contact and lidar variants,
+    and the env's speed (`measure_sim_speed`, `steps` decision steps per scene)."""
+    ids = bank.ids(split)[:limit]
     rows = []
-    compile_s = []
     for scenario_id in ids:
         scenario = bank.load(scenario_id)
         sim = Simulation(cache=SceneCache())
         sim.reset(scenario)
-        compile_s.append(sim.scene.stats["compile_s"])
         rows.append({**sim.scene.stats, **contact_variants(scenario), **lidar_variants(scenario)})
-    env = CATDriveEnv(bank, split=args.split)
-    speed = env_speed(env, ids, args.steps)
     keys = [k for k in rows[0] if isinstance(rows[0][k], float)]
     summary = {k: float(np.median([r[k] for r in rows])) for k in keys}
     summary["max_curbs"] = float(max(r["curbs"] for r in rows))
     summary["max_edge_segments_50m"] = float(max(r["edge_segments_50m"] for r in rows))
-    print(json.dumps({"scenes": len(ids), "median": summary, **speed}, indent=1))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    speed = measure_sim_speed(bank, split, steps=steps, limit=limit, seed=seed)
+    return {"scenes": len(ids), "median": summary, "env": speed}
