@@ -8,7 +8,7 @@ with the logged history at frame 10 is included:
 - peak curvature (1/m): |yaw rate| / speed where the speed exceeds `CURVATURE_MIN_SPEED` (2 m/s); 0 if never.
 A future is *feasible* when all three stay at or below `THRESHOLDS`, which are calibrated so that >= 99 % of the
 logged opponent futures of the train split are feasible (`calibrate_thresholds`; the stored values came from
-`python -m catbench.adversary.calibrate --bank /tmp/womd_bank --split train`, the WOMD bank of the CAT paper's 500
+`python -m catbench calibrate --bank /tmp/womd_bank --split train`, the WOMD bank of the CAT paper's 500
 scenes). Off-road: the future's box (logged length x width) crosses a road-edge segment at a frame 11..90 (exact
 segment-box separating-axis test on the map's road edges, `catbench.geometry`). Feasibility is reported, never
 used to filter plans.
@@ -48,7 +48,7 @@ class Thresholds:
 
 THRESHOLDS = Thresholds(accel=8.240, yaw_rate=0.908, curvature=0.322)
 """Calibrated on the WOMD train split (396 measurable opponents of bank sha256 fb76951bc6ad...), rounded up:
-`python -m catbench.adversary.calibrate --bank /tmp/womd_bank --split train` printed accel 8.2397 m/s^2,
+`python -m catbench calibrate --bank /tmp/womd_bank --split train` printed accel 8.2397 m/s^2,
 yaw rate 0.9078 rad/s, curvature 0.3216 1/m (quantile 0.995; joint pass 99.2 % on train, 100 % on test, whose
 logs are off-road in 6.3 % / 4.1 % of the opponents)."""
 
@@ -216,6 +216,18 @@ def logged_plausibility(scenario: Scenario, agent: int | None = None) -> Plausib
         return None
     xyyaw = np.stack([scenario.x[a, fut][:n], scenario.y[a, fut][:n], scenario.yaw[a, fut][:n]], axis=-1)
     return future_plausibility(scenario, a, xyyaw)
+
+
+def measure_logs(scenarios: Iterable[Scenario]) -> tuple[list[Plausibility], int]:
+    """Plausibility of every measurable logged opponent future, and how many were too short to measure."""
+    records, skipped = [], 0
+    for scenario in scenarios:
+        rec = logged_plausibility(scenario)
+        if rec is None:
+            skipped += 1
+        else:
+            records.append(rec)
+    return records, skipped
 
 
 def calibrate_thresholds(
