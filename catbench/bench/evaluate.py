@@ -203,7 +203,7 @@ def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
     import json
     from pathlib import Path
 
-    from catbench.bench.generation import _nan_to_none
+    from catbench.bench.generation import nan_to_none
     from catbench.io import write_atomic
 
     out = Path(out)
@@ -213,4 +213,4 @@ def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
     for episode in result.episodes:
         writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in episode.items()})
     write_atomic(out / "episodes.csv", text.getvalue().encode())
-    write_atomic(out / "summary.json", (json.dumps(_nan_to_none(dict(record)), indent=1) + "\n").encode())
+    write_atomic(out / "summary.json", (json.dumps(nan_to_none(dict(record)), indent=1) + "\n").encode())

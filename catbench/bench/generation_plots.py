@@ -240,7 +240,7 @@ def plot_scenes(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from catbench.bench.generation import _safe
+    from catbench.bench.generation import safe_name
 
     judged = {(r["scenario_id"], r["agent"], r["method"]): r for r in rows if r["final"]}
     out.mkdir(parents=True, exist_ok=True)
@@ -250,7 +250,7 @@ def plot_scenes(
         cells = {}
         for agent in agents:
             for method in methods:
-                path = trajectories / f"{_safe(sid)}.{agent}.{method}.npz"
+                path = trajectories / f"{safe_name(sid)}.{agent}.{method}.npz"
                 ego = plan = None
                 if path.exists():
                     with np.load(path, allow_pickle=False) as data:
@@ -270,7 +270,7 @@ def plot_scenes(
         fig.suptitle(f"{sid}  (ego red, opponent blue; solid: played, dashed: logged)", fontsize=9)
         _legend(fig)
         fig.tight_layout(rect=(0, 0.09 if len(agents) < 3 else 0.05, 1, 1))
-        path = out / f"{_safe(sid)}.png"
+        path = out / f"{safe_name(sid)}.png"
         fig.savefig(path, dpi=100)
         plt.close(fig)
         written.append(path)

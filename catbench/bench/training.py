@@ -126,7 +126,7 @@ def _evaluate_checkpoint(bank: Bank, config: SweepConfig, seed: int, step: int, 
 
     from catbench.agents.rl import TD3Agent
     from catbench.bench.evaluate import evaluate
-    from catbench.bench.generation import _nan_to_none, append_record
+    from catbench.bench.generation import append_record, nan_to_none
 
     if any(r["step"] == step for r in _evals(evals)):
         return
@@ -137,7 +137,7 @@ def _evaluate_checkpoint(bank: Bank, config: SweepConfig, seed: int, step: int, 
     with torch.random.fork_rng(devices=[]):
         result = evaluate(TD3Agent(policy), bank, config.eval_split, seed=seed, limit=config.eval_limit)
     np.random.set_state(numpy_state)  # noqa: NPY002
-    append_record(evals, _nan_to_none({"step": int(step), "summary": result.summary, "skipped": list(result.skipped)}))
+    append_record(evals, nan_to_none({"step": int(step), "summary": result.summary, "skipped": list(result.skipped)}))
 
 
 def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, seed: int, out: str,
@@ -232,9 +232,9 @@ def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapp
     submit = _submit_ray if config.executor == "ray" else _submit_local
     runs = submit(jobs, config.workers)
     summary = aggregate(runs, config, bank, provenance)
-    from catbench.bench.generation import _nan_to_none
+    from catbench.bench.generation import nan_to_none
 
-    write_atomic(out / "summary.json", (json.dumps(_nan_to_none(summary), indent=1) + "\n").encode())
+    write_atomic(out / "summary.json", (json.dumps(nan_to_none(summary), indent=1) + "\n").encode())
     write_atomic(out / "table.md", table_markdown(summary).encode())
     plot_curves(runs, config, out / "curves.png")
     return summary

@@ -72,9 +72,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"sweep on {resolved.describe()}: {len(config.pipelines) * len(config.seeds)} runs", file=sys.stderr)
     summary = run_sweep(resolved.bank, config, args.out, provenance(resolved))
     if args.json:
-        from catbench.bench.generation import _nan_to_none
+        from catbench.bench.generation import nan_to_none
 
-        print_json(_nan_to_none(summary))
+        print_json(nan_to_none(summary))
     else:
         print(table_markdown(summary))
     return 0

@@ -102,9 +102,9 @@ def run(args: argparse.Namespace) -> int:
                 print(f"video {r.scenario_id} {r.method}: {where}" + (f" ({r.problem})" if r.problem else ""),
                       file=sys.stderr)  # fmt: skip
     if args.json:
-        from catbench.bench.generation import _nan_to_none
+        from catbench.bench.generation import nan_to_none
 
-        print_json(_nan_to_none(record))
+        print_json(nan_to_none(record))
     else:
         print(f"bank: {resolved.describe()}")
         for setting, s in result.summary.items():

@@ -1,0 +1,100 @@
+"""The generation benchmark (the CAT paper's Table 1): how often each generator's scene makes each agent crash.
+
+For every scene of a split, every agent and every method:
+1. the agent drives the logged scene; that rollout starts the scene's `EgoRolloutBuffer`;
+2. a method of one round (`raw`, `rule`, `m2i`, `strive`, `cat1`) generates one plan from that buffer and the agent
+   drives the generated scene once; `cat5` runs five rounds — generate from the buffer, drive, add the rollout to the
+   buffer — and is judged on its fifth episode. `raw`'s plan is the log, so its episode *is* the first rollout.
+3. An attack succeeds when the ego crashes at or after frame 11 (any vehicle or VRU crash, the release's definition
+   in docs/paper_vs_release.md;
+   the env ends the episode at the first crash); the crash with the opponent itself is a second column. A contact
+   with a static object (cone, barrier) is `crash_object` (episodes.csv column, `crash_object_rate` per agent in the
+   summary): neither a success nor the episode's end.
+Generation time is the wall time of one `generate` call (prior inference included; generators cache nothing across
+calls); it is meaningful with `workers=1` only, where no other worker shares the CPU.
+
+Determinism: every random draw comes from `numpy.random.SeedSequence(seed, spawn_key=(scene, agent, method,
+round))` with CRC-32 keys of the names, so a result does not depend on the order, the `limit` or the number of
+workers, and one torch thread per process keeps the prior's arithmetic identical.
+
+Resumability: each (scene, method, agent) result is appended as one JSON line to `results.jsonl` in the output
+folder (under an exclusive lock, fsync'ed); a rerun with the same bank, split, seed and methods skips those
+units. `run.json` records what the folder holds and a rerun with different settings is refused.
+
+Modules: `config` (methods, `GenerationConfig`, file names, seeds), `worker` (one scene-agent task), `records`
+(episode rows and their CSV schema, the results file), `summary` (`summary.json`), `manifest` (options and weights
+checked on resume), `run` (`run_generation`).
+
+Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (`summarize`'s figures plus
+provenance), `table.md` (`catbench.bench.table`), and with `plots` one bird's-eye PNG per scene in `plots/`.
+"""
+
+from catbench.bench.generation.config import (
+    BUFFER_SIZE,
+    DEFAULT_AGENTS,
+    DEFAULT_METHODS,
+    EPISODES,
+    FIRST_ATTACK_FRAME,
+    METHODS,
+    PLOTS,
+    RESULTS,
+    RUN_FORMAT,
+    RUN_MANIFEST,
+    SUMMARY,
+    TABLE,
+    TRAJECTORIES,
+    GenerationConfig,
+    MethodSpec,
+    unit_seeds,
+)
+from catbench.bench.generation.manifest import check_available, generator_options, weight_digests
+from catbench.bench.generation.records import (
+    EPISODE_COLUMNS,
+    WALL_TIME_COLUMNS,
+    append_record,
+    episode_record,
+    load_records,
+    safe_name,
+    save_trajectories,
+    sorted_rows,
+    write_episodes_csv,
+)
+from catbench.bench.generation.run import GenerationResult, run_generation
+from catbench.bench.generation.summary import json_safe, logs_plausibility, nan_to_none, summarize
+
+__all__ = [
+    "BUFFER_SIZE",
+    "DEFAULT_AGENTS",
+    "DEFAULT_METHODS",
+    "EPISODES",
+    "EPISODE_COLUMNS",
+    "FIRST_ATTACK_FRAME",
+    "METHODS",
+    "PLOTS",
+    "RESULTS",
+    "RUN_FORMAT",
+    "RUN_MANIFEST",
+    "SUMMARY",
+    "TABLE",
+    "TRAJECTORIES",
+    "WALL_TIME_COLUMNS",
+    "GenerationConfig",
+    "GenerationResult",
+    "MethodSpec",
+    "append_record",
+    "check_available",
+    "episode_record",
+    "generator_options",
+    "json_safe",
+    "load_records",
+    "logs_plausibility",
+    "nan_to_none",
+    "run_generation",
+    "safe_name",
+    "save_trajectories",
+    "sorted_rows",
+    "summarize",
+    "unit_seeds",
+    "weight_digests",
+    "write_episodes_csv",
+]

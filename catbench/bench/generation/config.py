@@ -1,0 +1,113 @@
+"""The benchmark's methods, its configuration, the folder's file names and the seeds of every unit."""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from catbench.adversary.registry import MethodSpec, MethodTable
+from catbench.constants import CURRENT_INDEX
+
+RESULTS = "results.jsonl"
+RUN_MANIFEST = "run.json"
+EPISODES = "episodes.csv"
+SUMMARY = "summary.json"
+TABLE = "table.md"
+PLOTS = "plots"
+TRAJECTORIES = "trajectories"
+RUN_FORMAT = "catbench-generation/2"
+"""Version 2: episode rows carry `offroad_played`; a folder of version 1 is refused (use a fresh --out)."""
+
+FIRST_ATTACK_FRAME = CURRENT_INDEX + 1
+"""A crash counts as an attack success from this frame on (frames 0..10 replay the logged history)."""
+
+BUFFER_SIZE = 5
+"""Rollouts kept per scene (the paper's N = 5)."""
+
+
+METHODS: Mapping[str, MethodSpec] = MethodTable()
+"""The benchmark's methods by name, live from the generator registry (`catbench.adversary.registry`): Table 1's
+(rule-based is the paper's Table 2 baseline, here measured the same way), CAT's variants `cat5_untracked` and
+`cat5_onroad` (not run by default) and every registered generator without methods of its own."""
+
+DEFAULT_METHODS = ("raw", "rule", "m2i", "strive", "cat1", "cat5")
+DEFAULT_AGENTS = ("replay", "idm", "pretrained")
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """What one benchmark run covers.
+
+    Attributes:
+      split: the bank split ("test").
+      agents: agent registry names.
+      methods: names of `METHODS`.
+      seed: root of every seed.
+      limit: the first `limit` scenes of the split (None: all).
+      workers: processes; 1 runs in this process (and gives meaningful generation times).
+      plots: write a bird's-eye PNG per scene.
+      generator_options: per method, extra generator keyword options on top of `METHODS` (e.g. a test double
+        `prior=`); must be picklable for `workers > 1`.
+      drive: changes to the env's `default_config()` (e.g. {"terminate_on_arrival": False}); none by default, so
+        episodes end as in training and evaluation: at a crash, off-road or arrival.
+      custom_methods: methods beyond `METHODS` by name (a leaderboard entry's generator: `leaderboard verify`
+        re-runs it); its generator must be registered in every worker, so only with `workers=1`.
+    """
+
+    split: str = "test"
+    agents: tuple[str, ...] = DEFAULT_AGENTS
+    methods: tuple[str, ...] = DEFAULT_METHODS
+    seed: int = 0
+    limit: int | None = None
+    workers: int = 1
+    plots: bool = False
+    generator_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    drive: Mapping[str, Any] = field(default_factory=dict)
+    custom_methods: Mapping[str, MethodSpec] = field(default_factory=dict)
+
+    def validate(self) -> GenerationConfig:
+        from catbench.agents import agent_names
+
+        unknown = [m for m in self.methods if m not in METHODS and m not in self.custom_methods]
+        if unknown:
+            raise ValueError(f"unknown method(s) {', '.join(unknown)}; known: {', '.join(METHODS)}")
+        if self.custom_methods and self.workers != 1:
+            raise ValueError("custom methods run with workers=1 only")
+        known_agents = agent_names()
+        unknown = [a for a in self.agents if a not in known_agents]
+        if unknown:
+            raise ValueError(f"unknown agent(s) {', '.join(unknown)}; known: {', '.join(known_agents)}")
+        if not self.methods or not self.agents:
+            raise ValueError("at least one method and one agent are needed")
+        if len(set(self.methods)) != len(self.methods) or len(set(self.agents)) != len(self.agents):
+            raise ValueError("methods and agents must not repeat")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if self.limit is not None and self.limit < 0:
+            raise ValueError(f"limit must be >= 0, got {self.limit}")
+        if self.drive:
+            from catbench.env.drive import default_config
+
+            default_config().replace(**self.drive)  # raises on an unknown field
+        return self
+
+    def spec(self, method: str) -> MethodSpec:
+        base = self.custom_methods.get(method) or METHODS[method]
+        extra = dict(self.generator_options.get(method, {}))
+        return dataclasses.replace(base, options={**base.options, **extra}) if extra else base
+
+
+def _key(name: str) -> int:
+    return zlib.crc32(name.encode())
+
+
+def unit_seeds(seed: int, scene_id: str, agent: str, method: str, round_: int) -> tuple[np.random.Generator, int]:
+    """(generator rng, episode seed) of one round of one (scene, agent, method); round 0 is the logged rollout."""
+    ss = np.random.SeedSequence(seed, spawn_key=(_key(scene_id), _key(agent), _key(method), round_))
+    gen_ss, episode_ss = ss.spawn(2)
+    return np.random.default_rng(gen_ss), int(episode_ss.generate_state(1)[0] & 0x7FFFFFFF)

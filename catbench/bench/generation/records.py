@@ -1,0 +1,138 @@
+"""What a run writes per unit: episode rows (the CSV schema), the JSON-lines results file, plan trajectories."""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from catbench.bench.generation.config import FIRST_ATTACK_FRAME, TRAJECTORIES, GenerationConfig
+from catbench.bench.metrics import ROW_COLUMNS
+from catbench.io import write_atomic
+
+
+def episode_record(
+    scenario, scene_index, agent, method, round_, final, episode_seed, row, plan, plaus, gen_time, n_buffered
+) -> dict[str, Any]:
+    """One episode's CSV row: the rollout's `EpisodeRow` fields, the attack outcome, the plan and its plausibility.
+
+    `gen_time` is (wall, CPU) seconds of the `generate` call; CPU time (this process, all threads) is reported
+    beside the contract's wall time because it is what a machine shared with other jobs leaves comparable."""
+    from catbench.adversary.plausibility import THRESHOLDS
+
+    opponent_track = str(scenario.track_id[plan.opponent])
+    success = bool(row.crashed and row.first_crash_frame >= FIRST_ATTACK_FRAME)
+    record = {
+        "scenario_id": scenario.scenario_id,
+        "scene_index": int(scene_index),
+        "agent": agent,
+        "method": method,
+        "round": int(round_),
+        "final": bool(final),
+        "episode_seed": int(episode_seed),
+        "attack_success": success,
+        "adversary_crash": bool(success and opponent_track in row.crashed_with),
+        "opponent": opponent_track,
+        "candidate": int(plan.candidate),
+        "score": float(plan.score),
+        "fallback": bool(plan.extra.get("fallback", False)),
+        "n_removed": len(plan.removed),
+        "removed": ";".join(str(scenario.track_id[a]) for a in plan.removed),
+        "n_buffered": int(n_buffered),
+        "gen_time_s": float(gen_time[0]),
+        "gen_cpu_s": float(gen_time[1]),
+        "feasible": plaus.feasible(THRESHOLDS),
+        "offroad": bool(plaus.offroad),
+        "peak_accel": float(plaus.peak_accel),
+        "peak_yaw_rate": float(plaus.peak_yaw_rate),
+        "peak_curvature": float(plaus.peak_curvature),
+    }
+    episode = row.as_record()
+    episode.pop("scenario_id")
+    record.update(episode)
+    return record
+
+
+EPISODE_COLUMNS = (
+    "scenario_id", "scene_index", "agent", "method", "round", "final", "episode_seed", "attack_success",
+    "adversary_crash", "opponent", "candidate", "score", "fallback", "n_removed", "removed", "n_buffered",
+    "gen_time_s", "gen_cpu_s", "feasible", "offroad", "offroad_played", "peak_accel", "peak_yaw_rate", "peak_curvature",
+) + tuple(c for c in ROW_COLUMNS if c != "scenario_id")  # fmt: skip
+"""Columns of `episodes.csv`, in order: the attack, the plan and its plausibility, then the rollout's row."""
+
+
+WALL_TIME_COLUMNS = ("gen_time_s", "gen_cpu_s")
+"""Columns that depend on the machine, not on the seed (left out when comparing runs)."""
+
+
+def append_record(path: Path, record: Mapping[str, Any]) -> None:
+    """Append one JSON line under an exclusive lock and fsync it, so a unit is either wholly there or absent."""
+    line = (json.dumps(record, sort_keys=True, allow_nan=False) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        os.write(fd, line)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def load_records(path: Path, repair: bool = False) -> list[dict[str, Any]]:
+    """The complete records of a results file; a torn last line (an interrupted write) is dropped (and, with
+    `repair`, cut from the file so that later appends start on a fresh line)."""
+    if not path.exists():
+        return []
+    raw = path.read_bytes()
+    records, good = [], 0
+    for line in raw.splitlines(keepends=True):
+        try:
+            if not line.endswith(b"\n"):
+                raise ValueError("torn line")
+            records.append(json.loads(line))
+            good += len(line)
+        except ValueError:
+            break
+    if repair and good < len(raw):
+        with open(path, "r+b") as fh:
+            fh.truncate(good)
+    return records
+
+
+def save_trajectories(out: Path, scenario_id: str, agent: str, method: str, ego: np.ndarray, plan) -> None:
+    """The final episode's ego trajectory and the plan, for the plots."""
+    import io
+
+    blob = io.BytesIO()
+    np.savez(blob, ego=np.asarray(ego, np.float32), plan_xy=plan.xy(), plan_valid=plan.valid)
+    write_atomic(out / TRAJECTORIES / f"{safe_name(scenario_id)}.{agent}.{method}.npz", blob.getvalue())
+
+
+def safe_name(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_.@" else "_" for c in name)
+
+
+def sorted_rows(records: Sequence[Mapping[str, Any]], config: GenerationConfig) -> list[dict[str, Any]]:
+    """Every episode row in a fixed order: scene, agent, method (config order), round."""
+    a_rank = {a: i for i, a in enumerate(config.agents)}
+    m_rank = {m: i for i, m in enumerate(config.methods)}
+    rows = [dict(row) for r in records if r["agent"] in a_rank and r["method"] in m_rank for row in r["rows"]]
+    return sorted(rows, key=lambda w: (w["scene_index"], a_rank[w["agent"]], m_rank[w["method"]], w["round"]))
+
+
+def write_episodes_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+    import csv
+    import io
+
+    columns = list(EPISODE_COLUMNS)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+    write_atomic(path, text.getvalue().encode())
+    return path

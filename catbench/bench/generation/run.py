@@ -1,0 +1,184 @@
+"""`run_generation`: run (or resume) the benchmark into a folder, then write its episodes, summary and table."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import multiprocessing
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from catbench import __version__
+from catbench.bench.generation.config import (
+    EPISODES,
+    FIRST_ATTACK_FRAME,
+    PLOTS,
+    RESULTS,
+    SUMMARY,
+    TABLE,
+    TRAJECTORIES,
+    GenerationConfig,
+)
+from catbench.bench.generation.manifest import check_available, check_manifest, make_manifest
+from catbench.bench.generation.records import load_records, sorted_rows, write_episodes_csv
+from catbench.bench.generation.summary import logs_plausibility, summarize
+from catbench.bench.generation.worker import Worker
+from catbench.io import write_atomic
+from catbench.scenario.bank import Bank
+from catbench.scenario.types import ScenarioError
+
+
+@dataclass(frozen=True)
+class GenerationResult:
+    """What `run_generation` wrote: the summary, the episode rows and the output paths."""
+
+    summary: dict[str, Any]
+    rows: list[dict[str, Any]]
+    table: str
+    out: Path
+
+
+_WORKER: Worker | None = None
+
+
+def _init_worker(bank_path: str, config: GenerationConfig, ids: Sequence[str], out: str) -> None:
+    global _WORKER
+    _WORKER = Worker(bank_path, config, ids, out)
+
+
+def _run_task(task: tuple[int, str, str, tuple[str, ...]]) -> tuple[int, str, str, list[str]]:
+    assert _WORKER is not None
+    scene_index, scenario_id, agent, methods = task
+    return scene_index, scenario_id, agent, _WORKER.run(scene_index, scenario_id, agent, methods)
+
+
+Task = tuple[int, str, str, tuple[str, ...]]
+"""(scene index, scenario id, agent, methods still to run)."""
+
+
+def _pending(out: Path, ids: Sequence[str], config: GenerationConfig) -> list[Task]:
+    """The (scene, agent) tasks with methods not yet in the results file (a resumed run skips the rest)."""
+    done = {(r["scene_id"], r["method"], r["agent"]) for r in load_records(out / RESULTS, repair=True)}
+    tasks = []
+    for index, sid in enumerate(ids):
+        for agent in config.agents:
+            todo = tuple(m for m in config.methods if (sid, m, agent) not in done)
+            if todo:
+                tasks.append((index, sid, agent, todo))
+    return tasks
+
+
+def _execute(
+    bank: Bank, out: Path, config: GenerationConfig, ids: Sequence[str], tasks: Sequence[Task],
+    done: Callable[[tuple[int, str, str, list[str]]], None],
+) -> None:  # fmt: skip
+    """Run the tasks in this process (one worker) or in spawned processes, calling `done` per finished task."""
+    if config.workers == 1 or len(tasks) <= 1:
+        _init_worker(str(bank.path), config, ids, str(out))
+        for task in tasks:
+            done(_run_task(task))
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(
+        max_workers=min(config.workers, len(tasks)),
+        mp_context=ctx,
+        initializer=_init_worker,
+        initargs=(str(bank.path), config, ids, str(out)),
+    ) as pool:
+        futures = [pool.submit(_run_task, t) for t in tasks]
+        try:
+            for fut in cf.as_completed(futures):
+                done(fut.result())
+        except BaseException:
+            # Stop at the first failure (or Ctrl-C): queued tasks are dropped, finished units stay saved.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
+def _provenance(
+    bank: Bank, config: GenerationConfig, options: Mapping[str, Any], manifest: Mapping[str, Any],
+    bank_kind: str, bank_origin: str, elapsed: float, n_tasks: int,
+) -> dict[str, Any]:  # fmt: skip
+    from catbench.io import git_sha
+
+    return {
+        "catbench_version": __version__,
+        "git_sha": git_sha(),
+        "bank": {"kind": bank_kind, "origin": bank_origin, "source": bank.source, "path": str(bank.path)},
+        "agents": list(config.agents),
+        "methods": options,
+        "weights_sha256": manifest["weights"],
+        "drive_config_changes": manifest["drive"],
+        "limit": config.limit,
+        "workers": config.workers,
+        "torch_threads_per_worker": 1,
+        "attack_success": f"any ego crash (vehicle or VRU) at frame >= {FIRST_ATTACK_FRAME}; episode ends at it; "
+        "static-object contacts (crash_object) excluded",
+        "gen_time": "wall time of one generate call; comparable across methods only with workers=1",
+        "elapsed_s_this_invocation": elapsed,
+        "tasks_run_this_invocation": n_tasks,
+    }
+
+
+def run_generation(
+    bank: Bank,
+    out: str | Path,
+    config: GenerationConfig,
+    *,
+    bank_kind: str = "",
+    bank_origin: str = "",
+    progress: bool = True,
+    on_task: Callable[[tuple[int, str, str, list[str]]], None] | None = None,
+) -> GenerationResult:
+    """Run (or resume) the benchmark into `out` and write its episodes, summary, table and plots."""
+    from catbench.bench.table import render_table
+
+    config = config.validate()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ids = bank.ids(config.split)
+    if config.limit is not None:
+        ids = ids[: config.limit]
+    if not ids:
+        raise ScenarioError(f"{bank.path}: no scenarios in split {config.split!r}")
+    options = check_available(config)
+    manifest = make_manifest(bank, config, options)
+    check_manifest(out, manifest)
+    tasks = _pending(out, ids, config)
+
+    bar = None
+    if progress and tasks:
+        from tqdm import tqdm
+
+        n_done = len(ids) * len(config.agents) - len(tasks)
+        bar = tqdm(total=len(ids) * len(config.agents), initial=n_done, desc="generation", unit="scene-agent")
+
+    def done(result: tuple[int, str, str, list[str]]) -> None:
+        if bar is not None:
+            bar.update(1)
+        if on_task is not None:
+            on_task(result)
+
+    started = time.perf_counter()
+    _execute(bank, out, config, ids, tasks, done)
+    if bar is not None:
+        bar.close()
+    elapsed = time.perf_counter() - started
+
+    id_set = set(ids)
+    records = [r for r in load_records(out / RESULTS) if r["scene_id"] in id_set]
+    rows = sorted_rows(records, config)
+    summary = {"bank_sha256": bank.sha256, **summarize(records, config, len(ids), logs_plausibility(bank, ids))}
+    summary["provenance"] = _provenance(bank, config, options, manifest, bank_kind, bank_origin, elapsed, len(tasks))
+    table = render_table(summary)
+    write_episodes_csv(rows, out / EPISODES)
+    write_atomic(out / SUMMARY, (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
+    write_atomic(out / TABLE, table.encode())
+    if config.plots:
+        from catbench.bench.generation_plots import plot_scenes
+
+        plot_scenes(bank, ids, config.methods, config.agents, rows, out / TRAJECTORIES, out / PLOTS)
+    return GenerationResult(summary, rows, table, out)

@@ -1,0 +1,93 @@
+"""The `summary.json` figures of a run's records, and the JSON clean-up every result file gets."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from catbench.bench.generation.config import GenerationConfig
+from catbench.scenario.bank import Bank
+
+
+def json_safe(value: Any) -> Any:
+    """Options as JSON: plain values as they are, anything else (e.g. a prior object) by its type name."""
+    if isinstance(value, bool | int | float | str) or value is None:
+        return value
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return f"<{type(value).__module__}.{type(value).__qualname__}>"
+
+
+def nan_to_none(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [nan_to_none(v) for v in value]
+    return value
+
+
+def logs_plausibility(bank: Bank, scenario_ids: Iterable[str]) -> dict[str, Any]:
+    """{"feasible_rate", "offroad_rate", "n"} of the logged opponent futures of the scenes (the Logs row)."""
+    from catbench.adversary.plausibility import logged_plausibility, rates
+
+    records = [p for p in (logged_plausibility(bank.load(s)) for s in scenario_ids) if p is not None]
+    return rates(records)
+
+
+def summarize(
+    records: Sequence[Mapping[str, Any]],
+    config: GenerationConfig,
+    n_scenes: int,
+    logs: Mapping[str, Any],
+) -> dict[str, Any]:
+    """The `summary.json` contract: per method its plans' figures and per agent its attack success."""
+    from catbench.bench.stats import describe, rate, wilson_interval
+
+    methods: dict[str, Any] = {}
+    for method in config.methods:
+        mine = [r for r in records if r["method"] == method and r["agent"] in config.agents]
+        rows = [row for r in mine for row in r["rows"]]
+        final = [row for row in rows if row["final"]]
+        per_unit = [sum(row["gen_time_s"] for row in r["rows"]) for r in mine if r["rows"]]
+        agents = {}
+        for agent in config.agents:
+            fa = [row for row in final if row["agent"] == agent]
+            k = sum(row["attack_success"] for row in fa)
+            agents[agent] = {
+                "attack_success_rate": rate([row["attack_success"] for row in fa]),
+                "attack_success_ci95": list(wilson_interval(k, len(fa))),
+                "adversary_crash_rate": rate([row["adversary_crash"] for row in fa]),
+                "crash_object_rate": rate([row.get("crash_object", False) for row in fa]),
+                "n": len(fa),
+                "route_completion": float(np.mean([row["route_completion"] for row in fa])) if fa else math.nan,
+            }
+        methods[method] = {
+            "label": config.spec(method).label,
+            "gen_time_s": describe([row["gen_time_s"] for row in rows]),
+            "gen_time_per_scene_s": describe(per_unit),
+            "gen_cpu_s": describe([row["gen_cpu_s"] for row in rows]),
+            "n_generate_calls": len(rows),
+            "feasible_rate": rate([row["feasible"] for row in final]),
+            "offroad_rate": rate([row["offroad"] for row in final]),
+            "offroad_played_rate": rate([row["offroad_played"] for row in final]),
+            "vehicles_removed_mean": float(np.mean([row["n_removed"] for row in final])) if final else math.nan,
+            "fallback_rate": rate([row["fallback"] for row in final]),
+            "skipped": sorted({f"{r['scene_id']}/{r['agent']}: {r['error']}" for r in mine if r["error"]}),
+            "agents": agents,
+        }
+    return nan_to_none(
+        {
+            "split": config.split,
+            "n_scenes": int(n_scenes),
+            "seed": int(config.seed),
+            "logs": dict(logs),
+            "methods": methods,
+        }
+    )
