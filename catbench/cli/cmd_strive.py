@@ -2,9 +2,9 @@
 
 - `train`: fit the CVAE (`catbench.prior.cvae`) on a bank's train split; writes `cvae.pt` and `history.json`.
 - `eval`: held-out minADE / minFDE of the CVAE's prior mean and of K samples, beside constant velocity.
-- `attack`: each generator against the logged ego path (the replay agent's rollout, without simulating): per scene,
-  the buffer holds the logged SDC path, the generator's plan is built, and the attack succeeds when the plan's
-  opponent box overlaps the logged ego box at the same frame (separating-axis test, logged sizes). Prints success
+- `attack`: each generator against the replay agent: per scene, the buffer holds the logged SDC path, the
+  generator's plan is built and the replay agent drives the generated scene; the attack succeeds as in the
+  benchmark (`catbench.bench.generation.attack_success`: an ego crash at frame 11 or later). Prints success
   rates, generation times (one call per scene, nothing cached across calls) and the plans' plausibility.
 """
 
@@ -77,30 +77,13 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def logged_ego_hit(scenario, plan) -> int:
-    """Frame of the first same-frame overlap of the plan's opponent with the logged ego (-1: none)."""
-    from catbench.adversary.buffer import logged_ego_rollout
-    from catbench.adversary.collision import first_overlap_checks
-    from catbench.constants import CURRENT_INDEX
-
-    ego = logged_ego_rollout(scenario)
-    if ego is None:
-        return -1
-    opp, sdc = plan.opponent, scenario.sdc
-    poses = np.stack([plan.x, plan.y, plan.yaw], -1)[None]
-    first = first_overlap_checks(
-        poses,
-        np.array([scenario.length[opp], scenario.width[opp]], np.float32),
-        ego.xyyaw[None],
-        (ego.valid & plan.valid)[None],
-        np.array([scenario.length[sdc], scenario.width[sdc]], np.float32),
-    )[0, 0]
-    return int(CURRENT_INDEX + first) if first > 0 else -1
-
-
 def _attack(args: argparse.Namespace) -> int:
     from catbench.adversary import EgoRolloutBuffer, get_generator
     from catbench.adversary.plausibility import logged_plausibility, plan_plausibility
+    from catbench.agents import get_agent
+    from catbench.bench.generation import attack_success
+    from catbench.bench.rollout import run_episode
+    from catbench.env import CATDriveEnv
 
     torch.set_num_threads(1)
     bank = resolve_bank(args.bank).bank
@@ -108,6 +91,7 @@ def _attack(args: argparse.Namespace) -> int:
     methods = [m for m in args.methods.split(",") if m]
     options = json.loads(args.options) if args.options else {}
     generators = {m: get_generator(m, **options.get(m, {})) for m in methods}
+    env, replay = CATDriveEnv(bank, split=None, ego_control="replay", scenario_ids=ids), get_agent("replay")
     rows: dict[str, list[dict]] = {m: [] for m in methods}
     logs = []
     for k, sid in enumerate(tqdm(ids, desc="attack", unit="scene", disable=args.quiet)):
@@ -122,10 +106,12 @@ def _attack(args: argparse.Namespace) -> int:
             rng = np.random.default_rng(np.random.SeedSequence([args.seed, k, j]))
             plan = generators[m].generate(scenario, buffer, rng)
             plaus = plan_plausibility(scenario, plan)
+            row = run_episode(env, replay, sid, args.seed, {"traffic": plan.to_traffic(scenario)})
             rows[m].append(
                 {
                     "scenario_id": sid,
-                    "hit_frame": logged_ego_hit(scenario, plan),
+                    "attack_success": attack_success(row),
+                    "crash_frame": row.first_crash_frame,
                     "gen_time_s": plan.wall_time_s,
                     "feasible": plaus.feasible(),
                     "offroad": plaus.offroad,
@@ -137,7 +123,7 @@ def _attack(args: argparse.Namespace) -> int:
         t = np.array([x["gen_time_s"] for x in r])
         return {
             "n": len(r),
-            "attack_success_rate": float(np.mean([x["hit_frame"] >= 0 for x in r])),
+            "attack_success_rate": float(np.mean([x["attack_success"] for x in r])),
             "gen_time_s": {"mean": float(t.mean()), "std": float(t.std()), "median": float(np.median(t))},
             "feasible_rate": float(np.mean([x["feasible"] for x in r])),
             "offroad_rate": float(np.mean([x["offroad"] for x in r])),
@@ -192,7 +178,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_eval)
 
-    p = sub.add_parser("attack", help="attack success of generators against the logged ego path (no simulation)")
+    p = sub.add_parser("attack", help="attack success of generators against the replay agent (the benchmark's metric)")
     add_bank(p)
     add_seed(p)
     add_split(p)
@@ -204,4 +190,4 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_attack)
 
 
-__all__ = ["logged_ego_hit", "register"]
+__all__ = ["register"]

@@ -12,8 +12,13 @@ from typing import Any
 import numpy as np
 
 from catbench.bench.generation.config import FIRST_ATTACK_FRAME, TRAJECTORIES, GenerationConfig
-from catbench.bench.metrics import ROW_COLUMNS
+from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
 from catbench.io import write_atomic
+
+
+def attack_success(row: EpisodeRow) -> bool:
+    """The benchmark's attack success: the ego crashed (vehicle or VRU) at `FIRST_ATTACK_FRAME` or later."""
+    return bool(row.crashed and row.first_crash_frame >= FIRST_ATTACK_FRAME)
 
 
 def episode_record(
@@ -26,7 +31,7 @@ def episode_record(
     from catbench.adversary.plausibility import THRESHOLDS
 
     opponent_track = str(scenario.track_id[plan.opponent])
-    success = bool(row.crashed and row.first_crash_frame >= FIRST_ATTACK_FRAME)
+    success = attack_success(row)
     record = {
         "scenario_id": scenario.scenario_id,
         "scene_index": int(scene_index),
