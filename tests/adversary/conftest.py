@@ -1,12 +1,14 @@
-"""Hand-built scenes and a deterministic stand-in for the traffic prior, for the adversary tests."""
+"""Hand-built scenes (maps from `catbench.testing`) and a deterministic stand-in for the traffic prior, for the
+adversary tests."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from catbench import testing
 from catbench.constants import DT, N_FRAMES, N_FUTURE
-from catbench.scenario.types import AgentType, MapFeatureType, RoadMap, Scenario, TrafficLights
+from catbench.scenario.types import AgentType, MapFeatureType, Scenario
 
 T = np.arange(N_FRAMES) * DT
 """Time of each frame (s); frame 10 is t = 1.0 s."""
@@ -30,27 +32,7 @@ def make_scene(tracks: list[dict], sdc: int = 0, adversary: int = 1, edges: list
         ]
     )
     valid = np.stack([np.broadcast_to(np.asarray(t.get("valid", True), bool), N_FRAMES) for t in tracks])
-    pts = [np.asarray(e, np.float32) for e in edges]
-    starts = np.concatenate([[0], np.cumsum([len(p) for p in pts])]).astype(np.int64)
-    n_f = len(pts)
-    empty_csr = (np.zeros(n_f + 1, np.int64), np.zeros(0, np.int64))
-    road_map = RoadMap(
-        points=np.concatenate(pts).astype(np.float32) if pts else np.zeros((0, 2), np.float32),
-        feature_start=starts,
-        feature_type=np.full(n_f, MapFeatureType.ROAD_EDGE_BOUNDARY, np.int16),
-        feature_id=np.array([str(i) for i in range(n_f)]),
-        lane_width=np.full((int(starts[-1]), 2), np.nan, np.float32),
-        speed_limit=np.full(n_f, np.nan, np.float32),
-        entry_start=empty_csr[0],
-        entry_index=empty_csr[1],
-        exit_start=empty_csr[0],
-        exit_index=empty_csr[1],
-        left_start=empty_csr[0],
-        left_index=empty_csr[1],
-        right_start=empty_csr[0],
-        right_index=empty_csr[1],
-    )
-    lights = TrafficLights(np.zeros(0, np.int64), np.zeros((0, 2), np.float32), np.zeros((0, N_FRAMES), np.int8))
+    road_map = testing.road_map([(MapFeatureType.ROAD_EDGE_BOUNDARY, e) for e in edges])
     return Scenario(
         scenario_id="hand",
         source_scene_id="hand",
@@ -73,7 +55,7 @@ def make_scene(tracks: list[dict], sdc: int = 0, adversary: int = 1, edges: list
         adversary=adversary,
         adversary_rule="objects_of_interest",
         road_map=road_map,
-        traffic_lights=lights,
+        traffic_lights=testing.no_lights(),
     ).validate()
 
 

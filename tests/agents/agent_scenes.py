@@ -1,4 +1,4 @@
-"""Hand-built scenes for the agent tests: `catbench.sim.handmade` scenarios, optionally with mapped lanes."""
+"""Hand-built scenes for the agent tests: `catbench.testing` scenarios, optionally with mapped lanes."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from catbench.scenario.types import MapFeatureType, RoadMap, Scenario
-from catbench.sim.handmade import constant_track, handmade_scenario
+from catbench.scenario.types import MapFeatureType, Scenario
+from catbench.testing import constant_track, handmade_scenario, with_features
 
 EDGES = [np.array([[-50.0, 4.0], [400.0, 4.0]]), np.array([[-50.0, -4.0], [400.0, -4.0]])]
 """A straight road 8 m wide along the x axis."""
@@ -18,23 +18,8 @@ FAR_AWAY = constant_track(500.0, 500.0, 0.0, 0.0)
 
 def with_lanes(scenario: Scenario, lanes: Sequence[tuple[np.ndarray, float]]) -> Scenario:
     """`scenario` with lane centrelines `(points [K, 2], speed limit m/s or NaN)` added to its map."""
-    old = scenario.road_map
-    lane_type = int(MapFeatureType.LANE_SURFACE_STREET)
-    pts = [np.asarray(p, np.float32) for p, _ in lanes]
-    counts = np.array([len(p) for p in pts], np.int64)
-    n_f = old.n_features + len(pts)
-    csr = np.zeros(n_f + 1, np.int64)
-    empty = np.zeros(0, np.int64)
-    road_map = RoadMap(
-        points=np.concatenate([old.points, *pts]),
-        feature_start=np.concatenate([old.feature_start, old.feature_start[-1] + np.cumsum(counts)]),
-        feature_type=np.concatenate([old.feature_type, np.full(len(pts), lane_type, np.int16)]),
-        feature_id=np.concatenate([old.feature_id, [f"lane{i}" for i in range(len(pts))]]),
-        lane_width=np.full((len(old.points) + int(counts.sum()), 2), np.nan, np.float32),
-        speed_limit=np.concatenate([old.speed_limit, [v for _, v in lanes]]).astype(np.float32),
-        entry_start=csr, entry_index=empty, exit_start=csr, exit_index=empty,
-        left_start=csr, left_index=empty, right_start=csr, right_index=empty,
-    )  # fmt: skip
+    features = [(MapFeatureType.LANE_SURFACE_STREET, p) for p, _ in lanes]
+    road_map = with_features(scenario.road_map, features, [v for _, v in lanes])
     return scenario.replace(road_map=road_map).validate()
 
 

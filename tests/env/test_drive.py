@@ -11,7 +11,7 @@ from catbench.env import CATDriveEnv, TrafficOverride, default_config
 from catbench.env.traffic import AgentFuture
 from catbench.scenario.bank import Bank, write_bank
 from catbench.scenario.types import ScenarioError
-from catbench.sim.handmade import constant_track, handmade_scenario
+from catbench.testing import constant_track, handmade_scenario
 
 EDGES = [np.array([[-50.0, 4.0], [250.0, 4.0]]), np.array([[-50.0, -4.0], [250.0, -4.0]])]
 SDC = constant_track(0.0, 0.0, 0.0, 10.0)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from catbench import testing
 from catbench.constants import CURRENT_INDEX, DT, N_FRAMES
-from catbench.scenario.types import MapFeatureType, RoadMap, Scenario, TrafficLights
+from catbench.scenario.types import MapFeatureType, RoadMap, Scenario
 
 ROAD_HALF_WIDTH = 4.0
 """Edges at y = +-4 m; lanes centred at y = -2 (eastbound, +x) and y = +2 (westbound, -x)."""
@@ -18,34 +19,11 @@ def road_map(x0: float = -150.0, x1: float = 250.0, spacing: float = 0.5) -> Roa
     # Road on the left of each edge's direction (the WOMD convention): south edge eastwards, north edge westwards.
     south = np.stack([xs, np.full_like(xs, -ROAD_HALF_WIDTH)], -1)
     north = np.stack([xs[::-1], np.full_like(xs, ROAD_HALF_WIDTH)], -1)
-    lines = [east, west, south, north]
-    types = [
-        MapFeatureType.LANE_SURFACE_STREET,
-        MapFeatureType.LANE_SURFACE_STREET,
-        MapFeatureType.ROAD_EDGE_BOUNDARY,
-        MapFeatureType.ROAD_EDGE_BOUNDARY,
-    ]
-    points = np.concatenate(lines).astype(np.float32)
-    start = np.concatenate([[0], np.cumsum([len(p) for p in lines])]).astype(np.int64)
-    n_f = len(lines)
-    empty = np.zeros(n_f + 1, np.int64)
-    width = np.full((len(points), 2), np.nan, np.float32)
-    width[: len(east) + len(west)] = 2.0
-    return RoadMap(
-        points=points,
-        feature_start=start,
-        feature_type=np.array([t.value for t in types], np.int16),
-        feature_id=np.array([f"f{i}" for i in range(n_f)]),
-        lane_width=width,
-        speed_limit=np.array([15.0, 15.0, np.nan, np.nan], np.float32),
-        entry_start=empty.copy(),
-        entry_index=np.zeros(0, np.int64),
-        exit_start=empty.copy(),
-        exit_index=np.zeros(0, np.int64),
-        left_start=empty.copy(),
-        left_index=np.zeros(0, np.int64),
-        right_start=empty.copy(),
-        right_index=np.zeros(0, np.int64),
+    lane, edge = MapFeatureType.LANE_SURFACE_STREET, MapFeatureType.ROAD_EDGE_BOUNDARY
+    return testing.road_map(
+        [(lane, east), (lane, west), (edge, south), (edge, north)],
+        half_width=[2.0, 2.0, np.nan, np.nan],
+        speed_limit=[15.0, 15.0, np.nan, np.nan],
     )
 
 
@@ -96,9 +74,7 @@ def scene(
         adversary=1,
         adversary_rule="objects_of_interest",
         road_map=road_map(),
-        traffic_lights=TrafficLights(
-            lane=np.zeros(0, np.int64), stop_point=np.zeros((0, 2), np.float32), state=np.zeros((0, N_FRAMES), np.int8)
-        ),
+        traffic_lights=testing.no_lights(),
     ).validate()
 
 

@@ -18,43 +18,10 @@ from catbench.prior.routing import (
     walk,
 )
 from catbench.scenario.types import MapFeatureType, RoadMap
+from catbench.testing import road_map
 
 LANE = MapFeatureType.LANE_SURFACE_STREET
 EDGE = MapFeatureType.ROAD_EDGE_BOUNDARY
-
-
-def road_map(features: list[tuple[MapFeatureType, np.ndarray]], exits=None, neighbours=None) -> RoadMap:
-    """A map of (type, polyline) features; `exits` / `neighbours` map a feature index to linked feature indices."""
-    points = np.concatenate([np.asarray(p, np.float32) for _, p in features])
-    start = np.concatenate([[0], np.cumsum([len(p) for _, p in features])]).astype(np.int64)
-    n = len(features)
-
-    def csr(links):
-        links = links or {}
-        rows = [list(links.get(i, [])) for i in range(n)]
-        return np.concatenate([[0], np.cumsum([len(r) for r in rows])]).astype(np.int64), np.array(
-            [j for r in rows for j in r], np.int64
-        )
-
-    empty = csr(None)
-    exit_start, exit_index = csr(exits)
-    left_start, left_index = csr(neighbours)
-    return RoadMap(
-        points=points,
-        feature_start=start,
-        feature_type=np.array([t.value for t, _ in features], np.int16),
-        feature_id=np.array([f"f{i}" for i in range(n)]),
-        lane_width=np.full((len(points), 2), np.nan, np.float32),
-        speed_limit=np.full(n, np.nan, np.float32),
-        entry_start=empty[0],
-        entry_index=empty[1],
-        exit_start=exit_start,
-        exit_index=exit_index,
-        left_start=left_start,
-        left_index=left_index,
-        right_start=empty[0].copy(),
-        right_index=empty[1].copy(),
-    )
 
 
 def corner_map() -> RoadMap:

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from catbench.sim.handmade import constant_track, handmade_scenario
 from catbench.sim.route import ARRIVAL_COMPLETION, build_route, logged_ego_poses
+from catbench.testing import constant_track, handmade_scenario
 
 
 def scenario_with_sdc(track, valid=None):

@@ -8,8 +8,8 @@ import pytest
 from catbench.geometry import boxes_overlap, make_boxes
 from catbench.scenario.types import AgentType
 from catbench.sim.compiler import CompilerConfig, SceneCache
-from catbench.sim.handmade import constant_track, handmade_scenario
 from catbench.sim.simulation import AgentTracks, SimConfig, Simulation, interpolate_tracks
+from catbench.testing import constant_track, handmade_scenario
 
 SDC = constant_track(0.0, 0.0, 0.0, 10.0)  # east at 10 m/s
 PARKED = constant_track(0.0, 60.0, 0.0, 0.0)  # out of the way
