@@ -5,7 +5,8 @@ For a fixed short run on the bank's train split, in one process and one torch th
 - `train_steps_per_s` per pipeline: env steps per second of the updating phase of a run (after its warm-up of
   random actions, timed from the run's own wall clock), with the lean update path (`catbench.train.lean`);
 - `sb3_train_steps_per_s`: the same for `replay` with SB3's own update, the in-run reference for the lean path;
-- `sweep_steps_per_s`: `workers` runs at once (the sweep's default parallelism), their steps/s added up.
+- `sweep_steps_per_s`: `workers` runs at once (the sweep's default parallelism), their steps/s added up;
+- `targets.closed_loop_wall_per_step_vs_replay`: the closed-loop run's wall time per env step over the replay run's.
 The targets are the project's: one run >= 1.5x and the sweep >= 2.5x the 73 steps/s of one plain SB3 process (measured
 on a quiet 2-core machine); on a machine shared with other jobs, compare the in-run SB3 reference instead.
 """
@@ -29,6 +30,8 @@ PLAIN_SB3_STEPS_PER_S = 73.0
 """One plain SB3 TD3 process at the paper's settings on a quiet 2-core machine (the project's reference measurement)."""
 RUN_TARGET = 1.5
 SWEEP_TARGET = 2.5
+CLOSED_LOOP_OVERHEAD_TARGET = 1.15
+"""The closed-loop run's wall time per env step at most this times the replay run's (CAT's "cheap in the loop")."""
 
 
 def bare_env_steps_per_s(bank: Bank, steps: int, seed: int) -> float:
@@ -93,6 +96,10 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
         "slowest_run_vs_in_run_sb3": best_run / record["sb3_train_steps_per_s"],
         "sweep_vs_in_run_sb3": record["sweep_steps_per_s"] / record["sb3_train_steps_per_s"],
     }
+    runs = record["train_steps_per_s"]
+    if "replay" in runs and "closed_loop" in runs:
+        record["targets"]["closed_loop_overhead_max"] = CLOSED_LOOP_OVERHEAD_TARGET
+        record["targets"]["closed_loop_wall_per_step_vs_replay"] = runs["replay"] / runs["closed_loop"]
     record["load_average_1min"] = os.getloadavg()[0]
     record["cpu_count"] = os.cpu_count()
     return record

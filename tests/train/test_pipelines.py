@@ -210,3 +210,28 @@ def test_scene_memo_cat_plans_as_cat_and_asks_the_prior_once_per_scene(synthetic
     cand = memo.scene_candidates(scenes[0], scenes[0].adversary)[0]
     with pytest.raises(ValueError, match="read-only"):
         cand[0, 0, 0] = 0.0
+
+
+def test_lean_batches_are_sb3s_and_its_adam_stays_fused_after_a_restore(synthetic_bank, tmp_path):
+    config = replace(default_config().for_steps(1000, learning_starts=0), **TINY)
+    model = make_model(CATDriveEnv(synthetic_bank), config, seed=1, update="lean")
+    buffer, rng = model.replay_buffer, np.random.default_rng(1)
+    for name in ("observations", "next_observations", "actions", "rewards"):
+        getattr(buffer, name)[:300] = rng.normal(size=getattr(buffer, name)[:300].shape)
+    buffer.dones[:300] = rng.random((300, 1)) < 0.3
+    buffer.timeouts[:300] = rng.random((300, 1)) < 0.5  # a time-out is not terminal: its done must read 0
+    buffer.pos = 300
+    set_random_seed(5)
+    ours = model._sample(64)
+    set_random_seed(5)
+    theirs = buffer.sample(64)
+    for a, b in zip(ours, (theirs.observations, theirs.actions, theirs.next_observations, theirs.rewards,
+                           theirs.dones), strict=True):  # fmt: skip
+        assert a.shape == b.shape and a.dtype == b.dtype
+        torch.testing.assert_close(a, b, atol=0, rtol=0)
+    assert 0 < float(ours[4].sum()) < 64
+    for group in model.critic.optimizer.param_groups:
+        group["fused"] = None  # as an SB3-trained checkpoint stores it
+    model.save(tmp_path / "m.zip")
+    model.set_parameters(str(tmp_path / "m.zip"))
+    assert all(g["fused"] for net in (model.actor, model.critic) for g in net.optimizer.param_groups)
