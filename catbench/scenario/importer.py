@@ -761,6 +761,33 @@ def _cat500_split(source_file: str) -> str:
     return "train" if int(match.group(1)) < CAT500_TRAIN_FILES else "test"
 
 
+def _convert_files(
+    source: SceneSource, window_stride: int | None, progress: bool
+) -> tuple[dict[str, Converted], dict[str, str]]:
+    """Every file of `source` converted, or the reason it was not (a file a dataset summary lists but the source
+    lacks included); only the files the summary lists, when it has one."""
+    results: dict[str, Converted] = {}
+    failures: dict[str, str] = {}
+    bar = tqdm(source, total=source.total, unit="file", desc="import", disable=not progress, leave=False)
+    for source_file, data in bar:
+        try:
+            if isinstance(data, ScenarioError):
+                raise data
+            results[source_file] = convert_record(safe_loads(data, source_file), source_file, window_stride)
+        except RecordError as err:
+            failures[source_file] = err.reason
+        except ScenarioError as err:
+            failures[source_file] = str(err).removeprefix(f"{source_file}: ")
+    bar.close()
+    if source.listed is not None:  # a dataset summary defines which files belong to the source
+        results = {f: r for f, r in results.items() if f in source.listed}
+        failures = {f: r for f, r in failures.items() if f in source.listed}
+        seen = set(results) | set(failures)
+        for missing in source.listed - seen:
+            failures[missing] = f"listed in {SUMMARY_FILE} but not found in the source"
+    return results, failures
+
+
 def import_scenes(
     src: str | Path,
     out: str | Path,
@@ -781,25 +808,7 @@ def import_scenes(
     if window_stride is not None and window_stride < 1:
         raise ScenarioError(f"window_stride must be >= 1, got {window_stride}")
     source = SceneSource(src)
-    results: dict[str, Converted] = {}
-    failures: dict[str, str] = {}
-    bar = tqdm(source, total=source.total, unit="file", desc="import", disable=not progress, leave=False)
-    for source_file, data in bar:
-        try:
-            if isinstance(data, ScenarioError):
-                raise data
-            results[source_file] = convert_record(safe_loads(data, source_file), source_file, window_stride)
-        except RecordError as err:
-            failures[source_file] = err.reason
-        except ScenarioError as err:
-            failures[source_file] = str(err).removeprefix(f"{source_file}: ")
-    bar.close()
-    if source.listed is not None:  # a dataset summary defines which files belong to the source
-        results = {f: r for f, r in results.items() if f in source.listed}
-        failures = {f: r for f, r in failures.items() if f in source.listed}
-        seen = set(results) | set(failures)
-        for missing in source.listed - seen:
-            failures[missing] = f"listed in {SUMMARY_FILE} but not found in the source"
+    results, failures = _convert_files(source, window_stride, progress)
     files = sorted(set(results) | set(failures), key=natural_key)
     if not files:
         problems = "".join(f"; {p['reason']}" for p in source.problems)

@@ -301,9 +301,15 @@ def test_short_scene_and_other_frame_rates_are_refused_with_the_reason():
 
 
 def test_isolated_dropped_frames_keep_the_scene_at_10_hz():
+    """One 0.2 s gap (as in a few WOMD logs) keeps the scene: 91 frames at dt 0.1, every frame the record's own
+    position (nothing resampled across the gap), the SDC valid throughout."""
     record = make_record()
-    record["metadata"]["ts"][30:] += np.float32(0.1)  # one 0.2 s gap, as in a few WOMD logs
-    one(record)
+    record["metadata"]["ts"][30:] += np.float32(0.1)
+    s = one(record)
+    assert s.dt == pytest.approx(0.1) and s.n_frames == 91 and s.valid[s.sdc].all()
+    logged = record["tracks"]["sdc"]["state"]["position"]
+    np.testing.assert_allclose(s.x[s.sdc], logged[:, 0] - s.offset[0], atol=1e-3)
+    np.testing.assert_allclose(np.diff(s.x[s.sdc]), SDC_SPEED * DT, atol=1e-3)  # one frame per record sample
 
 
 # ---------------------------------------------------------------------------------------------------------------

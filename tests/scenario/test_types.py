@@ -201,10 +201,19 @@ def test_validate_names_the_broken_field(case):
 
 
 def test_values_on_invalid_frames_are_not_checked():
+    """NaN / inf on frames where an agent is invalid pass; the same values on a valid frame name the field."""
     s = make_scenario()
     yaw = s.yaw.copy()
-    yaw[2, 5] = np.nan
-    s.replace(yaw=yaw, x=np.where(s.valid, s.x, np.inf).astype(np.float32)).validate()
+    yaw[2, 5] = np.nan  # the pedestrian is invalid before frame 20
+    ok = s.replace(yaw=yaw, x=np.where(s.valid, s.x, np.inf).astype(np.float32))
+    assert ok.validate() is ok
+    yaw[2, 25] = np.nan
+    with pytest.raises(ScenarioError, match=r"^yaw: "):
+        s.replace(yaw=yaw).validate()
+    x = s.x.copy()
+    x[0, 3] = np.inf
+    with pytest.raises(ScenarioError, match=r"^x: "):
+        s.replace(x=x).validate()
 
 
 def test_traffic_light_without_lane_in_map():

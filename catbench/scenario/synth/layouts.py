@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from catbench.constants import DT, N_FRAMES
@@ -153,6 +155,100 @@ def _intersection(rng: np.random.Generator) -> tuple[_Map, Route, Route]:
     return m, (sdc_lanes, sdc_s0), (adv_lanes, adv_s0)
 
 
+def _t_junction_markings(
+    m: _Map,
+    lengths: tuple[float, float, float],
+    half: tuple[float, float],
+    corner: tuple[float, float],
+    r_c: float,
+    cw: float,
+    d_y: float,
+) -> None:
+    """The T-junction's road edges (rounded corners of radius r_c), crosswalks of width cw, walkways, stop sign."""
+    l_w, l_e, l_s = lengths
+    w_m, w_s = half
+    h_m, h_s = corner
+    m.edges.append(_resample(_line((-l_w, w_m), (l_e, w_m))))
+    m.edges.append(
+        _resample(
+            _chain(
+                _line((-l_w, -w_m), (-h_s, -w_m)),
+                _arc((-h_s, -h_m), r_c, np.pi / 2, 0.0),
+                _line((-w_s, -h_m), (-w_s, -l_s)),
+            )
+        )
+    )
+    m.edges.append(
+        _resample(
+            _chain(
+                _line((w_s, -l_s), (w_s, -h_m)),
+                _arc((h_s, -h_m), r_c, np.pi, np.pi / 2),
+                _line((h_s, -w_m), (l_e, -w_m)),
+            )
+        )
+    )
+    y0, y1, xs = -(h_m + 0.5), -(h_m + 0.5 + cw), w_s + 0.5
+    m.crosswalks.append(np.array([[-xs, y0], [xs, y0], [xs, y1], [-xs, y1]]))
+    m.walkways.append(_line((-w_s - 3.0, 0.5 * (y0 + y1)), (w_s + 3.0, 0.5 * (y0 + y1))))
+    for sign in (-1.0, 1.0):
+        x0, x1, ys = sign * (h_s + 0.5), sign * (h_s + 0.5 + cw), w_m + 0.5
+        m.crosswalks.append(np.array([[x0, -ys], [x0, ys], [x1, ys], [x1, -ys]]))
+        m.walkways.append(_line((0.5 * (x0 + x1), -w_m - 3.0), (0.5 * (x0 + x1), w_m + 3.0)))
+    m.stop_signs.append(np.array([w_s + 1.0, -d_y]))
+
+
+@dataclass(frozen=True)
+class _TLanes:
+    """The T-junction's lanes: per road and direction the lane pieces of each lane (index 0 = innermost), and the
+    connectors through the junction."""
+
+    eb_in: list
+    eb_out: list
+    wb_in: list
+    wb_out: list
+    nb_in: list
+    sb_out: list
+    through_eb: list
+    through_wb: list
+    wb_left: int
+    stem_left: int
+    stem_right: int
+
+
+def _t_junction_routes(m: _Map, rng: np.random.Generator, tl: _TLanes) -> tuple[_Map, Route, Route]:
+    """One of five SDC / adversary pairings: the SDC through on the main road or turning out of the stem."""
+    eb_in, eb_out, wb_in, wb_out, nb_in, sb_out = tl.eb_in, tl.eb_out, tl.wb_in, tl.wb_out, tl.nb_in, tl.sb_out
+    n_m, n_s = len(eb_in), len(nb_in)
+    variant = int(rng.integers(5))
+    if variant <= 2:  # SDC on the main road eastbound, through the junction
+        i = n_m - 1 if variant == 1 else 0
+        sdc = [eb_in[i][0], tl.through_eb[i], eb_out[i][0]]
+        sdc_s0 = m.lanes[eb_in[i][0]].length - rng.uniform(15.0, 50.0)
+        if variant == 0:
+            adv = [nb_in[0][0], tl.stem_left, wb_out[0][0]]
+        elif variant == 1:
+            adv = [nb_in[n_s - 1][0], tl.stem_right, eb_out[n_m - 1][0]]
+        else:
+            adv = [wb_in[0][0], tl.wb_left, sb_out[0][0]]
+        adv_s0 = m.lanes[adv[0]].length - rng.uniform(5.0, 25.0)
+    else:  # SDC from the stem, turning into the main road; the adversary has the priority
+        if variant == 3:
+            sdc = [nb_in[0][0], tl.stem_left, wb_out[0][0]]
+            j = int(rng.integers(n_m))
+            adv = (
+                [wb_in[j][0], tl.through_wb[j], wb_out[j][0]]
+                if rng.random() < 0.5
+                else [eb_in[0][0], tl.through_eb[0], eb_out[0][0]]
+            )
+        else:
+            sdc = [nb_in[n_s - 1][0], tl.stem_right, eb_out[n_m - 1][0]]
+            adv = [eb_in[n_m - 1][0], tl.through_eb[n_m - 1], eb_out[n_m - 1][0]]
+        sdc_s0 = m.lanes[sdc[0]].length - rng.uniform(5.0, 20.0)
+        adv_s0 = m.lanes[adv[0]].length - rng.uniform(25.0, 60.0)
+        m.quiet = {lane[0]: 120.0 for lane in (*eb_in, *wb_in)}  # it turns after the adversary, in a gap
+    return m, (sdc, sdc_s0), (adv, adv_s0)
+
+
 def _t_junction(rng: np.random.Generator) -> tuple[_Map, Route, Route]:
     """A main road along x with a stem to the south; the stem yields (stop sign), left turns yield to through."""
     m = _Map()
@@ -223,62 +319,9 @@ def _t_junction(rng: np.random.Generator) -> tuple[_Map, Route, Route]:
         nb_in[0][-1], wb_out[0][0], pts, cruise=_turn_speed(radius, speed), priority=0, movement="left"
     )
 
-    m.edges.append(_resample(_line((-l_w, w_m), (l_e, w_m))))
-    m.edges.append(
-        _resample(
-            _chain(
-                _line((-l_w, -w_m), (-h_s, -w_m)),
-                _arc((-h_s, -h_m), r_c, np.pi / 2, 0.0),
-                _line((-w_s, -h_m), (-w_s, -l_s)),
-            )
-        )
-    )
-    m.edges.append(
-        _resample(
-            _chain(
-                _line((w_s, -l_s), (w_s, -h_m)),
-                _arc((h_s, -h_m), r_c, np.pi, np.pi / 2),
-                _line((h_s, -w_m), (l_e, -w_m)),
-            )
-        )
-    )
-    y0, y1, xs = -(h_m + 0.5), -(h_m + 0.5 + cw), w_s + 0.5
-    m.crosswalks.append(np.array([[-xs, y0], [xs, y0], [xs, y1], [-xs, y1]]))
-    m.walkways.append(_line((-w_s - 3.0, 0.5 * (y0 + y1)), (w_s + 3.0, 0.5 * (y0 + y1))))
-    for sign in (-1.0, 1.0):
-        x0, x1, ys = sign * (h_s + 0.5), sign * (h_s + 0.5 + cw), w_m + 0.5
-        m.crosswalks.append(np.array([[x0, -ys], [x0, ys], [x1, ys], [x1, -ys]]))
-        m.walkways.append(_line((0.5 * (x0 + x1), -w_m - 3.0), (0.5 * (x0 + x1), w_m + 3.0)))
-    m.stop_signs.append(np.array([w_s + 1.0, -d_y]))
-
-    variant = int(rng.integers(5))
-    if variant <= 2:  # SDC on the main road eastbound, through the junction
-        i = n_m - 1 if variant == 1 else 0
-        sdc = [eb_in[i][0], through_eb[i], eb_out[i][0]]
-        sdc_s0 = m.lanes[eb_in[i][0]].length - rng.uniform(15.0, 50.0)
-        if variant == 0:
-            adv = [nb_in[0][0], stem_left, wb_out[0][0]]
-        elif variant == 1:
-            adv = [nb_in[n_s - 1][0], stem_right, eb_out[n_m - 1][0]]
-        else:
-            adv = [wb_in[0][0], wb_left, sb_out[0][0]]
-        adv_s0 = m.lanes[adv[0]].length - rng.uniform(5.0, 25.0)
-    else:  # SDC from the stem, turning into the main road; the adversary has the priority
-        if variant == 3:
-            sdc = [nb_in[0][0], stem_left, wb_out[0][0]]
-            j = int(rng.integers(n_m))
-            adv = (
-                [wb_in[j][0], through_wb[j], wb_out[j][0]]
-                if rng.random() < 0.5
-                else [eb_in[0][0], through_eb[0], eb_out[0][0]]
-            )
-        else:
-            sdc = [nb_in[n_s - 1][0], stem_right, eb_out[n_m - 1][0]]
-            adv = [eb_in[n_m - 1][0], through_eb[n_m - 1], eb_out[n_m - 1][0]]
-        sdc_s0 = m.lanes[sdc[0]].length - rng.uniform(5.0, 20.0)
-        adv_s0 = m.lanes[adv[0]].length - rng.uniform(25.0, 60.0)
-        m.quiet = {lane[0]: 120.0 for lane in (*eb_in, *wb_in)}  # it turns after the adversary, in a gap
-    return m, (sdc, sdc_s0), (adv, adv_s0)
+    _t_junction_markings(m, (l_w, l_e, l_s), (w_m, w_s), (h_m, h_s), r_c, cw, d_y)
+    lanes = _TLanes(eb_in, eb_out, wb_in, wb_out, nb_in, sb_out, through_eb, through_wb, wb_left, stem_left, stem_right)
+    return _t_junction_routes(m, rng, lanes)
 
 
 def _merge(rng: np.random.Generator) -> tuple[_Map, Route, Route]:

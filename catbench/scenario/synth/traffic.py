@@ -138,16 +138,9 @@ def _envelope(m: _Map, path: _Path, factor: float, n_grid: int) -> np.ndarray:
     return env
 
 
-def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """IDM along each agent's path at 10 Hz; returns path coordinate s, speed v ([N, T]) and `alive` (the front of the
-    vehicle has not yet left the end of its path)."""
-    n, ar = len(agents), np.arange(len(agents))
-    length = np.array([a.length for a in agents])
-    plen = np.array([a.path.length for a in agents])
-    a_max = np.array([a.a_max for a in agents])
-    static = np.array([a.static for a in agents])
-    n_grid = int(plen.max() / 0.5) + 2
-    env = np.stack([_envelope(m, a.path, a.factor, n_grid) for a in agents])
+def _pair_relations(m: _Map, agents: list[_Agent]) -> tuple[np.ndarray, ...]:
+    """[N, N] `_pair_map` of every ordered pair (offset 0, window (inf, -inf), projection floor -inf without one)."""
+    n = len(agents)
     offset, lo, hi = np.zeros((n, n)), np.full((n, n), np.inf), np.full((n, n), -np.inf)
     lo_proj = np.full((n, n), -np.inf)
     for i, ai in enumerate(agents):
@@ -155,27 +148,98 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
             rel = None if i == j else _pair_map(m, ai.path, aj.path)
             if rel is not None:
                 offset[i, j], lo[i, j], hi[i, j], lo_proj[i, j] = rel
-    half_sum = 0.5 * (length[:, None] + length[None, :])
-    # the first connector on each path (one junction per map)
-    index = {int(lane): k for k, lane in enumerate(junction.lanes)}
-    ctrl = np.full(n, -1)
-    ctrl_s = np.full(n, np.inf)
-    for i, a in enumerate(agents):
-        for p, lane in enumerate(a.path.lanes):
-            if lane in index:
-                ctrl[i], ctrl_s[i] = index[lane], a.path.starts[p]
-                break
-    has_ctrl, kk = ctrl >= 0, np.maximum(ctrl, 0)
-    n_conn = len(junction.lanes)
-    prio = junction.priority[kk] if n_conn else np.zeros(n, np.int64)
-    if n_conn:  # [i, j]: j's connector conflicts with i's; the conflict zone in j's path coordinate
-        conflict = junction.conflict[kk[:, None], kk[None, :]] & has_ctrl[:, None] & has_ctrl[None, :]
-        zone_in = ctrl_s[None, :] + junction.zone_in[kk[:, None], kk[None, :]]
-        zone_out = ctrl_s[None, :] + junction.zone_out[kk[:, None], kk[None, :]]
-        outranks = prio[None, :] > prio[:, None]
+    return offset, lo, hi, lo_proj
 
+
+@dataclass
+class _Control:
+    """Each agent's first connector through the junction (one junction per map) and the pairwise conflicts there.
+
+    Attributes:
+      kk: [N] the connector's index in `junction.lanes` (0 where `has_ctrl` is False); ctrl_s: [N] where it starts
+        on the agent's path (its stop line); conflict, zone_in, zone_out, outranks: [N, N] as `_simulate` reads them.
+    """
+
+    junction: _Junction
+    has_ctrl: np.ndarray
+    kk: np.ndarray
+    ctrl_s: np.ndarray
+    prio: np.ndarray
+    conflict: np.ndarray | None = None
+    zone_in: np.ndarray | None = None
+    zone_out: np.ndarray | None = None
+    outranks: np.ndarray | None = None
+
+    @staticmethod
+    def of(junction: _Junction, agents: list[_Agent]) -> _Control:
+        n = len(agents)
+        index = {int(lane): k for k, lane in enumerate(junction.lanes)}
+        ctrl = np.full(n, -1)
+        ctrl_s = np.full(n, np.inf)
+        for i, a in enumerate(agents):
+            for p, lane in enumerate(a.path.lanes):
+                if lane in index:
+                    ctrl[i], ctrl_s[i] = index[lane], a.path.starts[p]
+                    break
+        has_ctrl, kk = ctrl >= 0, np.maximum(ctrl, 0)
+        prio = junction.priority[kk] if len(junction.lanes) else np.zeros(n, np.int64)
+        control = _Control(junction, has_ctrl, kk, ctrl_s, prio)
+        if len(junction.lanes):  # [i, j]: j's connector conflicts with i's; the conflict zone in j's path coordinate
+            control.conflict = junction.conflict[kk[:, None], kk[None, :]] & has_ctrl[:, None] & has_ctrl[None, :]
+            control.zone_in = ctrl_s[None, :] + junction.zone_in[kk[:, None], kk[None, :]]
+            control.zone_out = ctrl_s[None, :] + junction.zone_out[kk[:, None], kk[None, :]]
+            control.outranks = prio[None, :] > prio[:, None]
+        return control
+
+    def must_stop_at_start(self, s: np.ndarray, length: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Agents that start before a red / yellow light or a higher-priority connector, and their stop gaps."""
+        junction, kk, prio = self.junction, self.kk, self.prio
+        stop_gap = self.ctrl_s - (s + 0.5 * length)
+        must_stop = (
+            self.has_ctrl
+            & (stop_gap > 0)
+            & (
+                junction.red[kk, 0]
+                | junction.yellow[kk, 0]
+                | (junction.conflict[kk] & (junction.priority[None] > prio[:, None])).any(axis=1)
+            )
+        )
+        return must_stop, stop_gap
+
+    def stop_gap(self, t: int, s: np.ndarray, v: np.ndarray, length: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        """[N] distance to the stop line of the agents that must stop there at frame t, inf for the others."""
+        junction, kk, ctrl_s, has_ctrl = self.junction, self.kk, self.ctrl_s, self.has_ctrl
+        front, rear = s + 0.5 * length, s - 0.5 * length
+        before = has_ctrl & (front < ctrl_s)
+        stop_gap = ctrl_s - front
+        soft, hard = stop_gap >= v * v / 6.0, stop_gap >= v * v / 12.0
+        will_stop = before & ((junction.red[kk, t] & hard) | (junction.yellow[kk, t] & soft))
+        # i waits at its stop line for every j on a conflicting connector that has not yet cleared the
+        # conflict zone and is either committed (past its own stop line) or outranks i and is due there soon
+        committed = has_ctrl & (front >= ctrl_s) & alive
+        approaching = before & ~will_stop & alive & (stop_gap < GAP_HORIZON)
+        due = (self.zone_in - front[None, :]) < GAP_ACCEPTANCE * np.maximum(v, 3.0)[None, :]
+        uncleared = rear[None, :] <= self.zone_out
+        threat = self.conflict & uncleared & (committed[None, :] | (approaching[None, :] & self.outranks & due))
+        stop = will_stop | (before & hard & threat.any(axis=1))
+        return np.where(stop, np.maximum(stop_gap, 0.0), np.inf)
+
+
+def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """IDM along each agent's path at 10 Hz; returns path coordinate s, speed v ([N, T]) and `alive` (the front of the
+    vehicle has not yet left the end of its path)."""
+    ar = np.arange(len(agents))
+    length = np.array([a.length for a in agents])
+    plen = np.array([a.path.length for a in agents])
+    a_max = np.array([a.a_max for a in agents])
+    static = np.array([a.static for a in agents])
+    n_grid = int(plen.max() / 0.5) + 2
+    env = np.stack([_envelope(m, a.path, a.factor, n_grid) for a in agents])
+    offset, lo, hi, lo_proj = _pair_relations(m, agents)
+    half_sum = 0.5 * (length[:, None] + length[None, :])
+    control = _Control.of(junction, agents)
+    n_conn = len(junction.lanes)
     s = np.array([a.s0 for a in agents])
-    v = np.zeros(n)
 
     def leaders(s: np.ndarray, alive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sj = s[None, :]
@@ -191,20 +255,11 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
     v = np.array([a.v_frac for a in agents]) * env[ar, np.clip((s / 0.5).astype(int), 0, n_grid - 1)]
     v = np.minimum(v, np.sqrt(6.0 * np.maximum(np.nan_to_num(gap, posinf=1e6) - IDM_GAP, 0.0)))
     if n_conn:
-        stop_gap = ctrl_s - (s + 0.5 * length)
-        must_stop = (
-            has_ctrl
-            & (stop_gap > 0)
-            & (
-                junction.red[kk, 0]
-                | junction.yellow[kk, 0]
-                | (junction.conflict[kk] & (junction.priority[None] > prio[:, None])).any(axis=1)
-            )
-        )
+        must_stop, stop_gap = control.must_stop_at_start(s, length)
         v = np.where(must_stop, np.minimum(v, np.sqrt(6.0 * np.maximum(stop_gap - IDM_GAP, 0.0))), v)
     v[static] = 0.0
 
-    out_s, out_v = np.zeros((n, N_FRAMES)), np.zeros((n, N_FRAMES))
+    out_s, out_v = np.zeros((len(agents), N_FRAMES)), np.zeros((len(agents), N_FRAMES))
     for t in range(N_FRAMES):
         out_s[:, t], out_v[:, t] = s, v
         if t == N_FRAMES - 1:
@@ -214,20 +269,7 @@ def _simulate(m: _Map, junction: _Junction, agents: list[_Agent]) -> tuple[np.nd
         has_lead = np.isfinite(gap)
         v_lead = np.where(has_lead, v[lead], 0.0)
         if n_conn:
-            front, rear = s + 0.5 * length, s - 0.5 * length
-            before = has_ctrl & (front < ctrl_s)
-            stop_gap = ctrl_s - front
-            soft, hard = stop_gap >= v * v / 6.0, stop_gap >= v * v / 12.0
-            will_stop = before & ((junction.red[kk, t] & hard) | (junction.yellow[kk, t] & soft))
-            # i waits at its stop line for every j on a conflicting connector that has not yet cleared the
-            # conflict zone and is either committed (past its own stop line) or outranks i and is due there soon
-            committed = has_ctrl & (front >= ctrl_s) & alive
-            approaching = before & ~will_stop & alive & (stop_gap < GAP_HORIZON)
-            due = (zone_in - front[None, :]) < GAP_ACCEPTANCE * np.maximum(v, 3.0)[None, :]
-            uncleared = rear[None, :] <= zone_out
-            threat = conflict & uncleared & (committed[None, :] | (approaching[None, :] & outranks & due))
-            stop = will_stop | (before & hard & threat.any(axis=1))
-            stop_gap = np.where(stop, np.maximum(stop_gap, 0.0), np.inf)
+            stop_gap = control.stop_gap(t, s, v, length, alive)
             closer = stop_gap < gap
             gap, v_lead = np.where(closer, stop_gap, gap), np.where(closer, 0.0, v_lead)
         v0 = env[ar, np.clip((s / 0.5).astype(int), 0, n_grid - 1)]
