@@ -45,6 +45,7 @@ from catbench.prior.features import (
     to_scene,
 )
 from catbench.prior.model import POS_SCALE, VEL_SCALE
+from catbench.prior.optim import laplace_nll
 from catbench.prior.predictor import batch_to_torch
 from catbench.prior.weights import load_record, save_record
 from catbench.scenario.types import Scenario
@@ -157,13 +158,6 @@ def gaussian_kl(mu_q: torch.Tensor, logstd_q: torch.Tensor, mu_p: torch.Tensor, 
     var_ratio = torch.exp(2.0 * (logstd_q - logstd_p))
     mahal = ((mu_q - mu_p) * torch.exp(-logstd_p)) ** 2
     return 0.5 * (var_ratio + mahal - 1.0 - 2.0 * (logstd_q - logstd_p)).sum(-1)
-
-
-def laplace_nll(mean: torch.Tensor, scale: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Masked negative log density [B] of targets [B, T, 2] under Laplace(mean [B, T, 2], scale [T] or [B, T])."""
-    b = scale[..., None] if scale.dim() < mean.dim() else scale
-    per = (torch.log(2.0 * b) + (target - mean).abs() / b).sum(-1)  # [B, T]
-    return (per * mask.float()).sum(-1)
 
 
 def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
@@ -404,6 +398,5 @@ __all__ = [
     "default_weights_path",
     "gaussian_kl",
     "integration_matrices",
-    "laplace_nll",
     "load_default_cvae",
 ]

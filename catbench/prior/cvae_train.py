@@ -34,6 +34,7 @@ from catbench.prior.cvae import CVAEConfig, CVAEModel, TrajectoryCVAE
 from catbench.prior.evaluate import eval_agents, is_moving
 from catbench.prior.features import map_chunks, stack, target_features, to_scene
 from catbench.prior.metrics import min_ade, min_fde
+from catbench.prior.optim import warmup_cosine
 from catbench.prior.predictor import batch_to_torch
 from catbench.prior.reference import constant_velocity
 from catbench.prior.train import rotate_batch
@@ -109,14 +110,6 @@ def build_cvae_targets(
     return stack(records), ids
 
 
-def _lr_factor(step: int, total: int, final: float, warmup: int = 100) -> float:
-    warmup = max(1, min(warmup, total // 10))
-    if step < warmup:
-        return (step + 1) / warmup
-    progress = min(1.0, (step - warmup) / max(1, total - warmup))
-    return final + (1.0 - final) * 0.5 * (1.0 + math.cos(math.pi * progress))
-
-
 def train_cvae(
     batch: dict[str, np.ndarray],
     out: str | Path | None,
@@ -140,7 +133,8 @@ def train_cvae(
     opt = torch.optim.AdamW(net.parameters(), lr=train.lr, weight_decay=train.weight_decay)
     steps_per_epoch = math.ceil(n / train.batch_size)
     total = steps_per_epoch * train.epochs
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: _lr_factor(s, total, train.final_lr_fraction))
+    warmup = max(1, min(100, total // 10))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, train.final_lr_fraction, warmup))
     history: list[dict[str, float]] = []
     start = time.perf_counter()
     net.train()

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +34,7 @@ from catbench.constants import CURRENT_INDEX, N_FRAMES, N_FUTURE
 from catbench.prior.config import PriorConfig, TrainConfig
 from catbench.prior.features import influencer_input, map_chunks, stack, target_features, target_frame
 from catbench.prior.model import PriorNet
+from catbench.prior.optim import laplace_nll, warmup_cosine
 from catbench.prior.predictor import TrafficPrior, batch_to_torch
 from catbench.scenario.types import AgentType, Scenario
 
@@ -157,11 +158,6 @@ def rotate_batch(batch: dict[str, torch.Tensor], angle: torch.Tensor) -> dict[st
     return out
 
 
-def laplace_nll(mean: torch.Tensor, scale: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Per-frame negative log density [..., T] of target [..., T, 2] under independent Laplace axes."""
-    return (torch.log(2 * scale) + (target - mean).abs() / scale).sum(-1)
-
-
 def loss_terms(
     net: PriorNet, batch: dict[str, torch.Tensor], train: TrainConfig, generator: torch.Generator
 ) -> dict[str, torch.Tensor]:
@@ -194,18 +190,6 @@ def _sample_batch(
     batch["infl_mask"] = use
     angle = (torch.rand(len(idx), generator=gen) * 2 - 1) * train.rotation
     return rotate_batch(batch, angle)
-
-
-def _lr_lambda(total_steps: int, final: float) -> Callable[[int], float]:
-    warmup = max(1, min(200, total_steps // 20))
-
-    def f(step: int) -> float:
-        if step < warmup:
-            return (step + 1) / warmup
-        progress = min(1.0, (step - warmup) / max(1, total_steps - warmup))
-        return final + (1 - final) * 0.5 * (1 + math.cos(math.pi * progress))
-
-    return f
 
 
 def train_prior(
@@ -251,7 +235,9 @@ def _train(
     net = PriorNet(config)
     opt = torch.optim.AdamW(net.parameters(), lr=train.lr, weight_decay=train.weight_decay)
     steps_per_epoch = math.ceil(len(targets) / train.batch_size)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(steps_per_epoch * train.epochs, train.final_lr_fraction))
+    total = steps_per_epoch * train.epochs
+    warmup = max(1, min(200, total // 20))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, train.final_lr_fraction, warmup))
     history: list[dict[str, float]] = []
     start_epoch, elapsed = 0, 0.0
     ckpt_path = out / CHECKPOINT

@@ -16,10 +16,10 @@ from catbench.prior.cvae import (
     default_weights_path,
     gaussian_kl,
     integration_matrices,
-    laplace_nll,
     load_default_cvae,
 )
 from catbench.prior.cvae_train import CVAETrainConfig, build_cvae_targets, is_cvae_target, train_cvae
+from catbench.prior.optim import laplace_nll
 from catbench.prior.predictor import batch_to_torch
 
 
