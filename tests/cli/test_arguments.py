@@ -25,7 +25,7 @@ def _leaves(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
 COMMANDS = {" ".join(path): parser for path, parser in _leaves(build_parser())}
 
 WITHOUT = {
-    "--limit": {"bench train-speed", "bench training", "leaderboard submit", "leaderboard validate",
+    "--limit": {"bench train-speed", "bench training", "calibrate", "leaderboard submit", "leaderboard validate",
                 "leaderboard render", "render", "scenarios import", "scenarios info", "scenarios synth", "train"},
     "--split": {"bench train-speed", "bench training", "leaderboard submit", "leaderboard validate",
                 "leaderboard verify", "leaderboard render", "leaderboard cross", "prior train", "render", "run",
