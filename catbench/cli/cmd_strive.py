@@ -20,6 +20,7 @@ import torch
 from tqdm import tqdm
 
 from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
+from catbench.io import write_atomic
 from catbench.scenario.default import resolve_bank
 
 
@@ -144,11 +145,7 @@ def _attack(args: argparse.Namespace) -> int:
         "methods": {m: summary(r) for m, r in rows.items() if r},
     }
     if args.out:
-        out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps(record | {"rows": rows}, indent=1) + "\n")
-        tmp.replace(out)
+        write_atomic(Path(args.out), json.dumps(record | {"rows": rows}, indent=1) + "\n")
     print_json(record)
     return 0
 

@@ -30,6 +30,7 @@ import torch
 from tqdm import tqdm
 
 from catbench.constants import CURRENT_INDEX, N_FRAMES
+from catbench.io import write_atomic
 from catbench.prior.cvae import CVAEConfig, CVAEModel, TrajectoryCVAE
 from catbench.prior.evaluate import eval_agents, is_moving
 from catbench.prior.features import map_chunks, stack, target_features, to_scene
@@ -180,9 +181,7 @@ def train_cvae(
     if out is not None:
         out = Path(out)
         model.save(out / WEIGHTS, record)
-        tmp = out / (HISTORY + ".tmp")
-        tmp.write_text(json.dumps(history, indent=1) + "\n")
-        tmp.replace(out / HISTORY)
+        write_atomic(out / HISTORY, json.dumps(history, indent=1) + "\n")
     return model
 
 

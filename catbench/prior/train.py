@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from catbench.constants import CURRENT_INDEX, N_FRAMES, N_FUTURE
+from catbench.io import atomic_path, write_atomic
 from catbench.prior.config import PriorConfig, TrainConfig
 from catbench.prior.features import influencer_input, map_chunks, stack, target_features, target_frame
 from catbench.prior.model import PriorNet
@@ -290,10 +291,9 @@ def _train(
             "history": history,
             "elapsed_s": elapsed,
         }
-        tmp = ckpt_path.with_name(CHECKPOINT + ".tmp")
-        torch.save(ckpt, tmp)
-        tmp.replace(ckpt_path)
-        (out / "history.json").write_text(json.dumps(history, indent=1) + "\n")
+        with atomic_path(ckpt_path) as tmp:
+            torch.save(ckpt, tmp)
+        write_atomic(out / "history.json", json.dumps(history, indent=1) + "\n")
     if end_epoch < train.epochs:
         return None
     prior = TrafficPrior(net.eval())

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import torch
 
+from catbench.io import atomic_path
+
 
 def load_record(path: str | Path, weights_format: str, what: str) -> dict:
     """The weights record at `path`; a missing file or another format raises an error naming the file."""
@@ -35,7 +37,6 @@ def save_record(
         "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
         "meta": dict(meta),
     }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(record, tmp)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        torch.save(record, tmp)
     return path

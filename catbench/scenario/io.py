@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from catbench.io import write_atomic
 from catbench.scenario.types import RoadMap, Scenario, ScenarioError, TrafficLights
 
 FORMAT_VERSION = 1
@@ -63,7 +64,7 @@ def scenario_bytes(scenario: Scenario) -> bytes:
 
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:
-    Path(path).write_bytes(scenario_bytes(scenario))
+    write_atomic(path, scenario_bytes(scenario))
 
 
 def load_scenario(path: str | Path, validate: bool = True) -> Scenario:
