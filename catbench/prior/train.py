@@ -219,6 +219,46 @@ def train_prior(
         torch.use_deterministic_algorithms(deterministic)
 
 
+def _training_tensors(targets: TargetSet, train: TrainConfig) -> dict[str, torch.Tensor]:
+    """The targets as tensors, with their partners and a loss weight (`static_weight` for targets that stay put)."""
+    tensors = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in batch_to_torch(targets.batch).items()}
+    tensors["partners"] = torch.from_numpy(targets.partners)
+    tensors["n_partners"] = torch.from_numpy(targets.n_partners)
+    travel = (tensors["future"][:, -1]).norm(dim=-1)
+    tensors["weight"] = torch.where(travel < 1.0, train.static_weight, 1.0)
+    return tensors
+
+
+def _run_epoch(
+    net: PriorNet,
+    opt: torch.optim.Optimizer,
+    sched: torch.optim.lr_scheduler.LRScheduler,
+    targets: TargetSet,
+    tensors: dict[str, torch.Tensor],
+    train: TrainConfig,
+    gen: torch.Generator,
+    bar: tqdm,
+) -> dict[str, float]:
+    """One pass over the targets in `gen`'s order, one step per batch of `bar`; the summed weighted loss terms."""
+    perm = torch.randperm(len(targets), generator=gen)
+    sums = {"goal": 0.0, "offset": 0.0, "traj": 0.0}
+    for step in bar:
+        idx = perm[step * train.batch_size : (step + 1) * train.batch_size]
+        batch = _sample_batch(targets, tensors, idx, train, gen)
+        terms = loss_terms(net, batch, train, gen)
+        w = batch["weight"]
+        loss = sum(((t * w).sum() / w.sum()) for t in terms.values())
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
+        opt.step()
+        sched.step()
+        for k, t in terms.items():
+            sums[k] += float((t.detach() * w).sum() / w.sum())
+        bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+    return sums
+
+
 def _train(
     targets: TargetSet,
     out: Path,
@@ -251,32 +291,13 @@ def _train(
         sched.load_state_dict(ckpt["scheduler"])
         gen.set_state(ckpt["generator"])
         start_epoch, history, elapsed = int(ckpt["epoch"]), list(ckpt["history"]), float(ckpt["elapsed_s"])
-    tensors = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in batch_to_torch(targets.batch).items()}
-    tensors["partners"] = torch.from_numpy(targets.partners)
-    tensors["n_partners"] = torch.from_numpy(targets.n_partners)
-    travel = (tensors["future"][:, -1]).norm(dim=-1)
-    tensors["weight"] = torch.where(travel < 1.0, train.static_weight, 1.0)
+    tensors = _training_tensors(targets, train)
     net.train()
     end_epoch = train.epochs if stop_after is None else min(train.epochs, start_epoch + stop_after)
     for epoch in range(start_epoch, end_epoch):
         t0 = time.perf_counter()
-        perm = torch.randperm(len(targets), generator=gen)
-        sums = {"goal": 0.0, "offset": 0.0, "traj": 0.0}
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{train.epochs}", disable=not progress)
-        for step in bar:
-            idx = perm[step * train.batch_size : (step + 1) * train.batch_size]
-            batch = _sample_batch(targets, tensors, idx, train, gen)
-            terms = loss_terms(net, batch, train, gen)
-            w = batch["weight"]
-            loss = sum(((t * w).sum() / w.sum()) for t in terms.values())
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
-            opt.step()
-            sched.step()
-            for k, t in terms.items():
-                sums[k] += float((t.detach() * w).sum() / w.sum())
-            bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+        sums = _run_epoch(net, opt, sched, targets, tensors, train, gen, bar)
         elapsed += time.perf_counter() - t0
         history.append({k: v / steps_per_epoch for k, v in sums.items()} | {"epoch": epoch + 1, "elapsed_s": elapsed})
         ckpt = {
