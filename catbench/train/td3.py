@@ -203,7 +203,9 @@ class _Trainer:
         self.state = _RunState()
         self._t0 = time.perf_counter()
         self._wall_before = 0.0
-        self._log_likelihood = 0.0
+        self._warmup_in_episode = False
+        self._episode_actions: list[np.ndarray] = []
+        self._episode_means: list[np.ndarray] = []
         self.model: TD3 | None = None
 
     # --- environment and model -------------------------------------------------------------------------------
@@ -223,22 +225,31 @@ class _Trainer:
 
     # --- episode log ---------------------------------------------------------------------------------------------
     def accumulate_log_likelihood(self, model: TD3, action: np.ndarray) -> None:
-        """Add the executed action's log-density under the exploration noise around the actor's action at the
-        observation it was taken at (SB3 has not stepped `_last_obs` yet); warm-up steps (uniform random actions,
-        no Gaussian) make the episode's likelihood unknown (NaN)."""
-        from catbench.agents.rl import action_log_likelihood
-
+        """Keep the executed action and the actor's action at the observation it was taken at (SB3 has not stepped
+        `_last_obs` yet); `take_log_likelihood` sums their log-densities once per episode (one vectorised call
+        instead of one per step: the per-step call was most of the closed-loop loop's own cost, see the README's
+        "Training speed"). Warm-up steps (uniform random actions, no Gaussian) make the episode's likelihood
+        unknown (NaN)."""
         if model.num_timesteps - 1 < model.learning_starts:
-            self._log_likelihood = float("nan")
+            self._warmup_in_episode = True
             return
         with torch.no_grad():
             mean = model.actor(torch.as_tensor(model._last_obs, dtype=torch.float32)).numpy()
-        self._log_likelihood += action_log_likelihood(
-            np.asarray(action, np.float64)[None], mean.astype(np.float64), std=self.config.exploration_noise
-        )
+        self._episode_actions.append(np.asarray(action, np.float64).reshape(-1))
+        self._episode_means.append(mean.astype(np.float64).reshape(-1))
 
     def take_log_likelihood(self) -> float:
-        value, self._log_likelihood = self._log_likelihood, 0.0
+        """The episode's summed action log-likelihood under the exploration noise (clip-aware), and a fresh start."""
+        from catbench.agents.rl import action_log_likelihood
+
+        if self._warmup_in_episode:
+            value = float("nan")
+        elif not self._episode_actions:
+            value = 0.0
+        else:
+            actions, means = np.stack(self._episode_actions), np.stack(self._episode_means)
+            value = action_log_likelihood(actions, means, std=self.config.exploration_noise)
+        self._warmup_in_episode, self._episode_actions, self._episode_means = False, [], []
         return value
 
     def record_episode(self, step: int, info: dict) -> None:

@@ -95,6 +95,10 @@ def test_episode_log_likelihood_is_the_clip_aware_gaussian(synthetic_bank, tmp_p
         mean = model.actor(torch.zeros(1, 83)).numpy()[0]
     trainer.accumulate_log_likelihood(model, mean)  # at the mean: 2 x (-log(0.1 sqrt(2 pi)))
     assert trainer.take_log_likelihood() == pytest.approx(2 * (-math.log(0.1 * math.sqrt(2 * math.pi))), rel=1e-5)
+    for _ in range(3):  # an episode's steps add up, and the next episode starts from zero
+        trainer.accumulate_log_likelihood(model, mean)
+    assert trainer.take_log_likelihood() == pytest.approx(6 * (-math.log(0.1 * math.sqrt(2 * math.pi))), rel=1e-5)
+    assert trainer.take_log_likelihood() == 0.0
     model.actor.mu[-2].bias.data[:] = 50.0  # the mean saturates at +1: a clipped action has mass 1/2 per entry
     trainer.accumulate_log_likelihood(model, np.ones(2, np.float32))
     assert trainer.take_log_likelihood() == pytest.approx(2 * math.log(0.5), rel=1e-4)
