@@ -94,11 +94,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def resolve_banks(paths: list[str]):
-    """The named banks (default: `$CATBENCH_SCENARIOS`, else the synthetic bank), each checked against its manifest."""
+    """The named banks and the default one (`$CATBENCH_SCENARIOS`, else the synthetic bank), each checked against its
+    manifest: the board holds entries of several banks, and the synthetic ones need no data to check."""
     from catbench.leaderboard.checks import bank_problems
     from catbench.scenario.default import resolve_bank
 
-    banks = [resolve_bank(p, quiet=True).bank for p in (paths or [None])]
+    banks = [resolve_bank(p, quiet=True).bank for p in [*paths, None]]
+    banks = list({bank.sha256: bank for bank in reversed(banks)}.values())[::-1]  # first of each sha, in order
     problems = [msg for bank in banks for msg in bank_problems(bank)]
     if problems:
         raise ScenarioError("; ".join(problems))
