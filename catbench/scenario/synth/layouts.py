@@ -138,7 +138,12 @@ def _intersection(rng: np.random.Generator) -> tuple[_Map, Route, Route]:
         m.crosswalks.append(_rotate(np.array([[-xs, y0], [xs, y0], [xs, y1], [-xs, y1]]), rot))
         m.walkways.append(_rotate(_line((-big_w - 3.0, 0.5 * (y0 + y1)), (big_w + 3.0, 0.5 * (y0 + y1))), rot))
     m.signal_plan = _signal_plan(rng)
+    return (m, *_intersection_routes(m, arms, conn, n, rng))
 
+
+def _intersection_routes(m: _Map, arms, conn, n: int, rng: np.random.Generator) -> tuple[Route, Route]:
+    """The SDC's and the adversary's routes through the 4-way junction: the SDC goes through, left or right from
+    the south; the adversary is the opposing traffic that crosses it."""
     south_in, north_in = arms[0][1], arms[2][1]
     variant = rng.choice(["through", "left", "right"])
     sdc_lane = n - 1 if variant == "right" else 0
@@ -152,7 +157,7 @@ def _intersection(rng: np.random.Generator) -> tuple[_Map, Route, Route]:
     adv_lanes.append(m.lanes[adv_lanes[-1]].exits[0])
     sdc_s0 = m.lanes[sdc_lanes[0]].length - rng.uniform(15.0, 45.0)
     adv_s0 = m.lanes[adv_lanes[0]].length - rng.uniform(5.0, 30.0)
-    return m, (sdc_lanes, sdc_s0), (adv_lanes, adv_s0)
+    return (sdc_lanes, sdc_s0), (adv_lanes, adv_s0)
 
 
 def _t_junction_markings(
