@@ -3,8 +3,8 @@
 Per scenario id a deque of at most `maxlen` rollouts (oldest dropped first). A rollout holds the ego's frames
 11..90 (x, y, yaw), its valid length L (an episode that ended early at frame 10 + L is checked only over its own
 L frames) and the summed log-likelihood of the executed actions (NaN for agents without one: replay, IDM).
-Rollouts shorter than `MIN_ROLLOUT_FRAMES` (1 s) are dropped, as in the authors' release. Saves to and loads from one
-`.npz` file without pickles.
+Rollouts shorter than `MIN_ROLLOUT_FRAMES` (1 s) are dropped, as in the authors' release
+(`docs/paper_vs_release.md`). Saves to and loads from one `.npz` file without pickles.
 """
 
 from __future__ import annotations

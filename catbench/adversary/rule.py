@@ -1,4 +1,5 @@
-"""`rule`: the paper's appendix-F rule-based adversary, as the authors' release builds it.
+"""`rule`: the paper's appendix-F rule-based adversary, as the authors' release builds it ("the release": their public
+code, whose choices `docs/paper_vs_release.md` lists).
 
 The opponent follows a cubic Bezier curve whose control points are, in order: its own logged frame-10 position, its
 logged position at 1/3 of the attack horizon, and the ego's latest rollout at 2/3 of the horizon and at the horizon;
