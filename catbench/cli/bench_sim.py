@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json, resolve_split_bank
 from catbench.scenario.types import ScenarioError
 
 
@@ -27,13 +27,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from catbench.bench.provenance import provenance
     from catbench.bench.sim_speed import measure_sim_speed
-    from catbench.scenario.default import resolve_bank
 
     if args.steps < 1:
         raise ScenarioError(f"--steps must be >= 1, got {args.steps}")
-    resolved = resolve_bank(args.bank, quiet=True)
-    if not resolved.bank.ids(args.split):
-        raise ScenarioError(f"{resolved.bank.path}: no scenarios in split {args.split!r}")
+    resolved = resolve_split_bank(args.bank, args.split, quiet=True)
     record = measure_sim_speed(resolved.bank, args.split, steps=args.steps, limit=args.limit, seed=args.seed)
     record.update(provenance(resolved, args.seed))
     if args.json:

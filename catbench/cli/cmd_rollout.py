@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json, resolve_split_bank
 from catbench.scenario.types import ScenarioError
 
 
@@ -42,15 +42,12 @@ def run(args: argparse.Namespace) -> int:
     from catbench.agents import get_agent
     from catbench.bench.provenance import provenance
     from catbench.bench.rollout import rollout, write_rows_csv
-    from catbench.scenario.default import resolve_bank
 
     try:
         agent = get_agent(args.agent)
     except ValueError as err:
         raise ScenarioError(str(err)) from None
-    resolved = resolve_bank(args.bank, quiet=args.quiet)
-    if not resolved.bank.ids(args.split):
-        raise ScenarioError(f"{resolved.bank.path}: no scenarios in split {args.split!r}")
+    resolved = resolve_split_bank(args.bank, args.split, quiet=args.quiet)
     result = rollout(
         agent, resolved.bank, args.split, seed=args.seed, limit=args.limit,
         progress=not args.quiet and sys.stderr.isatty(),

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_workers
+from catbench.cli.common import add_bank, add_limit, add_seed, add_workers, resolve_split_bank
 from catbench.scenario.types import AgentType, ScenarioError
 
 RUN_AGENTS = ("replay", "idm", "pretrained")
@@ -124,13 +124,10 @@ def drop_unavailable(config, agents: bool, methods: bool):
 def run(args: argparse.Namespace) -> int:
     from catbench.bench.generation import GenerationConfig, run_generation
     from catbench.cli.bench_generation import default_out
-    from catbench.scenario.default import resolve_bank
 
-    resolved = resolve_bank(args.bank, quiet=args.quiet)
+    resolved = resolve_split_bank(args.bank, "test", quiet=args.quiet)
     print(bank_summary(resolved), flush=True)
     n_test = len(resolved.bank.ids("test"))
-    if n_test == 0:
-        raise ScenarioError(f"{resolved.bank.path}: no scenarios in split 'test'")
     n_scenes = min(n_test, args.limit or n_test)
     large = n_scenes > LARGE_BANK_SCENES
     methods = _names(args.methods) if args.methods else ALL_METHODS

@@ -64,3 +64,15 @@ def add_workers(parser: argparse.ArgumentParser, default: int | None, what: str 
 def print_json(record: object) -> None:
     json.dump(record, sys.stdout, indent=1, sort_keys=False)
     sys.stdout.write("\n")
+
+
+def resolve_split_bank(bank: str | None, split: str, quiet: bool = True):
+    """The resolved bank (`catbench.scenario.default.resolve_bank`) after checking that `split` has scenarios: the
+    one message every command gives for an empty split."""
+    from catbench.scenario.default import resolve_bank
+    from catbench.scenario.types import ScenarioError
+
+    resolved = resolve_bank(bank, quiet=quiet)
+    if not resolved.bank.ids(split):
+        raise ScenarioError(f"{resolved.bank.path}: no scenarios in split {split!r}")
+    return resolved
