@@ -214,3 +214,20 @@ def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
         writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in episode.items()})
     write_atomic(out / "episodes.csv", text.getvalue().encode())
     write_atomic(out / "summary.json", (json.dumps(nan_to_none(dict(record)), indent=1) + "\n").encode())
+
+
+def table2_markdown(summaries: Mapping[str, Mapping[str, Any]], n_scenes: int) -> str:
+    """A Table-2-shaped markdown table of evaluated policies: per policy (name -> `summarize` output) and setting,
+    route completion, crash, out-of-road and success rates in per cent."""
+    lines = [
+        f"Shipped policies in the two settings of `eval` ({n_scenes} test scenes; safety-critical = CAT (N=1) "
+        "against the policy's own logged-traffic rollout):",
+        "",
+        "| Policy | Setting | Route completion | Crash rate | Out of road | Success |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, summary in summaries.items():
+        for setting, figures in headline(summary).items():
+            cells = [f"{100 * figures[k]:.1f} %" for k in ("route_completion", *RATES)]
+            lines.append(f"| {name} | {setting.replace('_', ' ')} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,9 +1,11 @@
-"""`python -m catbench run`: the main job on the default bank — its summary, the agents' logged-traffic rollouts, and
-the generation benchmark (the CAT paper's Table 1) against the replay, IDM and pretrained agents, as a table.
+"""`python -m catbench run`: the main job on the default bank — its summary, the agents' logged-traffic rollouts, the
+generation benchmark (the CAT paper's Table 1) against the replay, IDM and pretrained agents, as a table, and the
+shipped trained policies evaluated in `eval`'s two settings (a small Table 2: log replay, and CAT (N=1) against the
+policy's own rollout).
 
 The bank is `--bank`, else `$CATBENCH_SCENARIOS` (the WOMD scenes), else the built-in synthetic bank. Every method
-of Table 1 runs on every test scene; on a bank of more than 40 test scenes (WOMD's 98) on two worker processes, so
-that the job fits in ten minutes on two cores (the README holds the measured times);
+of Table 1 runs on every test scene; on a bank of more than 40 test scenes (WOMD's 98) on two worker processes
+(the README holds the measured times);
 `--methods`, `--limit` and `--workers` override. `raw` always runs: its episodes are the agents' logged-traffic
 rollouts. Default agents or methods whose weights are missing are skipped with a warning; named ones must load.
 The attack figures equal those of `python -m catbench bench generation` with the same seed whatever the workers;
@@ -28,6 +30,9 @@ RUN_AGENTS = ("replay", "idm", "pretrained")
 """The agents `run` attacks, in order."""
 
 ALL_METHODS = ("raw", "rule", "m2i", "strive", "cat1", "cat5")
+
+SHIPPED_POLICIES = ("pretrained", "closed_loop")
+"""The trained agents `run` evaluates in both settings of `eval` (the small Table 2), where their weights exist."""
 """The methods `run` runs by default: the paper's Table 1 and the rule-based baseline."""
 
 LARGE_BANK_SCENES = 40
@@ -163,6 +168,27 @@ def run(args: argparse.Namespace) -> int:
     print(rollout_summary(result.rows, config.agents, args.seed))
     print()
     print(result.table, end="")
+    print()
+    print(shipped_policies_table(resolved.bank, args.seed, args.limit, notes), end="")
     for note in notes:
         print(f"Note: {note}")
     return 0
+
+
+def shipped_policies_table(bank, seed: int, limit: int | None, notes: list[str]) -> str:
+    """The small Table 2: each of `SHIPPED_POLICIES` whose weights load, evaluated as `eval` does; a note for each
+    that does not (a checkout without that agent's weights)."""
+    from catbench.agents import get_agent
+    from catbench.bench.evaluate import evaluate, table2_markdown
+
+    summaries, n_scenes = {}, 0
+    for name in SHIPPED_POLICIES:
+        try:
+            agent = get_agent(name)
+        except (ValueError, FileNotFoundError, ScenarioError) as err:
+            notes.append(f"policy {name!r} not evaluated: {err}")
+            continue
+        result = evaluate(agent, bank, "test", seed=seed, limit=limit)
+        summaries[name] = result.summary
+        n_scenes = len({e["scenario_id"] for e in result.episodes})
+    return table2_markdown(summaries, n_scenes) if summaries else ""

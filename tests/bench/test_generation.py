@@ -203,6 +203,9 @@ def test_run_prints_the_bank_then_the_table(synthetic_bank, capsys):
     # raw always runs: its episodes are the logged-traffic rollouts printed before the table.
     assert text.index("bank: synthetic bank") < text.index("rollouts (test split") < text.index("| Raw data")
     assert "| Rule-based |" in text and f"replay: {len(synthetic_bank.ids('test'))} episodes" in text
+    # Then the small Table 2: the shipped pretrained policy in both settings; closed_loop is not shipped yet.
+    assert text.index("| Raw data") < text.index("| pretrained | log replay |") < text.index("| pretrained | safety")
+    assert "policy 'closed_loop' not evaluated" in text
 
 
 def test_env_changes_reach_the_episodes(synthetic_bank, tmp_path):
