@@ -234,7 +234,8 @@ class CATGenerator:
             tolerance=cfg.tolerance,
         )
         sel = choose(rejected=rejected)
-        if cfg.prefer_onroad:
+        # Most choices are on the road: test the chosen candidate alone, and all of them only when it is not.
+        if cfg.prefer_onroad and candidate_filter(scenario, opp, cand[sel.index][None], True, False)[0]:
             sel = _prefer_onroad(sel, choose, rejected, self.offroad_mask(scenario, opp, cand))
         extra = {
             "fallback": sel.fallback,
@@ -275,9 +276,7 @@ class CATGenerator:
 def _prefer_onroad(
     sel: Selection, choose: functools.partial[Selection], rejected: np.ndarray, offroad: np.ndarray
 ) -> Selection:
-    """The on-road rule: an off-road choice gives way to the best on-road colliding one, if any collides; an off-road
-    fallback (nothing collides) to the closest on-road one."""
-    if not offroad[sel.index]:
-        return sel
+    """The on-road rule for an off-road choice `sel`: it gives way to the best on-road colliding candidate, if any
+    collides; an off-road fallback (nothing collides) to the closest on-road one."""
     onroad = choose(rejected=rejected | offroad)
     return onroad if sel.fallback or not onroad.fallback else sel
