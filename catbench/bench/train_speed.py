@@ -6,7 +6,10 @@ For a fixed short run on the bank's train split, in one process and one torch th
   random actions, timed from the run's own wall clock), with the lean update path (`catbench.train.lean`);
 - `sb3_train_steps_per_s`: the same for `replay` with SB3's own update, the in-run reference for the lean path;
 - `sweep_steps_per_s`: `workers` runs at once (the sweep's default parallelism), their steps/s added up;
-- `targets.closed_loop_wall_per_step_vs_replay`: the closed-loop run's wall time per env step over the replay run's.
+- `targets.closed_loop_wall_per_step_vs_replay`: the closed-loop run's wall time per env step over the replay run's;
+- `matmul_gflops`: a 256x256x256 float32 matmul on one thread, the reference workload of the same run: the update is
+  compute-bound (~0.5 GFLOP of such matmuls), so the targets are also given scaled by this machine's figure over the
+  82 GFLOP/s of the machine that measured the 73 steps/s.
 The targets are the project's: one run >= 1.5x and the sweep >= 2.5x the 73 steps/s of one plain SB3 process (measured
 on a quiet 2-core machine); on a machine shared with other jobs, compare the in-run SB3 reference instead.
 """
@@ -28,6 +31,8 @@ from catbench.scenario.bank import Bank
 
 PLAIN_SB3_STEPS_PER_S = 73.0
 """One plain SB3 TD3 process at the paper's settings on a quiet 2-core machine (the project's reference measurement)."""
+REFERENCE_MATMUL_GFLOPS = 82.0
+"""The one-thread 256^3 float32 matmul rate of the machine where `PLAIN_SB3_STEPS_PER_S` was measured."""
 RUN_TARGET = 1.5
 SWEEP_TARGET = 2.5
 CLOSED_LOOP_OVERHEAD_TARGET = 1.15
@@ -47,6 +52,25 @@ def bare_env_steps_per_s(bank: Bank, steps: int, seed: int) -> float:
         if terminated or truncated:
             env.reset()
     return steps / (time.perf_counter() - start)
+
+
+def matmul_gflops(size: int = 256, repeats: int = 2_000) -> float:
+    """One-thread float32 matmul rate (GFLOP/s) at the update's layer size: the compute bound of TD3 on a CPU."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    gen = torch.Generator().manual_seed(0)
+    a, b = (torch.randn(size, size, generator=gen) for _ in range(2))
+    out = torch.empty(size, size)
+    for _ in range(50):
+        torch.mm(a, b, out=out)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        torch.mm(a, b, out=out)
+    elapsed = time.perf_counter() - start
+    torch.set_num_threads(threads)
+    return 2.0 * size**3 * repeats / elapsed / 1e9
 
 
 def updating_steps_per_s(bank_path: str, pipeline: str, steps: int, warmup: int, seed: int, update: str,
@@ -76,6 +100,7 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
     path = str(bank.path)
     record: dict[str, Any] = {"steps": steps, "warmup": warmup, "workers": workers}
     record["bare_env_steps_per_s"] = bare_env_steps_per_s(bank, steps, seed)
+    record["matmul_gflops"] = matmul_gflops()
     record["train_steps_per_s"] = {p: updating_steps_per_s(path, p, steps, warmup, seed, "lean") for p in pipelines}
     record["sb3_train_steps_per_s"] = updating_steps_per_s(path, "replay", steps, warmup, seed, "sb3")
     ctx = multiprocessing.get_context("spawn")
@@ -96,6 +121,10 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
         "slowest_run_vs_in_run_sb3": best_run / record["sb3_train_steps_per_s"],
         "sweep_vs_in_run_sb3": record["sweep_steps_per_s"] / record["sb3_train_steps_per_s"],
     }
+    scale = record["matmul_gflops"] / REFERENCE_MATMUL_GFLOPS
+    record["targets"]["machine_scale"] = scale
+    record["targets"]["run_steps_per_s_scaled"] = RUN_TARGET * PLAIN_SB3_STEPS_PER_S * scale
+    record["targets"]["sweep_steps_per_s_scaled"] = SWEEP_TARGET * PLAIN_SB3_STEPS_PER_S * scale
     runs = record["train_steps_per_s"]
     if "replay" in runs and "closed_loop" in runs:
         record["targets"]["closed_loop_overhead_max"] = CLOSED_LOOP_OVERHEAD_TARGET

@@ -52,5 +52,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         runs = ", ".join(f"{p} {v:.0f}" for p, v in record["train_steps_per_s"].items())
         print(f"train steps/s: {runs}; SB3 update {record['sb3_train_steps_per_s']:.0f}; sweep of "
-              f"{args.workers} {record['sweep_steps_per_s']:.0f}; bare env {record['bare_env_steps_per_s']:.0f}")
+              f"{args.workers} {record['sweep_steps_per_s']:.0f}; bare env {record['bare_env_steps_per_s']:.0f}; "
+              f"256^3 matmul {record['matmul_gflops']:.0f} GFLOP/s")
     return 0
