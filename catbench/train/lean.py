@@ -47,6 +47,10 @@ class LeanTD3(TD3):
 
         object.__setattr__(policy, "set_training_mode", set_training_mode)
 
+    def _excluded_save_params(self) -> list[str]:
+        """SB3's, plus this class's caches: the buffer views would pickle the whole replay buffer into the policy file."""
+        return [*super()._excluded_save_params(), "_lean_params", "_buffer_views"]
+
     def set_parameters(self, *args, **kwargs) -> None:
         """SB3's, then the fused Adam again: a loaded optimiser state brings its saved flags along."""
         super().set_parameters(*args, **kwargs)

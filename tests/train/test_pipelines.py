@@ -3,7 +3,9 @@ clip-aware action log-likelihood), the open-loop cache, the release's loop optio
 
 from __future__ import annotations
 
+import json
 import math
+import zipfile
 from dataclasses import replace
 
 import gymnasium as gym
@@ -236,6 +238,11 @@ def test_lean_batches_are_sb3s_and_its_adam_stays_fused_after_a_restore(syntheti
     assert 0 < float(ours[4].sum()) < 64
     for group in model.critic.optimizer.param_groups:
         group["fused"] = None  # as an SB3-trained checkpoint stores it
+    model.train(gradient_steps=2, batch_size=64)  # the update's caches (buffer views, layer lists) now exist
     model.save(tmp_path / "m.zip")
+    with zipfile.ZipFile(tmp_path / "m.zip") as archive:
+        data = json.loads(archive.read("data"))
+    assert not {"_buffer_views", "_lean_params"} & set(data)  # the replay buffer stays out of the policy file
+    assert (tmp_path / "m.zip").stat().st_size < 2 * sum(p.numel() * 4 * 3 for p in model.policy.parameters()) + 10**5
     model.set_parameters(str(tmp_path / "m.zip"))
     assert all(g["fused"] for net in (model.actor, model.critic) for g in net.optimizer.param_groups)
