@@ -32,6 +32,7 @@ from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
 from catbench.bench.stats import Z95, rate, wilson_interval
 from catbench.env.drive import CATDriveEnv, DriveConfig
 from catbench.scenario.bank import Bank
+from catbench.scenario.default import ResolvedBank
 from catbench.scenario.types import Scenario, ScenarioError
 
 SETTINGS = ("log_replay", "safety_critical")
@@ -194,6 +195,28 @@ def headline(summary: Mapping[str, Any]) -> dict[str, dict[str, float]]:
     """{setting: {metric: value}}: the four figures of Table 2 per setting (what the sweep's curves plot)."""
     names = ("route_completion", *RATES)
     return {s: {m: summary[s][m]["value"] for m in names} for s in SETTINGS}
+
+
+def eval_record(result: EvalResult, resolved: ResolvedBank, seed: int, split: str, n_scenes: int,
+                policy: str | None = None, agent: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """What `eval --out` writes to `summary.json` (also the sweep, beside each run's final policy): the settings'
+    summaries, the policy file's sha256 (a submission names it), the generator and the provenance."""
+    import hashlib
+    from pathlib import Path
+
+    from catbench.bench.provenance import provenance
+
+    return {
+        "policy": policy,
+        "agent": agent,
+        "policy_sha256": hashlib.sha256(Path(policy).read_bytes()).hexdigest() if policy else None,
+        "split": split,
+        "n_scenes": n_scenes,
+        "settings": result.summary,
+        "skipped": list(result.skipped),
+        "generator": {"name": EVAL_GENERATOR[0], "options": EVAL_GENERATOR[1]},
+        **provenance(resolved, seed),
+    }
 
 
 def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:

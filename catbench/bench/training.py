@@ -4,7 +4,8 @@ Layout of the sweep folder `out`:
 - `sweep.json`: what the folder holds (protocol, steps, eval_every, bank sha256, ...); a rerun with other settings
   is refused, a rerun with the same ones resumes.
 - `runs/<pipeline>-s<seed>/`: the run's `train` folder (policy.zip, metadata.json, episodes.csv, checkpoints/),
-  `evals.jsonl` (one JSON line per evaluation: step and the `catbench.bench.evaluate` summary) and `done.json`
+  `evals.jsonl` (one JSON line per evaluation: step and the `catbench.bench.evaluate` summary), `eval/` (the final
+  policy's evaluation as `eval --out` writes it: per-episode rows, what `leaderboard submit` reads) and `done.json`
   once the run and its final evaluation are complete. A finished run is never redone; an unfinished one resumes
   from its latest checkpoint (and first evaluates that checkpoint if the interruption came during its evaluation).
 - `summary.json`, `table.md`, `curves.png`: the aggregate, rewritten (atomically) at the end of every sweep.
@@ -22,6 +23,7 @@ import json
 import math
 import multiprocessing
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -121,23 +123,54 @@ def _evals(path: Path) -> list[dict[str, Any]]:
     return load_records(path, repair=True)
 
 
-def _evaluate_checkpoint(bank: Bank, config: SweepConfig, seed: int, step: int, policy: Path, evals: Path) -> None:
+def _evaluate(bank: Bank, config: SweepConfig, seed: int, policy: Path):
+    """`evaluate` on the policy file, leaving the training's global RNG states as it found them: building networks
+    (the agent's, the prior's on first use) draws from torch's, so a run would otherwise depend on what its process
+    had loaded before (and differ between executors)."""
     import torch
 
     from catbench.agents.rl import TD3Agent
     from catbench.bench.evaluate import evaluate
-    from catbench.bench.generation import append_record, nan_to_none
 
-    if any(r["step"] == step for r in _evals(evals)):
-        return
-    # The evaluation must leave the training's global RNG states as it found them: building networks (the
-    # agent's, the prior's on first use) draws from torch's, so a run would otherwise depend on what its process
-    # had loaded before (and differ between executors).
     numpy_state = np.random.get_state()  # noqa: NPY002 (SB3 samples its replay buffer from numpy's global state)
     with torch.random.fork_rng(devices=[]):
         result = evaluate(TD3Agent(policy), bank, config.eval_split, seed=seed, limit=config.eval_limit)
     np.random.set_state(numpy_state)  # noqa: NPY002
+    return result
+
+
+def _append_eval(evals: Path, step: int, result) -> None:
+    from catbench.bench.generation import append_record, nan_to_none
+
     append_record(evals, nan_to_none({"step": int(step), "summary": result.summary, "skipped": list(result.skipped)}))
+
+
+def _evaluate_checkpoint(bank: Bank, config: SweepConfig, seed: int, step: int, policy: Path, evals: Path) -> None:
+    if not any(r["step"] == step for r in _evals(evals)):
+        _append_eval(evals, step, _evaluate(bank, config, seed, policy))
+
+
+def final_evaluation(bank: Bank, config: SweepConfig, seed: int, run_dir: Path) -> None:
+    """The run's final policy evaluated once into `run_dir/eval/` (the files `eval --policy policy.zip --seed
+    <seed> --out` writes: what `leaderboard submit` reads) and, when missing, as the last line of `evals.jsonl`."""
+    from catbench.bench.evaluate import eval_record, write_outputs
+    from catbench.bench.generation import nan_to_none
+    from catbench.scenario.default import resolve_bank
+
+    evals, out, policy = run_dir / "evals.jsonl", run_dir / "eval", run_dir / "policy.zip"
+    if (out / "summary.json").is_file():
+        return
+    result = _evaluate(bank, config, seed, policy)
+    n_scenes = len(bank.ids(config.eval_split))
+    n_scenes = n_scenes if config.eval_limit is None else min(config.eval_limit, n_scenes)
+    record = eval_record(result, resolve_bank(bank.path, quiet=True), seed, config.eval_split, n_scenes,
+                         policy=str(policy))  # fmt: skip
+    write_outputs(result, out, record)
+    earlier = [r["summary"] for r in _evals(evals) if r["step"] == config.steps]
+    if not earlier:
+        _append_eval(evals, config.steps, result)
+    elif earlier[0] != json.loads(json.dumps(nan_to_none(result.summary))):
+        print(f"{run_dir}: the final evaluation differs from the one in evals.jsonl", file=sys.stderr)
 
 
 def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, seed: int, out: str,
@@ -155,19 +188,20 @@ def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, see
                             "seeds": tuple(config_record["seeds"])})  # fmt: skip
     run_dir = Path(out) / "runs" / run_name(pipeline, seed)
     done = run_dir / "done.json"
-    if done.is_file():
-        return json.loads(done.read_text())
     bank = Bank(bank_path)
+    if done.is_file():
+        final_evaluation(bank, config, seed, run_dir)  # runs finished before the sweep kept this folder
+        return json.loads(done.read_text())
     evals = run_dir / "evals.jsonl"
     run_dir.mkdir(parents=True, exist_ok=True)
     latest = sorted((run_dir / "checkpoints").glob("step_?????????.json"))
     if latest:  # an evaluation cut short by the interruption is done first
         step = int(latest[-1].stem.split("_")[1])
-        if step % config.eval_every == 0 or step == config.steps:
+        if step % config.eval_every == 0 and step < config.steps:
             _evaluate_checkpoint(bank, config, seed, step, latest[-1].with_suffix(".zip"), evals)
 
-    def on_checkpoint(step: int, stem: Path) -> None:
-        if step % config.eval_every == 0 or step == config.steps:
+    def on_checkpoint(step: int, stem: Path) -> None:  # the final step is evaluated on policy.zip, below
+        if step % config.eval_every == 0 and step < config.steps:
             _evaluate_checkpoint(bank, config, seed, step, stem.with_suffix(".zip"), evals)
 
     result = train(
@@ -176,6 +210,7 @@ def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, see
         command=["python", "-m", "catbench", "bench", "training", "(run)", pipeline, str(seed)],
         loop=LOOP_PRESETS[config.loop], update=config.update, on_checkpoint=on_checkpoint,
     )  # fmt: skip
+    final_evaluation(bank, config, seed, run_dir)
     record = {"pipeline": pipeline, "seed": seed, "metadata": result.metadata, "evals": _evals(evals)}
     write_atomic(done, (json.dumps(record, indent=1) + "\n").encode())
     return record

@@ -52,16 +52,8 @@ def load_agent(policy: str | None, agent: str | None):
         raise ScenarioError(f"--agent {agent}: {err}") from None
 
 
-def _sha256(path: str) -> str:
-    import hashlib
-    from pathlib import Path
-
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def run(args: argparse.Namespace) -> int:
-    from catbench.bench.evaluate import EVAL_GENERATOR, evaluate, write_outputs
-    from catbench.bench.provenance import provenance
+    from catbench.bench.evaluate import eval_record, evaluate, write_outputs
     from catbench.scenario.default import resolve_bank
 
     if args.videos and not args.out:
@@ -81,17 +73,7 @@ def run(args: argparse.Namespace) -> int:
                       progress=bar.update if bar is not None else None)  # fmt: skip
     if bar is not None:
         bar.close()
-    record = {
-        "policy": args.policy,
-        "agent": args.agent,
-        "policy_sha256": _sha256(args.policy) if args.policy else None,
-        "split": args.split,
-        "n_scenes": n,
-        "settings": result.summary,
-        "skipped": list(result.skipped),
-        "generator": {"name": EVAL_GENERATOR[0], "options": EVAL_GENERATOR[1]},
-        **provenance(resolved, args.seed),
-    }
+    record = eval_record(result, resolved, args.seed, args.split, n, policy=args.policy, agent=args.agent)
     if args.out:
         write_outputs(result, args.out, record)
         if args.videos > 0:

@@ -55,9 +55,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         action="append",
         required=True,
-        help="output folder of bench generation, or of eval (repeat: one folder per seed)",
+        help="output folder of bench generation, of bench training, or of eval (repeat: one folder per seed)",
     )
-    p.add_argument("--name", required=True, help="submission name; {method} is replaced by each method's name")
+    p.add_argument("--name", required=True, help="submission name; {method} / {pipeline} is replaced by each method's "
+                   "/ pipeline's name")
     p.add_argument("--track", choices=("generator", "policy"), default=None, help="default: from the folder")
     p.add_argument("--description", default=None, help="default: the method's label")
     p.add_argument("--authors", default="", help="comma-separated")
@@ -109,7 +110,7 @@ def resolve_banks(paths: list[str]):
 
 def _submit(args: argparse.Namespace) -> int:
     from catbench.leaderboard.board import write_submission
-    from catbench.leaderboard.policy import policy_submission
+    from catbench.leaderboard.policy import is_sweep_output, policy_submission, sweep_submissions
     from catbench.leaderboard.submit import detect_track, generator_submissions
 
     tracks = {detect_track(r) for r in args.results}
@@ -123,6 +124,10 @@ def _submit(args: argparse.Namespace) -> int:
             if len(args.results) > 1:
                 raise ValueError("--results: give one bench generation folder")
             subs = generator_submissions(args.results[0], args.name, fields)
+        elif any(is_sweep_output(r) for r in args.results):
+            if len(args.results) > 1:
+                raise ValueError("--results: give one bench training folder")
+            subs = sweep_submissions(args.results[0], args.name, fields)
         else:
             subs = [policy_submission(args.results, args.name, fields)]
     except ValueError as err:

@@ -157,14 +157,27 @@ def _markdown(frame: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+CELL_CLASSES = {"Generator": ' class="name"', "Policy": ' class="name"', "Description": ' class="desc"'}
+"""Columns that read as text (left-aligned; the description wraps) rather than as figures."""
+
+
+def _html_cell(text: str) -> str:
+    """A figure's interval ("93.9 % [87, 97]") goes on a second, smaller line: the tables then fit a page's width."""
+    value, sep, interval = text.partition(" [")
+    if not sep or not interval.endswith("]"):
+        return html.escape(text)
+    return f'{html.escape(value)}<br><span class="ci">[{html.escape(interval)}</span>'
+
+
 def _html_table(frame: pd.DataFrame) -> str:
     frame = _visible(frame)
     head = "".join(f"<th>{html.escape(c)}</th>" for c in frame.columns)
+    kinds = [CELL_CLASSES.get(c, "") for c in frame.columns]
     body = "\n".join(
-        "<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in row) + "</tr>"
+        "<tr>" + "".join(f"<td{k}>{_html_cell(str(v))}</td>" for k, v in zip(kinds, row, strict=True)) + "</tr>"
         for row in frame.itertuples(index=False)
     )
-    return f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>\n"
+    return f'<div class="scroll"><table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table></div>\n'
 
 
 INTRO = (
@@ -219,8 +232,11 @@ def render_markdown(sections) -> str:
 STYLE = """body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em;color:#1b1f24;}
 h1{font-size:1.6em;}h2{margin-top:1.6em;border-bottom:1px solid #d0d7de;padding-bottom:.2em;}
 table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em;}
+div.scroll{overflow-x:auto;max-width:100%;}
 th,td{border:1px solid #d0d7de;padding:.3em .6em;text-align:right;white-space:nowrap;}
-th{background:#f6f8fa;}td:nth-child(2),td:nth-child(3){text-align:left;}
+th{background:#f6f8fa;white-space:normal;vertical-align:bottom;min-width:4.5em;max-width:9em;}
+td.name,td.desc{text-align:left;}td.desc{white-space:normal;min-width:8em;max-width:16em;}
+span.ci{font-size:.85em;color:#57606a;}
 tbody tr:nth-child(even){background:#fafbfc;}p.bank{font-weight:600;margin-bottom:0;}"""
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
@@ -94,6 +95,34 @@ def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, A
         "verification": None,
     }  # fmt: skip
     return SUBMISSION.validate_json(json.dumps(record))
+
+
+def is_sweep_output(results: Path) -> bool:
+    return (results / "sweep.json").is_file() and (results / "runs").is_dir()
+
+
+def sweep_submissions(results: Path, name: str, fields: Mapping[str, Any]) -> list[PolicySubmission]:
+    """One policy submission per pipeline of a `bench training` folder, from its finished runs' final evaluations
+    (`runs/<pipeline>-s<seed>/eval/`); `name` may hold "{pipeline}". Unfinished runs are left out and listed."""
+    finished: dict[str, list[Path]] = {}
+    for run in sorted((results / "runs").iterdir()):
+        pipeline, _, seed = run.name.rpartition("-s")
+        if (run / "done.json").is_file() and is_eval_output(run / "eval") and pipeline and seed.isdigit():
+            finished.setdefault(pipeline, []).append(run / "eval")
+        else:
+            print(f"{run}: not finished (no done.json and eval/ yet), left out", file=sys.stderr)
+    if not finished:
+        raise ScenarioError(f"{results}: no finished run (runs/*/done.json with runs/*/eval/)")
+    if len(finished) > 1 and "{pipeline}" not in name:
+        raise ValueError(f"--name: {results} holds {len(finished)} pipelines ({', '.join(finished)}); "
+                         "put {pipeline} in it")  # fmt: skip
+    steps = json.loads((results / "sweep.json").read_text()).get("steps")
+    out = []
+    for pipeline, folders in finished.items():
+        mine = {**fields, "description": fields.get("description")
+                or f"TD3 trained by the {pipeline} pipeline, {steps} env steps (bench training)"}  # fmt: skip
+        out.append(policy_submission(folders, name.format(pipeline=pipeline), mine))
+    return out
 
 
 def _agent(sub: PolicySubmission, seed: int, root: Path):

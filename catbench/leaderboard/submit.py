@@ -81,19 +81,15 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 def detect_track(results: Path) -> str:
     """The track of a results folder: "generator" for `bench generation` output (its `run.json` says so),
-    "policy" for `eval` output."""
-    from catbench.leaderboard.policy import is_eval_output
+    "policy" for `eval` or `bench training` output."""
+    from catbench.leaderboard.policy import is_eval_output, is_sweep_output
 
     run = results / "run.json"
     if run.is_file() and _read_json(run).get("format", "").startswith("catbench-generation/"):
         return "generator"
-    if is_eval_output(results):
+    if is_eval_output(results) or is_sweep_output(results):
         return "policy"
-    if (results / "sweep.json").is_file():
-        raise ScenarioError(f"{results}: a `bench training` sweep keeps evaluation summaries, not episodes; run "
-                            "`eval --policy runs/<pipeline>-s<seed>/policy.zip --seed <seed> --out DIR` per run "
-                            "and submit those folders together")  # fmt: skip
-    raise ScenarioError(f"{results}: not the output of `bench generation` or `eval`")
+    raise ScenarioError(f"{results}: not the output of `bench generation`, `eval` or `bench training`")
 
 
 def generator_episodes(table: pd.DataFrame, method: str, agents: Sequence[str], seed: int) -> pd.DataFrame:

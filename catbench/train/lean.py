@@ -48,7 +48,7 @@ class LeanTD3(TD3):
         object.__setattr__(policy, "set_training_mode", set_training_mode)
 
     def _excluded_save_params(self) -> list[str]:
-        """SB3's, plus this class's caches: the buffer views would pickle the whole replay buffer into the policy file."""
+        """SB3's, plus this class's caches (the buffer views would pickle the replay buffer into the policy file)."""
         return [*super()._excluded_save_params(), "_lean_params", "_buffer_views"]
 
     def set_parameters(self, *args, **kwargs) -> None:

@@ -74,6 +74,23 @@ def test_an_interrupted_sweep_resumes_and_finished_runs_stay(local_sweep, synthe
         run_sweep(synthetic_bank, SweepConfig(**{**TINY, "steps": 240}), interrupted, {})
 
 
+def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(local_sweep, synthetic_bank, tmp_path):
+    out, _ = local_sweep
+    run = out / "runs" / "rule-s0"
+    assert main(["eval", "--policy", str(run / "policy.zip"), "--bank", str(synthetic_bank.path), "--split", "test",
+                 "--seed", "0", "--limit", "1", "--out", str(tmp_path / "eval"), "--quiet"]) == 0  # fmt: skip
+    assert (tmp_path / "eval" / "episodes.csv").read_text() == (run / "eval" / "episodes.csv").read_text()
+    ours, theirs = (json.loads((d / "summary.json").read_text()) for d in (run / "eval", tmp_path / "eval"))
+    assert ours["settings"] == theirs["settings"] and ours["policy_sha256"] == theirs["policy_sha256"]
+    assert _evals(out, "rule-s0")[-1] == {"step": 120, "summary": ours["settings"], "skipped": []}
+    subs = tmp_path / "subs"
+    assert main(["leaderboard", "submit", "--results", str(out), "--name", "tiny-{pipeline}", "--out", str(subs)]) == 0
+    assert sorted(p.name for p in subs.glob("*.json")) == ["tiny-replay.json", "tiny-rule.json"]
+    sub = json.loads((subs / "tiny-rule.json").read_text())
+    assert sub["seeds"] == [0] and sub["method"]["parameters"]["policy_files"]["0"]["sha256"] == ours["policy_sha256"]
+    assert main(["leaderboard", "submit", "--results", str(out), "--name", "tiny", "--out", str(subs)]) == 2
+
+
 def test_ray_gives_the_same_runs_as_local_processes(local_sweep, synthetic_bank, tmp_path):
     pytest.importorskip("ray")
     out, _ = local_sweep

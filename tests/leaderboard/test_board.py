@@ -21,11 +21,14 @@ SUBMISSIONS = sorted((ROOT / "submissions").glob("*/*.json"))
 
 
 @pytest.fixture(scope="module")
-def banks():
-    """The built-in synthetic bank (what the committed synthetic-bank entries ran on)."""
+def banks(request):
+    """The built-in synthetic bank, and the WOMD bank when committed entries ran on it (the WOMD Table-1 entries)."""
     from catbench.scenario.default import synthetic_bank
 
-    return [synthetic_bank(quiet=True).bank]
+    out = [synthetic_bank(quiet=True).bank]
+    if any(p.name.startswith("womd-") for p in SUBMISSIONS):
+        out.append(request.getfixturevalue("womd_bank"))
+    return out
 
 
 def test_schema_json_is_the_models_export():
