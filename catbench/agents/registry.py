@@ -15,6 +15,7 @@ _REGISTRY: dict[str, str | AgentFactory] = {
     "replay": "catbench.agents.replay:ReplayAgent",
     "idm": "catbench.agents.idm:IDMAgent",
     "pretrained": "catbench.agents.rl:PretrainedAgent",
+    "closed_loop": "catbench.agents.rl:ClosedLoopAgent",
 }
 
 

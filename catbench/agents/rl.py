@@ -6,10 +6,11 @@ the actor is rebuilt from the weight shapes, so a policy file from elsewhere can
 `Linear-ReLU-...-Linear-Tanh` over the flat observation; the env's action space is already [-1, 1], so SB3's
 action rescaling is the identity and the tanh output is the action.
 
-The pretrained agent ("pretrained" in the agent registry) is `assets/agents/pretrained/policy.zip` at the
-repository root (found from this file's location, so it works from a clean checkout with `pip install -e .`);
-`$CATBENCH_PRETRAINED` points elsewhere. Its weights were trained on WOMD scenes (non-commercial Waymo terms):
-see `assets/agents/pretrained/MODEL_CARD.md`.
+The shipped agents are `assets/agents/<name>/policy.zip` at the repository root (found from this file's location,
+so they work from a clean checkout with `pip install -e .`): "pretrained" (trained on the logged scenes, the paper's
+"Pretrained" column; `$CATBENCH_PRETRAINED` points elsewhere) and "closed_loop" (trained against CAT scenarios generated
+from its own rollouts, the Table-2 sweep's closed-loop seed-0 run; `$CATBENCH_CLOSED_LOOP`). Their weights were trained
+on WOMD scenes (non-commercial Waymo terms): see each folder's `MODEL_CARD.md`.
 """
 
 from __future__ import annotations
@@ -26,8 +27,11 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from catbench.agents.base import Agent, drive_env
 from catbench.scenario.types import ScenarioError
 
-PRETRAINED_ENV_VAR = "CATBENCH_PRETRAINED"
-PRETRAINED_PATH = Path(__file__).resolve().parents[2] / "assets" / "agents" / "pretrained" / "policy.zip"
+SHIPPED_ENV_VARS = {"pretrained": "CATBENCH_PRETRAINED", "closed_loop": "CATBENCH_CLOSED_LOOP"}
+"""Each shipped agent's name and the variable that points it at another policy file."""
+ASSETS_AGENTS = Path(__file__).resolve().parents[2] / "assets" / "agents"
+PRETRAINED_ENV_VAR = SHIPPED_ENV_VARS["pretrained"]
+PRETRAINED_PATH = ASSETS_AGENTS / "pretrained" / "policy.zip"
 EXPLORATION_STD = 0.1
 """The paper's exploration noise N(0, 0.1) (`catbench.train.config.TD3Config.exploration_noise`)."""
 
@@ -134,9 +138,15 @@ class TD3Agent(Agent):
         return self.deterministic_actions(observation[None])[0]
 
 
+def shipped_path(name: str) -> Path:
+    """The shipped agent `name`'s policy file: its variable in `SHIPPED_ENV_VARS` if set, else the committed
+    `assets/agents/<name>/policy.zip`."""
+    return Path(os.environ.get(SHIPPED_ENV_VARS[name]) or ASSETS_AGENTS / name / "policy.zip")
+
+
 def pretrained_path() -> Path:
     """`$CATBENCH_PRETRAINED`, else the committed `assets/agents/pretrained/policy.zip`."""
-    return Path(os.environ.get(PRETRAINED_ENV_VAR) or PRETRAINED_PATH)
+    return shipped_path("pretrained")
 
 
 class PretrainedAgent(TD3Agent):
@@ -145,4 +155,13 @@ class PretrainedAgent(TD3Agent):
     name = "pretrained"
 
     def __init__(self, path: str | Path | None = None):
-        super().__init__(pretrained_path() if path is None else path)
+        super().__init__(shipped_path(self.name) if path is None else path)
+
+
+class ClosedLoopAgent(TD3Agent):
+    """The committed TD3 agent trained with CAT in the loop (the Table-2 sweep's closed-loop seed-0 run)."""
+
+    name = "closed_loop"
+
+    def __init__(self, path: str | Path | None = None):
+        super().__init__(shipped_path(self.name) if path is None else path)

@@ -86,11 +86,22 @@ def test_td3_agent_matches_sb3_prediction(synthetic_bank, tmp_path):
     assert (agent.obs_dim, agent.action_dim) == (env.observation_space.shape[0], 2)
 
 
-def test_pretrained_is_registered():
-    assert "pretrained" in agent_names()
-    # Without importing catbench.agents.rl first: the registry itself must know the name.
-    code = "from catbench.agents import agent_names; assert 'pretrained' in agent_names(), agent_names()"
+def test_shipped_agents_are_registered():
+    assert {"pretrained", "closed_loop"} <= set(agent_names())
+    # Without importing catbench.agents.rl first: the registry itself must know the names.
+    code = "from catbench.agents import agent_names; assert {'pretrained', 'closed_loop'} <= set(agent_names())"
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_shipped_agent_follows_its_variable(synthetic_bank, tmp_path, monkeypatch):
+    config = default_config().for_steps(120, learning_starts=100)
+    result = train(synthetic_bank, steps=120, seed=1, out=tmp_path, config=config, checkpoint_every=0)
+    monkeypatch.setenv("CATBENCH_CLOSED_LOOP", str(tmp_path / "missing.zip"))
+    with pytest.raises(FileNotFoundError, match="missing.zip"):
+        get_agent("closed_loop")
+    monkeypatch.setenv("CATBENCH_CLOSED_LOOP", str(result.policy_path))
+    agent = get_agent("closed_loop")
+    assert agent.name == "closed_loop" and agent.path == result.policy_path
 
 
 @pytest.mark.skipif(not PRETRAINED_PATH.is_file(), reason="no shipped policy at assets/agents/pretrained/policy.zip")
