@@ -8,7 +8,8 @@ Layout of the sweep folder `out`:
   policy's evaluation as `eval --out` writes it: per-episode rows, what `leaderboard submit` reads) and `done.json`
   once the run and its final evaluation are complete. A finished run is never redone; an unfinished one resumes
   from its latest checkpoint (and first evaluates that checkpoint if the interruption came during its evaluation).
-- `summary.json`, `table.md`, `curves.png`: the aggregate, rewritten (atomically) at the end of every sweep.
+- `summary.json`, `table.md`, `curves.png`: the aggregate, rewritten (atomically) at the end of every sweep, or
+  from the runs finished so far by `report_sweep` (a partial sweep: `missing_runs` names the others).
 
 Every run checkpoints every `eval_every` steps and is evaluated there (`catbench.bench.evaluate.evaluate`, the code
 of `python -m catbench eval`), with the evaluation's wall time left out of the run's training time. Runs go to
@@ -245,30 +246,61 @@ def _submit_ray(jobs: list[tuple], workers: int) -> list[dict[str, Any]]:
             ray.shutdown()
 
 
-def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any]) -> dict[str, Any]:
-    """Run (or resume) every run of the sweep, then write `summary.json`, `table.md` and `curves.png`."""
+def _check_manifest(out: Path, config: SweepConfig, bank: Bank, create: bool) -> None:
+    """Refuse a folder holding a sweep with other settings; write the manifest of a new one when `create`."""
     from catbench.io import write_atomic
 
-    config.validate()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    manifest_path = out / "sweep.json"
-    manifest = config.manifest(bank)
-    if manifest_path.is_file():
-        before = json.loads(manifest_path.read_text())
+    path, manifest = out / "sweep.json", config.manifest(bank)
+    if path.is_file():
+        before = json.loads(path.read_text())
         diff = sorted(k for k in manifest if before.get(k) != manifest[k])
         if diff:
             raise ScenarioError(f"{out}: holds a sweep with other settings ({', '.join(diff)}); use a new --out")
+    elif create:
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, (json.dumps(manifest, indent=1) + "\n").encode())
     else:
-        write_atomic(manifest_path, (json.dumps(manifest, indent=1) + "\n").encode())
+        raise ScenarioError(f"--out {out}: no sweep here (no sweep.json)")
+
+
+def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any]) -> dict[str, Any]:
+    """Run (or resume) every run of the sweep, then write `summary.json`, `table.md` and `curves.png`."""
+    config.validate()
+    out = Path(out)
+    _check_manifest(out, config, bank, create=True)
     env = {k: os.environ[k] for k in RUN_ENV_VARS if k in os.environ}
     record = {**asdict(config), "pipelines": list(config.pipelines), "seeds": list(config.seeds)}
     jobs = [(str(bank.path), record, p, s, str(out), env) for p in config.pipelines for s in config.seeds]
     submit = _submit_ray if config.executor == "ray" else _submit_local
-    runs = submit(jobs, config.workers)
-    summary = aggregate(runs, config, bank, provenance)
-    from catbench.bench.generation import nan_to_none
+    return write_report(submit(jobs, config.workers), [], config, bank, out, provenance)
 
+
+def report_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any]) -> dict[str, Any]:
+    """`summary.json`, `table.md` and `curves.png` from the runs of `config` already finished in `out`, training
+    nothing: a partial sweep's table (the unfinished runs are listed in the summary's `missing_runs`)."""
+    config.validate()
+    out = Path(out)
+    _check_manifest(out, config, bank, create=False)
+    runs, missing = [], []
+    for pipeline in config.pipelines:
+        for seed in config.seeds:
+            done = out / "runs" / run_name(pipeline, seed) / "done.json"
+            if done.is_file():
+                runs.append(json.loads(done.read_text()))
+            else:
+                missing.append(run_name(pipeline, seed))
+    if not runs:
+        raise ScenarioError(f"--out {out}: none of the {len(missing)} runs asked for has finished")
+    return write_report(runs, missing, config, bank, out, provenance)
+
+
+def write_report(runs: Sequence[Mapping[str, Any]], missing: Sequence[str], config: SweepConfig, bank: Bank,
+                 out: Path, provenance: Mapping[str, Any]) -> dict[str, Any]:  # fmt: skip
+    from catbench.bench.generation import nan_to_none
+    from catbench.io import write_atomic
+
+    summary = aggregate(runs, config, bank, provenance)
+    summary["missing_runs"] = list(missing)
     write_atomic(out / "summary.json", (json.dumps(nan_to_none(summary), indent=1) + "\n").encode())
     write_atomic(out / "table.md", table_markdown(summary).encode())
     plot_curves(runs, config, out / "curves.png")
@@ -304,6 +336,8 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
     pipelines: dict[str, Any] = {}
     for pipeline in config.pipelines:
         mine = sorted((r for r in runs if r["pipeline"] == pipeline), key=lambda r: r["seed"])
+        if not mine:
+            continue
         figures = {str(r["seed"]): run_figures(r) for r in mine}
         walls = [r["metadata"]["wall_s"] / r["metadata"]["steps"] for r in mine]
         rates = [r["metadata"]["steps_per_s"] for r in mine]
@@ -312,6 +346,7 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
         }
         pipelines[pipeline] = {
             "n_runs": len(mine),
+            "seeds": [int(r["seed"]) for r in mine],
             "wall_s_per_step": float(np.mean(walls)),
             "env_steps_per_s": float(np.mean(rates)),
             "steps": [int(r["metadata"]["steps"]) for r in mine],
@@ -324,7 +359,7 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
         "bank_sha256": bank.sha256,
         "steps": config.steps,
         "eval_every": config.eval_every,
-        "seeds": list(config.seeds),
+        "seeds": sorted({int(r["seed"]) for r in runs}),
         "pipelines": pipelines,
     }
     if "replay" in pipelines and "closed_loop" in pipelines:
@@ -351,9 +386,9 @@ def table_markdown(summary: Mapping[str, Any]) -> str:
         f"{summary['eval_every']} on split {summary['eval']['split']}, seeds {summary['seeds']}; each run's figure "
         f"is the mean of its last {summary['eval']['last_evals']} evaluations, then mean ± std over seeds (%).",
         "",
-        "| Pipeline | Log replay: route completion | crash rate | Safety-critical: route completion | crash rate "
-        "| Paper (log / safety-critical: RC, CR) |",
-        "|---|---|---|---|---|---|",
+        "| Pipeline | Seeds | Log replay: route completion | crash rate | Safety-critical: route completion "
+        "| crash rate | Paper (log / safety-critical: RC, CR) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, p in summary["pipelines"].items():
         lr, sc = p["settings"]["log_replay"], p["settings"]["safety_critical"]
@@ -361,9 +396,12 @@ def table_markdown(summary: Mapping[str, Any]) -> str:
         ref = (f"{paper['log_replay'][0]} / {paper['log_replay'][1]}; {paper['safety_critical'][0]} / "
                f"{paper['safety_critical'][1]}") if paper else ""  # fmt: skip
         lines.append(
-            f"| {labels.get(name, name)} | {_pct(lr['route_completion'])} | {_pct(lr['crash_rate'])} | "
+            f"| {labels.get(name, name)} | {', '.join(map(str, p['seeds']))} | {_pct(lr['route_completion'])} | "
+            f"{_pct(lr['crash_rate'])} | "
             f"{_pct(sc['route_completion'])} | {_pct(sc['crash_rate'])} | {ref} |"
         )
+    if summary.get("missing_runs"):
+        lines += ["", f"Not finished (left out): {', '.join(summary['missing_runs'])}."]
     return "\n".join(lines) + "\n"
 
 

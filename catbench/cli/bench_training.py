@@ -34,6 +34,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--update", choices=("lean", "sb3"), default="lean", help="TD3 update path (default lean)")
     parser.add_argument("--loop", default="paper", help="training-loop preset: paper (default) or release")
     add_bank(parser)
+    parser.add_argument(
+        "--report", action="store_true", help="train nothing: summarise the runs already finished in --out"
+    )
     parser.add_argument("--json", action="store_true", help="print summary.json")
     parser.set_defaults(func=run)
 
@@ -51,7 +54,7 @@ def parse_list(text: str, name: str, cast=str) -> tuple:
 
 def run(args: argparse.Namespace) -> int:
     from catbench.bench.provenance import provenance
-    from catbench.bench.training import PROTOCOLS, SweepConfig, run_sweep, table_markdown
+    from catbench.bench.training import PROTOCOLS, SweepConfig, report_sweep, run_sweep, table_markdown
     from catbench.scenario.default import resolve_bank
 
     preset = PROTOCOLS[args.protocol]
@@ -70,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
     ).validate()
     resolved = resolve_bank(args.bank, quiet=True)
     print(f"sweep on {resolved.describe()}: {len(config.pipelines) * len(config.seeds)} runs", file=sys.stderr)
-    summary = run_sweep(resolved.bank, config, args.out, provenance(resolved))
+    sweep = report_sweep if args.report else run_sweep
+    summary = sweep(resolved.bank, config, args.out, provenance(resolved))
     if args.json:
         from catbench.bench.generation import nan_to_none
 

@@ -91,6 +91,25 @@ def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(loc
     assert main(["leaderboard", "submit", "--results", str(out), "--name", "tiny", "--out", str(subs)]) == 2
 
 
+def test_report_summarises_the_finished_runs_only(local_sweep, synthetic_bank, tmp_path, capsys):
+    out, summary = local_sweep
+    partial = tmp_path / "partial"
+    shutil.copytree(out, partial)
+    (partial / "runs" / "rule-s0" / "done.json").unlink()  # rule-s0 unfinished
+    args = ["bench", "training", "--bank", str(synthetic_bank.path), "--pipelines", "replay,rule", "--seeds", "0",
+            "--steps", "120", "--eval-every", "60", "--eval-limit", "1", "--out", str(partial), "--report"]  # fmt: skip
+    assert main([*args, "--json"]) == 0
+    reported = json.loads(capsys.readouterr().out)
+    assert reported["missing_runs"] == ["rule-s0"] and set(reported["pipelines"]) == {"replay"}
+    assert reported["pipelines"]["replay"]["settings"] == summary["pipelines"]["replay"]["settings"]
+    assert reported["pipelines"]["replay"]["seeds"] == [0] and reported["seeds"] == [0]
+    assert "Not finished (left out): rule-s0." in (partial / "table.md").read_text()
+    assert not (partial / "runs" / "rule-s0" / "done.json").exists()  # nothing was trained
+    (partial / "runs" / "replay-s0" / "done.json").unlink()
+    assert main(args) == 2 and "none of the 2 runs" in capsys.readouterr().err
+    assert main([*args[:-2], str(tmp_path / "empty"), "--report"]) == 2 and "no sweep" in capsys.readouterr().err
+
+
 def test_ray_gives_the_same_runs_as_local_processes(local_sweep, synthetic_bank, tmp_path):
     pytest.importorskip("ray")
     out, _ = local_sweep
