@@ -64,3 +64,7 @@ def test_run_prints_bank_and_rollout_summaries(synthetic_bank, capsys):
     text = capsys.readouterr().out
     assert text.index("bank: synthetic bank") < text.index("rollouts (test split")
     assert "replay: 1 episodes" in text and "idm: 1 episodes" in text
+    # The small Table 2: both shipped policies, each in both settings of `eval`.
+    assert text.index("Shipped policies in the two settings") > text.index("rollouts (test split")
+    for policy in ("pretrained", "closed_loop"):
+        assert f"| {policy} | log replay |" in text and f"| {policy} | safety critical |" in text
