@@ -14,7 +14,7 @@ lb() { python -m catbench leaderboard "$@"; }
 python -m catbench bench generation --split test --agents replay,idm,pretrained --methods "$methods" --seed 0 \
     --workers 1 --out "$runs/synthetic-gen"
 lb submit --results "$runs/synthetic-gen" --name 'synthetic-{method}'
-for agent in replay idm pretrained; do
+for agent in replay idm pretrained closed_loop; do
     for seed in 0 1; do python -m catbench eval --agent "$agent" --split test --seed "$seed" --out "$runs/eval-$agent-s$seed"; done
     lb submit --results "$runs/eval-$agent-s0" --results "$runs/eval-$agent-s1" --name "synthetic-$agent"
 done
@@ -30,5 +30,7 @@ for file in leaderboard/submissions/*/*.json; do
     [[ "$(basename "$file")" == womd-* ]] && bank=("${banks[@]}")
     lb verify "$file" "${bank[@]}" --write
 done
-lb cross --limit 2
+# The cross matrix is on the synthetic bank (named first), the WOMD bank named so that its entries validate.
+synthetic="$(python -c 'from catbench.scenario.default import synthetic_bank; print(synthetic_bank(True).bank.path)')"
+lb cross --limit 2 --bank "$synthetic" "${banks[@]}"
 lb render "${banks[@]}"

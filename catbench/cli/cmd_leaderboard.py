@@ -101,7 +101,10 @@ def resolve_banks(paths: list[str]):
     from catbench.scenario.default import resolve_bank
 
     banks = [resolve_bank(p, quiet=True).bank for p in [*paths, None]]
-    banks = list({bank.sha256: bank for bank in reversed(banks)}.values())[::-1]  # first of each sha, in order
+    first: dict[str, object] = {}
+    for bank in banks:  # the first of each sha256, in the order named
+        first.setdefault(bank.sha256, bank)
+    banks = list(first.values())
     problems = [msg for bank in banks for msg in bank_problems(bank)]
     if problems:
         raise ScenarioError("; ".join(problems))

@@ -146,3 +146,14 @@ def test_submit_needs_a_method_placeholder_for_several_methods(run_dir, tmp_path
     assert main(["leaderboard", "submit", "--results", str(run_dir), "--name", "x", "--out", str(tmp_path)]) == 2
     assert "{method}" in capsys.readouterr().err
     assert main(["leaderboard", "submit", "--results", str(tmp_path), "--name", "x-{method}"]) == 2
+
+
+def test_banks_keep_the_order_they_are_named_in(synthetic_bank):
+    # `cross` runs on the first named bank: naming the default bank first must keep it first.
+    from catbench.cli.cmd_leaderboard import resolve_banks
+    from catbench.scenario.default import synthetic_bank as default_bank
+
+    default, small = default_bank(quiet=True).bank.sha256, synthetic_bank.sha256
+    assert [b.sha256 for b in resolve_banks([str(synthetic_bank.path)])] == [small, default]
+    named = resolve_banks([str(default_bank(quiet=True).bank.path), str(synthetic_bank.path)])
+    assert [b.sha256 for b in named] == [default, small]
