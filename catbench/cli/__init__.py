@@ -15,8 +15,17 @@ from catbench import __version__
 from catbench.scenario.types import ScenarioError
 
 
+class Parser(argparse.ArgumentParser):
+    """An argument parser that takes no abbreviations (sub-command parsers inherit the class): with them a mistyped
+    or unknown option silently became another (`bench training --seed 0` read as `--seeds 0`)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="python -m catbench",
         description="catbench: safety-critical driving benchmark (CAT, CoRL 2023) on MuJoCo.",
     )

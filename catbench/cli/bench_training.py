@@ -21,7 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         + "; ".join(f"{k}: {v['steps']} steps, eval every {v['eval_every']}" for k, v in PROTOCOLS.items()),
     )
     parser.add_argument("--pipelines", default=",".join(DEFAULT_PIPELINES), help="comma-separated pipelines")
-    parser.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds (default 0,1,2)")
+    parser.add_argument(
+        "--seeds", "--seed", dest="seeds", default="0,1,2", help="comma-separated training seeds (default 0,1,2)"
+    )
     parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="cpu", help="preset (default cpu)")
     parser.add_argument("--steps", type=int, default=None, help="env steps per run (overrides the protocol)")
     parser.add_argument("--eval-every", type=int, default=None, help="steps between evaluations (overrides it)")

@@ -135,3 +135,12 @@ def test_bad_sweep_arguments_exit_2_naming_them(tmp_path, capsys, args, named):
     assert main(["bench", "training", "--out", str(tmp_path / "s"), *args]) == 2
     assert named in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
+
+
+def test_seed_names_the_seeds_and_abbreviations_are_refused(capsys):
+    from catbench.cli import build_parser
+
+    assert build_parser().parse_args(["bench", "training", "--out", "x", "--seed", "3"]).seeds == "3"
+    with pytest.raises(SystemExit) as exc:  # once read as --pipelines
+        build_parser().parse_args(["bench", "training", "--out", "x", "--pipe", "replay"])
+    assert exc.value.code == 2 and "unrecognized arguments: --pipe" in capsys.readouterr().err
