@@ -110,6 +110,22 @@ def test_report_summarises_the_finished_runs_only(local_sweep, synthetic_bank, t
     assert main([*args[:-2], str(tmp_path / "empty"), "--report"]) == 2 and "no sweep" in capsys.readouterr().err
 
 
+def test_a_finished_runs_record_is_all_a_new_machine_needs(local_sweep, synthetic_bank, tmp_path):
+    # What scripts/table2_sweep.sh commits of a run: done.json and eval/ (no weights, no checkpoints).
+    out, summary = local_sweep
+    new = tmp_path / "new"
+    (new / "runs").mkdir(parents=True)
+    shutil.copy(out / "sweep.json", new / "sweep.json")
+    for name in ("replay-s0", "rule-s0"):
+        (new / "runs" / name / "eval").mkdir(parents=True)
+        shutil.copy(out / "runs" / name / "done.json", new / "runs" / name / "done.json")
+        for file in ("summary.json", "episodes.csv"):
+            shutil.copy(out / "runs" / name / "eval" / file, new / "runs" / name / "eval" / file)
+    again = run_sweep(synthetic_bank, SweepConfig(**TINY), new, {"test": True})
+    assert again["pipelines"] == summary["pipelines"]
+    assert not list((new / "runs").glob("*/policy.zip"))  # nothing was trained again
+
+
 def test_ray_gives_the_same_runs_as_local_processes(local_sweep, synthetic_bank, tmp_path):
     pytest.importorskip("ray")
     out, _ = local_sweep
