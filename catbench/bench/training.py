@@ -374,7 +374,9 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
 
 
 def _pct(stat: Mapping[str, Any]) -> str:
-    return f"{100 * stat['mean']:.1f} ± {100 * stat['std']:.1f}"
+    """Mean ± std over seeds in per cent; the mean alone for one seed (no spread to show)."""
+    mean = f"{100 * stat['mean']:.1f}"
+    return mean if len(stat["per_seed"]) < 2 else f"{mean} ± {100 * stat['std']:.1f}"
 
 
 def table_markdown(summary: Mapping[str, Any]) -> str:
@@ -384,7 +386,8 @@ def table_markdown(summary: Mapping[str, Any]) -> str:
     lines = [
         f"Protocol {summary['protocol']}: {summary['steps']} env steps per run, evaluation every "
         f"{summary['eval_every']} on split {summary['eval']['split']}, seeds {summary['seeds']}; each run's figure "
-        f"is the mean of its last {summary['eval']['last_evals']} evaluations, then mean ± std over seeds (%).",
+        f"is the mean of its last {summary['eval']['last_evals']} evaluations, then mean ± std over seeds "
+        "(%; one seed: its value).",
         "",
         "| Pipeline | Seeds | Log replay: route completion | crash rate | Safety-critical: route completion "
         "| crash rate | Paper (log / safety-critical: RC, CR) |",
