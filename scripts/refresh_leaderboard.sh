@@ -25,9 +25,15 @@ if [[ $# -ge 1 ]]; then
     lb submit --results "$runs/womd-gen" --name 'womd-{method}'
     banks=(--bank "$1")  # the synthetic (default) bank is always checked too
 fi
+# Table-2 entries (table2-*, from `bash scripts/table2_sweep.sh`) are re-verified where their sweep folder is.
+sweep="${CATBENCH_CACHE:-$HOME/.cache/catbench}/sweeps/table2"
 for file in leaderboard/submissions/*/*.json; do
     bank=()
-    [[ "$(basename "$file")" == womd-* ]] && bank=("${banks[@]}")
+    case "$(basename "$file")" in womd-* | table2-*) bank=("${banks[@]}") ;; esac
+    if [[ "$(basename "$file")" == table2-* && ( ${#bank[@]} -eq 0 || ! -d "$sweep/runs" ) ]]; then
+        echo "$file: not re-verified (needs WOMD_BANK and the sweep folder $sweep)"
+        continue
+    fi
     lb verify "$file" "${bank[@]}" --write
 done
 # The cross matrix is on the synthetic bank (named first), the WOMD bank named so that its entries validate.
