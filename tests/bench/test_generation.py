@@ -203,9 +203,10 @@ def test_run_prints_the_bank_then_the_table(synthetic_bank, capsys):
     # raw always runs: its episodes are the logged-traffic rollouts printed before the table.
     assert text.index("bank: synthetic bank") < text.index("rollouts (test split") < text.index("| Raw data")
     assert "| Rule-based |" in text and f"replay: {len(synthetic_bank.ids('test'))} episodes" in text
-    # Then the small Table 2: the shipped pretrained policy in both settings; closed_loop is not shipped yet.
+    # Then the small Table 2: the shipped policies, each in both settings.
     assert text.index("| Raw data") < text.index("| pretrained | log replay |") < text.index("| pretrained | safety")
-    assert "policy 'closed_loop' not evaluated" in text
+    assert text.index("| pretrained | safety") < text.index("| closed_loop | log replay |")
+    assert "not evaluated" not in text
 
 
 def test_env_changes_reach_the_episodes(synthetic_bank, tmp_path):
@@ -218,3 +219,13 @@ def test_env_changes_reach_the_episodes(synthetic_bank, tmp_path):
     assert all(r["frames"] == 90 for r in rows)
     with pytest.raises(ScenarioError, match="drive"):
         run_generation(synthetic_bank, tmp_path / "a", longer, progress=False)
+
+
+def test_a_shipped_policy_without_weights_is_a_note(synthetic_bank, monkeypatch, tmp_path):
+    from catbench.cli.cmd_run import shipped_policies_table
+
+    monkeypatch.setenv("CATBENCH_CLOSED_LOOP", str(tmp_path / "none.zip"))
+    notes: list[str] = []
+    table = shipped_policies_table(synthetic_bank, 0, 1, notes)
+    assert "| pretrained | log replay |" in table and "closed_loop" not in table
+    assert len(notes) == 1 and notes[0].startswith("policy 'closed_loop' not evaluated") and "none.zip" in notes[0]
