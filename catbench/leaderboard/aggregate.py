@@ -3,7 +3,8 @@
 `submit` writes these figures and `validate` recomputes them from the episodes and compares, so both sides share
 one definition: attack success and adversary-crash rates over a generator's judged episodes per agent (README
 "The generation benchmark"), and per policy setting the mean over seeds of the per-seed episode means
-(`catbench.bench.metrics`' definitions), with Wilson 95 % intervals of the pooled episodes.
+(`catbench.bench.metrics`' definitions), with Wilson 95 % intervals of the pooled episodes; the speed ratio is
+the ratio of the mean speeds over a seed's episodes, as in `catbench.bench.evaluate`'s summary.
 """
 
 from __future__ import annotations
@@ -72,7 +73,9 @@ def policy_setting(episodes: pd.DataFrame) -> dict[str, Any]:
     out: dict[str, Any] = {"route_completion": _over_seeds(by_seed["route_completion"].mean())}
     for name, column in POLICY_RATES.items():
         out[name] = {**_over_seeds(by_seed[column].mean()), "ci95": _ci(episodes[column])}
-    out["mean_speed_ratio"] = _over_seeds(by_seed["speed_ratio"].mean())
+    # The ratio of the mean speeds, as `eval`'s summary: a mean of per-episode ratios is dominated by the scenes
+    # whose logged SDC barely moves (WOMD has SDCs waiting at lights).
+    out["mean_speed_ratio"] = _over_seeds(by_seed["mean_speed"].mean() / by_seed["logged_mean_speed"].mean())
     out["n"] = int(len(episodes))
     return out
 

@@ -61,7 +61,7 @@ def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, A
 
     summaries = [_read_json(r / "summary.json") for r in results]
     first = summaries[0]
-    for key in ("policy_sha256", "agent", "bank_sha256", "split", "n_scenes"):
+    for key in ("agent", "bank_sha256", "split", "n_scenes"):  # a policy file per seed may differ (the sweep's runs)
         values = {json.dumps(s.get(key)) for s in summaries}
         if len(values) > 1:
             raise ScenarioError(f"--results: the folders disagree on {key!r} ({', '.join(sorted(values))})")

@@ -184,6 +184,10 @@ class PolicyEpisode(_Strict):
     is_success: bool
     speed_ratio: NonNegative | None
     """The policy's mean speed over the logged SDC's (None where the log holds no moving SDC)."""
+    mean_speed: NonNegative | None
+    """The policy's mean speed (m/s) over the frames where the log holds the SDC (None: no such frame)."""
+    logged_mean_speed: NonNegative | None
+    """The logged SDC's mean speed (m/s) over the same frames."""
 
 
 # ---------------------------------------------------------------------- submissions

@@ -89,6 +89,13 @@ def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(loc
     sub = json.loads((subs / "tiny-rule.json").read_text())
     assert sub["seeds"] == [0] and sub["method"]["parameters"]["policy_files"]["0"]["sha256"] == ours["policy_sha256"]
     assert main(["leaderboard", "submit", "--results", str(out), "--name", "tiny", "--out", str(subs)]) == 2
+    # Seeds of one pipeline are separate runs with their own policy files: one entry, a file per seed.
+    assert main(["eval", "--policy", str(out / "runs" / "replay-s0" / "policy.zip"), "--bank", str(synthetic_bank.path),
+                 "--split", "test", "--seed", "1", "--limit", "1", "--out", str(tmp_path / "eval1"), "--quiet"]) == 0
+    assert main(["leaderboard", "submit", "--results", str(run / "eval"), "--results", str(tmp_path / "eval1"),
+                 "--name", "two-seeds", "--out", str(subs)]) == 0  # fmt: skip
+    files = json.loads((subs / "two-seeds.json").read_text())["method"]["parameters"]["policy_files"]
+    assert files["0"]["sha256"] == ours["policy_sha256"] != files["1"]["sha256"]
 
 
 def test_report_summarises_the_finished_runs_only(local_sweep, synthetic_bank, tmp_path, capsys):
