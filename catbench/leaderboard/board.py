@@ -103,8 +103,9 @@ def policy_frame(subs: Sequence[PolicySubmission]) -> pd.DataFrame:
     for s in subs:
         sc, lr = s.metrics.safety_critical, s.metrics.log_replay
 
-        def spread(stat) -> str:
-            return f"{100 * stat.mean:.1f} ± {100 * stat.std:.1f} %"
+        def spread(stat) -> str:  # one seed has no spread to show
+            mean = f"{100 * stat.mean:.1f}"
+            return f"{mean} %" if len(stat.per_seed) < 2 else f"{mean} ± {100 * stat.std:.1f} %"
 
         rows.append({
             "Policy": s.method.name, "Description": s.method.description,
