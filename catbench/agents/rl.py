@@ -149,19 +149,20 @@ def pretrained_path() -> Path:
     return shipped_path("pretrained")
 
 
-class PretrainedAgent(TD3Agent):
+class ShippedAgent(TD3Agent):
+    """A committed TD3 agent: its class `name` picks the file (`shipped_path`) unless a path is given."""
+
+    def __init__(self, path: str | Path | None = None):
+        super().__init__(shipped_path(self.name) if path is None else path)
+
+
+class PretrainedAgent(ShippedAgent):
     """The committed TD3 agent trained on the logged WOMD train scenes (the paper's "Pretrained" column)."""
 
     name = "pretrained"
 
-    def __init__(self, path: str | Path | None = None):
-        super().__init__(shipped_path(self.name) if path is None else path)
 
-
-class ClosedLoopAgent(TD3Agent):
+class ClosedLoopAgent(ShippedAgent):
     """The committed TD3 agent trained with CAT in the loop (the Table-2 sweep's closed-loop seed-0 run)."""
 
     name = "closed_loop"
-
-    def __init__(self, path: str | Path | None = None):
-        super().__init__(shipped_path(self.name) if path is None else path)

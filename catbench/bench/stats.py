@@ -48,3 +48,9 @@ def describe(values: Sequence[float]) -> dict[str, float]:
     mid = n // 2
     median = ordered[mid] if n % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
     return {"mean": float(mean), "std": float(std), "median": float(median)}
+
+
+def spread_text(mean: float, std: float, n_seeds: int) -> str:
+    """"mean ± std" in per cent (one decimal), the mean alone for one seed: a single run has no spread to show."""
+    text = f"{100 * mean:.1f}"
+    return text if n_seeds < 2 else f"{text} ± {100 * std:.1f}"

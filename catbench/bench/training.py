@@ -374,9 +374,9 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
 
 
 def _pct(stat: Mapping[str, Any]) -> str:
-    """Mean ± std over seeds in per cent; the mean alone for one seed (no spread to show)."""
-    mean = f"{100 * stat['mean']:.1f}"
-    return mean if len(stat["per_seed"]) < 2 else f"{mean} ± {100 * stat['std']:.1f}"
+    from catbench.bench.stats import spread_text
+
+    return spread_text(stat["mean"], stat["std"], len(stat["per_seed"]))
 
 
 def table_markdown(summary: Mapping[str, Any]) -> str:

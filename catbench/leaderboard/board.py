@@ -17,6 +17,7 @@ from pathlib import Path
 import pandas as pd
 from pydantic import ValidationError
 
+from catbench.bench.stats import spread_text
 from catbench.io import write_atomic
 from catbench.leaderboard.checks import check_file, schema_problems
 from catbench.leaderboard.schema import CrossMatrix, GeneratorSubmission, PolicySubmission, dump
@@ -103,9 +104,8 @@ def policy_frame(subs: Sequence[PolicySubmission]) -> pd.DataFrame:
     for s in subs:
         sc, lr = s.metrics.safety_critical, s.metrics.log_replay
 
-        def spread(stat) -> str:  # one seed has no spread to show
-            mean = f"{100 * stat.mean:.1f}"
-            return f"{mean} %" if len(stat.per_seed) < 2 else f"{mean} ± {100 * stat.std:.1f} %"
+        def spread(stat) -> str:
+            return f"{spread_text(stat.mean, stat.std, len(stat.per_seed))} %"
 
         rows.append({
             "Policy": s.method.name, "Description": s.method.description,
