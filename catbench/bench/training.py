@@ -409,8 +409,8 @@ def table_markdown(summary: Mapping[str, Any]) -> str:
 
 
 def plot_curves(runs: Sequence[Mapping[str, Any]], config: SweepConfig, path: Path) -> None:
-    """Route completion and crash rate against steps, both settings, one line per pipeline (mean over seeds) with
-    the seeds' min-max shaded; written atomically."""
+    """Route completion and crash rate (%, as the tables) against steps, both settings, one line per pipeline (mean
+    over seeds) with the seeds' min-max shaded; written atomically."""
     import io
 
     import matplotlib
@@ -432,10 +432,12 @@ def plot_curves(runs: Sequence[Mapping[str, Any]], config: SweepConfig, path: Pa
                 if not steps:
                     continue
                 values = np.array([[s[k] if s[k] is not None else np.nan for k in steps] for s in series], float)
+                values *= 100.0
                 ax.plot(steps, np.nanmean(values, 0), label=pipeline)
                 ax.fill_between(steps, np.nanmin(values, 0), np.nanmax(values, 0), alpha=0.2)
             ax.set_title(f"{setting.replace('_', ' ')}: {metric.replace('_', ' ')}")
             ax.set_xlabel("env steps")
+            ax.set_ylabel("%")
             ax.grid(alpha=0.3)
     axes[0][0].legend()
     fig.tight_layout()
