@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from catbench.bench.stats import spread_text
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 
@@ -374,8 +375,6 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
 
 
 def _pct(stat: Mapping[str, Any]) -> str:
-    from catbench.bench.stats import spread_text
-
     return spread_text(stat["mean"], stat["std"], len(stat["per_seed"]))
 
 
