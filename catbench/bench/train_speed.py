@@ -9,7 +9,11 @@ For a fixed short run on the bank's train split, in one process and one torch th
 - `targets.closed_loop_wall_per_step_vs_replay`: the closed-loop run's wall time per env step over the replay run's;
 - `matmul_gflops`: a 256x256x256 float32 matmul on one thread, the reference workload of the same run: the update is
   compute-bound (~0.5 GFLOP of such matmuls), so the targets are also given scaled by this machine's figure over the
-  82 GFLOP/s of the machine that measured the 73 steps/s.
+  82 GFLOP/s of the machine that measured the 73 steps/s;
+- `update_gflop_per_step`: the matmul work of one gradient step of the lean update, counted from the network shapes
+  (`td3_update_flop`), and `matmul_bound_steps_per_s`: the most env steps/s this machine allows if every one of those
+  matmuls ran at `matmul_gflops` and nothing else cost time but the bare env's step: a run's `vs_bound` says how
+  close it comes, and a target above the bound cannot be met on this machine at the paper's settings.
 The targets are the project's: one run >= 1.5x and the sweep >= 2.5x the 73 steps/s of one plain SB3 process (measured
 on a quiet 2-core machine); on a machine shared with other jobs, compare the in-run SB3 reference instead.
 """
@@ -73,6 +77,22 @@ def matmul_gflops(size: int = 256, repeats: int = 2_000) -> float:
     return 2.0 * size**3 * repeats / elapsed / 1e9
 
 
+def td3_update_flop(obs_dim: int, act_dim: int, hidden: Sequence[int], batch: int, policy_delay: int) -> int:
+    """Matmul FLOPs (2 per multiply-add) of one lean TD3 gradient step (`catbench.train.lean`), averaged over
+    `policy_delay` steps. Critic step: target actor and both target critics forward, both critics forward and
+    backward (weight gradients of every layer, input gradients below the first). Actor step, every `policy_delay`:
+    actor and Q1 forward, Q1 backward to the action columns only, actor backward (weights, inputs below the first)."""
+    def macs(sizes: list[int], skip_first: bool = False) -> int:
+        pairs = list(zip(sizes[:-1], sizes[1:], strict=True))
+        return sum(a * b for a, b in (pairs[1:] if skip_first else pairs))
+
+    actor, critic = [obs_dim, *hidden, act_dim], [obs_dim + act_dim, *hidden, 1]
+    critic_step = macs(actor) + 4 * macs(critic) + 2 * (macs(critic) + macs(critic, skip_first=True))
+    actor_step = (2 * macs(actor) + macs(actor, skip_first=True) + macs(critic) + macs(critic, skip_first=True)
+                  + act_dim * hidden[0])  # fmt: skip
+    return round(2 * batch * (critic_step + actor_step / policy_delay))
+
+
 def updating_steps_per_s(bank_path: str, pipeline: str, steps: int, warmup: int, seed: int, update: str,
                          env: dict[str, str] | None = None) -> float:  # fmt: skip
     """Steps/s of a run's updating phase: train to the end of the warm-up, then on to `steps`, and divide the
@@ -94,22 +114,31 @@ def updating_steps_per_s(bank_path: str, pipeline: str, steps: int, warmup: int,
 
 
 def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000, warmup: int = 500,
-                        seed: int = 0, workers: int = 2) -> dict[str, Any]:  # fmt: skip
-    """The figures of the module docstring (see there), with the targets and the ratios to them."""
+                        seed: int = 0, workers: int = 2, repeats: int = 1) -> dict[str, Any]:  # fmt: skip
+    """The figures of the module docstring (see there), with the targets and the ratios to them. With `repeats` > 1
+    every timed run is repeated, alternating (all pipelines, SB3, the sweep, then again), and each figure is the
+    median of its repeats (each repeat under `runs`): one run's figure moves by 10-15 % on a shared machine."""
     env = {k: os.environ[k] for k in ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS") if k in os.environ}
     path = str(bank.path)
-    record: dict[str, Any] = {"steps": steps, "warmup": warmup, "workers": workers}
+    record: dict[str, Any] = {"steps": steps, "warmup": warmup, "workers": workers, "repeats": repeats}
     record["bare_env_steps_per_s"] = bare_env_steps_per_s(bank, steps, seed)
     record["matmul_gflops"] = matmul_gflops()
-    record["train_steps_per_s"] = {p: updating_steps_per_s(path, p, steps, warmup, seed, "lean") for p in pipelines}
-    record["sb3_train_steps_per_s"] = updating_steps_per_s(path, "replay", steps, warmup, seed, "sb3")
-    ctx = multiprocessing.get_context("spawn")
     sweep_pipeline = "closed_loop" if "closed_loop" in pipelines else pipelines[0]
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        rates = list(pool.map(updating_steps_per_s, *zip(*[
-            (path, sweep_pipeline, steps, warmup, seed + i, "lean", env) for i in range(workers)], strict=True)))
+    runs: dict[str, list[float]] = {name: [] for name in [*pipelines, "sb3", "sweep"]}
+    for _ in range(repeats):
+        for p in pipelines:
+            runs[p].append(updating_steps_per_s(path, p, steps, warmup, seed, "lean"))
+        runs["sb3"].append(updating_steps_per_s(path, "replay", steps, warmup, seed, "sb3"))
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            rates = list(pool.map(updating_steps_per_s, *zip(*[
+                (path, sweep_pipeline, steps, warmup, seed + i, "lean", env) for i in range(workers)], strict=True)))
+        runs["sweep"].append(float(sum(rates)))
+    record["runs"] = runs
+    record["train_steps_per_s"] = {p: float(np.median(runs[p])) for p in pipelines}
+    record["sb3_train_steps_per_s"] = float(np.median(runs["sb3"]))
+    record["sweep_steps_per_s"] = float(np.median(runs["sweep"]))
+    record.update(_matmul_bound(bank, record))
     record["sweep_pipeline"] = sweep_pipeline
-    record["sweep_steps_per_s"] = float(sum(rates))
     best_run = min(record["train_steps_per_s"].values())
     record["lean_vs_sb3"] = record["train_steps_per_s"].get("replay", best_run) / record["sb3_train_steps_per_s"]
     record["targets"] = {
@@ -125,6 +154,7 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
     record["targets"]["machine_scale"] = scale
     record["targets"]["run_steps_per_s_scaled"] = RUN_TARGET * PLAIN_SB3_STEPS_PER_S * scale
     record["targets"]["sweep_steps_per_s_scaled"] = SWEEP_TARGET * PLAIN_SB3_STEPS_PER_S * scale
+    record["targets"]["run_target_vs_bound"] = RUN_TARGET * PLAIN_SB3_STEPS_PER_S / record["matmul_bound_steps_per_s"]
     runs = record["train_steps_per_s"]
     if "replay" in runs and "closed_loop" in runs:
         record["targets"]["closed_loop_overhead_max"] = CLOSED_LOOP_OVERHEAD_TARGET
@@ -132,6 +162,20 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
     record["load_average_1min"] = os.getloadavg()[0]
     record["cpu_count"] = os.cpu_count()
     return record
+
+
+def _matmul_bound(bank: Bank, record: dict[str, Any]) -> dict[str, Any]:
+    """`update_gflop_per_step`, `matmul_bound_steps_per_s` and each run's share of that bound (module docstring)."""
+    from catbench.env.drive import CATDriveEnv
+    from catbench.train.config import default_config
+
+    env, config = CATDriveEnv(bank, split="train"), default_config()
+    flop = td3_update_flop(env.observation_space.shape[0], env.action_space.shape[0], config.net_arch,
+                           config.batch_size, config.policy_delay)  # fmt: skip
+    bound = 1.0 / (flop / (record["matmul_gflops"] * 1e9) + 1.0 / record["bare_env_steps_per_s"])
+    runs = record["train_steps_per_s"]
+    return {"update_gflop_per_step": flop / 1e9, "matmul_bound_steps_per_s": bound,
+            "vs_bound": {p: v / bound for p, v in runs.items()}}  # fmt: skip
 
 
 def write_json(record: dict[str, Any], path: str | Path) -> None:

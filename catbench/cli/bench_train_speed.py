@@ -21,6 +21,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--steps", type=int, default=2_000, help="env steps per timed run (default 2000)")
     parser.add_argument("--warmup", type=int, default=500, help="random warm-up steps, not timed (default 500)")
     add_workers(parser, 2, "runs at once for sweep_steps_per_s")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="time every run this many times, alternating, and report medians (default 1)")
     add_seed(parser)
     parser.add_argument("--out", default=None, help="also write the figures to this JSON file")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -42,8 +44,11 @@ def run(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--steps / --warmup: need 1 <= warmup < steps, got {args.warmup} and {args.steps}")
     if args.workers < 1:
         raise ScenarioError(f"--workers: must be >= 1, got {args.workers}")
+    if args.repeats < 1:
+        raise ScenarioError(f"--repeats: must be >= 1, got {args.repeats}")
     resolved = resolve_bank(args.bank, quiet=True)
-    record = measure_train_speed(resolved.bank, pipelines, args.steps, args.warmup, args.seed, args.workers)
+    record = measure_train_speed(resolved.bank, pipelines, args.steps, args.warmup, args.seed, args.workers,
+                                  args.repeats)
     record.update(provenance(resolved, args.seed))
     if args.out:
         write_json(record, args.out)
@@ -53,5 +58,6 @@ def run(args: argparse.Namespace) -> int:
         runs = ", ".join(f"{p} {v:.0f}" for p, v in record["train_steps_per_s"].items())
         print(f"train steps/s: {runs}; SB3 update {record['sb3_train_steps_per_s']:.0f}; sweep of "
               f"{args.workers} {record['sweep_steps_per_s']:.0f}; bare env {record['bare_env_steps_per_s']:.0f}; "
-              f"256^3 matmul {record['matmul_gflops']:.0f} GFLOP/s")
+              f"256^3 matmul {record['matmul_gflops']:.0f} GFLOP/s, so at most "
+              f"{record['matmul_bound_steps_per_s']:.0f} steps/s ({record['update_gflop_per_step']:.3f} GFLOP/update)")
     return 0
