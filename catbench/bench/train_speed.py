@@ -27,11 +27,14 @@ import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from catbench.scenario.bank import Bank
+
+if TYPE_CHECKING:
+    import gymnasium as gym
 
 PLAIN_SB3_STEPS_PER_S = 73.0
 """One plain SB3 TD3 process at the paper's settings on a quiet 2-core machine (the project's reference measurement)."""
@@ -43,11 +46,8 @@ CLOSED_LOOP_OVERHEAD_TARGET = 1.15
 """The closed-loop run's wall time per env step at most this times the replay run's (CAT's "cheap in the loop")."""
 
 
-def bare_env_steps_per_s(bank: Bank, steps: int, seed: int) -> float:
-    """Env steps per second with uniformly random actions on the train split (resets included)."""
-    from catbench.env.drive import CATDriveEnv
-
-    env = CATDriveEnv(bank, split="train")
+def bare_env_steps_per_s(env: gym.Env, steps: int, seed: int) -> float:
+    """Env steps per second with uniformly random actions (resets included)."""
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     start = time.perf_counter()
@@ -117,27 +117,30 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
                         seed: int = 0, workers: int = 2, repeats: int = 1) -> dict[str, Any]:  # fmt: skip
     """The figures of the module docstring (see there), with the targets and the ratios to them. With `repeats` > 1
     every timed run is repeated, alternating (all pipelines, SB3, the sweep, then again), and each figure is the
-    median of its repeats (each repeat under `runs`): one run's figure moves by 10-15 % on a shared machine."""
-    env = {k: os.environ[k] for k in ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS") if k in os.environ}
+    median of its repeats (each repeat under `runs`): one run's figure moves from run to run on a shared machine."""
+    from catbench.env.drive import CATDriveEnv
+
+    child_env = {k: os.environ[k] for k in ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS") if k in os.environ}
     path = str(bank.path)
     record: dict[str, Any] = {"steps": steps, "warmup": warmup, "workers": workers, "repeats": repeats}
-    record["bare_env_steps_per_s"] = bare_env_steps_per_s(bank, steps, seed)
+    env = CATDriveEnv(bank, split="train")
+    record["bare_env_steps_per_s"] = bare_env_steps_per_s(env, steps, seed)
     record["matmul_gflops"] = matmul_gflops()
     sweep_pipeline = "closed_loop" if "closed_loop" in pipelines else pipelines[0]
-    runs: dict[str, list[float]] = {name: [] for name in [*pipelines, "sb3", "sweep"]}
+    timed: dict[str, list[float]] = {name: [] for name in [*pipelines, "sb3", "sweep"]}
     for _ in range(repeats):
         for p in pipelines:
-            runs[p].append(updating_steps_per_s(path, p, steps, warmup, seed, "lean"))
-        runs["sb3"].append(updating_steps_per_s(path, "replay", steps, warmup, seed, "sb3"))
+            timed[p].append(updating_steps_per_s(path, p, steps, warmup, seed, "lean"))
+        timed["sb3"].append(updating_steps_per_s(path, "replay", steps, warmup, seed, "sb3"))
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            rates = list(pool.map(updating_steps_per_s, *zip(*[
-                (path, sweep_pipeline, steps, warmup, seed + i, "lean", env) for i in range(workers)], strict=True)))
-        runs["sweep"].append(float(sum(rates)))
-    record["runs"] = runs
-    record["train_steps_per_s"] = {p: float(np.median(runs[p])) for p in pipelines}
-    record["sb3_train_steps_per_s"] = float(np.median(runs["sb3"]))
-    record["sweep_steps_per_s"] = float(np.median(runs["sweep"]))
-    record.update(_matmul_bound(bank, record))
+            args = [(path, sweep_pipeline, steps, warmup, seed + i, "lean", child_env) for i in range(workers)]
+            rates = list(pool.map(updating_steps_per_s, *zip(*args, strict=True)))
+        timed["sweep"].append(float(sum(rates)))
+    record["runs"] = timed
+    record["train_steps_per_s"] = {p: float(np.median(timed[p])) for p in pipelines}
+    record["sb3_train_steps_per_s"] = float(np.median(timed["sb3"]))
+    record["sweep_steps_per_s"] = float(np.median(timed["sweep"]))
+    record.update(_matmul_bound(record, env.observation_space.shape[0], env.action_space.shape[0]))
     record["sweep_pipeline"] = sweep_pipeline
     best_run = min(record["train_steps_per_s"].values())
     record["lean_vs_sb3"] = record["train_steps_per_s"].get("replay", best_run) / record["sb3_train_steps_per_s"]
@@ -164,14 +167,13 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
     return record
 
 
-def _matmul_bound(bank: Bank, record: dict[str, Any]) -> dict[str, Any]:
-    """`update_gflop_per_step`, `matmul_bound_steps_per_s` and each run's share of that bound (module docstring)."""
-    from catbench.env.drive import CATDriveEnv
+def _matmul_bound(record: dict[str, Any], obs_dim: int, act_dim: int) -> dict[str, Any]:
+    """`update_gflop_per_step`, `matmul_bound_steps_per_s` and each run's share of that bound (module docstring),
+    for the paper's TD3 settings on an env of these observation and action sizes."""
     from catbench.train.config import default_config
 
-    env, config = CATDriveEnv(bank, split="train"), default_config()
-    flop = td3_update_flop(env.observation_space.shape[0], env.action_space.shape[0], config.net_arch,
-                           config.batch_size, config.policy_delay)  # fmt: skip
+    config = default_config()
+    flop = td3_update_flop(obs_dim, act_dim, config.net_arch, config.batch_size, config.policy_delay)
     bound = 1.0 / (flop / (record["matmul_gflops"] * 1e9) + 1.0 / record["bare_env_steps_per_s"])
     runs = record["train_steps_per_s"]
     return {"update_gflop_per_step": flop / 1e9, "matmul_bound_steps_per_s": bound,

@@ -30,7 +30,8 @@ def test_matmul_bound(synthetic_bank):
     env = CATDriveEnv(synthetic_bank, split="train")
     flop = td3_update_flop(env.observation_space.shape[0], 2, (256, 256), 256, 2)
     record = {"matmul_gflops": flop / 1e9 / 0.006, "bare_env_steps_per_s": 500.0, "train_steps_per_s": {"replay": 50.0}}
-    bound = _matmul_bound(synthetic_bank, record)  # 6 ms of matmuls + 2 ms of env per step: 125 steps/s at most
+    # 6 ms of matmuls and 2 ms of env per step: 125 steps/s at most.
+    bound = _matmul_bound(record, env.observation_space.shape[0], 2)
     assert bound["update_gflop_per_step"] == pytest.approx(flop / 1e9)
     assert bound["matmul_bound_steps_per_s"] == pytest.approx(125.0)
     assert bound["vs_bound"] == {"replay": pytest.approx(0.4)}
