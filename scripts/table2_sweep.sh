@@ -1,26 +1,32 @@
 #!/usr/bin/env bash
-# The committed Table-2 sweep (4 pipelines x 3 seeds, --protocol cpu), continued across machines and sessions.
+# The committed Table-2 sweeps, continued across machines and sessions.
 #
-#   bash scripts/table2_sweep.sh run WOMD_BANK [OUT]      train the runs not finished yet (resumable; hours)
-#   bash scripts/table2_sweep.sh collect WOMD_BANK [OUT]  commit-ready results of the runs finished so far
+#   bash scripts/table2_sweep.sh run WOMD_BANK [OUT]        Table 2: 4 pipelines x seeds 0-4, --protocol cpu (150k)
+#   bash scripts/table2_sweep.sh run-long WOMD_BANK [OUT]   the longer runs: replay, closed_loop x seeds 0-1, cpu-long
+#   bash scripts/table2_sweep.sh collect[-long] WOMD_BANK [OUT]   commit-ready results of the runs finished so far
 #
-# OUT (default ${CATBENCH_CACHE:-~/.cache/catbench}/sweeps/table2) is the working folder, outside the work tree. A
-# finished run's record (done.json: metadata and every evaluation; eval/: its final evaluation) is all the sweep
-# needs of it, so `run` first copies the committed records of leaderboard/results/table2/runs/ into OUT: on a new
-# machine only the unfinished runs train. `collect` writes summary.json, table.md and curves.png of the finished
-# runs (`bench training --report`) and copies them and the finished runs' records (no weights, no checkpoints)
-# into leaderboard/results/table2/.
+# run trains the runs not finished yet (resumable; hours). OUT (default ${CATBENCH_CACHE:-~/.cache/catbench}/
+# sweeps/table2 or .../table2_long) is the working folder, outside the work tree. A finished run's record (done.json:
+# metadata and every evaluation's summary; evals/: every evaluation's episodes; eval/: its final evaluation) is all
+# the sweep needs of it, so `run` first copies the committed records of leaderboard/results/<table>/runs/ into OUT:
+# on a new machine only the unfinished runs train. `collect` writes summary.json, table.md and curves.png of the
+# finished runs (`bench training --report`) and copies them and the finished runs' records (no weights, no
+# checkpoints) into leaderboard/results/<table>/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-mode="${1:?usage: table2_sweep.sh run|collect WOMD_BANK [OUT]}"
-bank="${2:?usage: table2_sweep.sh run|collect WOMD_BANK [OUT]}"
-out="${3:-${CATBENCH_CACHE:-$HOME/.cache/catbench}/sweeps/table2}"
-results=leaderboard/results/table2
-sweep=(bench training --pipelines replay,rule,open_loop,closed_loop --seeds 0,1,2 --protocol cpu --bank "$bank"
-       --out "$out")
+usage="usage: table2_sweep.sh run|collect|run-long|collect-long WOMD_BANK [OUT]"
+mode="${1:?$usage}"
+bank="${2:?$usage}"
+case "$mode" in
+*-long) table=table2_long; grid=(--pipelines replay,closed_loop --seeds "${SEEDS:-0,1}" --protocol cpu-long) ;;
+*) table=table2; grid=(--pipelines replay,rule,open_loop,closed_loop --seeds "${SEEDS:-0,1,2,3,4}" --protocol cpu) ;;
+esac
+out="${3:-${CATBENCH_CACHE:-$HOME/.cache/catbench}/sweeps/$table}"
+results="leaderboard/results/$table"
+sweep=(bench training "${grid[@]}" --bank "$bank" --out "$out")
 
 case "$mode" in
-run)
+run | run-long)
     mkdir -p "$out/runs"
     [[ -f "$out/sweep.json" || ! -f "$results/sweep.json" ]] || cp "$results/sweep.json" "$out/sweep.json"
     for record in "$results"/runs/*/; do
@@ -34,7 +40,7 @@ run)
     done
     python -m catbench "${sweep[@]}" --workers 2
     ;;
-collect)
+collect | collect-long)
     python -m catbench "${sweep[@]}" --report
     mkdir -p "$results/runs"
     cp "$out/sweep.json" "$out/summary.json" "$out/table.md" "$out/curves.png" "$results/"
@@ -44,10 +50,14 @@ collect)
         mkdir -p "$results/runs/$name/eval"
         cp "$run/done.json" "$results/runs/$name/"
         cp "$run/eval/summary.json" "$run/eval/episodes.csv" "$results/runs/$name/eval/"
+        if [[ -d "$run/evals" ]]; then
+            mkdir -p "$results/runs/$name/evals"
+            cp "$run"/evals/*.csv.gz "$results/runs/$name/evals/"
+        fi
     done
     ;;
 *)
-    echo "usage: table2_sweep.sh run|collect WOMD_BANK [OUT]" >&2
+    echo "$usage" >&2
     exit 2
     ;;
 esac

@@ -4,7 +4,8 @@ Per scenario id a deque of at most `maxlen` rollouts (oldest dropped first). A r
 11..90 (x, y, yaw), its valid length L (an episode that ended early at frame 10 + L is checked only over its own
 L frames) and the summed log-likelihood of the executed actions (NaN for agents without one: replay, IDM).
 Rollouts shorter than `MIN_ROLLOUT_FRAMES` (1 s) are dropped, as in the authors' release
-(`docs/paper_vs_release.md`). Saves to and loads from one `.npz` file without pickles.
+(`docs/paper_vs_release.md`); `held_rollout` keeps such a rollout for an attack instead, holding its last pose.
+Saves to and loads from one `.npz` file without pickles.
 """
 
 from __future__ import annotations
@@ -83,6 +84,27 @@ def make_rollout(xyyaw: np.ndarray, log_likelihood: float | None = None) -> EgoR
     out[:length] = arr[:length]
     ll = float("nan") if log_likelihood is None else float(log_likelihood)
     return EgoRollout(xyyaw=out, length=length, log_likelihood=ll)
+
+
+def held_rollout(ego_trajectory: np.ndarray, log_likelihood: float | None = None) -> tuple[EgoRollout, int]:
+    """(rollout, driven frames) of an env episode's trajectory ([T, 3] of frames 0..T-1, T >= 11), never dropped.
+
+    An episode that ended within 1 s (a crash or leaving the road at frame 10 + L, L < MIN_ROLLOUT_FRAMES) is held
+    at its last pose up to MIN_ROLLOUT_FRAMES: the ego stood where it stopped, and the attack is checked over the
+    shortest span the buffer keeps, not over the logged path (`catbench.bench.evaluate`'s short-rollout rule).
+    """
+    traj = np.asarray(ego_trajectory, np.float32)
+    if traj.ndim != 2 or traj.shape[1] != 3 or traj.shape[0] <= CURRENT_INDEX:
+        raise ScenarioError(f"ego rollout: trajectory must be [T > {CURRENT_INDEX}, 3], got {traj.shape}")
+    future = traj[CURRENT_INDEX + 1 : CURRENT_INDEX + 1 + N_FUTURE]
+    finite = np.all(np.isfinite(future), axis=1)
+    driven = int(np.argmin(finite)) if not finite.all() else future.shape[0]
+    if driven < MIN_ROLLOUT_FRAMES:
+        last = traj[CURRENT_INDEX + driven]
+        future = np.concatenate([future[:driven], np.repeat(last[None], MIN_ROLLOUT_FRAMES - driven, axis=0)])
+    rollout = make_rollout(future[: max(driven, MIN_ROLLOUT_FRAMES)], log_likelihood)
+    assert rollout is not None  # at least MIN_ROLLOUT_FRAMES finite rows by construction
+    return rollout, driven
 
 
 def logged_ego_rollout(scenario: Scenario) -> EgoRollout | None:

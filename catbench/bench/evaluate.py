@@ -13,8 +13,21 @@ Intervals: the three rates are binomial, so they get Wilson 95 % intervals (`cat
 completion is a mean of fractions, not a count, so it gets the normal interval mean +- 1.96 s / sqrt(n), clipped
 to [0, 1].
 
+Attack accounting (safety-critical episodes): `attack_landed` says CAT found a candidate that collides with the
+trajectory it attacked (no fall-back to the closest miss); `attacked_trajectory` is `policy` (the policy's own
+rollout) or `logged` (the logged SDC path, which `evaluate` never attacks itself: a row saying so comes from an
+older evaluation); `attacked_frames` is the number of driven frames of the rollout attacked. A logged-traffic
+rollout shorter than the ego buffer keeps (1 s: an early crash or off-road) is attacked as driven, held at its
+last pose up to 1 s (`catbench.adversary.buffer.held_rollout`); until 2026-12-18 such scenes attacked the logged
+path unrecorded. The summary adds `attack_landed_rate` and the crash rate on landed and on fall-back scenes.
+
+Rounds (`sc_rounds`, default 1 = the paper's N = 1): with N > 1, CAT (N) attacks the policy N times per scene,
+each round's rollout joining a buffer of the last N (round 1 holds the logged-traffic rollout), as `bench
+generation` runs cat5; the last round's episode is the safety-critical row.
+
 Seeds: scene k's two episode seeds and the generator's rng come from `SeedSequence(seed, spawn_key=(crc32(id),))`,
-so a figure does not depend on the scene order or `limit`. `bench training` calls `evaluate` on every checkpoint.
+so a figure does not depend on the scene order or `limit`; rounds 2..N spawn theirs with the round number.
+`bench training` calls `evaluate` on every checkpoint.
 """
 
 from __future__ import annotations
@@ -41,7 +54,7 @@ EVAL_GENERATOR = ("cat", {"n_ego": 1})
 RATES = {"crash_rate": "crash", "out_of_road_rate": "out_of_road", "success_rate": "is_success"}
 EPISODE_COLUMNS = (
     "setting", "scenario_id", "seed", "episode_seed", "crash", "mean_speed", "logged_mean_speed", "speed_ratio",
-    "opponent", "fallback",
+    "opponent", "fallback", "attack_landed", "attacked_trajectory", "attacked_frames", "sc_round",
 ) + tuple(c for c in ROW_COLUMNS if c != "scenario_id")  # fmt: skip
 """Columns of `episodes.csv` (those `catbench.leaderboard` reads among them: setting, seed, crash, speed_ratio)."""
 
@@ -56,9 +69,10 @@ class EvalResult:
     skipped: tuple[str, ...]
 
 
-def scene_seeds(seed: int, scenario_id: str) -> tuple[int, np.random.Generator, int]:
-    """(log-replay episode seed, generator rng, safety-critical episode seed) of one scene."""
-    log_ss, gen_ss, sc_ss = np.random.SeedSequence(seed, spawn_key=(zlib.crc32(scenario_id.encode()),)).spawn(3)
+def scene_seeds(seed: int, scenario_id: str, round_: int = 1) -> tuple[int, np.random.Generator, int]:
+    """(log-replay episode seed, generator rng, safety-critical episode seed) of one scene and attack round."""
+    key = (zlib.crc32(scenario_id.encode()),) if round_ == 1 else (zlib.crc32(scenario_id.encode()), int(round_))
+    log_ss, gen_ss, sc_ss = np.random.SeedSequence(seed, spawn_key=key).spawn(3)
     log_seed, sc_seed = (int(ss.generate_state(1)[0] & 0x7FFFFFFF) for ss in (log_ss, sc_ss))
     return log_seed, np.random.default_rng(gen_ss), sc_seed
 
@@ -84,9 +98,12 @@ def _drive(env: CATDriveEnv, agent: Agent, scenario_id: str, seed: int, traffic)
 
 
 def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: int, row: EpisodeRow, speeds,
-                   plan=None) -> dict[str, Any]:  # fmt: skip
-    """One `episodes.csv` row."""
+                   plan=None, attacked_frames: int = -1, sc_round: int = 0) -> dict[str, Any]:  # fmt: skip
+    """One `episodes.csv` row (`attacked_frames` / `sc_round`: the attacked rollout's driven frames and the round,
+    safety-critical rows only; -1 / 0 elsewhere)."""
     mean_speed, logged = mean_speeds(scenario, speeds)
+    fallback = bool(plan is not None and plan.extra.get("fallback", False))
+    source = "" if plan is None else plan.extra.get("ego_source", "buffer")
     record: dict[str, Any] = {
         "setting": setting,
         "scenario_id": scenario.scenario_id,
@@ -97,11 +114,35 @@ def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: in
         "logged_mean_speed": logged,
         "speed_ratio": mean_speed / logged if logged > 0 else math.nan,
         "opponent": "" if plan is None else str(scenario.track_id[plan.opponent]),
-        "fallback": bool(plan is not None and plan.extra.get("fallback", False)),
+        "fallback": fallback,
+        "attack_landed": plan is not None and not fallback,
+        "attacked_trajectory": {"": "", "buffer": "policy"}.get(source, "logged"),
+        "attacked_frames": int(attacked_frames),
+        "sc_round": int(sc_round),
     }
     episode = row.as_record()
     episode.pop("scenario_id")
     return {**record, **episode}
+
+
+def _attack(env: CATDriveEnv, agent: Agent, scenario: Scenario, seed: int, generator: Any, rounds: int,
+            trajectory: np.ndarray) -> dict[str, Any]:  # fmt: skip
+    """The safety-critical episode of one scene: `rounds` CAT rounds against the policy, the last one recorded."""
+    from catbench.adversary import EgoRolloutBuffer
+    from catbench.adversary.buffer import held_rollout
+
+    sid = scenario.scenario_id
+    buffer = EgoRolloutBuffer(rounds)
+    record: dict[str, Any] = {}
+    for round_ in range(1, rounds + 1):
+        rollout, frames = held_rollout(trajectory)
+        buffer.add_rollout(sid, rollout)
+        _, rng, sc_seed = scene_seeds(seed, sid, round_)
+        plan = generator.generate(scenario, buffer, rng)
+        row, speeds = _drive(env, agent, sid, sc_seed, plan.to_traffic(scenario))
+        record = episode_record("safety_critical", scenario, seed, sc_seed, row, speeds, plan, frames, round_)
+        trajectory = drive_env(env).sim.ego_trajectory()
+    return record
 
 
 def evaluate(
@@ -114,41 +155,44 @@ def evaluate(
     generator: Any | None = None,
     drive: DriveConfig | Mapping[str, Any] | None = None,
     progress: Callable[[int], None] | None = None,
+    sc_rounds: int = 1,
 ) -> EvalResult:
     """Run `agent` on every scene of `split` (or `scenario_ids`, at most `limit`) in both settings.
 
-    `generator` defaults to CAT (N = 1) with the shipped prior; `progress` is called with 1 after each scene."""
-    from catbench.adversary import EgoRolloutBuffer, get_generator
+    `generator` defaults to CAT (N = `sc_rounds`) with the shipped prior; `progress` is called with 1 after each
+    scene."""
+    from catbench.adversary import get_generator
 
+    if sc_rounds < 1:
+        raise ScenarioError(f"--sc-rounds: must be >= 1, got {sc_rounds}")
     ids = list(scenario_ids) if scenario_ids is not None else bank.ids(split)
     ids = ids[: max(limit, 0)] if limit is not None else ids
     if not ids:
         raise ScenarioError(f"{bank.path}: no scenarios to evaluate in split {split!r}")
     if generator is None:
-        generator = get_generator(EVAL_GENERATOR[0], **EVAL_GENERATOR[1])
+        generator = get_generator(EVAL_GENERATOR[0], **eval_generator_options(sc_rounds))
     env = CATDriveEnv(bank, split=None, config=drive, ego_control=agent.ego_control, scenario_ids=ids)
     episodes: list[dict[str, Any]] = []
     skipped: list[str] = []
     for scenario_id in ids:
         scenario = env.load_scenario(scenario_id)
-        log_seed, rng, sc_seed = scene_seeds(seed, scenario_id)
+        log_seed, _, _ = scene_seeds(seed, scenario_id)
         row, speeds = _drive(env, agent, scenario_id, log_seed, None)
         trajectory = drive_env(env).sim.ego_trajectory()
         episodes.append(episode_record("log_replay", scenario, seed, log_seed, row, speeds))
-        buffer = EgoRolloutBuffer(1)
-        buffer.add_episode(scenario_id, trajectory)
         try:
-            plan = generator.generate(scenario, buffer, rng)
-            traffic = plan.to_traffic(scenario)
+            episodes.append(_attack(env, agent, scenario, seed, generator, sc_rounds, trajectory))
         except ScenarioError as err:
             skipped.append(f"{scenario_id}: {err}")
-        else:
-            row, speeds = _drive(env, agent, scenario_id, sc_seed, traffic)
-            episodes.append(episode_record("safety_critical", scenario, seed, sc_seed, row, speeds, plan))
         if progress is not None:
             progress(1)
     env.close()
     return EvalResult(tuple(episodes), summarize(episodes), tuple(skipped))
+
+
+def eval_generator_options(sc_rounds: int = 1) -> dict[str, Any]:
+    """The safety-critical generator's options: CAT's defaults with N = `sc_rounds` (1: the paper's protocol)."""
+    return {**EVAL_GENERATOR[1], "n_ego": int(sc_rounds)}
 
 
 def completion_interval(values: Sequence[float], z: float = Z95) -> tuple[float, float]:
@@ -186,9 +230,30 @@ def summarize_setting(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _counted(flags: Sequence[bool]) -> dict[str, Any]:
+    return {"value": rate(flags), "ci95": list(wilson_interval(sum(flags), len(flags))), "n": len(flags)}
+
+
+def attack_summary(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Safety-critical attack accounting: the share of scenes where CAT's attack landed, and the crash rate on
+    landed and on fall-back scenes, each with its Wilson 95 % interval and count; `n_attacked_logged` counts the
+    episodes that attacked the logged path instead of the policy's rollout. Rows without `attack_landed` (older
+    evaluations) count as landed where they did not fall back."""
+    landed = [bool(e.get("attack_landed", not e["fallback"])) for e in episodes]
+    crash = [bool(e["crash"]) for e in episodes]
+    return {
+        "attack_landed_rate": _counted(landed),
+        "crash_rate_landed": _counted([c for c, hit in zip(crash, landed, strict=True) if hit]),
+        "crash_rate_fallback": _counted([c for c, hit in zip(crash, landed, strict=True) if not hit]),
+        "n_attacked_logged": sum(e.get("attacked_trajectory") == "logged" for e in episodes),
+    }
+
+
 def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """{setting: `summarize_setting`} for both settings."""
-    return {s: summarize_setting([e for e in episodes if e["setting"] == s]) for s in SETTINGS}
+    """{setting: `summarize_setting`} for both settings; the safety-critical one adds `attack_summary`."""
+    out = {s: summarize_setting([e for e in episodes if e["setting"] == s]) for s in SETTINGS}
+    out["safety_critical"].update(attack_summary([e for e in episodes if e["setting"] == "safety_critical"]))
+    return out
 
 
 def headline(summary: Mapping[str, Any]) -> dict[str, dict[str, float]]:
@@ -198,7 +263,7 @@ def headline(summary: Mapping[str, Any]) -> dict[str, dict[str, float]]:
 
 
 def eval_record(result: EvalResult, resolved: ResolvedBank, seed: int, split: str, n_scenes: int,
-                policy: str | None = None, agent: str | None = None) -> dict[str, Any]:  # fmt: skip
+                policy: str | None = None, agent: str | None = None, sc_rounds: int = 1) -> dict[str, Any]:  # fmt: skip
     """What `eval --out` writes to `summary.json` (also the sweep, beside each run's final policy): the settings'
     summaries, the policy file's sha256 (a submission names it), the generator and the provenance."""
     import hashlib
@@ -214,15 +279,27 @@ def eval_record(result: EvalResult, resolved: ResolvedBank, seed: int, split: st
         "n_scenes": n_scenes,
         "settings": result.summary,
         "skipped": list(result.skipped),
-        "generator": {"name": EVAL_GENERATOR[0], "options": EVAL_GENERATOR[1]},
+        "generator": {"name": EVAL_GENERATOR[0], "options": eval_generator_options(sc_rounds), "rounds": sc_rounds,
+                      "short_rollouts": "held"},
         **provenance(resolved, seed),
     }
 
 
-def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
-    """`out/episodes.csv` (`EPISODE_COLUMNS`) and `out/summary.json` (`record`), each written atomically."""
+def episodes_csv(episodes: Sequence[Mapping[str, Any]]) -> bytes:
+    """`episodes.csv` text (`EPISODE_COLUMNS`, floats to 6 significant digits)."""
     import csv
     import io
+
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for episode in episodes:
+        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in episode.items()})
+    return text.getvalue().encode()
+
+
+def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
+    """`out/episodes.csv` (`EPISODE_COLUMNS`) and `out/summary.json` (`record`), each written atomically."""
     import json
     from pathlib import Path
 
@@ -230,12 +307,7 @@ def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
     from catbench.io import write_atomic
 
     out = Path(out)
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    for episode in result.episodes:
-        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in episode.items()})
-    write_atomic(out / "episodes.csv", text.getvalue().encode())
+    write_atomic(out / "episodes.csv", episodes_csv(result.episodes))
     write_atomic(out / "summary.json", (json.dumps(nan_to_none(dict(record)), indent=1) + "\n").encode())
 
 

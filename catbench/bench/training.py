@@ -4,7 +4,8 @@ Layout of the sweep folder `out`:
 - `sweep.json`: what the folder holds (protocol, steps, eval_every, bank sha256, ...); a rerun with other settings
   is refused, a rerun with the same ones resumes.
 - `runs/<pipeline>-s<seed>/`: the run's `train` folder (policy.zip, metadata.json, episodes.csv, checkpoints/),
-  `evals.jsonl` (one JSON line per evaluation: step and the `catbench.bench.evaluate` summary), `eval/` (the final
+  `evals.jsonl` (one JSON line per evaluation: step and the `catbench.bench.evaluate` summary), `evals/step_<step>.csv.gz`
+  (each evaluation's per-episode rows, so every figure can be recomputed from episodes), `eval/` (the final
   policy's evaluation as `eval --out` writes it: per-episode rows, what `leaderboard submit` reads) and `done.json`
   once the run and its final evaluation are complete. A finished run is never redone; an unfinished one resumes
   from its latest checkpoint (and first evaluates that checkpoint if the interruption came during its evaluation).
@@ -40,10 +41,12 @@ SWEEP_FORMAT = "catbench-training-sweep/1"
 PROTOCOLS: dict[str, dict[str, int]] = {
     "paper": {"steps": 1_000_000, "eval_every": 25_000},
     "cpu": {"steps": 150_000, "eval_every": 10_000},
+    "cpu-long": {"steps": 500_000, "eval_every": 25_000},
 }
 """`paper`: the paper's 1M steps, evaluated every 25k (a GPU or a large machine); `cpu`: the committed sweep, sized
 for two cores (the authors' released curves separate after ~150k steps, docs/paper_vs_release.md; the README
-holds its measured cost)."""
+holds its measured cost); `cpu-long`: 500k steps, evaluated every 25k — the schedule's full T, to see whether the
+gap grows with training (`leaderboard/results/table2_long/`)."""
 DEFAULT_PIPELINES = ("replay", "rule", "open_loop", "closed_loop")
 LAST_EVALS = 3
 """Each run's figure is the mean of its last 3 evaluations (single evaluations swing by about +-5 points)."""
@@ -55,6 +58,8 @@ PAPER_TABLE2 = {
     "closed_loop": {"log_replay": (72.47, 13.43), "safety_critical": (67.62, 28.15)},
 }
 """The paper's Table 2, (route completion %, crash rate %) per setting, as the paper prints them."""
+EVAL_EPISODES_DIR = "evals"
+"""Per run, `evals/step_<step>.csv.gz`: every evaluation's per-episode rows (`catbench.bench.evaluate`'s columns)."""
 RUN_ENV_VARS = ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS", "CATBENCH_PRETRAINED")
 
 
@@ -141,9 +146,21 @@ def _evaluate(bank: Bank, config: SweepConfig, seed: int, policy: Path):
     return result
 
 
-def _append_eval(evals: Path, step: int, result) -> None:
-    from catbench.bench.generation import append_record, nan_to_none
+def eval_episodes_path(run_dir: Path, step: int) -> Path:
+    """Where a run keeps the per-episode rows of its evaluation at `step` (gzip-compressed `episodes.csv`)."""
+    return Path(run_dir) / EVAL_EPISODES_DIR / f"step_{int(step):09d}.csv.gz"
 
+
+def _append_eval(evals: Path, step: int, result) -> None:
+    """The evaluation's summary as one line of `evals.jsonl`, its episodes beside it (written first, so a summary
+    line never lacks its rows)."""
+    import gzip
+
+    from catbench.bench.evaluate import episodes_csv
+    from catbench.bench.generation import append_record, nan_to_none
+    from catbench.io import write_atomic
+
+    write_atomic(eval_episodes_path(evals.parent, step), gzip.compress(episodes_csv(result.episodes), mtime=0))
     append_record(evals, nan_to_none({"step": int(step), "summary": result.summary, "skipped": list(result.skipped)}))
 
 

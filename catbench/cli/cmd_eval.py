@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, positive_int, print_json
 from catbench.scenario.types import ScenarioError
 
 
@@ -16,8 +16,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "eval",
         help="evaluate a policy on logged traffic and on CAT (N=1) traffic generated against its own rollout",
         description="Every scene twice: logged traffic, then safety-critical (CAT N=1 against the trajectory the "
-        "policy just drove there). Prints route completion, crash, out-of-road and success rates with 95 %% "
-        "intervals, and the policy's mean speed against the logged SDC's (catbench.bench.evaluate).",
+        "policy just drove there). Prints route completion, crash, out-of-road and success rates with 95 % "
+        "intervals, the share of scenes where the attack landed, and the policy's mean speed against the logged "
+        "SDC's (catbench.bench.evaluate).",
     )
     who = parser.add_mutually_exclusive_group(required=True)
     who.add_argument("--policy", default=None, help="an SB3 TD3 policy file (OUT/policy.zip of `train`)")
@@ -27,6 +28,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_seed(parser)
     add_limit(parser)
     parser.add_argument("--out", default=None, help="write DIR/episodes.csv and DIR/summary.json")
+    parser.add_argument(
+        "--sc-rounds", type=positive_int, default=1, metavar="N",
+        help="safety-critical: CAT with N rounds against the policy (default 1, the paper's protocol)",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -70,10 +75,11 @@ def run(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=n, desc="eval", unit="scene", leave=False)
     result = evaluate(agent, resolved.bank, args.split, seed=args.seed, limit=args.limit,
-                      progress=bar.update if bar is not None else None)  # fmt: skip
+                      progress=bar.update if bar is not None else None, sc_rounds=args.sc_rounds)  # fmt: skip
     if bar is not None:
         bar.close()
-    record = eval_record(result, resolved, args.seed, args.split, n, policy=args.policy, agent=args.agent)
+    record = eval_record(result, resolved, args.seed, args.split, n, policy=args.policy, agent=args.agent,
+                         sc_rounds=args.sc_rounds)  # fmt: skip
     if args.out:
         write_outputs(result, args.out, record)
         if args.videos > 0:
@@ -96,4 +102,10 @@ def run(args: argparse.Namespace) -> int:
                 f"{s['success_rate']['value']:.3f}, speed {s['mean_speed']:.1f} m/s "
                 f"(logged {s['logged_mean_speed']:.1f})"
             )
+            if "attack_landed_rate" in s:
+                print(
+                    f"  attack landed on {s['attack_landed_rate']['value']:.3f} of scenes; crash rate where it "
+                    f"landed {s['crash_rate_landed']['value']:.3f}, where it fell back "
+                    f"{s['crash_rate_fallback']['value']:.3f}"
+                )
     return 0

@@ -153,6 +153,7 @@ def episode_traffic(env, agent, scenario: Scenario, spec: EpisodeSpec) -> tuple[
 def _eval_traffic(env, agent, scenario: Scenario, seed: int, attack: bool) -> tuple[Traffic, Traffic | None]:
     """The two episodes of `catbench.bench.evaluate.evaluate` on one scene: logged, then CAT (N = 1) against it."""
     from catbench.adversary import EgoRolloutBuffer, get_generator
+    from catbench.adversary.buffer import held_rollout
     from catbench.bench.evaluate import EVAL_GENERATOR, scene_seeds
 
     log_seed, rng, sc_seed = scene_seeds(seed, scenario.scenario_id)
@@ -161,7 +162,7 @@ def _eval_traffic(env, agent, scenario: Scenario, seed: int, attack: bool) -> tu
         return logged, None
     _, traj = _drive(env, agent, scenario.scenario_id, logged)
     buffer = EgoRolloutBuffer(1)
-    buffer.add_episode(scenario.scenario_id, traj)
+    buffer.add_rollout(scenario.scenario_id, held_rollout(traj)[0])  # as evaluate: a short rollout is held
     plan = get_generator(EVAL_GENERATOR[0], **EVAL_GENERATOR[1]).generate(scenario, buffer, rng)
     return logged, Traffic("cat1", plan.to_traffic(scenario), sc_seed, int(plan.opponent))
 
