@@ -4,8 +4,9 @@ Layout of the sweep folder `out`:
 - `sweep.json`: what the folder holds (protocol, steps, eval_every, bank sha256, ...); a rerun with other settings
   is refused, a rerun with the same ones resumes.
 - `runs/<pipeline>-s<seed>/`: the run's `train` folder (policy.zip, metadata.json, episodes.csv, checkpoints/),
-  `evals.jsonl` (one JSON line per evaluation: step and the `catbench.bench.evaluate` summary), `evals/step_<step>.csv.gz`
-  (each evaluation's per-episode rows, so every figure can be recomputed from episodes), `eval/` (the final
+  `evals.jsonl` (one JSON line per evaluation: step and the `catbench.bench.evaluate` summary),
+  `evals/step_<step>.csv.gz` (each evaluation's per-episode rows, so every figure can be recomputed from
+  episodes), `eval/` (the final
   policy's evaluation as `eval --out` writes it: per-episode rows, what `leaderboard submit` reads) and `done.json`
   once the run and its final evaluation are complete. A finished run is never redone; an unfinished one resumes
   from its latest checkpoint (and first evaluates that checkpoint if the interruption came during its evaluation).
