@@ -87,23 +87,26 @@ def make_rollout(xyyaw: np.ndarray, log_likelihood: float | None = None) -> EgoR
 
 
 def held_rollout(ego_trajectory: np.ndarray, log_likelihood: float | None = None) -> tuple[EgoRollout, int]:
-    """(rollout, driven frames) of an env episode's trajectory ([T, 3] of frames 0..T-1, T >= 11), never dropped.
+    """(rollout, driven frames) of an env episode's trajectory ([T, 3] of frames 0..T-1, T >= 1), never dropped.
 
-    An episode that ended within 1 s (a crash or leaving the road at frame 10 + L, L < MIN_ROLLOUT_FRAMES) is held
-    at its last pose up to MIN_ROLLOUT_FRAMES: the ego stood where it stopped, and the attack is checked over the
-    shortest span the buffer keeps, not over the logged path (`catbench.bench.evaluate`'s short-rollout rule).
+    An episode that ended within 1 s of frame 10 (a crash or leaving the road at frame 10 + L, L < MIN_ROLLOUT_FRAMES;
+    L = 0 when it ended at or before frame 10) is held at its last pose up to MIN_ROLLOUT_FRAMES: the ego stood where
+    it stopped, and the attack is checked over the shortest span the buffer keeps, not over the logged path
+    (`catbench.bench.evaluate`'s short-rollout rule).
     """
     traj = np.asarray(ego_trajectory, np.float32)
-    if traj.ndim != 2 or traj.shape[1] != 3 or traj.shape[0] <= CURRENT_INDEX:
-        raise ScenarioError(f"ego rollout: trajectory must be [T > {CURRENT_INDEX}, 3], got {traj.shape}")
+    if traj.ndim != 2 or traj.shape[1] != 3 or traj.shape[0] < 1 or not np.all(np.isfinite(traj[0])):
+        raise ScenarioError(f"ego rollout: trajectory must be [T >= 1, 3] from a finite pose, got {traj.shape}")
     future = traj[CURRENT_INDEX + 1 : CURRENT_INDEX + 1 + N_FUTURE]
     finite = np.all(np.isfinite(future), axis=1)
     driven = int(np.argmin(finite)) if not finite.all() else future.shape[0]
     if driven < MIN_ROLLOUT_FRAMES:
-        last = traj[CURRENT_INDEX + driven]
+        before = traj[: CURRENT_INDEX + 1 + driven]
+        last = before[np.all(np.isfinite(before), axis=1)][-1]
         future = np.concatenate([future[:driven], np.repeat(last[None], MIN_ROLLOUT_FRAMES - driven, axis=0)])
     rollout = make_rollout(future[: max(driven, MIN_ROLLOUT_FRAMES)], log_likelihood)
-    assert rollout is not None  # at least MIN_ROLLOUT_FRAMES finite rows by construction
+    if rollout is None:  # unreachable: the held rows are finite
+        raise ScenarioError("ego rollout: could not hold a short rollout")
     return rollout, driven
 
 

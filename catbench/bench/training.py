@@ -34,7 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from catbench.bench.stats import spread_text
+from catbench.bench.stats import seed_spread
+from catbench.bench.table2 import analyse, attack_markdown, contrasts_markdown, eval_episodes_path, run_name
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 
@@ -59,8 +60,6 @@ PAPER_TABLE2 = {
     "closed_loop": {"log_replay": (72.47, 13.43), "safety_critical": (67.62, 28.15)},
 }
 """The paper's Table 2, (route completion %, crash rate %) per setting, as the paper prints them."""
-EVAL_EPISODES_DIR = "evals"
-"""Per run, `evals/step_<step>.csv.gz`: every evaluation's per-episode rows (`catbench.bench.evaluate`'s columns)."""
 RUN_ENV_VARS = ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS", "CATBENCH_PRETRAINED")
 
 
@@ -120,10 +119,6 @@ class SweepConfig:
         return {"format": SWEEP_FORMAT, "bank_sha256": bank.sha256, **{k: getattr(self, k) for k in keys}}
 
 
-def run_name(pipeline: str, seed: int) -> str:
-    return f"{pipeline}-s{seed}"
-
-
 # ---------------------------------------------------------------------- one run (in a worker)
 def _evals(path: Path) -> list[dict[str, Any]]:
     from catbench.bench.generation import load_records
@@ -145,11 +140,6 @@ def _evaluate(bank: Bank, config: SweepConfig, seed: int, policy: Path):
         result = evaluate(TD3Agent(policy), bank, config.eval_split, seed=seed, limit=config.eval_limit)
     np.random.set_state(numpy_state)  # noqa: NPY002
     return result
-
-
-def eval_episodes_path(run_dir: Path, step: int) -> Path:
-    """Where a run keeps the per-episode rows of its evaluation at `step` (gzip-compressed `episodes.csv`)."""
-    return Path(run_dir) / EVAL_EPISODES_DIR / f"step_{int(step):09d}.csv.gz"
 
 
 def _append_eval(evals: Path, step: int, result) -> None:
@@ -318,7 +308,7 @@ def write_report(runs: Sequence[Mapping[str, Any]], missing: Sequence[str], conf
     from catbench.bench.generation import nan_to_none
     from catbench.io import write_atomic
 
-    summary = aggregate(runs, config, bank, provenance)
+    summary = aggregate(runs, config, bank, provenance, out)
     summary["missing_runs"] = list(missing)
     write_atomic(out / "summary.json", (json.dumps(nan_to_none(summary), indent=1) + "\n").encode())
     write_atomic(out / "table.md", table_markdown(summary).encode())
@@ -343,13 +333,15 @@ def run_figures(run: Mapping[str, Any]) -> dict[str, dict[str, float]]:
 
 
 def _stat(per_seed: Mapping[str, float]) -> dict[str, Any]:
-    values = np.array(list(per_seed.values()), float)
-    return {"mean": float(np.mean(values)), "std": float(np.std(values)), "per_seed": dict(per_seed)}
+    """`seed_spread` of the runs' figures (sample std, t interval of the mean, IQM) and the figures by seed."""
+    return {**seed_spread(list(per_seed.values())), "per_seed": dict(per_seed)}
 
 
 def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank,
-              provenance: Mapping[str, Any]) -> dict[str, Any]:  # fmt: skip
-    """The `summary.json` contract: per pipeline the seeds' mean, std and values of each run's figures."""
+              provenance: Mapping[str, Any], out: Path | None = None) -> dict[str, Any]:  # fmt: skip
+    """The `summary.json` contract: per pipeline the seeds' mean, sample std, interval and values of each run's
+    figures; with the sweep folder `out`, the per-episode analysis (`catbench.bench.table2.analyse`): attack
+    accounting, bootstrap intervals and the pre-registered `contrasts`."""
     from catbench.bench.evaluate import SETTINGS
 
     pipelines: dict[str, Any] = {}
@@ -385,6 +377,12 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
         summary["closed_loop_wall_per_step_vs_replay"] = (
             pipelines["closed_loop"]["wall_s_per_step"] / pipelines["replay"]["wall_s_per_step"]
         )
+    if out is not None:
+        analysis = analyse(runs, Path(out), LAST_EVALS, config.steps)
+        for name, extra in analysis["pipelines"].items():
+            pipelines[name].update(extra)
+        summary["contrasts"] = analysis["contrasts"]
+        summary["runs_without_episode_rows"] = analysis["without_rows"]
     summary["eval"] = {"split": config.eval_split, "limit": config.eval_limit, "last_evals": LAST_EVALS}
     summary["training"] = {"update": config.update, "loop": config.loop, "workers": config.workers,
                            "executor": config.executor}  # fmt: skip
@@ -393,18 +391,23 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
 
 
 def _pct(stat: Mapping[str, Any]) -> str:
-    return spread_text(stat["mean"], stat["std"], len(stat["per_seed"]))
+    """"mean ± sd [95 % CI of the mean]" in per cent; one seed: its value."""
+    text = f"{100 * stat['mean']:.1f}"
+    if stat.get("n", len(stat["per_seed"])) < 2 or not math.isfinite(stat["std"]):
+        return text
+    lo, hi = stat["ci95"]
+    return f"{text} ± {100 * stat['std']:.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
 
 
 def table_markdown(summary: Mapping[str, Any]) -> str:
-    """Table-2-shaped: route completion / crash rate per pipeline and setting (mean ± std over seeds, %), and
-    the paper's numbers beside them."""
+    """Table-2-shaped: route completion / crash rate per pipeline and setting (mean ± sample sd [95 % interval of
+    the mean] over seeds, %), the paper's numbers beside them; then the attack accounting and the contrasts."""
     labels = {"replay": "No Adv (replay)", "rule": "Rule-based", "open_loop": "Open-loop", "closed_loop": "Closed-loop"}
     lines = [
         f"Protocol {summary['protocol']}: {summary['steps']} env steps per run, evaluation every "
         f"{summary['eval_every']} on split {summary['eval']['split']}, seeds {summary['seeds']}; each run's figure "
-        f"is the mean of its last {summary['eval']['last_evals']} evaluations, then mean ± std over seeds "
-        "(%; one seed: its value).",
+        f"is the mean of its last {summary['eval']['last_evals']} evaluations, then mean ± sample sd (ddof 1) "
+        "[t-based 95 % interval of the mean] over seeds (%; one seed: its value).",
         "",
         "| Pipeline | Seeds | Log replay: route completion | crash rate | Safety-critical: route completion "
         "| crash rate | Paper (log / safety-critical: RC, CR) |",
@@ -420,6 +423,10 @@ def table_markdown(summary: Mapping[str, Any]) -> str:
             f"{_pct(lr['crash_rate'])} | "
             f"{_pct(sc['route_completion'])} | {_pct(sc['crash_rate'])} | {ref} |"
         )
+    if any("attack" in p for p in summary["pipelines"].values()):
+        lines += ["", *attack_markdown({k: p for k, p in summary["pipelines"].items() if "attack" in p})]
+    if any(summary.get("contrasts", {}).values()):
+        lines += ["", *contrasts_markdown(summary["contrasts"])]
     if summary.get("missing_runs"):
         lines += ["", f"Not finished (left out): {', '.join(summary['missing_runs'])}."]
     return "\n".join(lines) + "\n"

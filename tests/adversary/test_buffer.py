@@ -69,3 +69,20 @@ def test_seed_with_log_and_save_load(scene, tmp_path):
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
     with pytest.raises(ScenarioError, match="bad.npz"):
         EgoRolloutBuffer.load(tmp_path / "bad.npz")
+
+
+def test_a_short_rollout_is_held_at_its_last_pose_not_dropped():
+    from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES, held_rollout
+
+    traj = np.arange(15 * 3, dtype=np.float32).reshape(15, 3)  # frames 0..14: 4 driven frames after frame 10
+    rollout, driven = held_rollout(traj)
+    assert driven == 4 and rollout.length == MIN_ROLLOUT_FRAMES
+    assert rollout.xyyaw[:4, 0].tolist() == [33.0, 36.0, 39.0, 42.0]  # frames 11..14
+    assert rollout.xyyaw[4:10, 0].tolist() == [42.0] * 6  # held at frame 14's pose
+    assert np.isnan(rollout.xyyaw[10:]).all()
+    # An episode that ended at frame 2: nothing driven after frame 10; held at its last pose, frame 2.
+    early, driven = held_rollout(np.arange(3 * 3, dtype=np.float32).reshape(3, 3))
+    assert driven == 0 and early.xyyaw[:10, 0].tolist() == [6.0] * 10
+    # A long rollout is kept as driven, exactly as the buffer keeps it.
+    long, driven = held_rollout(np.arange(40 * 3, dtype=np.float32).reshape(40, 3))
+    assert driven == 29 and long.length == 29 and long.xyyaw[0, 0] == 33.0

@@ -70,3 +70,52 @@ def test_eval_needs_a_policy_or_an_agent(capsys):
     assert exit_.value.code == 2
     assert main(["eval", "--agent", "nope"]) == 2
     assert "--agent" in capsys.readouterr().err
+
+
+def test_attack_summary_by_hand():
+    from catbench.bench.evaluate import attack_summary
+
+    rows = [  # 3 landed attacks (2 crashes), 2 fall-backs (no crash); one older row without `attack_landed`
+        {"attack_landed": True, "fallback": False, "crash": True, "attacked_trajectory": "policy"},
+        {"attack_landed": True, "fallback": False, "crash": True, "attacked_trajectory": "policy"},
+        {"fallback": False, "crash": False},
+        {"attack_landed": False, "fallback": True, "crash": False, "attacked_trajectory": "logged"},
+        {"attack_landed": False, "fallback": True, "crash": False, "attacked_trajectory": "policy"},
+    ]
+    s = attack_summary(rows)
+    assert s["attack_landed_rate"]["value"] == pytest.approx(3 / 5)
+    assert s["attack_landed_rate"]["ci95"] == list(wilson_interval(3, 5))
+    assert s["crash_rate_landed"]["value"] == pytest.approx(2 / 3) and s["crash_rate_landed"]["n"] == 3
+    assert s["crash_rate_fallback"]["value"] == 0.0 and s["crash_rate_fallback"]["ci95"] == list(wilson_interval(0, 2))
+    assert s["n_attacked_logged"] == 1
+
+
+def test_safety_critical_rows_say_what_they_attacked(replay_eval):
+    sc = [e for e in replay_eval.episodes if e["setting"] == "safety_critical"]
+    s = replay_eval.summary["safety_critical"]
+    assert all(e["attacked_trajectory"] == "policy" and e["sc_round"] == 1 for e in sc)
+    assert all(e["attack_landed"] == (not e["fallback"]) for e in sc)
+    log = {e["scenario_id"]: e["frames"] for e in replay_eval.episodes if e["setting"] == "log_replay"}
+    assert all(e["attacked_frames"] == min(80, log[e["scenario_id"]] - 10) for e in sc)
+    assert s["attack_landed_rate"]["value"] == pytest.approx(sum(e["attack_landed"] for e in sc) / len(sc))
+    assert s["n_attacked_logged"] == 0 and "attack_landed_rate" not in replay_eval.summary["log_replay"]
+
+
+def test_sc_rounds_attacks_n_times_and_one_round_is_the_default(synthetic_bank, replay_eval):
+    two = evaluate(get_agent("replay"), synthetic_bank, "test", seed=0, limit=2, sc_rounds=2)
+    assert [e for e in two.episodes if e["setting"] == "log_replay"] == [
+        e for e in replay_eval.episodes if e["setting"] == "log_replay"
+    ]
+    assert all(e["sc_round"] == 2 for e in two.episodes if e["setting"] == "safety_critical")
+    with pytest.raises(Exception, match="sc-rounds"):
+        evaluate(get_agent("replay"), synthetic_bank, "test", limit=1, sc_rounds=0)
+
+
+def test_eval_cli_prints_the_attack_landed_rate_and_refuses_bad_rounds(synthetic_bank, capsys):
+    args = ["eval", "--agent", "replay", "--bank", str(synthetic_bank.path), "--limit", "1", "--quiet"]
+    assert main([*args, "--json"]) == 0
+    sc = json.loads(capsys.readouterr().out)["settings"]["safety_critical"]
+    assert {"attack_landed_rate", "crash_rate_landed", "crash_rate_fallback"} <= set(sc)
+    with pytest.raises(SystemExit) as err:
+        main([*args, "--sc-rounds", "0"])
+    assert err.value.code == 2 and "--sc-rounds" in capsys.readouterr().err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from catbench.bench.stats import describe, rate, wilson_interval
@@ -66,3 +67,78 @@ def test_rate_and_describe():
     assert d["std"] == pytest.approx(math.sqrt((9 + 4 + 0 + 25) / 4))
     assert describe([5.0])["median"] == 5.0 and describe([5.0])["std"] == 0.0
     assert all(math.isnan(v) for v in describe([]).values())
+
+
+# ---------------------------------------------------------------------- over seeds: hand-worked values
+def test_seed_spread_is_the_sample_std_with_a_t_interval():
+    from catbench.bench.stats import seed_spread
+
+    # 0.20, 0.30, 0.25: mean 0.25, deviations -0.05, 0.05, 0 -> sample var 0.005 / 2 = 0.0025, sd 0.05
+    # (population sd would be 0.0408). t(0.975, 2) = 4.302653; half = 4.302653 * 0.05 / sqrt(3) = 0.124207.
+    s = seed_spread([0.20, 0.30, 0.25])
+    assert s["mean"] == pytest.approx(0.25) and s["std"] == pytest.approx(0.05) and s["ddof"] == 1
+    assert s["ci95"] == pytest.approx([0.25 - 0.124207, 0.25 + 0.124207], abs=1e-6)
+    one = seed_spread([0.4])
+    assert one["mean"] == 0.4 and math.isnan(one["std"]) and all(math.isnan(x) for x in one["ci95"])
+
+
+def test_iqm_drops_the_outer_quarters():
+    from catbench.bench.stats import iqm
+
+    assert iqm([1.0, 2.0, 3.0, 4.0, 100.0]) == pytest.approx(3.0)  # 5 runs: trims one at each end
+    assert iqm([1.0, 2.0, 3.0, 4.0]) == pytest.approx(2.5)  # 4 runs: the middle two
+
+
+def test_holm_by_hand():
+    from catbench.bench.stats import holm
+
+    # sorted 0.01, 0.03, 0.04 -> 3 * 0.01 = 0.03, 2 * 0.03 = 0.06, max(0.06, 1 * 0.04) = 0.06; input order kept.
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+
+
+def test_exact_sign_flip_counts_patterns():
+    from catbench.bench.stats import exact_sign_flip_p
+
+    # Differences 1, 2, 3 (mean 2): of the 8 sign patterns only +++ and --- reach |mean| >= 2.
+    assert exact_sign_flip_p([1.0, 2.0, 3.0]) == pytest.approx(2 / 8)
+    assert exact_sign_flip_p([1.0] * 5) == pytest.approx(2 / 32)  # five seeds can never go below 0.0625
+    assert exact_sign_flip_p([1.0, -1.0]) == pytest.approx(1.0)
+
+
+def test_paired_contrast_of_a_constant_shift_is_exact_and_significant():
+    from catbench.bench.stats import paired_contrast
+
+    rng = np.random.default_rng(0)
+    b = (rng.random((4, 30)) < 0.4).astype(float)
+    a = b - 0.1
+    c = paired_contrast(a, b, np.random.default_rng(1), reps=500)
+    assert c["difference"] == pytest.approx(-0.1) and c["ci95"] == pytest.approx([-0.1, -0.1])
+    assert c["p_value"] == 0.0 and c["p_sign_flip_seeds"] == pytest.approx(2 / 16)
+    assert c["per_seed"] == pytest.approx([-0.1] * 4)
+    assert c["relative_change"] == pytest.approx(-0.1 / b.mean()) and c["n_pairs"] == 120
+
+
+def test_paired_contrast_of_identical_pipelines_finds_nothing_and_drops_missing_pairs():
+    from catbench.bench.stats import paired_contrast
+
+    rng = np.random.default_rng(2)
+    a = (rng.random((3, 40)) < 0.5).astype(float)
+    b = a.copy()
+    b[0, 0] = np.nan  # one side lacks this scene on seed 0: the pair is dropped
+    c = paired_contrast(a, b, np.random.default_rng(3), reps=300)
+    assert c["difference"] == 0.0 and c["p_value"] == 1.0 and c["p_sign_flip_scenes"] == 1.0
+    assert c["n_pairs"] == 119
+
+
+def test_stratified_bootstrap_resamples_seeds_within_scenes():
+    from catbench.bench.stats import stratified_bootstrap_ci
+
+    # Every seed scores the same on each scene: resampling seeds changes nothing, the interval is the mean itself.
+    same = np.tile(np.array([[0.0, 1.0, 1.0, 0.0]]), (3, 1))
+    assert stratified_bootstrap_ci(same, np.random.default_rng(0), reps=200) == pytest.approx([0.5, 0.5])
+    # Seeds 0.2 and 0.8 everywhere: a resample's mean is a mean of 2 draws per scene, inside [0.2, 0.8].
+    two = np.array([[0.2] * 5, [0.8] * 5])
+    lo, hi = stratified_bootstrap_ci(two, np.random.default_rng(0), reps=500)
+    assert 0.2 <= lo < 0.5 < hi <= 0.8
+    assert all(math.isnan(x) for x in stratified_bootstrap_ci(two[:1], np.random.default_rng(0)))

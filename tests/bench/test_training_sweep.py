@@ -4,6 +4,7 @@ finished run, gets the same per-run results on Ray as on local processes, and re
 from __future__ import annotations
 
 import json
+import math
 import shutil
 
 import pytest
@@ -22,6 +23,15 @@ def local_sweep(synthetic_bank, tmp_path_factory):
     return out, summary
 
 
+def _flat(tree, prefix=""):
+    """{"a.b.0": number} of a nested summary (None as NaN), for an approximate comparison of every figure."""
+    if isinstance(tree, dict):
+        return {k: v for key, sub in tree.items() for k, v in _flat(sub, f"{prefix}{key}.").items()}
+    if isinstance(tree, list):
+        return {k: v for i, sub in enumerate(tree) for k, v in _flat(sub, f"{prefix}{i}.").items()}
+    return {prefix: math.nan if tree is None else float(tree)}
+
+
 def _evals(out, name):
     return [json.loads(line) for line in (out / "runs" / name / "evals.jsonl").read_text().splitlines()]
 
@@ -36,7 +46,9 @@ def test_summary_follows_the_contract(local_sweep, synthetic_bank):
         for setting in ("log_replay", "safety_critical"):
             assert set(p["settings"][setting]) == METRIC_KEYS
             stat = p["settings"][setting]["crash_rate"]
-            assert set(stat) == {"mean", "std", "per_seed"} and stat["std"] == 0.0
+            assert {"mean", "std", "ddof", "ci95", "iqm", "n", "per_seed"} <= set(stat)
+            # One seed has no spread: a sample std (ddof 1) is undefined, never a confident-looking 0.
+            assert stat["n"] == 1 and stat["ddof"] == 1 and math.isnan(stat["std"]) and stat["iqm"] == stat["mean"]
         assert [e["step"] for e in _evals(out, f"{pipeline}-s0")] == [60, 120]
         assert (out / "runs" / f"{pipeline}-s0" / "policy.zip").is_file()
     assert (out / "curves.png").read_bytes()[:4] == b"\x89PNG"
@@ -68,7 +80,7 @@ def test_an_interrupted_sweep_resumes_and_finished_runs_stay(local_sweep, synthe
     assert [e["step"] for e in _evals(interrupted, "rule-s0")] == [60, 120]
     assert (run / "done.json").is_file() and json.loads((run / "metadata.json").read_text())["resumed_from"] == [60]
     assert (interrupted / "runs" / "replay-s0" / "done.json").read_text() == done_replay  # never redone
-    assert resumed["pipelines"]["replay"] == summary["pipelines"]["replay"]
+    assert _flat(resumed["pipelines"]["replay"]) == pytest.approx(_flat(summary["pipelines"]["replay"]), nan_ok=True)
     assert (interrupted / "curves.png").is_file() and (interrupted / "table.md").is_file()
     with pytest.raises(Exception, match="other settings"):
         run_sweep(synthetic_bank, SweepConfig(**{**TINY, "steps": 240}), interrupted, {})
@@ -108,7 +120,9 @@ def test_report_summarises_the_finished_runs_only(local_sweep, synthetic_bank, t
     assert main([*args, "--json"]) == 0
     reported = json.loads(capsys.readouterr().out)
     assert reported["missing_runs"] == ["rule-s0"] and set(reported["pipelines"]) == {"replay"}
-    assert reported["pipelines"]["replay"]["settings"] == summary["pipelines"]["replay"]["settings"]
+    assert _flat(reported["pipelines"]["replay"]["settings"]) == pytest.approx(
+        _flat(summary["pipelines"]["replay"]["settings"]), nan_ok=True
+    )
     assert reported["pipelines"]["replay"]["seeds"] == [0] and reported["seeds"] == [0]
     assert "Not finished (left out): rule-s0." in (partial / "table.md").read_text()
     assert not (partial / "runs" / "rule-s0" / "done.json").exists()  # nothing was trained
@@ -118,7 +132,7 @@ def test_report_summarises_the_finished_runs_only(local_sweep, synthetic_bank, t
 
 
 def test_a_finished_runs_record_is_all_a_new_machine_needs(local_sweep, synthetic_bank, tmp_path):
-    # What scripts/table2_sweep.sh commits of a run: done.json and eval/ (no weights, no checkpoints).
+    # What scripts/table2_sweep.sh commits of a run: done.json, evals/ and eval/ (no weights, no checkpoints).
     out, summary = local_sweep
     new = tmp_path / "new"
     (new / "runs").mkdir(parents=True)
@@ -128,8 +142,9 @@ def test_a_finished_runs_record_is_all_a_new_machine_needs(local_sweep, syntheti
         shutil.copy(out / "runs" / name / "done.json", new / "runs" / name / "done.json")
         for file in ("summary.json", "episodes.csv"):
             shutil.copy(out / "runs" / name / "eval" / file, new / "runs" / name / "eval" / file)
+        shutil.copytree(out / "runs" / name / "evals", new / "runs" / name / "evals")
     again = run_sweep(synthetic_bank, SweepConfig(**TINY), new, {"test": True})
-    assert again["pipelines"] == summary["pipelines"]
+    assert _flat(again["pipelines"]) == pytest.approx(_flat(summary["pipelines"]), nan_ok=True)
     assert not list((new / "runs").glob("*/policy.zip"))  # nothing was trained again
 
 
@@ -167,3 +182,29 @@ def test_seed_names_the_seeds_and_abbreviations_are_refused(capsys):
     with pytest.raises(SystemExit) as exc:  # once read as --pipelines
         build_parser().parse_args(["bench", "training", "--out", "x", "--pipe", "replay"])
     assert exc.value.code == 2 and "unrecognized arguments: --pipe" in capsys.readouterr().err
+
+
+def test_every_evaluation_keeps_its_episodes_and_they_recompute_its_summary(local_sweep):
+    from catbench.bench.episodes import load_episodes
+    from catbench.bench.evaluate import summarize
+    from catbench.bench.generation import nan_to_none
+    from catbench.bench.table2 import eval_episodes_path
+
+    out, summary = local_sweep
+    for name in ("replay-s0", "rule-s0"):
+        for evaluation in _evals(out, name):
+            rows = load_episodes(eval_episodes_path(out / "runs" / name, evaluation["step"]))
+            again = json.loads(json.dumps(nan_to_none(summarize(rows.to_dict("records")))))
+            assert _flat(again) == pytest.approx(_flat(evaluation["summary"]), rel=1e-5, nan_ok=True)
+            sc = rows[rows["setting"] == "safety_critical"]
+            # Every attack is on the policy's own rollout, whose driven frames the log-replay row gives.
+            assert (sc["attacked_trajectory"] == "policy").all()
+            lr = rows[rows["setting"] == "log_replay"].set_index("scenario_id")["frames"]
+            assert list(sc["attacked_frames"]) == [max(0, min(80, int(lr[s]) - 10)) for s in sc["scenario_id"]]
+    assert {"replay", "rule"} <= set(summary["pipelines"])
+    assert summary["pipelines"]["rule"]["evals_with_rows"] == {"0": 2}
+    contrast = summary["contrasts"]["safety_critical"]["rule-replay"]
+    assert {"difference", "ci95", "p_value", "p_holm", "p_sign_flip_scenes", "p_sign_flip_seeds",
+            "relative_change", "per_seed"} <= set(contrast["crash_rate"])  # fmt: skip
+    assert contrast["decision"] in ("difference", "not resolved")
+    assert "Pre-registered contrasts" in (out / "table.md").read_text()

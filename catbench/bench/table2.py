@@ -1,0 +1,220 @@
+"""Table 2 as a measurement: per-(seed, scene) values from every run's episode rows, the pre-registered paired
+contrasts, and the attack accounting of the safety-critical setting (the README's "Pre-registered contrasts").
+
+A run's value on a scene is the mean over its last `LAST_EVALS` evaluations that kept per-episode rows
+(`runs/<run>/evals/step_<step>.csv.gz`, or the final evaluation's `eval/episodes.csv` for runs recorded before every
+evaluation kept its rows); `evals_with_rows` says how many each run had. Each contrast pairs two pipelines on the same
+seed and scene (`catbench.bench.stats.paired_contrast`); the crash-rate p-values are Holm-adjusted over all contrasts
+and settings, and a contrast is a `difference` when the adjusted p-value is below 0.05, else `not resolved`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from catbench.bench.stats import holm, paired_contrast, seed_spread, stratified_bootstrap_ci
+
+CONTRASTS = (("closed_loop", "replay"), ("closed_loop", "rule"), ("closed_loop", "open_loop"), ("rule", "replay"))
+"""The pre-registered contrasts, A − B (README: fixed before seeds 3 and 4 were trained)."""
+CONTRAST_METRICS = {"crash_rate": "crash", "route_completion": "route_completion"}
+"""Summary metric -> episode column; only the crash rate is tested (route completion is reported beside it)."""
+ALPHA = 0.05
+ANALYSIS_SEED = 0
+EVAL_EPISODES_DIR = "evals"
+"""Per run, `evals/step_<step>.csv.gz`: every evaluation's per-episode rows (`catbench.bench.evaluate`'s columns)."""
+
+
+def run_name(pipeline: str, seed: int) -> str:
+    """A sweep run's folder name under `runs/`."""
+    return f"{pipeline}-s{seed}"
+
+
+def eval_episodes_path(run_dir: Path, step: int) -> Path:
+    """Where a run keeps the per-episode rows of its evaluation at `step` (gzip-compressed `episodes.csv`)."""
+    return Path(run_dir) / EVAL_EPISODES_DIR / f"step_{int(step):09d}.csv.gz"
+
+
+def run_rows(run_dir: Path, steps: Sequence[int], final_step: int):
+    """(the episode rows of the evaluations at `steps` that kept them, with a `step` column; how many had rows)."""
+    import pandas as pd
+
+    from catbench.bench.episodes import load_episodes
+
+    frames = []
+    for step in steps:
+        path = eval_episodes_path(run_dir, step)
+        if not path.is_file() and step == final_step:
+            path = run_dir / "eval" / "episodes.csv"
+        if path.is_file():
+            frames.append(backfill_attack_columns(load_episodes(path)).assign(step=step))
+    return (pd.concat(frames, ignore_index=True) if frames else None), len(frames)
+
+
+def backfill_attack_columns(rows):
+    """Rows written before evaluations recorded their attack (2026-12-18) get `attack_landed` (= not fallback) and
+    `attacked_trajectory` / `attacked_frames` inferred from the scene's log-replay row: that code dropped a rollout
+    of under `MIN_ROLLOUT_FRAMES` driven frames, and CAT then attacked the logged path."""
+    from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES
+    from catbench.constants import CURRENT_INDEX
+
+    if "attacked_trajectory" in rows:
+        return rows
+    rows = rows.copy()
+    sc = rows["setting"] == "safety_critical"
+    driven = (rows[~sc].set_index("scenario_id")["frames"] - CURRENT_INDEX).clip(lower=0)
+    frames = rows["scenario_id"].map(driven).fillna(-1).astype("int64")
+    rows["attack_landed"] = sc & ~rows["fallback"]
+    rows["attacked_trajectory"] = (sc & (frames < MIN_ROLLOUT_FRAMES)).map({True: "logged", False: "policy"})
+    rows.loc[~sc, "attacked_trajectory"] = ""
+    rows["attacked_frames"] = frames.where(sc, -1)
+    return rows
+
+
+def scene_matrix(rows_by_seed: Mapping[int, Any], setting: str, column: str, scenes: Sequence[str]) -> np.ndarray:
+    """[seeds, scenes] mean of `column` per (seed, scene) over the rows' evaluations; NaN where a scene has none."""
+    out = np.full((len(rows_by_seed), len(scenes)), np.nan)
+    where = {s: j for j, s in enumerate(scenes)}
+    for i, rows in enumerate(rows_by_seed.values()):
+        mine = rows[rows["setting"] == setting]
+        means = mine.groupby("scenario_id")[column].mean()
+        for scene, value in means.items():
+            if scene in where:
+                out[i, where[scene]] = float(value)
+    return out
+
+
+def attack_figures(rows_by_seed: Mapping[int, Any]) -> dict[str, Any]:
+    """Per seed, then `seed_spread` over seeds: the share of safety-critical episodes whose attack landed, and the
+    crash rate where it landed and where CAT fell back (the rows of the run's last evaluations)."""
+    per_seed: dict[str, dict[str, float]] = {"attack_landed_rate": {}, "crash_rate_landed": {},
+                                             "crash_rate_fallback": {}}  # fmt: skip
+    logged = 0
+    for seed, rows in rows_by_seed.items():
+        sc = rows[rows["setting"] == "safety_critical"]
+        landed = sc["attack_landed"] if "attack_landed" in sc else ~sc["fallback"]
+        if "attacked_trajectory" in sc:
+            logged += int((sc["attacked_trajectory"] == "logged").sum())
+        per_seed["attack_landed_rate"][str(seed)] = float(landed.mean()) if len(sc) else math.nan
+        per_seed["crash_rate_landed"][str(seed)] = float(sc["crash"][landed].mean()) if landed.any() else math.nan
+        per_seed["crash_rate_fallback"][str(seed)] = (
+            float(sc["crash"][~landed].mean()) if (~landed).any() else math.nan
+        )
+    out: dict[str, Any] = {k: {**seed_spread(list(v.values())), "per_seed": v} for k, v in per_seed.items()}
+    out["n_attacked_logged"] = logged
+    return out
+
+
+def analyse(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final_step: int) -> dict[str, Any]:
+    """{"pipelines": {name: {"evals_with_rows", "attack", "bootstrap_ci95"}}, "contrasts": ...} from the runs' rows;
+    runs without rows are left out (and listed under `without_rows`)."""
+    rows: dict[str, dict[int, Any]] = {}
+    evals_with_rows: dict[str, dict[str, int]] = {}
+    without = []
+    for run in sorted(runs, key=lambda r: (r["pipeline"], r["seed"])):
+        steps = sorted(e["step"] for e in run["evals"])[-last_evals:]
+        frame, n = run_rows(out / "runs" / run_name(run["pipeline"], run["seed"]), steps, final_step)
+        if frame is None:
+            without.append(run_name(run["pipeline"], run["seed"]))
+            continue
+        rows.setdefault(run["pipeline"], {})[int(run["seed"])] = frame
+        evals_with_rows.setdefault(run["pipeline"], {})[str(run["seed"])] = n
+    scenes = sorted({s for by_seed in rows.values() for f in by_seed.values() for s in f["scenario_id"]})
+    pipelines = {}
+    for name, by_seed in rows.items():
+        rng = np.random.default_rng(np.random.SeedSequence(ANALYSIS_SEED, spawn_key=(len(name),)))
+        pipelines[name] = {
+            "evals_with_rows": evals_with_rows[name],
+            "attack": attack_figures(by_seed),
+            "bootstrap_ci95": {
+                s: {m: stratified_bootstrap_ci(scene_matrix(by_seed, s, c, scenes), rng)
+                    for m, c in CONTRAST_METRICS.items()}
+                for s in ("log_replay", "safety_critical")
+            },  # fmt: skip
+        }
+    return {"pipelines": pipelines, "contrasts": contrasts(rows, scenes), "without_rows": without}
+
+
+def contrasts(rows: Mapping[str, Mapping[int, Any]], scenes: Sequence[str]) -> dict[str, Any]:
+    """{setting: {"A-B": {metric: `paired_contrast`, "decision"}}} over the seeds both pipelines have."""
+    out: dict[str, dict[str, Any]] = {}
+    tested: list[tuple[str, str]] = []
+    for setting in ("log_replay", "safety_critical"):
+        out[setting] = {}
+        for a, b in CONTRASTS:
+            if a not in rows or b not in rows:
+                continue
+            seeds = sorted(set(rows[a]) & set(rows[b]))
+            if not seeds:
+                continue
+            entry: dict[str, Any] = {"a": a, "b": b, "seeds": seeds}
+            for metric, column in CONTRAST_METRICS.items():
+                rng = np.random.default_rng(np.random.SeedSequence(ANALYSIS_SEED))
+                ma = scene_matrix({s: rows[a][s] for s in seeds}, setting, column, scenes)
+                mb = scene_matrix({s: rows[b][s] for s in seeds}, setting, column, scenes)
+                entry[metric] = paired_contrast(ma, mb, rng)
+            out[setting][f"{a}-{b}"] = entry
+            tested.append((setting, f"{a}-{b}"))
+    adjusted = holm([out[s][k]["crash_rate"]["p_value"] for s, k in tested])
+    for (setting, key), p in zip(tested, adjusted, strict=True):
+        out[setting][key]["crash_rate"]["p_holm"] = p
+        out[setting][key]["decision"] = "difference" if p < ALPHA else "not resolved"
+    return out
+
+
+def _points(x: float) -> str:
+    return "—" if x is None or not math.isfinite(x) else f"{100 * x:+.1f}"
+
+
+def _p(x: float) -> str:
+    return "—" if x is None or not math.isfinite(x) else ("< 0.001" if x < 0.001 else f"{x:.3f}")
+
+
+def contrasts_markdown(contrasts_: Mapping[str, Any]) -> list[str]:
+    """The contrasts as markdown lines (crash rate, points; the README's pre-registered analysis)."""
+    lines = [
+        "Pre-registered contrasts (crash rate, A − B in points, paired by seed and scene; 95 % interval and p from a "
+        "two-way seed × scene bootstrap; Holm over the 8 tests; sign-flip tests over scenes and over seeds):",
+        "",
+        "| Setting | Contrast | Difference | 95 % CI | Relative | p | p (Holm) | p flip scenes | p flip seeds "
+        "| Per seed | Route completion | Reading |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for setting, entries in contrasts_.items():
+        for e in entries.values():
+            c, rc = e["crash_rate"], e["route_completion"]
+            rel = "—" if not math.isfinite(c["relative_change"]) else f"{100 * c['relative_change']:+.0f} %"
+            lines.append(
+                f"| {setting.replace('_', ' ')} | {e['a']} − {e['b']} | {_points(c['difference'])} | "
+                f"[{_points(c['ci95'][0])}, {_points(c['ci95'][1])}] | {rel} | {_p(c['p_value'])} | "
+                f"{_p(c['p_holm'])} | {_p(c['p_sign_flip_scenes'])} | {_p(c['p_sign_flip_seeds'])} | "
+                f"{' / '.join(_points(x) for x in c['per_seed'])} | {_points(rc['difference'])} | {e['decision']} |"
+            )
+    return lines
+
+
+def attack_markdown(pipelines: Mapping[str, Any]) -> list[str]:
+    """Per pipeline, the safety-critical attack accounting (mean ± sd over seeds, %)."""
+    lines = [
+        "Safety-critical attack accounting (CAT N = 1; mean ± sd over seeds of each run's last evaluations "
+        "with rows, %):",
+        "",
+        "| Pipeline | Attack landed | Crash where it landed | Crash where CAT fell back | Attacked the logged path |",
+        "|---|---|---|---|---|",
+    ]
+    for name, p in pipelines.items():
+        a = p["attack"]
+        cells = [_spread(a[k]) for k in ("attack_landed_rate", "crash_rate_landed", "crash_rate_fallback")]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {a['n_attacked_logged']} episodes |")
+    return lines
+
+
+def _spread(stat: Mapping[str, Any]) -> str:
+    if not math.isfinite(stat["mean"]):
+        return "—"
+    text = f"{100 * stat['mean']:.1f}"
+    return text if not math.isfinite(stat["std"]) else f"{text} ± {100 * stat['std']:.1f}"

@@ -1,0 +1,72 @@
+"""The committed Table-2 records recompute: every evaluation's summary from its episode rows, and every figure of
+`summary.json` from the runs' records (issue 18: every figure can be recomputed from committed per-episode rows)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from catbench.bench.episodes import load_episodes
+from catbench.bench.evaluate import summarize
+from catbench.bench.generation import nan_to_none
+from catbench.bench.table2 import eval_episodes_path
+from catbench.bench.training import LAST_EVALS, METRICS
+
+RESULTS = Path(__file__).resolve().parents[2] / "leaderboard" / "results"
+TABLES = [d for d in (RESULTS / "table2", RESULTS / "table2_long") if (d / "summary.json").is_file()]
+RUNS = sorted(run for table in TABLES for run in (table / "runs").iterdir() if (run / "done.json").is_file())
+
+
+def _common(recomputed, committed, where: str) -> None:
+    """Every figure the committed summary holds equals the recomputed one (newer summaries hold more)."""
+    if isinstance(committed, dict):
+        for key, value in committed.items():
+            _common(recomputed[key], value, f"{where}.{key}")
+    elif isinstance(committed, list):
+        for i, value in enumerate(committed):
+            _common(recomputed[i], value, f"{where}.{i}")
+    elif committed is None:
+        assert recomputed is None or not math.isfinite(recomputed), where
+    else:
+        assert recomputed == pytest.approx(committed, rel=1e-5, abs=1e-9), where
+
+
+def _recomputed(path: Path):
+    return json.loads(json.dumps(nan_to_none(summarize(load_episodes(path).to_dict("records")))))
+
+
+@pytest.mark.parametrize("run", RUNS, ids=lambda p: f"{p.parent.parent.name}/{p.name}")
+def test_each_evaluation_recomputes_from_its_episode_rows(run):
+    done = json.loads((run / "done.json").read_text())
+    by_step = {e["step"]: e["summary"] for e in done["evals"]}
+    final = max(by_step)
+    _common(_recomputed(run / "eval" / "episodes.csv"), by_step[final], f"{run.name}/eval")
+    kept = [step for step in by_step if eval_episodes_path(run, step).is_file()]
+    for step in kept:
+        _common(_recomputed(eval_episodes_path(run, step)), by_step[step], f"{run.name}/step {step}")
+    # Runs recorded before 2026-12-18 kept only their final evaluation's rows; every later one keeps them all.
+    assert len(kept) in (0, len(by_step))
+
+
+@pytest.mark.parametrize("table", TABLES, ids=lambda p: p.name)
+def test_summary_figures_recompute_from_the_run_records(table):
+    summary = json.loads((table / "summary.json").read_text())
+    for name, pipeline in summary["pipelines"].items():
+        for seed in pipeline["seeds"]:
+            done = json.loads((table / "runs" / f"{name}-s{seed}" / "done.json").read_text())
+            last = sorted(done["evals"], key=lambda e: e["step"])[-LAST_EVALS:]
+            for setting, figures in pipeline["settings"].items():
+                for metric in METRICS:
+                    mean = sum(e["summary"][setting][metric]["value"] for e in last) / len(last)
+                    assert figures[metric]["per_seed"][str(seed)] == pytest.approx(mean), (name, seed, metric)
+        for setting, figures in pipeline["settings"].items():
+            for metric in METRICS:
+                values = list(figures[metric]["per_seed"].values())
+                assert figures[metric]["mean"] == pytest.approx(sum(values) / len(values))
+                if len(values) > 1:  # the sample std, ddof 1
+                    m = sum(values) / len(values)
+                    sd = math.sqrt(sum((v - m) ** 2 for v in values) / (len(values) - 1))
+                    assert figures[metric]["std"] == pytest.approx(sd) and figures[metric]["ddof"] == 1
