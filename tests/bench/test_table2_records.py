@@ -62,7 +62,7 @@ def test_summary_figures_recompute_from_the_run_records(table):
                 for metric in METRICS:
                     mean = sum(e["summary"][setting][metric]["value"] for e in last) / len(last)
                     assert figures[metric]["per_seed"][str(seed)] == pytest.approx(mean), (name, seed, metric)
-        for setting, figures in pipeline["settings"].items():
+        for figures in pipeline["settings"].values():
             for metric in METRICS:
                 values = list(figures[metric]["per_seed"].values())
                 assert figures[metric]["mean"] == pytest.approx(sum(values) / len(values))
