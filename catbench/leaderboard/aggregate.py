@@ -61,10 +61,12 @@ def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str]) -> dict[str
 
 
 def _over_seeds(values: pd.Series) -> dict[str, Any]:
-    """{"mean", "std", "per_seed"} of per-seed means (`values` indexed by seed); std over seeds, population."""
+    """{"mean", "std", "per_seed"} of per-seed means (`values` indexed by seed); std is the sample std over seeds
+    (ddof 1, as `catbench.bench.stats.seed_spread`), 0 for one seed (the board then shows the value alone)."""
     per_seed = {str(int(seed)): float(v) for seed, v in values.items()}
     array = values.to_numpy(dtype=float)
-    return {"mean": float(array.mean()), "std": float(array.std()), "per_seed": per_seed}
+    std = float(array.std(ddof=1)) if array.size > 1 else 0.0
+    return {"mean": float(array.mean()), "std": std, "per_seed": per_seed}
 
 
 def policy_setting(episodes: pd.DataFrame) -> dict[str, Any]:

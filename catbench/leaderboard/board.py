@@ -3,7 +3,8 @@
 Every file under `ROOT/submissions/<track>/` must pass `leaderboard validate` first; one that does not stops the
 render (a board never shows an unchecked figure). The tables are built as DataFrames, one per track and bank,
 sorted by the track's key metric — generator: attack success against IDM, highest first; policy: crash rate on
-the safety-critical scenes, lowest first; ties by name — and written as Markdown and as one static HTML page (inline
+the safety-critical scenes, lowest first; ties by name — ranked so that entries whose 95 % intervals overlap tie
+(`tied_ranks`), and written as Markdown and as one static HTML page (inline
 CSS, no scripts, no external assets). Nothing in the output depends on the time or the machine, so a rerun on the
 same files is byte-identical, which a test checks against the committed board.
 """
@@ -93,7 +94,9 @@ def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
         row["Adv. crash vs IDM"] = _pct(idm.adversary_crash_rate, idm.adversary_crash_ci95) if idm else "–"
         row.update({"Feasible": _pct(m.feasible_rate), "Off-road": _pct(m.offroad_rate),
                     "Time / call": _seconds(m.gen_time_per_call_s), "Scenes": str(s.benchmark.n_scenarios),
-                    "_key": -(idm.attack_success_rate if idm else -1.0), "_bank": s.benchmark.bank_sha256})  # fmt: skip
+                    "_key": -(idm.attack_success_rate if idm else -1.0), "_bank": s.benchmark.bank_sha256,
+                    "_lo": -idm.attack_success_ci95[1] if idm else 1.0,
+                    "_hi": -idm.attack_success_ci95[0] if idm else 1.0})  # fmt: skip
         rows.append(row)
     return _ranked(pd.DataFrame(rows), "Generator")
 
@@ -119,16 +122,29 @@ def policy_frame(subs: Sequence[PolicySubmission]) -> pd.DataFrame:
             "Speed ratio (log replay)": f"{lr.mean_speed_ratio.mean:.2f}",
             "Seeds": str(len(s.seeds)), "Scenes": str(s.benchmark.n_scenarios),
             "_key": sc.crash_rate.mean, "_bank": s.benchmark.bank_sha256,
+            "_lo": sc.crash_rate.ci95[0], "_hi": sc.crash_rate.ci95[1],
         })  # fmt: skip
     return _ranked(pd.DataFrame(rows), "Policy")
 
 
+def tied_ranks(lo: Sequence[float], hi: Sequence[float]) -> list[str]:
+    """Ranks that tie inside noise: an entry's rank is 1 + the number of entries whose whole 95 % interval of the
+    key (lower is better) lies below its own; entries sharing a rank are shown as ties ("2="). Overlapping intervals
+    thus never order two entries, although the relation is not transitive (A may outrank C while both tie with B)."""
+    ranks = [1 + sum(h < low for h in hi) for low in lo]
+    return [f"{r}=" if ranks.count(r) > 1 else str(r) for r in ranks]
+
+
 def _ranked(frame: pd.DataFrame, name: str) -> pd.DataFrame:
+    """Sorted by bank, key and name, with a "#" column of `tied_ranks` per bank."""
     if frame.empty:
         return frame
     frame = frame.sort_values(["_bank", "_key", name], kind="stable").reset_index(drop=True)
-    frame.insert(0, "#", frame.groupby("_bank").cumcount().add(1).astype(str))
-    return frame
+    ranks = pd.Series("", index=frame.index)
+    for _, group in frame.groupby("_bank"):
+        ranks[group.index] = tied_ranks(list(group["_lo"]), list(group["_hi"]))
+    frame.insert(0, "#", ranks)
+    return frame.drop(columns=["_lo", "_hi"])
 
 
 def cross_frame(cross: CrossMatrix | None) -> pd.DataFrame:

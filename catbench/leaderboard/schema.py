@@ -140,7 +140,7 @@ class GeneratorEpisode(_Strict):
 
 # ---------------------------------------------------------------------- policy track
 class SeedStat(_Strict):
-    """A figure over seeds: the mean and (population) std of the per-seed values."""
+    """A figure over seeds: the mean and the sample std (ddof 1; 0 for one seed) of the per-seed values."""
 
     mean: float
     std: NonNegative

@@ -106,3 +106,12 @@ def test_load_episodes_types_the_columns(tmp_path):
         load_episodes(src)
     with pytest.raises(ScenarioError, match="no episode table"):
         load_episodes(Path(tmp_path / "nowhere"))
+
+
+def test_ranks_tie_where_intervals_overlap():
+    from catbench.leaderboard.board import tied_ranks
+
+    # Crash-rate intervals (lower is better): A [10, 20], B [15, 30], C [25, 40], D [45, 50].
+    # A: nothing wholly below -> 1; B: nothing wholly below 15 -> 1; C: A's 20 < 25 -> 2; D: A, B, C -> 4.
+    assert tied_ranks([0.10, 0.15, 0.25, 0.45], [0.20, 0.30, 0.40, 0.50]) == ["1=", "1=", "2", "4"]
+    assert tied_ranks([0.1, 0.3], [0.2, 0.4]) == ["1", "2"]  # disjoint intervals keep their order
