@@ -1,0 +1,151 @@
+"""The bank: a source's files converted, split by `split_rule`, skips and duplicates listed, written atomically."""
+
+from __future__ import annotations
+
+import posixpath
+import re
+from collections.abc import Iterable
+from pathlib import Path
+
+from tqdm import tqdm
+
+from catbench.constants import DEFAULT_TEST_FRACTION, N_FRAMES
+from catbench.scenario.bank import BankReport, hash_split, write_bank
+from catbench.scenario.importer.convert import Converted, convert_record
+from catbench.scenario.importer.fields import RecordError
+from catbench.scenario.importer.sources import SUMMARY_FILE, SceneSource, natural_key
+from catbench.scenario.types import ScenarioError
+from catbench.scenario.unpickle import safe_loads
+
+SPLIT_RULES = ("auto", "cat500", "hash")
+"""How `import_scenes` splits scenes into train and test:
+
+- "cat500": the CAT paper's 500 WOMD files `<i>.pkl`: train = the scenes of files 0..399, test = those of files
+  400..499 that are not in train, once each (the data README's leak-free split: 399 / 98).
+- "hash": test when sha256 of the source scene id, read as a fraction of 2**64, is below `test_fraction`, so all
+  windows of a scene share a split and the split does not depend on which other files are imported.
+- "auto": "cat500" when the source files are exactly `0.pkl` .. `499.pkl` (optionally in one folder), else "hash".
+"""
+
+CAT500_FILES = 500
+CAT500_TRAIN_FILES = 400
+_CAT500_NAME = re.compile(r"^(?:[^/]+/)?(\d+)\.pkl$")
+
+
+def resolve_split_rule(split_rule: str, source_files: Iterable[str]) -> str:
+    """The concrete rule ("cat500" or "hash") for `split_rule` given every source file name (good or bad)."""
+    if split_rule not in SPLIT_RULES:
+        raise ScenarioError(f"split_rule {split_rule!r} is not one of {SPLIT_RULES}")
+    files = list(source_files)
+    matches = [_CAT500_NAME.match(f) for f in files]
+    if split_rule == "cat500":
+        bad = [f for f, m in zip(files, matches, strict=True) if m is None]
+        if bad:
+            raise ScenarioError(f"split rule cat500 needs files named <index>.pkl; got {bad[0]!r}")
+        return "cat500"
+    if split_rule == "hash":
+        return "hash"
+    indices = sorted(int(m.group(1)) for m in matches if m is not None)
+    folders = {posixpath.dirname(f) for f in files}
+    return "cat500" if indices == list(range(CAT500_FILES)) and len(folders) == 1 else "hash"
+
+
+def _cat500_split(source_file: str) -> str:
+    match = _CAT500_NAME.match(source_file)
+    assert match is not None  # resolve_split_rule checked every name
+    return "train" if int(match.group(1)) < CAT500_TRAIN_FILES else "test"
+
+
+def _convert_files(
+    source: SceneSource, window_stride: int | None, progress: bool
+) -> tuple[dict[str, Converted], dict[str, str]]:
+    """Every file of `source` converted, or the reason it was not (a file a dataset summary lists but the source
+    lacks included); only the files the summary lists, when it has one."""
+    results: dict[str, Converted] = {}
+    failures: dict[str, str] = {}
+    bar = tqdm(source, total=source.total, unit="file", desc="import", disable=not progress, leave=False)
+    for source_file, data in bar:
+        try:
+            if isinstance(data, ScenarioError):
+                raise data
+            results[source_file] = convert_record(safe_loads(data, source_file), source_file, window_stride)
+        except RecordError as err:
+            failures[source_file] = err.reason
+        except ScenarioError as err:
+            failures[source_file] = str(err).removeprefix(f"{source_file}: ")
+    bar.close()
+    if source.listed is not None:  # a dataset summary defines which files belong to the source
+        results = {f: r for f, r in results.items() if f in source.listed}
+        failures = {f: r for f, r in failures.items() if f in source.listed}
+        seen = set(results) | set(failures)
+        for missing in source.listed - seen:
+            failures[missing] = f"listed in {SUMMARY_FILE} but not found in the source"
+    return results, failures
+
+
+def import_scenes(
+    src: str | Path,
+    out: str | Path,
+    test_fraction: float = DEFAULT_TEST_FRACTION,
+    window_stride: int | None = None,
+    progress: bool = True,
+    split_rule: str = "auto",
+) -> Path:
+    """Import every scene of `src` (see `SceneSource`) into a bank at `out`, written atomically; returns `out`.
+
+    Bad files are skipped and listed with the reason in the manifest's `skipped`; duplicate scene ids are kept once
+    (first file in natural order) and listed in `duplicates`; box repairs of the kept scenarios are listed, with
+    their source file, in `repairs` (see `Converted`). Raises `ScenarioError` when `src` holds no scene
+    pickle (e.g. an empty archive) or none of them yields a scenario.
+    """
+    if not 0.0 <= test_fraction <= 1.0:
+        raise ScenarioError(f"test_fraction must be in [0, 1], got {test_fraction}")
+    if window_stride is not None and window_stride < 1:
+        raise ScenarioError(f"window_stride must be >= 1, got {window_stride}")
+    source = SceneSource(src)
+    results, failures = _convert_files(source, window_stride, progress)
+    files = sorted(set(results) | set(failures), key=natural_key)
+    if not files:
+        problems = "".join(f"; {p['reason']}" for p in source.problems)
+        raise ScenarioError(f"{source.path}: no scene pickles (*.pkl) found (empty archive or folder?){problems}")
+    rule = resolve_split_rule(split_rule, files)
+
+    skipped = list(source.problems)
+    by_scene: dict[str, list[str]] = {}
+    for file in files:
+        if file in failures:
+            skipped.append({"file": file, "reason": failures[file]})
+            continue
+        conv = results[file]
+        skipped.extend({"file": file, "reason": reason} for reason in conv.skipped)
+        if conv.scenarios:
+            by_scene.setdefault(conv.scene_id, []).append(file)
+    duplicates: list[dict[str, object]] = [
+        {"scene_id": scene, "files": kept_files, "kept": kept_files[0]}
+        for scene, kept_files in by_scene.items()
+        if len(kept_files) > 1
+    ]
+    items, repairs = [], []
+    for scene, scene_files in by_scene.items():
+        file = scene_files[0]
+        split = _cat500_split(file) if rule == "cat500" else hash_split(scene, test_fraction)
+        items.extend((scenario, split, file) for scenario in results[file].scenarios)
+        repairs.extend({**r, "file": file} for r in results[file].repairs)
+    if not items:
+        first = "; ".join(f"{s['file']}: {s['reason']}" for s in skipped[:3])
+        raise ScenarioError(f"{source.path}: no scenario could be imported ({len(skipped)} skipped; {first})")
+    datasets = "+".join(sorted({results[f[0]].dataset for f in by_scene.values()}))
+    extra = {
+        "split_rule": rule,
+        "test_fraction": test_fraction if rule == "hash" else None,
+        "window_stride": window_stride or N_FRAMES,
+        "n_source_files": len(files),
+    }
+    written = tqdm(items, unit="scenario", desc="write", disable=not progress, leave=False)
+    return write_bank(
+        written,
+        out,
+        source=f"{datasets}:{source.path.resolve()}",
+        report=BankReport(skipped, duplicates, repairs),
+        extra=extra,
+    )
