@@ -1,7 +1,7 @@
 """Compare TD3 implementations at the paper's settings on `CATDriveEnv`: SB3's update, catbench's lean update, and
 SBX (JAX) when it is installed (`pip install sbx-rl`; not a catbench dependency). Each round runs every backend once,
 in its own process with one thread, alternating, and prints the env steps/s of its updating phase (after the
-warm-up); the figures the README's "Training speed" section gives for SBX came from this script.
+warm-up); the figures docs/measured.md's "Training speed" section gives for SBX came from this script.
 
     python scripts/td3_backends.py --backends sb3,lean,sbx --rounds 2 --seed 0
 """

@@ -7,7 +7,7 @@
     leaderboard cross --limit N                                # every generator vs every policy submission
 
 Banks: `--bank` (repeatable) or `$CATBENCH_SCENARIOS`, else the built-in synthetic bank; a submission is checked
-against the bank its `benchmark.bank_sha256` names. See `catbench.leaderboard` and README "Leaderboard".
+against the bank its `benchmark.bank_sha256` names. See `catbench.leaderboard` and docs/leaderboard.md.
 """
 
 from __future__ import annotations

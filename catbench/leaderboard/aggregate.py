@@ -1,8 +1,8 @@
 """A submission's aggregates as functions of its `episodes` (DataFrames in, plain dicts out).
 
 `submit` writes these figures and `validate` recomputes them from the episodes and compares, so both sides share
-one definition: attack success and adversary-crash rates over a generator's judged episodes per agent (README
-"The generation benchmark"), and per policy setting the mean over seeds of the per-seed episode means
+one definition: attack success and adversary-crash rates over a generator's judged episodes per agent
+(docs/benchmarks.md), and per policy setting the mean over seeds of the per-seed episode means
 (`catbench.bench.metrics`' definitions), with Wilson 95 % intervals of the pooled episodes; the speed ratio is
 the ratio of the mean speeds over a seed's episodes, as in `catbench.bench.evaluate`'s summary.
 """

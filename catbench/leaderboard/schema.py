@@ -5,8 +5,8 @@ type coercion: "0.5" is not a number, 1.0 is not an integer) and forbid unknown 
 silently ignored key. `leaderboard/schema.json` is `json_schema()` exported; a test keeps the two identical.
 
 Two tracks, told apart by `track`:
-- `generator`: a generator attacking the reference agents (the generation benchmark, README "The generation
-  benchmark"); per agent its attack success and adversary-crash rate with Wilson intervals, plus plan figures.
+- `generator`: a generator attacking the reference agents (the generation benchmark,
+  docs/benchmarks.md); per agent its attack success and adversary-crash rate with Wilson intervals, plus plan figures.
 - `policy`: a driving policy in `catbench eval`'s two settings (log replay; CAT N = 1 against its own rollout);
   per setting route completion, crash, out-of-road and success rate and mean speed ratio: mean, std and per seed.
 
