@@ -47,8 +47,8 @@ PROTOCOLS: dict[str, dict[str, int]] = {
 }
 """`paper`: the paper's 1M steps, evaluated every 25k (a GPU or a large machine); `cpu`: the committed sweep, sized
 for two cores (the authors' released curves separate after ~150k steps, docs/paper_vs_release.md;
-docs/measured.md holds its measured cost); `cpu-long`: 500k steps, evaluated every 25k — the schedule's full T, to see whether the
-gap grows with training (`leaderboard/results/table2_long/`)."""
+docs/measured.md holds its measured cost); `cpu-long`: 500k steps, evaluated every 25k — the schedule's full T,
+to see whether the gap grows with training (`leaderboard/results/table2_long/`)."""
 DEFAULT_PIPELINES = ("replay", "rule", "open_loop", "closed_loop")
 LAST_EVALS = 3
 """Each run's figure is the mean of its last 3 evaluations (single evaluations swing by about +-5 points)."""

@@ -4,7 +4,8 @@
 Per gradient step, as SB3: sample a batch; target actions = clip(actor_target(s') + clip(N(0, 0.2), +-0.5), +-1);
 y = r + (1 - done) * gamma * min(Q1', Q2'); critic loss = MSE(Q1, y) + MSE(Q2, y), one Adam step; every
 `policy_delay` updates the actor loss -Q1(s, actor(s)).mean(), one Adam step, then Polyak averaging of both target
-networks with tau. What changes (measured by `python -m catbench bench train-speed`, see docs/measured.md, "Training speed"):
+networks with tau. What changes (measured by `python -m catbench bench train-speed`, see docs/measured.md,
+"Training speed"):
 - the critic's weights do not require gradients during the actor's backward pass (SB3 computes those gradients
   and throws them away: a third of the actor step's matmuls);
 - Polyak averaging is one fused `torch._foreach_lerp_` per network instead of a Python loop over tensors;

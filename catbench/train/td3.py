@@ -228,8 +228,8 @@ class _Trainer:
         """Keep the executed action and the actor's action at the observation it was taken at (SB3 has not stepped
         `_last_obs` yet); `take_log_likelihood` sums their log-densities once per episode (one vectorised call
         instead of one per step: the per-step call was most of the closed-loop loop's own cost, see
-        docs/measured.md, "Training speed"). Warm-up steps (uniform random actions, no Gaussian) make the episode's likelihood
-        unknown (NaN)."""
+        docs/measured.md, "Training speed"). Warm-up steps (uniform random actions, no Gaussian) make the
+        episode's likelihood unknown (NaN)."""
         if model.num_timesteps - 1 < model.learning_starts:
             self._warmup_in_episode = True
             return
