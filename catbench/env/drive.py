@@ -181,7 +181,7 @@ class CATDriveEnv(gym.Env):
     - v0 (first): the observation, action, reward and episode end above.
     """
 
-    metadata = {"render_modes": [], "render_fps": 10}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(
         self,
@@ -193,9 +193,15 @@ class CATDriveEnv(gym.Env):
         scenario_ids: Sequence[str] | None = None,
         scenario_sampler: ScenarioSampler | None = None,
         cache: SceneCache | None = None,
+        render_mode: str | None = None,
     ):
         if ego_control not in EGO_CONTROLS:
             raise ValueError(f"ego_control must be one of {EGO_CONTROLS}, got {ego_control!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self._renderer = None  # a catbench.render SceneRenderer of the current scene, made on the first render()
+        self._ended = False
         if config is None:
             config = default_config()
         elif isinstance(config, Mapping):
@@ -271,6 +277,8 @@ class CATDriveEnv(gym.Env):
             raise TypeError(f"traffic must be a TrafficOverride or None, got {type(traffic).__name__}")
         self.scenario = scenario
         self.traffic = traffic
+        self._ended = False
+        self._close_renderer()
         self._n_frames = scenario.n_frames - 1
         if traffic is None:
             self.sim.reset(scenario, None, self.ego_control)
@@ -290,6 +298,10 @@ class CATDriveEnv(gym.Env):
         return self._observation(), self._info(False)
 
     def step(self, action):
+        if self.scenario is None:
+            raise gym.error.ResetNeeded("Cannot call env.step() before calling env.reset()")
+        if self._ended:
+            raise gym.error.ResetNeeded("Cannot call env.step() after the episode has ended; call env.reset()")
         sim = self.sim
         cfg = self.config
         s_prev = sim.projection.s
@@ -334,7 +346,37 @@ class CATDriveEnv(gym.Env):
             or (arrived and cfg.terminate_on_arrival)
         )
         truncated = last and not terminated
+        self._ended = terminated or truncated
         return self._observation(), float(reward), terminated, truncated, self._info(terminated or truncated)
+
+    def render(self) -> np.ndarray | None:
+        """With render_mode "rgb_array", the simulator's current state as an [H, W, 3] uint8 top-down frame of the
+        logged ego path and the opponent's (`catbench.render`, offscreen: MuJoCo must have been imported with
+        MUJOCO_GL=egl or osmesa where there is no display); None, with a warning, without a render mode."""
+        if self.render_mode is None:
+            gym.logger.warn("render() without a render_mode; pass render_mode='rgb_array' to CATDriveEnv")
+            return None
+        if self.scenario is None:
+            raise gym.error.ResetNeeded("Cannot call env.render() before calling env.reset()")
+        if self._renderer is None:
+            from catbench.render.frames import RenderConfig, SceneRenderer, frame_view
+
+            s, tracks, config = self.scenario, self.sim.tracks, RenderConfig()
+            ego = np.stack([s.x[s.sdc][s.valid[s.sdc]], s.y[s.sdc][s.valid[s.sdc]]], axis=1)
+            a = s.adversary
+            opponent = np.stack([tracks.x[a][tracks.valid[a]], tracks.y[a][tracks.valid[a]]], axis=1)
+            view = frame_view(np.concatenate([ego, opponent]).astype(np.float64), config)
+            self._renderer = SceneRenderer(self.sim.scene, s, config, view)
+        return self._renderer.frame(self.sim, self.scenario.adversary, self._crashed)
+
+    def _close_renderer(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def close(self) -> None:
+        self._close_renderer()
+        super().close()
 
     def _record_crashes(self, agents: Sequence[int], frame: int) -> tuple[bool, bool]:
         """Sort this step's contacts into vehicle, VRU and object crashes; (a crash, an object touched)."""
