@@ -15,7 +15,7 @@ import numpy as np
 
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.constants import CURRENT_INDEX, N_FUTURE
-from catbench.env.traffic import AgentFuture, TrafficOverride
+from catbench.scenario.traffic import AgentFuture, TrafficOverride
 from catbench.scenario.types import AgentType, Scenario, ScenarioError, wrap_angle
 
 

@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from catbench.constants import DT
+from catbench.scenario.traffic import AgentTracks
 from catbench.scenario.types import AgentType, Scenario, ScenarioError, wrap_angle
 from catbench.sim.compiler import (
     DEFAULT_CACHE,
@@ -82,26 +83,6 @@ class SimConfig:
     def reach(self) -> float:
         """How far (m) from the route the ego's centre can get before the episode ends (see the compiler)."""
         return self.lateral_limit + self.dynamics.max_speed * self.dt + self.compiler.reach_margin
-
-
-@dataclass(frozen=True, eq=False)
-class AgentTracks:
-    """The episode's traffic: every agent's poses per frame (N agents, T frames); the SDC's row is ignored.
-
-    Attributes:
-      x, y: [N, T] float32 box centres (m).
-      yaw: [N, T] float32 headings (rad).
-      valid: [N, T] bool.
-    """
-
-    x: np.ndarray
-    y: np.ndarray
-    yaw: np.ndarray
-    valid: np.ndarray
-
-    @classmethod
-    def logged(cls, scenario: Scenario) -> AgentTracks:
-        return cls(scenario.x, scenario.y, scenario.yaw, scenario.valid)
 
 
 def interpolate_tracks(
