@@ -26,22 +26,23 @@ each round's rollout joining a buffer of the last N (round 1 holds the logged-tr
 generation` runs cat5; the last round's episode is the safety-critical row.
 
 Seeds: scene k's two episode seeds and the generator's rng come from `SeedSequence(seed, spawn_key=(crc32(id),))`,
-so a figure does not depend on the scene order or `limit`; rounds 2..N spawn theirs with the round number.
+so a figure does not depend on the scene order or `limit`; rounds 2..N spawn theirs with the round number
+(`catbench.bench.protocol.EvalSeeds`, whose `attack_rounds` runs the rounds).
 `bench training` calls `evaluate` on every checkpoint.
 """
 
 from __future__ import annotations
 
 import math
-import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from catbench.agents import Agent, drive_env
+from catbench.agents import Agent
 from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
+from catbench.bench.protocol import Episode, EvalSeeds, attack_rounds, eval_attack, run_episode
 from catbench.bench.stats import Z95, rate, wilson_interval
 from catbench.env.drive import CATDriveEnv, DriveConfig
 from catbench.scenario.bank import Bank
@@ -69,14 +70,6 @@ class EvalResult:
     skipped: tuple[str, ...]
 
 
-def scene_seeds(seed: int, scenario_id: str, round_: int = 1) -> tuple[int, np.random.Generator, int]:
-    """(log-replay episode seed, generator rng, safety-critical episode seed) of one scene and attack round."""
-    key = (zlib.crc32(scenario_id.encode()),) if round_ == 1 else (zlib.crc32(scenario_id.encode()), int(round_))
-    log_ss, gen_ss, sc_ss = np.random.SeedSequence(seed, spawn_key=key).spawn(3)
-    log_seed, sc_seed = (int(ss.generate_state(1)[0] & 0x7FFFFFFF) for ss in (log_ss, sc_ss))
-    return log_seed, np.random.default_rng(gen_ss), sc_seed
-
-
 def mean_speeds(scenario: Scenario, ego_speed: np.ndarray) -> tuple[float, float]:
     """(policy, logged SDC) mean speed over frames 1..F of an episode of F frames where the log holds the SDC."""
     sdc = scenario.sdc
@@ -87,14 +80,6 @@ def mean_speeds(scenario: Scenario, ego_speed: np.ndarray) -> tuple[float, float
         return math.nan, math.nan
     logged = np.hypot(scenario.vx[sdc, frames], scenario.vy[sdc, frames])
     return float(np.mean(np.asarray(ego_speed)[frames])), float(np.mean(logged))
-
-
-def _drive(env: CATDriveEnv, agent: Agent, scenario_id: str, seed: int, traffic) -> tuple[EpisodeRow, np.ndarray]:
-    """One episode; returns its row and the env's per-frame ego speeds."""
-    from catbench.bench.rollout import run_episode
-
-    row = run_episode(env, agent, scenario_id, seed, {"traffic": traffic})
-    return row, np.asarray(drive_env(env).sim.speeds, np.float32)
 
 
 def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: int, row: EpisodeRow, speeds,
@@ -126,22 +111,12 @@ def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: in
 
 
 def _attack(env: CATDriveEnv, agent: Agent, scenario: Scenario, seed: int, generator: Any, rounds: int,
-            trajectory: np.ndarray) -> dict[str, Any]:  # fmt: skip
+            log: Episode) -> dict[str, Any]:  # fmt: skip
     """The safety-critical episode of one scene: `rounds` CAT rounds against the policy, the last one recorded."""
-    from catbench.adversary import EgoRolloutBuffer
-    from catbench.adversary.buffer import held_rollout
-
-    sid = scenario.scenario_id
-    buffer = EgoRolloutBuffer(rounds)
     record: dict[str, Any] = {}
-    for round_ in range(1, rounds + 1):
-        rollout, frames = held_rollout(trajectory)
-        buffer.add_rollout(sid, rollout)
-        _, rng, sc_seed = scene_seeds(seed, sid, round_)
-        plan = generator.generate(scenario, buffer, rng)
-        row, speeds = _drive(env, agent, sid, sc_seed, plan.to_traffic(scenario))
-        record = episode_record("safety_critical", scenario, seed, sc_seed, row, speeds, plan, frames, round_)
-        trajectory = drive_env(env).sim.ego_trajectory()
+    for r in attack_rounds(env, agent, scenario, generator, eval_attack(seed, scenario.scenario_id, rounds), log):
+        record = episode_record("safety_critical", scenario, seed, r.seed, r.episode.row, r.episode.speeds, r.plan,
+                                r.attacked_frames, r.index)  # fmt: skip
     return record
 
 
@@ -176,12 +151,11 @@ def evaluate(
     skipped: list[str] = []
     for scenario_id in ids:
         scenario = env.load_scenario(scenario_id)
-        log_seed, _, _ = scene_seeds(seed, scenario_id)
-        row, speeds = _drive(env, agent, scenario_id, log_seed, None)
-        trajectory = drive_env(env).sim.ego_trajectory()
-        episodes.append(episode_record("log_replay", scenario, seed, log_seed, row, speeds))
+        log_seed = EvalSeeds(seed, scenario_id).log()
+        log = run_episode(env, agent, scenario_id, log_seed, None)
+        episodes.append(episode_record("log_replay", scenario, seed, log_seed, log.row, log.speeds))
         try:
-            episodes.append(_attack(env, agent, scenario, seed, generator, sc_rounds, trajectory))
+            episodes.append(_attack(env, agent, scenario, seed, generator, sc_rounds, log))
         except ScenarioError as err:
             skipped.append(f"{scenario_id}: {err}")
         if progress is not None:

@@ -2,8 +2,9 @@
 
 - `train`: fit the CVAE (`catbench.prior.cvae`) on a bank's train split; writes `cvae.pt` and `history.json`.
 - `eval`: held-out minADE / minFDE of the CVAE's prior mean and of K samples, beside constant velocity.
-- `attack`: each generator against the replay agent: per scene, the buffer holds the logged SDC path, the
-  generator's plan is built and the replay agent drives the generated scene; the attack succeeds as in the
+- `attack`: each generator against the replay agent, one round of `catbench.bench.protocol.attack_rounds` per
+  scene: the buffer holds the logged SDC path, the generator's plan is built and the replay agent drives the
+  generated scene (seeds: `protocol.ListSeeds`); the attack succeeds as in the
   benchmark (`catbench.bench.generation.attack_success`: an ego crash at frame 11 or later). Prints success
   rates, generation times (one call per scene, nothing cached across calls) and the plans' plausibility.
 """
@@ -79,11 +80,12 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _attack(args: argparse.Namespace) -> int:
-    from catbench.adversary import EgoRolloutBuffer, get_generator
+    from catbench.adversary import get_generator
+    from catbench.adversary.buffer import logged_ego_rollout
     from catbench.adversary.plausibility import logged_plausibility, plan_plausibility
     from catbench.agents import get_agent
     from catbench.bench.generation import attack_success
-    from catbench.bench.rollout import run_episode
+    from catbench.bench.protocol import Attack, ListSeeds, attack_rounds
     from catbench.env import CATDriveEnv
 
     torch.set_num_threads(1)
@@ -97,26 +99,24 @@ def _attack(args: argparse.Namespace) -> int:
     logs = []
     for k, sid in enumerate(tqdm(ids, desc="attack", unit="scene", disable=args.quiet)):
         scenario = bank.load(sid)
-        buffer = EgoRolloutBuffer()
-        if not buffer.seed_with_log(scenario):
+        if logged_ego_rollout(scenario) is None:
             continue
         log = logged_plausibility(scenario)
         if log is not None:
             logs.append(log)
         for j, m in enumerate(methods):
-            rng = np.random.default_rng(np.random.SeedSequence([args.seed, k, j]))
-            plan = generators[m].generate(scenario, buffer, rng)
-            plaus = plan_plausibility(scenario, plan)
-            row = run_episode(env, replay, sid, args.seed, {"traffic": plan.to_traffic(scenario)})
+            attack = Attack(ListSeeds((args.seed, k, j), args.seed), rounds=1, log_when_unchanged=False)
+            (r,) = attack_rounds(env, replay, scenario, generators[m], attack, None)
+            plaus = plan_plausibility(scenario, r.plan)
             rows[m].append(
                 {
                     "scenario_id": sid,
-                    "attack_success": attack_success(row),
-                    "crash_frame": row.first_crash_frame,
-                    "gen_time_s": plan.wall_time_s,
+                    "attack_success": attack_success(r.episode.row),
+                    "crash_frame": r.episode.row.first_crash_frame,
+                    "gen_time_s": r.gen_time_s,
                     "feasible": plaus.feasible(),
                     "offroad": plaus.offroad,
-                    "removed": len(plan.removed),
+                    "removed": len(r.plan.removed),
                 }
             )
 

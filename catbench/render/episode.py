@@ -1,9 +1,9 @@
 """Render one episode (or a logged / generated pair side by side) to a video, reproducing it from its seeds.
 
-An episode is named by an `EpisodeSpec`: scene, agent, generator and the benchmark's root seed. The traffic is
-rebuilt exactly as `catbench.bench.generation` builds it (the same `unit_seeds`, the same rounds: `cat5` drives
-four rounds into its ego buffer before the fifth plan), so `render --seed 0 --generator cat5` shows the episode
-that `bench generation --seed 0` judged. The frames come from the simulator while it runs the episode.
+An episode is named by an `EpisodeSpec`: scene, agent, generator and the benchmark's root seed. The traffic comes
+from the rounds `catbench.bench.generation` runs (`catbench.bench.protocol.attack_rounds`, the same seeds and
+rounds: `cat5` drives four rounds into its ego buffer before the fifth plan), so `render --seed 0 --generator cat5`
+shows the episode that `bench generation --seed 0` judged. The frames come from the simulator while it runs the episode.
 """
 
 from __future__ import annotations
@@ -11,13 +11,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from catbench.bench.generation import BUFFER_SIZE, METHODS, MethodSpec, unit_seeds
+from catbench.bench.generation import METHODS, MethodSpec
 from catbench.bench.metrics import EpisodeRow
 from catbench.render.frames import RenderConfig, SceneRenderer, frame_view
 from catbench.render.overlay import Caption, annotate, side_by_side
@@ -36,11 +37,11 @@ class EpisodeSpec:
       agent: the agent's registry name.
       generator: a benchmark method (`catbench.bench.generation.METHODS`: raw, cat1, cat5, ...) or a generator
         registry name (one round); None: the logged traffic.
-      seed: the benchmark's root seed (`unit_seeds`).
+      seed: the benchmark's root seed (`catbench.bench.protocol`).
       drive: changes to the env's default config, as `bench generation --env`.
       protocol: whose seeds rebuild the episode: "generation" (`bench generation`) or "eval" (`eval`: the
         logged episode, or with generator "cat1" the safety-critical one, seeded by
-        `catbench.bench.evaluate.scene_seeds`).
+        `catbench.bench.protocol.EvalSeeds`).
     """
 
     scenario_id: str
@@ -113,58 +114,37 @@ class RenderResult:
         return self.episode_frames / self.render_s if self.render_s > 0 else math.nan
 
 
-def _drive(env, agent, scenario_id: str, traffic: Traffic) -> tuple[EpisodeRow, np.ndarray]:
-    from catbench.bench.rollout import run_episode
-
-    row = run_episode(env, agent, scenario_id, traffic.seed, {"traffic": traffic.override})
-    return row, env.sim.ego_trajectory()
-
-
 def episode_traffic(env, agent, scenario: Scenario, spec: EpisodeSpec) -> tuple[Traffic, Traffic | None]:
-    """(the logged episode, the generated one or None), rebuilt as the generation benchmark builds them."""
-    from catbench.adversary import EgoRolloutBuffer, get_generator
+    """(the logged episode, the generated one or None), from the rounds of the benchmark or the eval that judged
+    it (`catbench.bench.protocol.attack_rounds`, with their seeds)."""
+    from catbench.adversary import get_generator
+    from catbench.bench.evaluate import EVAL_GENERATOR
+    from catbench.bench.protocol import (
+        EvalSeeds,
+        attack_rounds,
+        eval_attack,
+        generation_attack,
+        run_episode,
+        unit_seeds,
+    )
 
     sid = scenario.scenario_id
     method = spec.method()
     if spec.protocol == "eval":
-        return _eval_traffic(env, agent, scenario, spec.seed, method is not None)
-    _, log_seed = unit_seeds(spec.seed, sid, spec.agent, "log", 0)
+        log_seed = EvalSeeds(spec.seed, sid).log()
+    else:
+        _, log_seed = unit_seeds(spec.seed, sid, spec.agent, "log", 0)
     logged = Traffic("logged", None, log_seed, int(scenario.adversary))
     if method is None:
         return logged, None
-    _, traj = _drive(env, agent, sid, logged)
-    generator = get_generator(method.generator, **method.options)
-    buffer = EgoRolloutBuffer(BUFFER_SIZE)
-    buffer.add_episode(sid, traj)
-    generated = logged
-    for round_ in range(1, method.rounds + 1):
-        rng, episode_seed = unit_seeds(spec.seed, sid, spec.agent, method.name, round_)
-        plan = generator.generate(scenario, buffer, rng)
-        if plan.extra.get("unchanged") is True:
-            generated = Traffic(method.name, None, log_seed, int(plan.opponent))
-            continue
-        generated = Traffic(method.name, plan.to_traffic(scenario), episode_seed, int(plan.opponent))
-        if round_ < method.rounds:
-            _, traj = _drive(env, agent, sid, generated)
-            buffer.add_episode(sid, traj)
-    return logged, generated
-
-
-def _eval_traffic(env, agent, scenario: Scenario, seed: int, attack: bool) -> tuple[Traffic, Traffic | None]:
-    """The two episodes of `catbench.bench.evaluate.evaluate` on one scene: logged, then CAT (N = 1) against it."""
-    from catbench.adversary import EgoRolloutBuffer, get_generator
-    from catbench.adversary.buffer import held_rollout
-    from catbench.bench.evaluate import EVAL_GENERATOR, scene_seeds
-
-    log_seed, rng, sc_seed = scene_seeds(seed, scenario.scenario_id)
-    logged = Traffic("logged", None, log_seed, int(scenario.adversary))
-    if not attack:
-        return logged, None
-    _, traj = _drive(env, agent, scenario.scenario_id, logged)
-    buffer = EgoRolloutBuffer(1)
-    buffer.add_rollout(scenario.scenario_id, held_rollout(traj)[0])  # as evaluate: a short rollout is held
-    plan = get_generator(EVAL_GENERATOR[0], **EVAL_GENERATOR[1]).generate(scenario, buffer, rng)
-    return logged, Traffic("cat1", plan.to_traffic(scenario), sc_seed, int(plan.opponent))
+    if spec.protocol == "eval":
+        attack, generator = eval_attack(spec.seed, sid), get_generator(EVAL_GENERATOR[0], **EVAL_GENERATOR[1])
+    else:
+        attack = generation_attack(spec.seed, sid, spec.agent, method.name, method.rounds)
+        generator = get_generator(method.generator, **method.options)
+    log = run_episode(env, agent, sid, log_seed, None)
+    *_, last = attack_rounds(env, agent, scenario, generator, attack, log)
+    return logged, Traffic(method.name, last.traffic, last.seed, int(last.plan.opponent))
 
 
 def load_agent(name: str):
@@ -190,27 +170,33 @@ def view_points(scenario: Scenario, traffics: list[Traffic]) -> np.ndarray:
 
 
 def record(env, agent, scenario: Scenario, traffic: Traffic, config: RenderConfig, view, bar=None) -> Panel:
-    """Drive the episode once, rendering the simulator's state after the reset and after every step."""
-    obs, info = env.reset(seed=traffic.seed, options={"scenario_id": scenario.scenario_id, "traffic": traffic.override})
-    agent.reset(env, traffic.seed)
-    sim = env.sim
-    crash_xy = None
-    with SceneRenderer(sim.scene, scenario, config, view) as renderer:
-        frames = [renderer.frame(sim, traffic.opponent)]
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(agent.act(obs, env))
-            done = terminated or truncated
+    """Drive the episode once (`catbench.bench.protocol.run_episode`), rendering the simulator's state after the
+    reset and after every step."""
+    from catbench.bench.protocol import run_episode
+
+    with ExitStack() as stack:
+        frames: list[np.ndarray] = []
+        state: dict[str, Any] = {"crash_xy": None}
+
+        def on_frame(info: dict[str, Any]) -> None:
+            sim = env.sim
+            if not frames:  # after the reset
+                state["renderer"] = stack.enter_context(SceneRenderer(sim.scene, scenario, config, view))
+                frames.append(state["renderer"].frame(sim, traffic.opponent))
+                return
             crashed = info["crashed_agents"]
-            if crashed and crash_xy is None:
+            if crashed and state["crash_xy"] is None:
                 a, f = crashed[0], sim.frame
-                crash_xy = (0.5 * (sim.ego.x + float(sim.tracks.x[a, f])),
-                            0.5 * (sim.ego.y + float(sim.tracks.y[a, f])))  # fmt: skip
-            frames.append(renderer.frame(sim, traffic.opponent, crashed, crash_xy))
+                state["crash_xy"] = (0.5 * (sim.ego.x + float(sim.tracks.x[a, f])),
+                                     0.5 * (sim.ego.y + float(sim.tracks.y[a, f])))  # fmt: skip
+            frames.append(state["renderer"].frame(sim, traffic.opponent, crashed, state["crash_xy"]))
             if bar is not None:
                 bar.update(1)
-        backend, gl = renderer.backend, renderer.gl_renderer
-    return Panel(traffic, frames, EpisodeRow.from_info(info), tuple(info["crashed_agents"]), backend, gl)
+
+        episode = run_episode(env, agent, scenario.scenario_id, traffic.seed, traffic.override, on_frame)
+        backend, gl = state["renderer"].backend, state["renderer"].gl_renderer
+    crashed_agents = tuple(episode.info["crashed_agents"])
+    return Panel(traffic, frames, episode.row, crashed_agents, backend, gl)
 
 
 def _who(scenario: Scenario, agent: int, opponent: int) -> str:

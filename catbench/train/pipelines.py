@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,10 +30,11 @@ from typing import Any, Protocol
 import numpy as np
 
 from catbench.adversary.cat import CATGenerator
+from catbench.adversary.seeds import seed_sequence
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.env.drive import TrafficProvider
-from catbench.env.traffic import AgentFuture, TrafficOverride
 from catbench.scenario.bank import Bank
+from catbench.scenario.traffic import AgentFuture, TrafficOverride
 from catbench.scenario.types import Scenario, ScenarioError
 
 ADVERSARIAL_RAMP = 1.8
@@ -270,8 +270,9 @@ def open_loop_cache_path(bank: Bank, prior_sha256: str, options: Mapping[str, An
 
 
 def _plan_rng(scenario_id: str) -> np.random.Generator:
-    """A fixed rng per scene: the open-loop set does not depend on the run's seed (it is computed once)."""
-    return np.random.default_rng(np.random.SeedSequence(0, spawn_key=(zlib.crc32(scenario_id.encode()),)))
+    """A fixed rng per scene: the open-loop set does not depend on the run's seed (it is computed once); keys
+    (crc32(scene),) under root 0 (`catbench.adversary.seeds`)."""
+    return np.random.default_rng(seed_sequence(0, scenario_id))
 
 
 def compute_open_loop_plans(bank: Bank, generator: Any) -> dict[str, np.ndarray]:

@@ -14,8 +14,9 @@ Generation time is the wall time of one `generate` call (prior inference include
 calls); it is meaningful with `workers=1` only, where no other worker shares the CPU.
 
 Determinism: every random draw comes from `numpy.random.SeedSequence(seed, spawn_key=(scene, agent, method,
-round))` with CRC-32 keys of the names, so a result does not depend on the order, the `limit` or the number of
-workers, and one torch thread per process keeps the prior's arithmetic identical.
+round))` with CRC-32 keys of the names (`catbench.bench.protocol`, which also runs the rounds), so a result does not
+depend on the order, the `limit` or the number of workers, and one torch thread per process keeps the prior's
+arithmetic identical.
 
 Resumability: each (scene, method, agent) result is appended as one JSON line to `results.jsonl` in the output
 folder (under an exclusive lock, fsync'ed); a rerun with the same bank, split, seed and methods skips those
@@ -30,7 +31,6 @@ provenance), `table.md` (`catbench.bench.table`), and with `plots` one bird's-ey
 """
 
 from catbench.bench.generation.config import (
-    BUFFER_SIZE,
     DEFAULT_AGENTS,
     DEFAULT_METHODS,
     EPISODES,
@@ -45,7 +45,6 @@ from catbench.bench.generation.config import (
     TRAJECTORIES,
     GenerationConfig,
     MethodSpec,
-    unit_seeds,
 )
 from catbench.bench.generation.manifest import check_available, generator_options, weight_digests
 from catbench.bench.generation.records import (
@@ -62,6 +61,7 @@ from catbench.bench.generation.records import (
 )
 from catbench.bench.generation.run import GenerationResult, run_generation
 from catbench.bench.generation.summary import json_safe, logs_plausibility, nan_to_none, summarize
+from catbench.bench.protocol import BUFFER_SIZE, unit_seeds
 
 __all__ = [
     "BUFFER_SIZE",

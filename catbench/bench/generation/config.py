@@ -1,14 +1,11 @@
-"""The benchmark's methods, its configuration, the folder's file names and the seeds of every unit."""
+"""The benchmark's methods, its configuration and the folder's file names (the seeds: `catbench.bench.protocol`)."""
 
 from __future__ import annotations
 
 import dataclasses
-import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
-
-import numpy as np
 
 from catbench.adversary.registry import MethodSpec, MethodTable
 from catbench.constants import CURRENT_INDEX
@@ -25,9 +22,6 @@ RUN_FORMAT = "catbench-generation/2"
 
 FIRST_ATTACK_FRAME = CURRENT_INDEX + 1
 """A crash counts as an attack success from this frame on (frames 0..10 replay the logged history)."""
-
-BUFFER_SIZE = 5
-"""Rollouts kept per scene (the paper's N = 5)."""
 
 
 METHODS: Mapping[str, MethodSpec] = MethodTable()
@@ -100,14 +94,3 @@ class GenerationConfig:
         base = self.custom_methods.get(method) or METHODS[method]
         extra = dict(self.generator_options.get(method, {}))
         return dataclasses.replace(base, options={**base.options, **extra}) if extra else base
-
-
-def _key(name: str) -> int:
-    return zlib.crc32(name.encode())
-
-
-def unit_seeds(seed: int, scene_id: str, agent: str, method: str, round_: int) -> tuple[np.random.Generator, int]:
-    """(generator rng, episode seed) of one round of one (scene, agent, method); round 0 is the logged rollout."""
-    ss = np.random.SeedSequence(seed, spawn_key=(_key(scene_id), _key(agent), _key(method), round_))
-    gen_ss, episode_ss = ss.spawn(2)
-    return np.random.default_rng(gen_ss), int(episode_ss.generate_state(1)[0] & 0x7FFFFFFF)
