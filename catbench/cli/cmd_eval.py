@@ -5,13 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_split, positive_int, print_json
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, out_folder, positive_int, print_json
 from catbench.scenario.types import ScenarioError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from catbench.agents import agent_names
-
     parser = subparsers.add_parser(
         "eval",
         help="evaluate a policy on logged traffic and on CAT (N=1) traffic generated against its own rollout",
@@ -22,12 +20,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     who = parser.add_mutually_exclusive_group(required=True)
     who.add_argument("--policy", default=None, help="an SB3 TD3 policy file (OUT/policy.zip of `train`)")
-    who.add_argument("--agent", default=None, help=f"a registered agent: {', '.join(agent_names())}")
+    # Not the registry's list of names: importing it imports MuJoCo, which `eval --help` must not wait for.
+    who.add_argument("--agent", default=None, help="a registered agent, e.g. idm (an unknown name lists them all)")
     add_bank(parser)
     add_split(parser)
     add_seed(parser)
     add_limit(parser)
-    parser.add_argument("--out", default=None, help="write DIR/episodes.csv and DIR/summary.json")
+    parser.add_argument("--out", type=out_folder, default=None, help="write DIR/episodes.csv and DIR/summary.json")
     parser.add_argument(
         "--sc-rounds", type=positive_int, default=1, metavar="N",
         help="safety-critical: CAT with N rounds against the policy (default 1, the paper's protocol)",

@@ -5,13 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json, resolve_split_bank
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, out_file, print_json, resolve_split_bank
 from catbench.scenario.types import ScenarioError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from catbench.agents import agent_names
-
     parser = subparsers.add_parser(
         "rollout",
         help="run an agent on a bank split (logged traffic) and print route completion, crash, out-of-road rates",
@@ -20,10 +18,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_bank(parser)
     add_split(parser)
-    parser.add_argument("--agent", default="idm", help=f"agent name: {', '.join(agent_names())} (default idm)")
+    parser.add_argument("--agent", default="idm", help="agent name (default idm; an unknown name lists them all)")
     add_seed(parser)
     add_limit(parser)
-    parser.add_argument("--out", default=None, help="write one row per episode to this CSV file")
+    parser.add_argument("--out", type=out_file, default=None, help="write one row per episode to this CSV file")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)

@@ -7,7 +7,7 @@ import os
 import sys
 import time
 
-from catbench.cli.common import add_bank, add_seed, bank_source, positive_int, print_json
+from catbench.cli.common import add_bank, add_seed, bank_source, out_folder, positive_int, print_json
 from catbench.constants import DEFAULT_TEST_FRACTION, N_FRAMES, SCENARIOS_ENV_VAR
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -30,7 +30,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="scene source: folder, ScenarioNet dataset folder, .pkl, .tar[.xz|.gz] or .zip "
         f"(default ${SCENARIOS_ENV_VAR})",
     )
-    imp.add_argument("--out", required=True, help="bank folder to write (replaced atomically if it exists)")
+    imp.add_argument(
+        "--out", type=out_folder, required=True, help="bank folder to write (replaced atomically if it exists)"
+    )
     imp.add_argument(
         "--test-fraction",
         type=float,
@@ -49,19 +51,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="auto",
         help="auto: cat500 for files 0.pkl..499.pkl (CAT's leak-free 399/98 split), else hash (default auto)",
     )
+    imp.add_argument(
+        "--allow-partial",
+        action="store_true",
+        help="import what an archive that ends early holds, or an incomplete CAT 500 set, with a warning (default: "
+        "an error)",
+    )
     imp.add_argument("--quiet", action="store_true", help="no progress bar")
     imp.set_defaults(func=run_import)
 
     info = commands.add_parser("info", help="print a bank's size, splits, skipped files, duplicates and box repairs")
-    info.add_argument(
-        "bank_arg", nargs="?", type=bank_source, default=None, metavar="BANK", help="the same as --bank"
-    )
+    info.add_argument("bank_arg", nargs="?", type=bank_source, default=None, metavar="BANK", help="the same as --bank")
     add_bank(info)
     info.add_argument("--json", action="store_true", help="print the record as JSON")
     info.set_defaults(func=run_info)
 
     synth = commands.add_parser("synth", help="build a synthetic bank (five road layouts, deterministic per seed)")
-    synth.add_argument("--out", required=True, help="bank folder to write")
+    synth.add_argument("--out", type=out_folder, required=True, help="bank folder to write")
     synth.add_argument("--n", type=positive_int, default=40, help="number of scenarios (default 40)")
     add_seed(synth)
     synth.set_defaults(func=run_synth)
@@ -97,7 +103,10 @@ def run_import(args: argparse.Namespace) -> int:
         window_stride=args.window_stride,
         progress=not args.quiet and sys.stderr.isatty(),
         split_rule=args.split_rule,
+        allow_partial=args.allow_partial,
     )
+    for note in Bank(out).manifest.get("partial") or []:
+        print(f"warning: {note}", file=sys.stderr)
     print(_summary(Bank(out)))
     print(f"  imported in {time.perf_counter() - start:.1f} s")
     return 0

@@ -28,11 +28,11 @@ WITHOUT = {
     "--limit": {"bench train-speed", "bench training", "calibrate", "leaderboard submit", "leaderboard validate",
                 "leaderboard render", "render", "scenarios import", "scenarios info", "scenarios synth", "train"},
     "--split": {"bench train-speed", "bench training", "leaderboard submit", "leaderboard validate",
-                "leaderboard verify", "leaderboard render", "leaderboard cross", "prior train", "render", "run",
+                "leaderboard verify", "leaderboard render", "leaderboard cross", "prior train", "render",
                 "scenarios import", "scenarios info", "scenarios synth", "strive train", "train"},
     "--bank": {"leaderboard submit", "scenarios import", "scenarios synth"},
 }  # fmt: skip
-"""Commands without the argument (`run` always uses the test split; `scenarios import` takes --src)."""
+"""Commands without the argument (`scenarios import` takes --src)."""
 
 BAD = {
     "--limit": (["--limit", "-1"], "argument --limit"),

@@ -511,7 +511,9 @@ def test_truncated_archive_keeps_what_was_read_and_reports_it(tmp_path):
     cut = tmp_path / "cut.tar"
     member = 512 + -(-len(files["0.pkl"]) // 512) * 512  # header + padded data
     cut.write_bytes(archive.read_bytes()[: member + 1000])  # ends inside the second member
-    bank = Bank(import_scenes(cut, tmp_path / "bank", progress=False))
+    with pytest.raises(ScenarioError, match="archive unreadable after member 0.pkl"):
+        import_scenes(cut, tmp_path / "bank", progress=False)  # partial only when allowed (test_truncated_archive)
+    bank = Bank(import_scenes(cut, tmp_path / "bank", progress=False, allow_partial=True))
     assert bank.ids() == ["s0"]
     problem = bank.info()["skipped"][0]
     assert problem == {

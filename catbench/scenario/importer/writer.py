@@ -25,10 +25,14 @@ SPLIT_RULES = ("auto", "cat500", "hash")
 - "hash": test when sha256 of the source scene id, read as a fraction of 2**64, is below `test_fraction`, so all
   windows of a scene share a split and the split does not depend on which other files are imported.
 - "auto": "cat500" when the source files are exactly `0.pkl` .. `499.pkl` (optionally in one folder), else "hash".
+  A source named as the CAT release (`CAT500_NAME`) that lacks some of those files is not split by "hash" silently:
+  `import_scenes` refuses it unless `allow_partial`, and then says which rule it used.
 """
 
 CAT500_FILES = 500
 CAT500_TRAIN_FILES = 400
+CAT500_NAME = "raw_scenes_500"
+"""The CAT release's folder (and archive) name; a source so named is meant to be the whole 500-file set."""
 _CAT500_NAME = re.compile(r"^(?:[^/]+/)?(\d+)\.pkl$")
 
 
@@ -48,6 +52,22 @@ def resolve_split_rule(split_rule: str, source_files: Iterable[str]) -> str:
     indices = sorted(int(m.group(1)) for m in matches if m is not None)
     folders = {posixpath.dirname(f) for f in files}
     return "cat500" if indices == list(range(CAT500_FILES)) and len(folders) == 1 else "hash"
+
+
+def _partial_notes(source: SceneSource, files: list[str], split_rule: str, rule: str) -> list[str]:
+    """Why the import holds less than the source meant to: an archive that ends early, or a CAT-500-named source
+    that lacks some of its 500 files (which "auto" would otherwise split by hash without a word)."""
+    notes = [f"{source.path}: {p['reason']}" for p in source.problems]
+    matches = [_CAT500_NAME.match(f) for f in files]
+    named = source.path.name.startswith(CAT500_NAME) or all(f.startswith(f"{CAT500_NAME}/") for f in files)
+    indices = {int(m.group(1)) for m in matches if m is not None}
+    cat500_named = named and None not in matches and len({posixpath.dirname(f) for f in files}) == 1
+    if split_rule == "auto" and rule == "hash" and cat500_named and indices < set(range(CAT500_FILES)):
+        notes.append(
+            f"{source.path}: {len(indices)} of the {CAT500_FILES} CAT files ({CAT500_NAME}/0.pkl .. {CAT500_FILES - 1}"
+            f".pkl) are there: split rule hash used, not cat500 (the paper's 399/98 split)"
+        )
+    return notes
 
 
 def _cat500_split(source_file: str) -> str:
@@ -90,13 +110,16 @@ def import_scenes(
     window_stride: int | None = None,
     progress: bool = True,
     split_rule: str = "auto",
+    allow_partial: bool = False,
 ) -> Path:
     """Import every scene of `src` (see `SceneSource`) into a bank at `out`, written atomically; returns `out`.
 
     Bad files are skipped and listed with the reason in the manifest's `skipped`; duplicate scene ids are kept once
     (first file in natural order) and listed in `duplicates`; box repairs of the kept scenarios are listed, with
     their source file, in `repairs` (see `Converted`). Raises `ScenarioError` when `src` holds no scene
-    pickle (e.g. an empty archive) or none of them yields a scenario.
+    pickle (e.g. an empty archive) or none of them yields a scenario, and, unless `allow_partial`, when the source
+    holds less than it should (an archive that ends early, an incomplete CAT 500 set); with `allow_partial` those
+    notes go into the manifest's `partial`.
     """
     if not 0.0 <= test_fraction <= 1.0:
         raise ScenarioError(f"test_fraction must be in [0, 1], got {test_fraction}")
@@ -109,6 +132,9 @@ def import_scenes(
         problems = "".join(f"; {p['reason']}" for p in source.problems)
         raise ScenarioError(f"{source.path}: no scene pickles (*.pkl) found (empty archive or folder?){problems}")
     rule = resolve_split_rule(split_rule, files)
+    partial = _partial_notes(source, files, split_rule, rule)
+    if partial and not allow_partial:
+        raise ScenarioError("; ".join(partial) + f"; --allow-partial uses the {len(files)} scene files read")
 
     skipped = list(source.problems)
     by_scene: dict[str, list[str]] = {}
@@ -140,6 +166,7 @@ def import_scenes(
         "test_fraction": test_fraction if rule == "hash" else None,
         "window_stride": window_stride or N_FRAMES,
         "n_source_files": len(files),
+        **({"partial": partial} if partial else {}),
     }
     written = tqdm(items, unit="scenario", desc="write", disable=not progress, leave=False)
     return write_bank(
