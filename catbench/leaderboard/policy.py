@@ -23,6 +23,7 @@ import pandas as pd
 from catbench import __version__
 from catbench.bench.episodes import load_episodes
 from catbench.leaderboard import aggregate
+from catbench.leaderboard.common import VerifyReport, compare, environment, rate_check, read_json, utc_now
 from catbench.leaderboard.schema import SCHEMA_VERSION, SETTINGS, SUBMISSION, PolicyEpisode, PolicySubmission
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -57,9 +58,8 @@ def _episodes(results: Path, seed: int) -> pd.DataFrame:
 
 def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, Any]) -> PolicySubmission:
     """One policy submission from one `eval` output folder per seed."""
-    from catbench.leaderboard.submit import _read_json, environment, utc_now
 
-    summaries = [_read_json(r / "summary.json") for r in results]
+    summaries = [read_json(r / "summary.json") for r in results]
     first = summaries[0]
     for key in ("agent", "bank_sha256", "split", "n_scenes"):  # a policy file per seed may differ (the sweep's runs)
         values = {json.dumps(s.get(key)) for s in summaries}
@@ -148,7 +148,6 @@ def _agent(sub: PolicySubmission, seed: int, root: Path):
 def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Path):
     """Re-evaluate every seed (the first `limit` scenes) and compare episode by episode."""
     from catbench.bench.evaluate import evaluate, write_outputs
-    from catbench.leaderboard.verify import VerifyReport, _compare, _rate_check
 
     root = Path(__file__).resolve().parents[2]
     started = time.perf_counter()
@@ -161,9 +160,9 @@ def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Pa
     rerun = pd.concat(frames, ignore_index=True)
     claimed = aggregate.frame(sub.episodes)
     claimed = claimed[claimed["scenario_id"].isin(set(bank.ids(sub.benchmark.split)[: limit or None]))]
-    differing = _compare(claimed, rerun, ("scenario_id", "seed", "setting"), aggregate.POLICY_OUTCOMES)
+    differing = compare(claimed, rerun, ("scenario_id", "seed", "setting"), aggregate.POLICY_OUTCOMES)
     checks = [
-        _rate_check(f"{name} ({setting})", claimed.loc[claimed["setting"] == setting, column],
+        rate_check(f"{name} ({setting})", claimed.loc[claimed["setting"] == setting, column],
                     rerun.loc[rerun["setting"] == setting, column])
         for setting in SETTINGS for name, column in aggregate.POLICY_RATES.items()
     ]  # fmt: skip

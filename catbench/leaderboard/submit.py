@@ -9,11 +9,7 @@ against the folder's own `summary.json` so that a submission never disagrees wit
 from __future__ import annotations
 
 import json
-import os
-import platform
-import time
 from collections.abc import Mapping, Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +18,8 @@ import pandas as pd
 from catbench import __version__
 from catbench.bench.episodes import load_episodes
 from catbench.leaderboard import aggregate
+from catbench.leaderboard.common import environment, read_json, utc_now
+from catbench.leaderboard.policy import is_eval_output, is_sweep_output
 from catbench.leaderboard.schema import SCHEMA_VERSION, SUBMISSION, GeneratorEpisode, GeneratorSubmission
 from catbench.scenario.types import ScenarioError
 
@@ -32,60 +30,11 @@ GENERATION_PROTOCOL = (
 )
 
 
-def _version(package: str) -> str | None:
-    try:
-        return metadata.version(package)
-    except metadata.PackageNotFoundError:
-        return None
-
-
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return f"{line.split(':', 1)[1].strip()} ({os.cpu_count()} logical CPUs)"
-    except OSError:
-        pass
-    return f"{platform.machine()} ({os.cpu_count()} logical CPUs)"
-
-
-def environment() -> dict[str, Any]:
-    """The software and machine this process runs on (catbench runs its benchmarks on the CPU: no GPU)."""
-    return {
-        "python": platform.python_version(),
-        "torch": _version("torch"),
-        "mujoco": _version("mujoco") or "unknown",
-        "gymnasium": _version("gymnasium") or "unknown",
-        "stable-baselines3": _version("stable-baselines3"),
-        "os": platform.platform(),
-        "cpu": _cpu_model(),
-        "gpu": None,
-    }
-
-
-def utc_now() -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: missing (is --results a benchmark output folder?)") from None
-    except json.JSONDecodeError as err:
-        raise ScenarioError(f"{path}: invalid JSON ({err})") from None
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{path}: expected a JSON object")
-    return data
-
-
 def detect_track(results: Path) -> str:
     """The track of a results folder: "generator" for `bench generation` output (its `run.json` says so),
     "policy" for `eval` or `bench training` output."""
-    from catbench.leaderboard.policy import is_eval_output, is_sweep_output
-
     run = results / "run.json"
-    if run.is_file() and _read_json(run).get("format", "").startswith("catbench-generation/"):
+    if run.is_file() and read_json(run).get("format", "").startswith("catbench-generation/"):
         return "generator"
     if is_eval_output(results) or is_sweep_output(results):
         return "policy"
@@ -120,7 +69,7 @@ def generator_submissions(results: Path, name: str, fields: Mapping[str, Any]) -
     """One submission per method in a `bench generation` folder; `name` may hold "{method}" (needed for several).
 
     `fields` gives `description`, `authors`, `url` (None: the method's Table-1 label, [], None)."""
-    run, summary = _read_json(results / "run.json"), _read_json(results / "summary.json")
+    run, summary = read_json(results / "run.json"), read_json(results / "summary.json")
     table = load_episodes(results)
     methods = list(summary["methods"])
     if len(methods) > 1 and "{method}" not in name:

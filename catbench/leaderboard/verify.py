@@ -6,9 +6,9 @@ submission's seeds should give the same episodes. Across CPUs a float difference
 - at least 99 % of its episodes are identical in every outcome field (`aggregate.GENERATOR_OUTCOMES`; wall times
   are not outcomes), and
 - every binary aggregate of the re-run (per agent: attack success, adversary crash; the plans' feasible and
-  off-road rates) lies inside the submission's own Wilson 95 % interval over the same episodes.
-With `--limit N` only the first N scenes of the split are re-run and compared; `--write` (full re-runs only) marks
-an agreeing file `verified` with a `verification` record.
+  off-road rates) lies inside the submission's own Wilson 95 % interval over the same episodes
+(`catbench.leaderboard.common`). With `--limit N` only the first N scenes of the split are re-run and compared;
+`--write` (full re-runs only) marks an agreeing file `verified` with a `verification` record.
 """
 
 from __future__ import annotations
@@ -18,62 +18,17 @@ import importlib
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
-
-from catbench.bench.stats import wilson_interval
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.checks import check_submission, parse
+from catbench.leaderboard.common import VerifyReport, compare, environment, rate_check
+from catbench.leaderboard.policy import verify_policy
 from catbench.leaderboard.schema import GeneratorSubmission, Verification, dump
+from catbench.leaderboard.submit import generator_episodes
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
-
-MIN_IDENTICAL = 0.99
-
-
-@dataclass(frozen=True)
-class AggregateCheck:
-    name: str
-    claimed: float
-    rerun: float
-    interval: tuple[float, float]
-
-    @property
-    def inside(self) -> bool:
-        return self.interval[0] - 1e-12 <= self.rerun <= self.interval[1] + 1e-12
-
-
-@dataclass
-class VerifyReport:
-    """What a re-run found: episodes compared and identical, the differing fields, the aggregate checks."""
-
-    file: Path
-    n_episodes: int
-    n_identical: int
-    differing: list[str] = field(default_factory=list)
-    aggregates: list[AggregateCheck] = field(default_factory=list)
-    elapsed_s: float = 0.0
-    written: bool = False
-
-    @property
-    def agrees(self) -> bool:
-        enough = self.n_episodes > 0 and self.n_identical >= MIN_IDENTICAL * self.n_episodes
-        return enough and all(a.inside for a in self.aggregates)
-
-    def text(self) -> str:
-        lines = [f"{self.file}: {self.n_identical} of {self.n_episodes} episodes identical "
-                 f"({100 * self.n_identical / max(self.n_episodes, 1):.1f} %; needed {100 * MIN_IDENTICAL:.0f} %), "
-                 f"re-run in {self.elapsed_s:.1f} s"]  # fmt: skip
-        lines += [f"  differs: {d}" for d in self.differing]
-        for a in self.aggregates:
-            mark = "inside" if a.inside else "OUTSIDE"
-            lines.append(f"  {a.name}: re-run {a.rerun:.4f}, submitted {a.claimed:.4f} "
-                         f"[{a.interval[0]:.4f}, {a.interval[1]:.4f}] {mark}")  # fmt: skip
-        lines.append("agrees" + (" (file marked verified)" if self.written else "") if self.agrees else "DISAGREES")
-        return "\n".join(lines) + "\n"
 
 
 def _generator_spec(params: dict[str, Any]):
@@ -111,35 +66,10 @@ def _check_parameters(sub: GeneratorSubmission, config) -> None:
             raise ScenarioError(f"$.artifacts.weights_sha256.{name}: {claimed}, this checkout loads {digest}")
 
 
-def _same(a: Any, b: Any) -> bool:
-    return bool(a == b) or (pd.isna(a) and pd.isna(b))
-
-
-def _compare(claimed: pd.DataFrame, rerun: pd.DataFrame, keys: Sequence[str], fields: Sequence[str]) -> list[str]:
-    """One line per episode whose outcome fields differ (or that one side lacks)."""
-    joined = claimed.merge(rerun, on=list(keys), how="outer", suffixes=("", "_rerun"), indicator=True)
-    out = []
-    for _, row in joined.iterrows():
-        where = "/".join(str(row[k]) for k in keys)
-        if row["_merge"] != "both":
-            out.append(f"{where}: only in the {'submission' if row['_merge'] == 'left_only' else 're-run'}")
-            continue
-        diffs = [f"{f} {row[f]!r} -> {row[f + '_rerun']!r}" for f in fields if not _same(row[f], row[f + "_rerun"])]
-        if diffs:
-            out.append(f"{where}: " + ", ".join(diffs))
-    return out
-
-
-def _rate_check(name: str, claimed: pd.Series, rerun: pd.Series) -> AggregateCheck:
-    k, n = int(claimed.sum()), int(len(claimed))
-    return AggregateCheck(name, k / n, float(rerun.mean()), wilson_interval(k, n))
-
-
 def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, workers: int) -> VerifyReport:
     """Re-run a generator submission with the generation benchmark and compare (see the module docstring)."""
     from catbench.bench.episodes import load_episodes
     from catbench.bench.generation import GenerationConfig, run_generation
-    from catbench.leaderboard.submit import generator_episodes
 
     spec, custom = _generator_spec(dict(sub.method.parameters))
     agents = tuple(sub.method.parameters.get("agents") or sub.metrics.agents)
@@ -161,11 +91,11 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
     claimed = aggregate.frame(sub.episodes)
     claimed = claimed[claimed["scenario_id"].isin(set(bank.ids(sub.benchmark.split)[: limit or None]))]
     keys = ("scenario_id", "agent", "seed")
-    differing = _compare(claimed, rerun, keys, aggregate.GENERATOR_OUTCOMES)
-    checks = [_rate_check(f"{column} ({agent})", claimed.loc[claimed["agent"] == agent, column],
+    differing = compare(claimed, rerun, keys, aggregate.GENERATOR_OUTCOMES)
+    checks = [rate_check(f"{column} ({agent})", claimed.loc[claimed["agent"] == agent, column],
                           rerun.loc[rerun["agent"] == agent, column])
               for agent in agents for column in ("attack_success", "adversary_crash")]  # fmt: skip
-    checks += [_rate_check(column, claimed[column], rerun[column]) for column in ("feasible", "offroad")]
+    checks += [rate_check(column, claimed[column], rerun[column]) for column in ("feasible", "offroad")]
     n = max(len(claimed), len(rerun))
     return VerifyReport(Path(), n, n - len(differing), differing, checks, elapsed)
 
@@ -173,7 +103,6 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
 def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: int = 1, write: bool = False):
     """Verify one submission file (refusing an invalid one); with `write`, mark an agreeing file verified."""
     from catbench.io import git_sha, write_atomic
-    from catbench.leaderboard.submit import environment
 
     sub, problems = parse(path)
     if sub is not None:
@@ -184,8 +113,6 @@ def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: i
     if isinstance(sub, GeneratorSubmission):
         report = verify_generator(sub, bank, limit, workers)
     else:
-        from catbench.leaderboard.policy import verify_policy
-
         report = verify_policy(sub, bank, limit, path)
     report = dataclasses.replace(report, file=path)
     if write and report.agrees:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from catbench.bench.generation_plots import MARGIN, MAX_ASPECT, crash_partners, panel_frame, plot_scenes, verdict
+from catbench.bench.generation.plots import MARGIN, MAX_ASPECT, crash_partners, panel_frame, plot_scenes, verdict
 from catbench.constants import CURRENT_INDEX
 
 

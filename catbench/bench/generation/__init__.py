@@ -22,9 +22,10 @@ Resumability: each (scene, method, agent) result is appended as one JSON line to
 folder (under an exclusive lock, fsync'ed); a rerun with the same bank, split, seed and methods skips those
 units. `run.json` records what the folder holds and a rerun with different settings is refused.
 
-Modules: `config` (methods, `GenerationConfig`, file names, seeds), `worker` (one scene-agent task), `records`
-(episode rows and their CSV schema, the results file), `summary` (`summary.json`), `manifest` (options and weights
-checked on resume), `run` (`run_generation`).
+Modules: `config` (methods, `GenerationConfig`, file names), `worker` (one scene-agent task over
+`catbench.bench.protocol`'s rounds), `records` (episode rows and their CSV schema, the results file), `summary`
+(`summary.json`), `manifest` (options and weights checked on resume), `plots` (the bird's-eye PNGs), `run`
+(`run_generation`).
 
 Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (`summarize`'s figures plus
 provenance), `table.md` (`catbench.bench.table`), and with `plots` one bird's-eye PNG per scene in `plots/`.

@@ -178,7 +178,7 @@ def run_generation(
     write_atomic(out / SUMMARY, (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
     write_atomic(out / TABLE, table.encode())
     if config.plots:
-        from catbench.bench.generation_plots import plot_scenes
+        from catbench.bench.generation.plots import plot_scenes
 
         plot_scenes(bank, ids, config.methods, config.agents, rows, out / TRAJECTORIES, out / PLOTS)
     return GenerationResult(summary, rows, table, out)

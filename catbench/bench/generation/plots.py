@@ -240,7 +240,7 @@ def plot_scenes(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from catbench.bench.generation import safe_name
+    from catbench.bench.generation.records import safe_name
 
     judged = {(r["scenario_id"], r["agent"], r["method"]): r for r in rows if r["final"]}
     out.mkdir(parents=True, exist_ok=True)
