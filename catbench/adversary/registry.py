@@ -11,20 +11,20 @@ Names: `raw` (the log, unchanged), `cat` (Algorithm 1), `open_loop` (CAT against
 Every generator takes its learned model as `prior=` (the traffic prior; strive's CVAE), defaulting to the shipped
 one, loaded once per process; generators without one accept and ignore it.
 
-Factories are "module:attribute" strings resolved at first use (as `catbench.agents.registry` does), so looking
-up `raw` never imports torch. A new generator joins with one call, and becomes a benchmark method
-(`python -m catbench bench generation --methods NAME`) under its own name, one round, with its label:
+Entries are `catbench.registry` entries (one type for generators, agents and pipelines): factories are
+"module:attribute" strings resolved at first use, so looking up `raw` never imports torch. A new generator joins
+with one call, and becomes a benchmark method (`python -m catbench bench generation --methods NAME`) under its own
+name, one round, with its label; `weights=` declares the files it loads by default (digested in `run.json`):
 
-    register_generator("mine", "mypackage.mine:MineGenerator", label="Mine (adv)")
+    register_generator("mine", "mypackage.mine:MineGenerator", label="Mine (adv)", weights=PRIOR)
 
 `methods=` gives a generator several benchmark methods instead (CAT's `cat1`, `cat5`, ...): `MethodSpec`s naming it.
 """
 
 from __future__ import annotations
 
-import importlib
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -32,6 +32,7 @@ import numpy as np
 
 from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.plan import AdversarialPlan, logged_plan
+from catbench.registry import Entry, Ref, Registry
 from catbench.scenario.types import Scenario
 
 
@@ -78,35 +79,32 @@ class MethodSpec:
 
 
 @dataclass(frozen=True)
-class GeneratorEntry:
-    """A registered generator: its factory, the options its name fixes, its label and its benchmark methods."""
+class GeneratorEntry(Entry):
+    """A registered generator (`catbench.registry.Entry`: factory, label, the options its name fixes, weight
+    files) and its benchmark methods."""
 
-    factory: str | Callable[..., Generator]
-    label: str
-    options: Mapping[str, Any] = field(default_factory=dict)
     methods: tuple[MethodSpec, ...] = ()
 
-    def resolve(self) -> Callable[..., Generator]:
-        if isinstance(self.factory, str):
-            module, _, attr = self.factory.partition(":")
-            return getattr(importlib.import_module(module), attr)
-        return self.factory
 
-
-GENERATORS: dict[str, GeneratorEntry] = {}
+GENERATORS: Registry[GeneratorEntry] = Registry("generator")
 """Entries by generator name; add with `register_generator`."""
+
+PRIOR = {"prior": "catbench.prior.predictor:default_weights_path"}
+"""The traffic prior's weights, loaded by default by the generators built on it."""
 
 
 def register_generator(
     name: str,
-    factory: str | Callable[..., Generator],
+    factory: Ref,
     *,
     label: str = "",
     options: Mapping[str, Any] | None = None,
     methods: tuple[MethodSpec, ...] = (),
+    weights: Mapping[str, Ref] | None = None,
 ) -> None:
     """Add a generator: `factory(**options) -> Generator` or a "module:attribute" path to one; `options` are
-    fixed by the name (e.g. `open_loop=True`); `methods` its benchmark methods (default: itself, one round)."""
+    fixed by the name (e.g. `open_loop=True`); `methods` its benchmark methods (default: itself, one round);
+    `weights` the files it loads unless given `prior=` (see `catbench.registry.Entry`)."""
     if name in GENERATORS:
         raise ValueError(f"generator {name!r} is already registered")
     wrong = [m.name for m in methods if m.generator != name]
@@ -117,22 +115,19 @@ def register_generator(
         taken = [name]
     if taken:
         raise ValueError(f"generator {name!r}: benchmark method(s) {', '.join(taken)} already exist")
-    GENERATORS[name] = GeneratorEntry(factory, label or name, dict(options or {}), tuple(methods))
+    GENERATORS.register(
+        GeneratorEntry(name, factory, label or name, dict(options or {}), dict(weights or {}), methods=tuple(methods))
+    )
 
 
 def unregister_generator(name: str) -> None:
     """Remove a generator and its methods (a plug-in's or a test's registration)."""
-    if GENERATORS.pop(name, None) is None:
-        raise ValueError(f"generator {name!r} is not registered")
+    GENERATORS.unregister(name)
 
 
 def get_generator(name: str, **options: Any) -> Generator:
     """A generator by registry name, configured with keyword options; unknown names list the known ones."""
-    try:
-        entry = GENERATORS[name]
-    except KeyError:
-        raise ValueError(f"unknown generator {name!r}; known: {', '.join(sorted(GENERATORS))}") from None
-    return entry.resolve()(**{**entry.options, **options})
+    return GENERATORS.entry(name).build(**options)
 
 
 def benchmark_methods() -> dict[str, MethodSpec]:
@@ -160,12 +155,14 @@ class MethodTable(Mapping[str, MethodSpec]):
 _CAT = "catbench.adversary.cat:CATGenerator"
 register_generator("raw", RawGenerator, label="Raw data")
 register_generator("rule", "catbench.adversary.rule:RuleGenerator", label="Rule-based")
-register_generator("m2i", "catbench.adversary.m2i:M2IGenerator", label="M2I (adv)")
-register_generator("strive", "catbench.adversary.strive:StriveGenerator", label="STRIVE-like")
+register_generator("m2i", "catbench.adversary.m2i:M2IGenerator", label="M2I (adv)", weights=PRIOR)
+register_generator("strive", "catbench.adversary.strive:StriveGenerator", label="STRIVE-like",
+                   weights={"strive_cvae": "catbench.prior.cvae:default_weights_path"})  # fmt: skip
 register_generator(
     "cat",
     _CAT,
     label="CAT",
+    weights=PRIOR,
     methods=(
         MethodSpec("cat1", "cat", {"n_ego": 1}, 1, "CAT (N=1)"),
         MethodSpec("cat5", "cat", {"n_ego": 5}, 5, "CAT (N=5)"),
@@ -178,4 +175,5 @@ register_generator(
                    "CAT (N=5), on-road candidates only"),
     ),
 )  # fmt: skip
-register_generator("open_loop", _CAT, label="CAT (open loop)", options={"name": "open_loop", "open_loop": True})
+register_generator("open_loop", _CAT, label="CAT (open loop)", options={"name": "open_loop", "open_loop": True},
+                   weights=PRIOR)  # fmt: skip

@@ -1,7 +1,7 @@
 """`table.md` of the generation benchmark, shaped like the CAT paper's Table 1, with the paper's figures beside ours.
 
-Pure functions of `summary.json` (`catbench.bench.generation.summarize`), so a table can be re-rendered from a
-summary without rerunning anything.
+Pure functions of `summary.json` (`catbench.bench.generation.summarize`) and the agents' registered labels, so a
+table can be re-rendered from a summary without rerunning anything.
 """
 
 from __future__ import annotations
@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from typing import Any
+
+from catbench.agents.registry import agent_label
 
 PAPER_TABLE1: dict[str, dict[str, Any]] = {
     "raw": {"replay": 0.00, "idm": 0.34, "pretrained": 0.14, "time_s": None},
@@ -19,9 +21,6 @@ PAPER_TABLE1: dict[str, dict[str, Any]] = {
 }
 """The paper's Table 1 (100 WOMD test scenes, MetaDrive): attack success per agent and time per scene (s).
 The paper's CAT (N=5) time is five generation rounds (5 x its N=1 time), i.e. our `gen_time_per_scene_s`."""
-
-AGENT_LABELS = {"replay": "Replay", "idm": "IDM", "pretrained": "Pretrained"}
-
 
 def _pct(value: float | None, digits: int = 1) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
@@ -78,7 +77,7 @@ def render_table(summary: Mapping[str, Any]) -> str:
     ]
     cols = ["Method"]
     for a in agents:
-        cols += [AGENT_LABELS.get(a, a), f"{AGENT_LABELS.get(a, a)} adv."]
+        cols += [agent_label(a), f"{agent_label(a)} adv."]
     cols += [
         "Time / call",
         "Time / scene",
@@ -86,7 +85,7 @@ def render_table(summary: Mapping[str, Any]) -> str:
         "Off-road",
         "Off-road (played)",
         "Removed",
-        "Paper (" + "/".join(AGENT_LABELS.get(a, a)[0] for a in agents) + ", time)",
+        "Paper (" + "/".join(agent_label(a)[0] for a in agents) + ", time)",
     ]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     logs = summary.get("logs", {})

@@ -402,7 +402,9 @@ def _pct(stat: Mapping[str, Any]) -> str:
 def table_markdown(summary: Mapping[str, Any]) -> str:
     """Table-2-shaped: route completion / crash rate per pipeline and setting (mean ± sample sd [95 % interval of
     the mean] over seeds, %), the paper's numbers beside them; then the attack accounting and the contrasts."""
-    labels = {"replay": "No Adv (replay)", "rule": "Rule-based", "open_loop": "Open-loop", "closed_loop": "Closed-loop"}
+    from catbench.train.pipelines import PIPELINES
+
+    labels = {name: entry.title for name, entry in PIPELINES.items()}
     lines = [
         f"Protocol {summary['protocol']}: {summary['steps']} env steps per run, evaluation every "
         f"{summary['eval_every']} on split {summary['eval']['split']}, seeds {summary['seeds']}; each run's figure "

@@ -33,6 +33,7 @@ from catbench.adversary.cat import CATGenerator
 from catbench.adversary.seeds import seed_sequence
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.env.drive import TrafficProvider
+from catbench.registry import Entry, Registry
 from catbench.scenario.bank import Bank
 from catbench.scenario.traffic import AgentFuture, TrafficOverride
 from catbench.scenario.types import Scenario, ScenarioError
@@ -79,22 +80,20 @@ class PipelineContext:
 
 
 @dataclass(frozen=True)
-class Pipeline:
-    """A named way to train.
+class Pipeline(Entry):
+    """A named way to train: a `catbench.registry.Entry` whose factory is context -> the env's traffic provider
+    (None: logged traffic), whose options are those the pipeline accepts with their defaults, and whose label
+    names it in the sweep's tables.
 
     Attributes:
-      name: the registry name (`--pipeline`).
-      description: one line for `--help`.
-      make_traffic_provider: context -> the env's traffic provider (None: logged traffic).
-      options: the options the pipeline accepts, with their defaults.
       needs_log_likelihood: the trainer must put each episode's summed action log-likelihood in its info.
     """
 
-    name: str
-    description: str
-    make_traffic_provider: Callable[[PipelineContext], TrafficProvider | None]
-    options: Mapping[str, Any] = field(default_factory=dict)
     needs_log_likelihood: bool = False
+
+    @property
+    def make_traffic_provider(self) -> Callable[[PipelineContext], TrafficProvider | None]:
+        return self.load()
 
     def resolve_options(self, options: Mapping[str, Any] | None) -> dict[str, Any]:
         """The defaults updated with `options`; an unknown option raises naming it and the known ones."""
@@ -106,25 +105,20 @@ class Pipeline:
         return {**self.options, **options}
 
 
-_PIPELINES: dict[str, Pipeline] = {}
+PIPELINES: Registry[Pipeline] = Registry("pipeline")
+"""Pipelines by name; add with `register_pipeline`."""
 
 
 def register_pipeline(pipeline: Pipeline) -> Pipeline:
-    if pipeline.name in _PIPELINES:
-        raise ValueError(f"pipeline {pipeline.name!r} is already registered")
-    _PIPELINES[pipeline.name] = pipeline
-    return pipeline
+    return PIPELINES.register(pipeline)
 
 
 def pipeline_names() -> list[str]:
-    return sorted(_PIPELINES)
+    return sorted(PIPELINES)
 
 
 def get_pipeline(name: str) -> Pipeline:
-    try:
-        return _PIPELINES[name]
-    except KeyError:
-        raise ValueError(f"unknown pipeline {name!r}; known: {', '.join(pipeline_names())}") from None
+    return PIPELINES.entry(name)
 
 
 def adversarial_probability(step: int, total_steps: int) -> float:
@@ -335,6 +329,11 @@ def open_loop_plans(bank: Bank, generator: Any, prior_sha256: str, options: Mapp
     return plans
 
 
+def _logged_traffic(context: PipelineContext) -> None:
+    """`replay`: no traffic provider, every episode against the log."""
+    return None
+
+
 def _open_loop_provider(context: PipelineContext) -> TrafficProvider:
     from catbench.adversary import get_generator
     from catbench.prior.predictor import default_weights_path
@@ -352,29 +351,33 @@ def _open_loop_provider(context: PipelineContext) -> TrafficProvider:
 register_pipeline(
     Pipeline(
         name="replay",
+        factory=_logged_traffic,
+        label="No Adv (replay)",
         description="every episode against the logged traffic (the paper's pretrained agent / 'No Adv')",
-        make_traffic_provider=lambda context: None,
     )
 )
 register_pipeline(
     Pipeline(
         name="rule",
+        factory=_rule_provider,
+        label="Rule-based",
         description="rule-based attacks (appendix F) against the scene's latest training rollout, p(t) of episodes",
-        make_traffic_provider=_rule_provider,
     )
 )
 register_pipeline(
     Pipeline(
         name="open_loop",
+        factory=_open_loop_provider,
+        label="Open-loop",
         description="CAT against the logged ego path, computed once per train scene and fixed, p(t) of episodes",
-        make_traffic_provider=_open_loop_provider,
     )
 )
 register_pipeline(
     Pipeline(
         name="closed_loop",
+        factory=_closed_loop_provider,
+        label="Closed-loop",
         description="CAT (N=5) against the scene's latest training rollouts (the paper's CAT), p(t) of episodes",
-        make_traffic_provider=_closed_loop_provider,
         options={"ego_weighting": "uniform"},
         needs_log_likelihood=True,
     )

@@ -147,7 +147,7 @@ def test_deterministic_per_seed_and_a_valid_plan(scene, tiny_cvae_config):
 
 
 def test_registry_and_options(tiny_cvae_config):
-    assert GENERATORS["strive"].resolve() is StriveGenerator
+    assert GENERATORS["strive"].load() is StriveGenerator
     with pytest.raises(ValueError, match="lr"):
         get_generator("strive", prior=tiny_model(tiny_cvae_config), lr=0.0)
     with pytest.raises(TypeError):

@@ -23,10 +23,7 @@ def test_registry():
         register_agent("idm", IDMAgent)
 
 
-def test_register_a_new_agent(monkeypatch):
-    # A copy of the registry for this test only: the entry does not outlive it.
-    monkeypatch.setattr(agent_registry, "_REGISTRY", dict(agent_registry._REGISTRY))
-
+def test_register_a_new_agent():
     class Still(Agent):
         name = "still-test"
 
@@ -34,7 +31,11 @@ def test_register_a_new_agent(monkeypatch):
             return np.array([0.0, -1.0], np.float32)
 
     register_agent("still-test", Still)
-    assert isinstance(get_agent("still-test"), Still) and "still-test" in agent_names()
+    try:
+        assert isinstance(get_agent("still-test"), Still) and "still-test" in agent_names()
+    finally:
+        agent_registry.unregister_agent("still-test")  # the entry does not outlive the test
+    assert "still-test" not in agent_names()
 
 
 def test_agents_check_the_ego_control(synthetic_bank):

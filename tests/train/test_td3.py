@@ -131,7 +131,7 @@ def test_a_pipeline_supplies_the_traffic_and_hears_every_episode(synthetic_bank,
         return provider
 
     if "_probe" not in pipeline_names():
-        register_pipeline(Pipeline("_probe", "test probe", make_provider))
+        register_pipeline(Pipeline("_probe", make_provider, description="test probe"))
     config = default_config().for_steps(100, learning_starts=100)  # warm-up only: no updates, fast
     result = train(synthetic_bank, 100, seed=0, out=tmp_path, pipeline="_probe", config=config, checkpoint_every=0)
     assert result.metadata["pipeline"] == "_probe"

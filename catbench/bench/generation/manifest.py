@@ -40,23 +40,15 @@ def _sha256(path: Path) -> str | None:
 
 
 def weight_digests(config: GenerationConfig) -> dict[str, str | None]:
-    """sha256 of the weight files the run's generators and agents load by default (the traffic prior, the
-    STRIVE CVAE, the pretrained policy), so a resumed run never mixes results of different weights."""
-    out: dict[str, str | None] = {}
-    prior_users = {"m2i", "cat"}
-    if any(config.spec(m).generator in prior_users and "prior" not in config.spec(m).options for m in config.methods):
-        from catbench.prior.predictor import default_weights_path
+    """sha256 of the weight files the run's generators (those not given a `prior=`) and agents load by default,
+    as their registry entries declare them (`catbench.registry.Entry.weights`), so a resumed run never mixes
+    results of different weights."""
+    from catbench.adversary import GENERATORS
+    from catbench.agents.registry import AGENTS
 
-        out["prior"] = _sha256(default_weights_path())
-    if any(config.spec(m).generator == "strive" and "prior" not in config.spec(m).options for m in config.methods):
-        from catbench.prior.cvae import default_weights_path as cvae_path
-
-        out["strive_cvae"] = _sha256(cvae_path())
-    if "pretrained" in config.agents:
-        from catbench.agents.rl import pretrained_path
-
-        out["pretrained"] = _sha256(pretrained_path())
-    return out
+    entries = [GENERATORS[s.generator] for s in map(config.spec, config.methods) if "prior" not in s.options]
+    entries += [AGENTS[a] for a in config.agents]
+    return {key: _sha256(path) for entry in entries for key, path in entry.weight_files().items()}
 
 
 def check_available(config: GenerationConfig) -> dict[str, Any]:
