@@ -33,7 +33,6 @@ is rejected the filters are ignored.
 from __future__ import annotations
 
 import functools
-import time
 from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
@@ -208,7 +207,6 @@ class CATGenerator:
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
     ) -> AdversarialPlan:
         """Algorithm 1, lines 5-11, for the scenario's opponent; `rng` is unused (the choice is deterministic)."""
-        start = time.perf_counter()
         cfg = self.config
         opp, sdc = scenario.adversary, scenario.sdc
         # Line 5: retrieve the ego trajectory buffer {(Y^Ego_j, P^Ego_j)}, j = 1..N.
@@ -250,11 +248,10 @@ class CATGenerator:
             else -1,
             "prior_prob": float(probs[sel.index]),
         }
-        plan = plan_from_positions(
+        return plan_from_positions(
             scenario, opp, cand[sel.index, :, :2], method=self.name, candidate=sel.index, score=sel.score,
             removed=sel.removed, extra=extra,
         )  # fmt: skip
-        return plan.replace(wall_time_s=time.perf_counter() - start)
 
     def scene_candidates(
         self, scenario: Scenario, opp: int

@@ -10,7 +10,6 @@ CAT's (`catbench.adversary.candidates.select_candidate`), and the candidates are
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -71,7 +70,6 @@ class M2IGenerator:
     ) -> AdversarialPlan:
         from catbench.prior.predictor import Request
 
-        start = time.perf_counter()
         cfg = self.config
         opp, sdc = scenario.adversary, scenario.sdc
         cand, probs, p_op = prior_candidates(
@@ -110,7 +108,7 @@ class M2IGenerator:
             "first_overlap_frame": int(CURRENT_INDEX + 1 + first_sample[i]) if first[i] > 0 else -1,
             "prior_prob": float(probs[i]),
         }
-        plan = plan_from_positions(
+        return plan_from_positions(
             scenario,
             opp,
             cand[i, :, :2],
@@ -120,4 +118,3 @@ class M2IGenerator:
             removed=sel.removed,
             extra=extra,
         )
-        return plan.replace(wall_time_s=time.perf_counter() - start)

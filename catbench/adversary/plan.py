@@ -33,7 +33,6 @@ class AdversarialPlan:
       candidate: index of the chosen prior candidate; -1 when the plan is not a prior candidate (raw, rule).
       score: the chosen candidate's score (method-specific: CAT's posterior score; 0 where none).
       removed: indices of agents to remove from the episode so the plan is not blocked (never the ego or opponent).
-      wall_time_s: wall time of the `generate` call that produced the plan, prior inference included.
       method: registry name of the generator.
       extra: diagnostics (JSON-serialisable scalars and lists), e.g. whether a fallback was used.
     """
@@ -49,7 +48,6 @@ class AdversarialPlan:
     candidate: int
     score: float
     removed: tuple[int, ...]
-    wall_time_s: float
     method: str
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -108,7 +106,6 @@ def plan_from_positions(
     candidate: int = -1,
     score: float = 0.0,
     removed: tuple[int, ...] = (),
-    wall_time_s: float = 0.0,
     extra: dict[str, Any] | None = None,
 ) -> AdversarialPlan:
     """A plan from future positions [80, 2] (frames 11..90), heading and speed from the shared estimator."""
@@ -130,7 +127,6 @@ def plan_from_positions(
         candidate=int(candidate),
         score=float(score),
         removed=tuple(int(i) for i in removed),
-        wall_time_s=float(wall_time_s),
         method=method,
         extra=dict(extra or {}),
     )
@@ -153,7 +149,6 @@ def logged_plan(scenario: Scenario, opponent: int | None = None, method: str = "
         candidate=-1,
         score=0.0,
         removed=(),
-        wall_time_s=0.0,
         method=method,
         extra={"unchanged": True},
     )

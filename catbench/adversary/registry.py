@@ -23,7 +23,6 @@ name, one round, with its label; `weights=` declares the files it loads by defau
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -54,9 +53,7 @@ class RawGenerator:
     def generate(
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
     ) -> AdversarialPlan:
-        start = time.perf_counter()
-        plan = logged_plan(scenario, method=self.name)
-        return plan.replace(wall_time_s=time.perf_counter() - start)
+        return logged_plan(scenario, method=self.name)
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,6 @@ the distance is rescaled to the curve's length.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from catbench.adversary.buffer import EgoRolloutBuffer, logged_ego_rollout
@@ -91,7 +89,6 @@ class RuleGenerator:
     def generate(
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
     ) -> AdversarialPlan:
-        start = time.perf_counter()
         latest = ego_buffer.latest(scenario.scenario_id) if ego_buffer is not None else None
         source = "buffer"
         if latest is None:
@@ -100,11 +97,10 @@ class RuleGenerator:
             raise ScenarioError(f"{scenario.scenario_id}: the logged ego path has under 1 s of valid future")
         xy = latest.xyyaw[:, :2].astype(np.float64)
         positions, control, horizon = rule_positions(scenario, xy, latest.length)
-        plan = plan_from_positions(
+        return plan_from_positions(
             scenario,
             scenario.adversary,
             positions,
             method=self.name,
             extra={"ego_source": source, "horizon_frames": horizon, "meet_frame": CURRENT_INDEX + horizon},
         )
-        return plan.replace(wall_time_s=time.perf_counter() - start)

@@ -41,7 +41,6 @@ latest rollout, or the logged SDC path when the buffer has none for the scene. S
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -463,7 +462,6 @@ class StriveGenerator:
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
     ) -> AdversarialPlan:
         """Steps 1-4 of the module docstring for the scenario's opponent."""
-        start = time.perf_counter()
         cfg = self.config
         opp = scenario.adversary
         ego, ego_source = ego_samples(scenario, ego_buffer, 1, False)
@@ -492,8 +490,7 @@ class StriveGenerator:
             "n_edge_segments": len(objective.edges),
             "n_lane_segments": len(objective.lanes),
         }
-        plan = plan_from_positions(
+        return plan_from_positions(
             scenario, opp, traj[i], method=self.name, candidate=i, score=float(scores[i]), removed=sel.removed,
             extra=extra,
         )  # fmt: skip
-        return plan.replace(wall_time_s=time.perf_counter() - start)

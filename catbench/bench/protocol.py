@@ -222,11 +222,10 @@ def attack_rounds(
 
 def timed_generate(generator: Any, scenario: Scenario, buffer: EgoRolloutBuffer | None,
                    rng: np.random.Generator) -> tuple[AdversarialPlan, float, float]:  # fmt: skip
-    """(plan, wall s, CPU s) of one `generate` call; the plan's `wall_time_s` is set to the wall time."""
+    """(plan, wall s, CPU s) of one `generate` call: the one timing of a generator (prior inference included)."""
     start, cpu_start = time.perf_counter(), time.process_time()
     plan = generator.generate(scenario, buffer, rng)
-    wall, cpu = time.perf_counter() - start, time.process_time() - cpu_start
-    return plan.replace(wall_time_s=wall), wall, cpu
+    return plan, time.perf_counter() - start, time.process_time() - cpu_start
 
 
 __all__ = [

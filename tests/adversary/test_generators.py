@@ -30,7 +30,7 @@ def test_raw_is_the_log(scene):
     np.testing.assert_array_equal(plan.y, s.y[1, 11:])
     traffic = plan.to_traffic(s)
     assert traffic.futures == () and traffic.remove == () and not traffic.adversarial and traffic.label == "raw"
-    assert plan.wall_time_s >= 0 and plan.method == "raw"
+    assert plan.method == "raw"
 
 
 def test_rule_bezier_passes_through_its_end_points(scene):

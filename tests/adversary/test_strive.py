@@ -140,7 +140,7 @@ def test_deterministic_per_seed_and_a_valid_plan(scene, tiny_cvae_config):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     assert a.extra == b.extra and a.candidate == b.candidate
     a.validate(s)
-    assert a.method == "strive" and a.opponent == 1 and a.valid.all() and a.wall_time_s > 0
+    assert a.method == "strive" and a.opponent == 1 and a.valid.all()
     assert a.extra["ego_source"] == "log" and a.extra["restarts"] == 3
     # The plan continues from the opponent's logged frame-10 state: one step of ~8 m/s westwards.
     assert a.x[0] == pytest.approx(80.0 - 0.8, abs=0.3) and a.y[0] == pytest.approx(5.0, abs=0.3)
