@@ -46,7 +46,8 @@ from catbench.adversary.candidates import (
     prior_candidates,
     select_candidate,
 )
-from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, box_size, closest_approach, first_overlap_checks
+from catbench.adversary.collision import box_size, closest_approach, first_overlap_checks
+from catbench.adversary.options import PriorCandidateOptions
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.prior import TrafficPrior, default_prior
 from catbench.constants import CURRENT_INDEX, DT, N_FUTURE
@@ -59,21 +60,17 @@ EGO_WEIGHTINGS = ("uniform", "policy")
 
 
 @dataclass(frozen=True)
-class CATConfig:
-    """Options of the `cat` generator (defaults: the paper's M, N, alpha; the release's clamp and weighting).
+class CATConfig(PriorCandidateOptions):
+    """Options of the `cat` generator (defaults: the paper's M, N, alpha; the release's clamp and weighting), beside
+    the shared `PriorCandidateOptions` (check_every, clamp_modes, self_collision, allow_removal, tolerance,
+    kinematic_tracking).
 
     Attributes:
       num_modes: M, prior candidates of the opponent (32).
       n_ego: N, the latest buffered rollouts used (5).
       alpha: decay per 0.5 s of the collision likelihood (0.99).
-      check_every: frames between overlap checks; 1 checks every frame, 5 reproduces the release's 0.5 s checks.
-      clamp_modes: give modes ranked 7..M the 7th's probability before normalising (the release: on).
       ego_weighting: "uniform" (the release) or "policy" (the paper).
-      self_collision: discard candidates that hit other agents first (and remove blockers if all are discarded).
-      allow_removal: when every colliding candidate is discarded, remove the fewest moving blocking vehicles.
-      tolerance: metres shaved off each side of both boxes in the self-collision test.
       open_loop: ignore the buffer and attack the logged ego path (the `open_loop` generator).
-      kinematic_tracking: drive each prior candidate with the bounded tracker before scoring (on; off = the release).
       prefer_onroad: choose an on-road colliding candidate over a better-scoring one whose box crosses a road edge,
         when there is one (on).
       filter_offroad: discard candidates whose box crosses a road edge (off by default: measured, not filtered).
@@ -83,14 +80,8 @@ class CATConfig:
     num_modes: int = 32
     n_ego: int = 5
     alpha: float = 0.99
-    check_every: int = 1
-    clamp_modes: bool = True
     ego_weighting: str = "uniform"
-    self_collision: bool = True
-    allow_removal: bool = True
-    tolerance: float = SELF_COLLISION_TOLERANCE
     open_loop: bool = False
-    kinematic_tracking: bool = True
     prefer_onroad: bool = True
     filter_offroad: bool = False
     filter_infeasible: bool = False

@@ -18,12 +18,12 @@ import numpy as np
 from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.candidates import prior_candidates, select_candidate
 from catbench.adversary.collision import (
-    SELF_COLLISION_TOLERANCE,
     box_size,
     closest_approach,
     first_overlap_checks,
 )
 from catbench.adversary.kinematics import future_kinematics, logged_context
+from catbench.adversary.options import PriorCandidateOptions
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.prior import ConditionalPrior, default_prior
 from catbench.constants import CURRENT_INDEX, N_FUTURE
@@ -31,26 +31,17 @@ from catbench.scenario.types import Scenario
 
 
 @dataclass(frozen=True)
-class M2IConfig:
-    """Options of the `m2i` generator.
+class M2IConfig(PriorCandidateOptions):
+    """Options of the `m2i` generator, beside the shared `PriorCandidateOptions` (CAT's; `clamp_modes` serves the
+    tie-break).
 
     Attributes:
       num_modes: M, opponent candidates from the marginal prior (32).
       ego_modes: modes of each conditional ego prediction; the most probable is used (6).
-      check_every: frames between overlap checks (1).
-      clamp_modes: clamp the opponent's probabilities as CAT's release does, for the tie-break (on).
-      self_collision, allow_removal, tolerance: CAT's self-collision rule.
-      kinematic_tracking: drive each candidate with CAT's bounded tracker first (on).
     """
 
     num_modes: int = 32
     ego_modes: int = 6
-    check_every: int = 1
-    clamp_modes: bool = True
-    self_collision: bool = True
-    allow_removal: bool = True
-    tolerance: float = SELF_COLLISION_TOLERANCE
-    kinematic_tracking: bool = True
 
 
 def default_config() -> dict[str, Any]:

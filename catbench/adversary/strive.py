@@ -49,7 +49,8 @@ import torch
 
 from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.candidates import Selection, candidate_poses, ego_samples, select_candidate
-from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, box_size, first_overlap_checks
+from catbench.adversary.collision import box_size, first_overlap_checks
+from catbench.adversary.options import SelectionOptions
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.plausibility import crosses_edges
 from catbench.constants import CURRENT_INDEX, N_FUTURE
@@ -85,8 +86,10 @@ TERMS = ("attack", "prior", "agents", "edges", "lanes", "accel", "yaw_rate")
 
 
 @dataclass(frozen=True)
-class StriveConfig:
-    """Options of the `strive` generator (defaults: STRIVE's optimiser budget; weights tuned on the train split).
+class StriveConfig(SelectionOptions):
+    """Options of the `strive` generator (defaults: STRIVE's optimiser budget; weights tuned on the train split),
+    beside the shared `SelectionOptions` (check_every, self_collision, allow_removal, tolerance: CAT's rule for the
+    final choice, its separating-axis checks against the ego).
 
     Attributes:
       iterations, lr: Adam steps and learning rate on the normalised latents (200, 0.05 as STRIVE's configs).
@@ -100,8 +103,6 @@ class StriveConfig:
       accel_limit: acceleration magnitude (m/s^2) above which the decoded motion is penalised.
       yaw_rate_limit: yaw rate (rad/s) above which it is penalised (below the plausibility threshold, 0.908).
       refresh_every: Adam steps between two searches for the nearest segments and agents of each frame.
-      check_every: frames between the final separating-axis checks against the ego (1).
-      self_collision, allow_removal, tolerance: CAT's self-collision rule for the final choice.
     """
 
     iterations: int = 200
@@ -122,10 +123,6 @@ class StriveConfig:
     accel_limit: float = 6.0
     yaw_rate_limit: float = 0.6
     refresh_every: int = 10
-    check_every: int = 1
-    self_collision: bool = True
-    allow_removal: bool = True
-    tolerance: float = SELF_COLLISION_TOLERANCE
 
     def validate(self) -> StriveConfig:
         if (

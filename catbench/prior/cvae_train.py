@@ -35,10 +35,9 @@ from catbench.prior.cvae import CVAEConfig, CVAEModel, TrajectoryCVAE
 from catbench.prior.evaluate import eval_agents, is_moving
 from catbench.prior.features import map_chunks, stack, target_features, to_scene
 from catbench.prior.metrics import min_ade, min_fde
-from catbench.prior.optim import warmup_cosine
 from catbench.prior.predictor import batch_to_torch
 from catbench.prior.reference import constant_velocity
-from catbench.prior.train import rotate_batch
+from catbench.prior.train import StepFn, adamw_schedule, rotate_batch, run_epoch
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import AgentType, Scenario
 
@@ -131,39 +130,17 @@ def train_cvae(
     n = tensors["agent"].shape[0]
     travel = tensors["future"][:, -1].norm(dim=-1) * tensors["future_mask"][:, -1]
     weight = torch.where(travel < STATIC_TRAVEL, train.static_weight, 1.0)
-    opt = torch.optim.AdamW(net.parameters(), lr=train.lr, weight_decay=train.weight_decay)
     steps_per_epoch = math.ceil(n / train.batch_size)
     total = steps_per_epoch * train.epochs
-    warmup = max(1, min(100, total // 10))
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, train.final_lr_fraction, warmup))
+    opt, sched = adamw_schedule(net, train.lr, train.weight_decay, total, train.final_lr_fraction,
+                                max(1, min(100, total // 10)))  # fmt: skip
     history: list[dict[str, float]] = []
     start = time.perf_counter()
     net.train()
-    step = 0
     for epoch in range(train.epochs):
-        perm = torch.randperm(n, generator=gen)
-        sums = {"recon": 0.0, "kl": 0.0, "loss": 0.0}
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{train.epochs}", disable=not progress)
-        for i in bar:
-            idx = perm[i * train.batch_size : (i + 1) * train.batch_size]
-            angle = (torch.rand(len(idx), generator=gen) * 2 - 1) * train.rotation
-            sub = rotate_batch({k: v[idx] for k, v in tensors.items()}, angle)
-            beta = train.beta * min(1.0, step / max(1, train.kl_warmup_epochs * steps_per_epoch))
-            terms = net.loss_terms(sub, gen)
-            w = weight[idx]
-            recon = (terms["recon"] * w).sum() / w.sum()
-            kl = (terms["kl"] * w).sum() / w.sum()
-            loss = recon + beta * kl
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
-            opt.step()
-            sched.step()
-            step += 1
-            sums["recon"] += float(recon.detach())
-            sums["kl"] += float(kl.detach())
-            sums["loss"] += float(loss.detach())
-            bar.set_postfix(recon=f"{sums['recon'] / (i + 1):.1f}", kl=f"{sums['kl'] / (i + 1):.1f}")
+        step = _cvae_step(net, tensors, weight, train, gen, epoch * steps_per_epoch, steps_per_epoch)
+        sums = run_epoch(net, opt, sched, n, train.batch_size, gen, step, bar)
         history.append(
             {k: v / steps_per_epoch for k, v in sums.items()}
             | {"epoch": epoch + 1, "elapsed_s": round(time.perf_counter() - start, 1)}
@@ -183,6 +160,25 @@ def train_cvae(
         model.save(out / WEIGHTS, record)
         write_atomic(out / HISTORY, json.dumps(history, indent=1) + "\n")
     return model
+
+
+def _cvae_step(net: TrajectoryCVAE, tensors: dict[str, torch.Tensor], weight: torch.Tensor, train: CVAETrainConfig,
+               gen: torch.Generator, first_step: int, steps_per_epoch: int) -> StepFn:  # fmt: skip
+    """The CVAE's step: a rotated batch, the weighted reconstruction and KL (its weight ramped over
+    `kl_warmup_epochs`); `first_step` is the epoch's first global step."""
+
+    def step(idx: torch.Tensor, i: int) -> tuple[torch.Tensor, dict[str, float]]:
+        angle = (torch.rand(len(idx), generator=gen) * 2 - 1) * train.rotation
+        sub = rotate_batch({k: v[idx] for k, v in tensors.items()}, angle)
+        beta = train.beta * min(1.0, (first_step + i) / max(1, train.kl_warmup_epochs * steps_per_epoch))
+        terms = net.loss_terms(sub, gen)
+        w = weight[idx]
+        recon = (terms["recon"] * w).sum() / w.sum()
+        kl = (terms["kl"] * w).sum() / w.sum()
+        loss = recon + beta * kl
+        return loss, {"recon": float(recon.detach()), "kl": float(kl.detach()), "loss": float(loss.detach())}
+
+    return step
 
 
 def _subset_means(rows: list[dict[str, float]], keep: list[bool]) -> dict[str, float]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -229,34 +229,58 @@ def _training_tensors(targets: TargetSet, train: TrainConfig) -> dict[str, torch
     return tensors
 
 
-def _run_epoch(
-    net: PriorNet,
+StepFn = Callable[[torch.Tensor, int], tuple[torch.Tensor, dict[str, float]]]
+"""(batch indices, step within the epoch) -> (the loss to minimise, the terms to log as floats)."""
+
+
+def adamw_schedule(net: torch.nn.Module, lr: float, weight_decay: float, total: int, final_lr_fraction: float,
+                   warmup: int) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:  # fmt: skip
+    """AdamW with the learning rate warmed up over `warmup` steps, then cosine-decayed to `lr * final_lr_fraction`
+    at step `total` (both learned models' schedule)."""
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, final_lr_fraction, warmup))
+    return opt, sched
+
+
+def run_epoch(
+    net: torch.nn.Module,
     opt: torch.optim.Optimizer,
     sched: torch.optim.lr_scheduler.LRScheduler,
-    targets: TargetSet,
-    tensors: dict[str, torch.Tensor],
-    train: TrainConfig,
+    n: int,
+    batch_size: int,
     gen: torch.Generator,
+    step: StepFn,
     bar: tqdm,
 ) -> dict[str, float]:
-    """One pass over the targets in `gen`'s order, one step per batch of `bar`; the summed weighted loss terms."""
-    perm = torch.randperm(len(targets), generator=gen)
-    sums = {"goal": 0.0, "offset": 0.0, "traj": 0.0}
-    for step in bar:
-        idx = perm[step * train.batch_size : (step + 1) * train.batch_size]
-        batch = _sample_batch(targets, tensors, idx, train, gen)
-        terms = loss_terms(net, batch, train, gen)
-        w = batch["weight"]
-        loss = sum(((t * w).sum() / w.sum()) for t in terms.values())
+    """One pass over `n` samples in `gen`'s order, one clipped optimiser step per batch of `bar` (the loop both
+    learned models train with); returns the summed logged terms."""
+    perm = torch.randperm(n, generator=gen)
+    sums: dict[str, float] = {}
+    for i in bar:
+        loss, terms = step(perm[i * batch_size : (i + 1) * batch_size], i)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 5.0)
         opt.step()
         sched.step()
-        for k, t in terms.items():
-            sums[k] += float((t.detach() * w).sum() / w.sum())
-        bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
+        for k, v in terms.items():
+            sums[k] = sums.get(k, 0.0) + v
+        bar.set_postfix({k: f"{v / (i + 1):.3f}" for k, v in sums.items()})
     return sums
+
+
+def _prior_step(net: PriorNet, targets: TargetSet, tensors: dict[str, torch.Tensor], train: TrainConfig,
+                gen: torch.Generator) -> StepFn:  # fmt: skip
+    """The prior's step: sampled partners and rotation, the weighted goal, offset and trajectory losses."""
+
+    def step(idx: torch.Tensor, i: int) -> tuple[torch.Tensor, dict[str, float]]:
+        batch = _sample_batch(targets, tensors, idx, train, gen)
+        terms = loss_terms(net, batch, train, gen)
+        w = batch["weight"]
+        loss = sum(((t * w).sum() / w.sum()) for t in terms.values())
+        return loss, {k: float((t.detach() * w).sum() / w.sum()) for k, t in terms.items()}
+
+    return step
 
 
 def _train(
@@ -274,11 +298,10 @@ def _train(
     gen = torch.Generator().manual_seed(seed)
     torch.manual_seed(seed)  # only for the parameter initialisation below; training draws come from `gen`
     net = PriorNet(config)
-    opt = torch.optim.AdamW(net.parameters(), lr=train.lr, weight_decay=train.weight_decay)
     steps_per_epoch = math.ceil(len(targets) / train.batch_size)
     total = steps_per_epoch * train.epochs
-    warmup = max(1, min(200, total // 20))
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, train.final_lr_fraction, warmup))
+    opt, sched = adamw_schedule(net, train.lr, train.weight_decay, total, train.final_lr_fraction,
+                                max(1, min(200, total // 20)))  # fmt: skip
     history: list[dict[str, float]] = []
     start_epoch, elapsed = 0, 0.0
     ckpt_path = out / CHECKPOINT
@@ -291,13 +314,13 @@ def _train(
         sched.load_state_dict(ckpt["scheduler"])
         gen.set_state(ckpt["generator"])
         start_epoch, history, elapsed = int(ckpt["epoch"]), list(ckpt["history"]), float(ckpt["elapsed_s"])
-    tensors = _training_tensors(targets, train)
+    step = _prior_step(net, targets, _training_tensors(targets, train), train, gen)
     net.train()
     end_epoch = train.epochs if stop_after is None else min(train.epochs, start_epoch + stop_after)
     for epoch in range(start_epoch, end_epoch):
         t0 = time.perf_counter()
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{train.epochs}", disable=not progress)
-        sums = _run_epoch(net, opt, sched, targets, tensors, train, gen, bar)
+        sums = run_epoch(net, opt, sched, len(targets), train.batch_size, gen, step, bar)
         elapsed += time.perf_counter() - t0
         history.append({k: v / steps_per_epoch for k, v in sums.items()} | {"epoch": epoch + 1, "elapsed_s": elapsed})
         ckpt = {
