@@ -169,34 +169,44 @@ def view_points(scenario: Scenario, traffics: list[Traffic]) -> np.ndarray:
     return np.concatenate(pts).astype(np.float64)
 
 
+class _FrameHook:
+    """`run_episode`'s per-frame hook for `record`: opens the renderer after the reset (the simulator's scene is
+    loaded then) and draws one frame per call, marking the first crash."""
+
+    def __init__(self, env, scenario: Scenario, traffic: Traffic, config: RenderConfig, view, stack: ExitStack,
+                 bar=None):  # fmt: skip
+        self.env, self.scenario, self.traffic, self.config, self.view = env, scenario, traffic, config, view
+        self.stack, self.bar = stack, bar
+        self.renderer: SceneRenderer | None = None
+        self.frames: list[np.ndarray] = []
+        self.crash_xy: tuple[float, float] | None = None
+
+    def __call__(self, info: dict[str, Any]) -> None:
+        sim = self.env.sim
+        if self.renderer is None:
+            self.renderer = self.stack.enter_context(SceneRenderer(sim.scene, self.scenario, self.config, self.view))
+            self.frames.append(self.renderer.frame(sim, self.traffic.opponent))
+            return
+        crashed = info["crashed_agents"]
+        if crashed and self.crash_xy is None:
+            a, f = crashed[0], sim.frame
+            self.crash_xy = (0.5 * (sim.ego.x + float(sim.tracks.x[a, f])),
+                             0.5 * (sim.ego.y + float(sim.tracks.y[a, f])))  # fmt: skip
+        self.frames.append(self.renderer.frame(sim, self.traffic.opponent, crashed, self.crash_xy))
+        if self.bar is not None:
+            self.bar.update(1)
+
+
 def record(env, agent, scenario: Scenario, traffic: Traffic, config: RenderConfig, view, bar=None) -> Panel:
     """Drive the episode once (`catbench.bench.protocol.run_episode`), rendering the simulator's state after the
     reset and after every step."""
     from catbench.bench.protocol import run_episode
 
     with ExitStack() as stack:
-        frames: list[np.ndarray] = []
-        state: dict[str, Any] = {"crash_xy": None}
-
-        def on_frame(info: dict[str, Any]) -> None:
-            sim = env.sim
-            if not frames:  # after the reset
-                state["renderer"] = stack.enter_context(SceneRenderer(sim.scene, scenario, config, view))
-                frames.append(state["renderer"].frame(sim, traffic.opponent))
-                return
-            crashed = info["crashed_agents"]
-            if crashed and state["crash_xy"] is None:
-                a, f = crashed[0], sim.frame
-                state["crash_xy"] = (0.5 * (sim.ego.x + float(sim.tracks.x[a, f])),
-                                     0.5 * (sim.ego.y + float(sim.tracks.y[a, f])))  # fmt: skip
-            frames.append(state["renderer"].frame(sim, traffic.opponent, crashed, state["crash_xy"]))
-            if bar is not None:
-                bar.update(1)
-
-        episode = run_episode(env, agent, scenario.scenario_id, traffic.seed, traffic.override, on_frame)
-        backend, gl = state["renderer"].backend, state["renderer"].gl_renderer
-    crashed_agents = tuple(episode.info["crashed_agents"])
-    return Panel(traffic, frames, episode.row, crashed_agents, backend, gl)
+        hook = _FrameHook(env, scenario, traffic, config, view, stack, bar)
+        episode = run_episode(env, agent, scenario.scenario_id, traffic.seed, traffic.override, hook)
+        backend, gl = hook.renderer.backend, hook.renderer.gl_renderer
+    return Panel(traffic, hook.frames, episode.row, tuple(episode.info["crashed_agents"]), backend, gl)
 
 
 def _who(scenario: Scenario, agent: int, opponent: int) -> str:

@@ -6,10 +6,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from catbench.agents import Agent
 from catbench.bench.generation.config import RESULTS, GenerationConfig
 from catbench.bench.generation.records import append_record, episode_record, save_trajectories
+from catbench.bench.protocol import Episode, Round, attack_rounds, generation_attack, run_episode, unit_seeds
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
+from catbench.scenario.types import Scenario, ScenarioError
 
 
 class Worker:
@@ -54,8 +56,6 @@ class Worker:
 
     def run(self, scene_index: int, scenario_id: str, agent_name: str, methods: Sequence[str]) -> list[str]:
         """Run the methods of one (scene, agent) and append each result; returns the methods done."""
-        from catbench.bench.protocol import run_episode, unit_seeds
-
         agent = self.agent(agent_name)
         env = self.env(agent.ego_control)
         scenario = env.load_scenario(scenario_id)
@@ -76,16 +76,18 @@ class Worker:
             done.append(method)
         return done
 
-    def rounds(self, scenario, scene_index: int, agent, agent_name: str, method: str, log) -> tuple[list, Any]:
-        """One method's episode rows against the logged episode `log`, and its last round."""
+    def rounds(self, scenario: Scenario, scene_index: int, agent: Agent, agent_name: str, method: str,
+               log: Episode) -> tuple[list[dict[str, Any]], Round | None]:  # fmt: skip
+        """One method's episode rows against the logged episode `log` (`catbench.bench.protocol`), and its last
+        round."""
         from catbench.adversary.plausibility import plan_plausibility, played_offroad
-        from catbench.bench.protocol import attack_rounds, generation_attack
 
         spec = self.config.spec(method)
         segments = scenario.road_map.edge_segments()
         attack = generation_attack(self.config.seed, scenario.scenario_id, agent_name, method, spec.rounds)
         env = self.env(agent.ego_control)
-        rows, last = [], None
+        rows: list[dict[str, Any]] = []
+        last = None
         for last in attack_rounds(env, agent, scenario, self.generator(method), attack, log):
             row, plan = last.episode.row, last.plan
             plaus = plan_plausibility(scenario, plan, segments)
