@@ -37,9 +37,6 @@ STAGES = ("scenario", "sim", "env", "prior", "adversary", "agents", "train", "be
 BASE = {"__init__", "constants", "geometry", "io", "kinematics", "registry"}
 """Modules below `scenario` (`catbench.X`); `testing` builds scenarios (a `scenario` module), `__main__` runs `cli`."""
 PLACED = {"testing": "scenario", "__main__": "cli"}
-KNOWN_UPWARD = {"catbench.env.drive -> catbench.render.frames"}
-"""Upward imports still to remove: the env's `render_mode` draws with `catbench.render.frames` (which needs only
-the simulator; it belongs below the env)."""
 
 
 def _modules() -> dict[str, Path]:
@@ -130,8 +127,24 @@ def test_a_stage_imports_only_lower_stages():
         return _rank(dst) > _rank(src) or (_rank(dst) == _rank(src) >= 0 and _top(dst) != _top(src))
 
     found = {f"{s} -> {d}" for s, dsts in _graph().items() for d in dsts if upward(s, d)}
-    assert sorted(found - KNOWN_UPWARD) == []
+    assert sorted(found) == []
 
 
 def test_the_cycle_finder_sees_a_circle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_the_env_is_registered_whichever_of_catbench_and_gymnasium_comes_first():
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys, {first}, {second}\n"
+        "import gymnasium as gym\n"
+        "assert 'catbench/CATDrive-v0' in gym.registry\n"
+        "print(type(gym.make('catbench/CATDrive-v0').unwrapped).__name__)\n"
+    )
+    for first, second in (("catbench", "gymnasium"), ("gymnasium", "catbench")):
+        done = subprocess.run([sys.executable, "-c", probe.format(first=first, second=second)],
+                              capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert done.returncode == 0 and done.stdout.strip() == "CATDriveEnv", done.stderr

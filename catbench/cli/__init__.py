@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if wants_rendering(argv):
         # MuJoCo reads MUJOCO_GL when it is imported, and building the parser imports it.
-        from catbench.render.backend import RenderBackendError, configure
+        from catbench.sim.gl_backend import RenderBackendError, configure
 
         try:
             configure()

@@ -50,11 +50,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from catbench.render.backend import RenderBackendError
     from catbench.render.episode import EpisodeSpec, render_episode
-    from catbench.render.frames import RenderConfig
     from catbench.render.video import VIDEO_SUFFIXES
     from catbench.scenario.default import resolve_bank
+    from catbench.sim.frames import RenderConfig
+    from catbench.sim.gl_backend import RenderBackendError
 
     if args.out.suffix.lower() not in VIDEO_SUFFIXES:
         print(f"error: --out must end in {' or '.join(VIDEO_SUFFIXES)}, got {args.out}", file=sys.stderr)

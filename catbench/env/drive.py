@@ -359,7 +359,7 @@ class CATDriveEnv(gym.Env):
         if self.scenario is None:
             raise gym.error.ResetNeeded("Cannot call env.render() before calling env.reset()")
         if self._renderer is None:
-            from catbench.render.frames import RenderConfig, SceneRenderer, frame_view
+            from catbench.sim.frames import RenderConfig, SceneRenderer, frame_view
 
             s, tracks, config = self.scenario, self.sim.tracks, RenderConfig()
             ego = np.stack([s.x[s.sdc][s.valid[s.sdc]], s.y[s.sdc][s.valid[s.sdc]]], axis=1)

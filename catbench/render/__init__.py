@@ -1,6 +1,6 @@
 """Offscreen rendering of episodes (`python -m catbench render`, `bench generation --videos N`).
 
-The package imports nothing heavy: `catbench.render.backend` must be usable before mujoco is imported, because
+The package imports nothing heavy: `catbench.sim.gl_backend` must be usable before mujoco is imported, because
 MuJoCo reads `MUJOCO_GL` at import. The rendering API is reached through these lazily imported names:
 `EpisodeSpec`, `RenderConfig`, `render_episode` (one episode, or a logged/generated pair side by side) and
 `render_results` (the first N episodes of a results folder).
@@ -14,7 +14,7 @@ _LAZY = {
     "EpisodeSpec": "catbench.render.episode",
     "RenderResult": "catbench.render.episode",
     "render_episode": "catbench.render.episode",
-    "RenderConfig": "catbench.render.frames",
+    "RenderConfig": "catbench.sim.frames",
     "render_results": "catbench.render.results",
 }
 

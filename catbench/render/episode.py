@@ -20,10 +20,10 @@ import numpy as np
 
 from catbench.bench.generation import METHODS, MethodSpec
 from catbench.bench.metrics import EpisodeRow
-from catbench.render.frames import RenderConfig, SceneRenderer, frame_view
 from catbench.render.overlay import Caption, annotate, side_by_side
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import AgentType, Scenario
+from catbench.sim.frames import RenderConfig, SceneRenderer, frame_view
 
 PROTOCOLS = ("generation", "eval")
 

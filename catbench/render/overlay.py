@@ -13,7 +13,7 @@ from functools import cache
 
 import numpy as np
 
-from catbench.render.frames import CRASH_RGBA, EGO_RGBA, OPPONENT_RGBA, OUTSIDE_RGBA, VEHICLE_RGBA, VRU_RGBA
+from catbench.sim.frames import CRASH_RGBA, EGO_RGBA, OPPONENT_RGBA, OUTSIDE_RGBA, VEHICLE_RGBA, VRU_RGBA
 
 BORDER = 6
 """Width (px) of the magenta border on frames at and after the crash."""

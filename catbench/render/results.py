@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from catbench.render.episode import EpisodeSpec, render_episode
-from catbench.render.frames import RenderConfig
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
+from catbench.sim.frames import RenderConfig
 
 VIDEOS = "videos"
 

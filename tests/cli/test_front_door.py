@@ -110,7 +110,7 @@ def test_lazy_top_level_help_is_the_full_parsers():
     assert build_parser(commands=[]).format_help() == build_parser().format_help()
 
 
-HEAVY = ("mujoco", "torch")
+HEAVY = ("mujoco", "torch", "gymnasium")
 
 PROBE = """
 import sys
@@ -124,20 +124,10 @@ print("imported:" + ",".join(m for m in {modules!r} if m in sys.modules))
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["--version"], ["eval", "--help"]])
-def test_help_and_version_do_not_import_mujoco_or_torch(argv):
+def test_help_and_version_do_not_import_mujoco_torch_or_gymnasium(argv):
     code = PROBE.format(argv=argv, modules=HEAVY)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.splitlines()[-1] == "imported:"
-
-
-@pytest.mark.xfail(
-    strict=True,
-    reason="catbench/__init__.py imports gymnasium to register the env; it needs a lazy registration (issue 19)",
-)
-def test_help_does_not_import_gymnasium():
-    code = PROBE.format(argv=["--version"], modules=("gymnasium",))
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.stdout.splitlines()[-1] == "imported:"
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from catbench.env.drive import CATDriveEnv
-from catbench.render import backend
+from catbench.sim import gl_backend as backend
 
 
 def test_step_after_the_episode_ended_says_to_reset(synthetic_bank) -> None:

@@ -15,9 +15,9 @@ import sys
 import numpy as np
 import pytest
 
-from catbench.render import backend
-from catbench.render.frames import CRASH_RGBA, RenderConfig, frame_view
 from catbench.render.overlay import BORDER, Caption, annotate
+from catbench.sim import gl_backend as backend
+from catbench.sim.frames import CRASH_RGBA, RenderConfig, frame_view
 
 SIZE = (320, 240)
 

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from catbench.render.backend import RenderBackendError, active, is_software
 from catbench.scenario.types import AgentType, Scenario
 from catbench.sim.compiler import GEOM_EGO, GROUP_AGENT, GROUP_CURB, GROUP_EGO, GROUP_VISUAL, CompiledScene
+from catbench.sim.gl_backend import RenderBackendError, active, is_software
 from catbench.sim.simulation import Simulation
 
 CAMERAS = ("topdown", "chase")
