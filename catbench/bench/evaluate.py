@@ -285,11 +285,11 @@ def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
     write_atomic(out / "summary.json", (json.dumps(nan_to_none(dict(record)), indent=1) + "\n").encode())
 
 
-def table2_markdown(summaries: Mapping[str, Mapping[str, Any]], n_scenes: int) -> str:
+def table2_markdown(summaries: Mapping[str, Mapping[str, Any]], n_scenes: int, split: str = "test") -> str:
     """A Table-2-shaped markdown table of evaluated policies: per policy (name -> `summarize` output) and setting,
     route completion, crash, out-of-road and success rates in per cent."""
     lines = [
-        f"Shipped policies in the two settings of `eval` ({n_scenes} test scenes; safety-critical = CAT (N=1) "
+        f"Shipped policies in the two settings of `eval` ({n_scenes} {split} scenes; safety-critical = CAT (N=1) "
         "against the policy's own logged-traffic rollout):",
         "",
         "| Policy | Setting | Route completion | Crash rate | Out of road | Success |",

@@ -17,6 +17,7 @@ import numpy as np
 
 from catbench.agents import Agent, get_agent
 from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow, summarize
+from catbench.bench.protocol import run_episode
 from catbench.env.drive import CATDriveEnv, DriveConfig, TrafficProvider
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
@@ -36,19 +37,6 @@ class RolloutResult:
 def episode_seeds(seed: int, n: int) -> list[int]:
     """Per-episode seeds: the first n draws of `default_rng(seed)` (a prefix of every longer run's seeds)."""
     return [int(s) for s in np.random.default_rng(seed).integers(0, 2**31 - 1, size=n)]
-
-
-def run_episode(
-    env: CATDriveEnv, agent: Agent, scenario_id: str, seed: int, options: Mapping[str, Any] | None = None
-) -> EpisodeRow:
-    """One episode of `agent` on `scenario_id`; returns its row."""
-    obs, info = env.reset(seed=seed, options={"scenario_id": scenario_id, **(options or {})})
-    agent.reset(env, seed)
-    done = False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(agent.act(obs, env))
-        done = terminated or truncated
-    return EpisodeRow.from_info(info)
 
 
 def rollout(
@@ -83,7 +71,7 @@ def rollout(
 
             bar = tqdm(total=len(ids), desc=f"{agent.name or 'agent'} rollout", unit="scene", leave=False)
         for scenario_id, episode_seed in zip(ids, seeds, strict=True):
-            rows.append(run_episode(env, agent, scenario_id, episode_seed))
+            rows.append(run_episode(env, agent, scenario_id, episode_seed, None).row)
             if bar is not None:
                 bar.update(1)
             elif callable(progress):

@@ -104,6 +104,7 @@ def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"
         raise ScenarioError(str(err)) from None  # a usage error: exit 2
     out = args.out or default_out(resolved.bank.sha256, args.split, args.seed, prefix)
     print(f"output: {out}", file=sys.stderr)
+    print_resumed(Path(out), config, resolved.bank.ids(args.split)[: args.limit])
     return run_generation(
         resolved.bank,
         out,
@@ -112,6 +113,16 @@ def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"
         bank_origin=resolved.origin,
         progress=not args.no_progress,
     )
+
+
+def print_resumed(out: Path, config, scenario_ids, hint: str = "", to_stdout: bool = False) -> None:
+    """Say that a rerun resumes and how much of the folder it keeps (it reruns only the rest)."""
+    from catbench.bench.run_summary import kept_results
+
+    kept, needed = kept_results(out, config, scenario_ids)
+    if kept:
+        print(f"resuming {out}: {kept} of {needed} results kept, {needed - kept} to run{hint}",
+              file=sys.stdout if to_stdout else sys.stderr)  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:

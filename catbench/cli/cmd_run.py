@@ -123,15 +123,12 @@ def _config(args: argparse.Namespace, n_scenes: int):
 
 def _out(args: argparse.Namespace, resolved, config, ids) -> Path:
     """The results folder, emptied with --fresh; a resumed one says how much of it is kept."""
-    from catbench.bench.run_summary import kept_results
-    from catbench.cli.bench_generation import default_out
+    from catbench.cli.bench_generation import default_out, print_resumed
 
     out = Path(args.out) if args.out else default_out(resolved.bank.sha256, args.split, args.seed, prefix="run")
     if args.fresh:
         shutil.rmtree(out, ignore_errors=True)
-    kept, needed = kept_results(out, config, ids)
-    if kept:
-        print(f"resuming {out}: {kept} of {needed} results kept, {needed - kept} to run (--fresh starts over)")
+    print_resumed(out, config, ids, " (--fresh starts over)", to_stdout=True)
     return out
 
 
@@ -179,4 +176,4 @@ def shipped_policies_table(bank, seed: int, limit: int | None, notes: list[str],
 
     summaries, n_scenes, missing = shipped_policy_summaries(bank, split, seed, limit)
     notes.extend(missing)
-    return table2_markdown(summaries, n_scenes) if summaries else ""
+    return table2_markdown(summaries, n_scenes, split) if summaries else ""

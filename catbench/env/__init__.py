@@ -8,7 +8,7 @@ env = gym.make("catbench/CATDrive-v0", bank="/path/to/bank", split="train")
 
 from catbench import ENV_ID
 from catbench.env.drive import CATDriveEnv, DriveConfig, default_config, uniform_sampler
-from catbench.env.traffic import AgentFuture, TrafficOverride, apply_traffic
+from catbench.scenario.traffic import AgentFuture, TrafficOverride, apply_traffic
 
 __all__ = [
     "ENV_ID",

@@ -14,9 +14,9 @@ import gymnasium as gym
 import numpy as np
 
 from catbench.constants import N_FRAMES
-from catbench.env.traffic import TrafficOverride
 from catbench.scenario.bank import Bank
 from catbench.scenario.default import resolve_bank
+from catbench.scenario.traffic import TrafficOverride
 from catbench.scenario.types import Scenario, ScenarioError
 from catbench.sim.compiler import SceneCache
 from catbench.sim.route import ARRIVAL_COMPLETION

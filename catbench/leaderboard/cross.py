@@ -17,6 +17,7 @@ from pathlib import Path
 
 from catbench.leaderboard.board import CROSS_FILE, load_submissions
 from catbench.leaderboard.schema import CrossCell, CrossMatrix, GeneratorSubmission, PolicySubmission
+from catbench.leaderboard.verify import check_parameters, generator_spec
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 
@@ -51,12 +52,11 @@ def cross_cell(
     from catbench.bench.episodes import load_episodes
     from catbench.bench.generation import GenerationConfig, run_generation
     from catbench.bench.stats import wilson_interval
-    from catbench.leaderboard.verify import _check_parameters, _generator_spec
 
-    spec, custom = _generator_spec(dict(gen.method.parameters))
+    spec, custom = generator_spec(dict(gen.method.parameters))
     config = GenerationConfig(split=gen.benchmark.split, agents=(agent,), methods=(spec.name,), seed=seed,
                               limit=limit, workers=1, custom_methods={spec.name: spec} if custom else {})  # fmt: skip
-    _check_parameters(gen, dataclasses.replace(config, agents=tuple(gen.metrics.agents)).validate())
+    check_parameters(gen, dataclasses.replace(config, agents=tuple(gen.metrics.agents)).validate())
     with tempfile.TemporaryDirectory(prefix="catbench-cross-") as tmp:
         run_generation(bank, tmp, config.validate(), progress=True)
         table = load_episodes(tmp)

@@ -31,7 +31,7 @@ from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 
 
-def _generator_spec(params: dict[str, Any]):
+def generator_spec(params: dict[str, Any]):
     """The submission's method as a `MethodSpec`: a benchmark method checked against this checkout's options, or
     a registry / `module:attr` generator with the submitted options."""
     from catbench.adversary.registry import GENERATORS, register_generator
@@ -51,7 +51,7 @@ def _generator_spec(params: dict[str, Any]):
     return METHODS.get(name) or MethodSpec(name, generator, options, rounds, name), name not in METHODS
 
 
-def _check_parameters(sub: GeneratorSubmission, config) -> None:
+def check_parameters(sub: GeneratorSubmission, config) -> None:
     """Refuse a re-run that would not run what was submitted: other options or other weight files."""
     from catbench.bench.generation import generator_options, weight_digests
 
@@ -71,7 +71,7 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
     from catbench.bench.episodes import load_episodes
     from catbench.bench.generation import GenerationConfig, run_generation
 
-    spec, custom = _generator_spec(dict(sub.method.parameters))
+    spec, custom = generator_spec(dict(sub.method.parameters))
     agents = tuple(sub.method.parameters.get("agents") or sub.metrics.agents)
     config = GenerationConfig(
         split=sub.benchmark.split,
@@ -82,7 +82,7 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
         workers=workers,
         custom_methods={spec.name: spec} if custom else {},
     )
-    _check_parameters(sub, config.validate())
+    check_parameters(sub, config.validate())
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="catbench-verify-") as tmp:
         run_generation(bank, tmp, config, progress=True)

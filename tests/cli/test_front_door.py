@@ -136,3 +136,12 @@ def test_eval_help_shows_a_single_percent(capsys):
         main(["eval", "--help"])
     out = capsys.readouterr().out
     assert "95 %" in out and "%%" not in out
+
+
+def test_a_resumed_bench_generation_says_how_much_it_kept(synthetic_bank, tmp_path, capsys):
+    args = ["bench", "generation", "--bank", str(synthetic_bank.path), "--agents", "replay", "--methods", "raw,rule",
+            "--limit", "1", "--workers", "1", "--no-progress", "--out", str(tmp_path / "gen")]  # fmt: skip
+    assert main(args) == 0
+    assert "resuming" not in capsys.readouterr().err
+    assert main(args) == 0
+    assert f"resuming {tmp_path / 'gen'}: 2 of 2 results kept, 0 to run" in capsys.readouterr().err

@@ -8,8 +8,8 @@ import pytest
 
 import catbench.env
 from catbench.env import CATDriveEnv, TrafficOverride, default_config
-from catbench.env.traffic import AgentFuture
 from catbench.scenario.bank import Bank, write_bank
+from catbench.scenario.traffic import AgentFuture
 from catbench.scenario.types import ScenarioError
 from catbench.testing import constant_track, handmade_scenario
 

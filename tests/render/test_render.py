@@ -142,7 +142,7 @@ def _ego_centroid(frame: np.ndarray) -> np.ndarray:
 def test_render_clip_shows_the_simulated_episode(synthetic_bank, tmp_path) -> None:
     _require_backend()
     from catbench.agents import get_agent
-    from catbench.bench.rollout import run_episode
+    from catbench.bench.protocol import run_episode
     from catbench.env.drive import CATDriveEnv
     from catbench.render.episode import EpisodeSpec, episode_traffic
 
@@ -153,7 +153,7 @@ def test_render_clip_shows_the_simulated_episode(synthetic_bank, tmp_path) -> No
     agent = get_agent("replay")
     env = CATDriveEnv(synthetic_bank, split=None, ego_control="replay", scenario_ids=[sid])
     _, generated = episode_traffic(env, agent, synthetic_bank.load(sid), EpisodeSpec(sid, "replay", "rule", 0))
-    row = run_episode(env, agent, sid, generated.seed, {"traffic": generated.override})
+    row = run_episode(env, agent, sid, generated.seed, generated.override).row
     assert row.crashed, "the rule-based attack must crash the replayed ego in this scene"
     crash = meta["panels"][0]["crash_video_frame"]
     assert crash == row.first_crash_frame
