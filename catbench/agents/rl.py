@@ -138,6 +138,25 @@ class TD3Agent(Agent):
         return self.deterministic_actions(observation[None])[0]
 
 
+def export_actor(policy: str | Path, out: str | Path) -> Path:
+    """Write the actor of an SB3 TD3 `.zip` alone (its `actor.mu.*` tensors as `policy.pth`): all that `TD3Agent`
+    loads, about 0.35 MB at 256-256 against the full file's 4.3 MB of critics, targets and optimiser state, so a
+    run's policy can ship beside its record. The archive is byte-identical for the same weights (fixed entry
+    time), so its sha256 names the weights."""
+    import io
+    import zipfile
+
+    actor = {f"actor.mu.{k}": v.clone() for k, v in TD3Agent(policy).actor.state_dict().items()}
+    buffer = io.BytesIO()
+    torch.save(actor, buffer)
+    info = zipfile.ZipInfo("policy.pth", date_time=(1980, 1, 1, 0, 0, 0))
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr(info, buffer.getvalue(), compress_type=zipfile.ZIP_DEFLATED)
+    return path
+
+
 def shipped_path(name: str) -> Path:
     """The shipped agent `name`'s policy file: its variable in `SHIPPED_ENV_VARS` if set, else the committed
     `assets/agents/<name>/policy.zip`."""

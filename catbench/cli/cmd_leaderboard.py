@@ -3,6 +3,7 @@
     leaderboard submit --results DIR --name NAME [--track T]   # a submission per method from benchmark output
     leaderboard validate FILE...                               # every problem with its JSON path; exit 1 if any
     leaderboard verify FILE [--limit N] [--write]              # re-run the entry, compare episode by episode
+    leaderboard export-actor --policy ZIP --out ZIP            # a TD3 policy's actor alone (what eval loads)
     leaderboard render                                         # leaderboard/README.md and index.html
     leaderboard cross --limit N                                # every generator vs every policy submission
 
@@ -65,17 +66,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--url", default=None)
     _add_root(p)
     p.add_argument("--out", type=Path, default=None, help="folder for the files (default ROOT/submissions/TRACK)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing entry of the same name")
+    _add_banks(p)
     p.set_defaults(func=_submit)
 
     p = actions.add_parser("validate", help="check submission files; prints every problem with its JSON path")
     p.add_argument("files", nargs="+", type=Path, metavar="FILE")
+    p.add_argument("--max-mb", type=_positive, default=50, help="refuse larger files (default %(default)s MB)")
     _add_banks(p)
     p.set_defaults(func=_validate)
+
+    p = actions.add_parser("export-actor", help="write a TD3 policy's actor alone: what eval and verify load")
+    p.add_argument("--policy", type=Path, required=True, help="an SB3 TD3 .zip (train's OUT/policy.zip)")
+    p.add_argument("--out", type=Path, required=True, help="the actor-only .zip to write")
+    p.set_defaults(func=_export_actor)
 
     p = actions.add_parser("verify", help="re-run a submission and compare its episodes one by one")
     p.add_argument("file", type=Path, metavar="FILE")
     p.add_argument("--limit", type=_positive, default=None, help="re-run only the first N scenes")
-    p.add_argument("--write", action="store_true", help="mark the file verified when the full re-run agrees")
+    p.add_argument("--write", action="store_true", help="mark the file verified when the re-run agrees (the record "
+                   "states the scenes and seeds re-run)")
     p.add_argument("--workers", type=_positive, default=1, help="processes (default 1)")
     _add_banks(p)
     p.set_defaults(func=_verify)
@@ -112,7 +122,6 @@ def resolve_banks(paths: list[str]):
 
 
 def _submit(args: argparse.Namespace) -> int:
-    from catbench.leaderboard.board import write_submission
     from catbench.leaderboard.policy import is_sweep_output, policy_submission, sweep_submissions
     from catbench.leaderboard.submit import detect_track, generator_submissions
 
@@ -137,34 +146,72 @@ def _submit(args: argparse.Namespace) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     out = args.out or args.root / "submissions" / track
+    banks = resolve_banks(args.bank)
     for sub in subs:
-        print(f"wrote {write_submission(sub, out)}")
+        print(f"wrote {_write_checked(sub, out, banks, args.force)}")
     return 0
 
 
+def _write_checked(sub, folder: Path, banks, force: bool) -> Path:
+    """Write a submission only when it validates and would not replace an entry unasked (`--force`)."""
+    from catbench.leaderboard.board import write_submission
+    from catbench.leaderboard.checks import capped, check_submission
+
+    path = folder / f"{sub.method.name}.json"
+    if path.exists() and not force:
+        raise ScenarioError(f"{path} exists (status {_status(path)}); pass --force to overwrite it")
+    problems = check_submission(sub, banks, path)
+    if problems:
+        raise ScenarioError(f"{path}: not written, it would not validate:\n" + "\n".join(capped(problems)))
+    return write_submission(sub, folder)
+
+
+def _status(path: Path) -> str:
+    import json
+
+    try:
+        return str(json.loads(path.read_text()).get("status"))
+    except (OSError, ValueError, AttributeError):
+        return "unreadable"
+
+
 def _validate(args: argparse.Namespace) -> int:
-    from catbench.leaderboard.checks import check_file
+    from catbench.leaderboard.checks import capped, check_file
 
     banks = resolve_banks(args.bank)
-    bad = 0
+    bad, unreadable = 0, 0
     for path in args.files:
-        _, problems = check_file(path, banks)
-        for problem in problems:
-            print(f"{path}: {problem}")
+        try:
+            _, problems = check_file(path, banks, max_bytes=args.max_mb * 1_000_000)
+        except ScenarioError as err:
+            print(f"error: {err}", file=sys.stderr)
+            unreadable += 1
+            continue
+        for line in capped(problems):
+            print(f"{path}: {line}")
         bad += bool(problems)
         if not problems:
             print(f"{path}: ok")
-    if bad:
-        print(f"{bad} of {len(args.files)} file(s) invalid", file=sys.stderr)
-    return 1 if bad else 0
+    if bad or unreadable:
+        print(f"{bad + unreadable} of {len(args.files)} file(s) invalid", file=sys.stderr)
+    return 2 if unreadable else (1 if bad else 0)
+
+
+def _export_actor(args: argparse.Namespace) -> int:
+    from catbench.agents.rl import export_actor
+    from catbench.leaderboard.trust import file_sha256
+
+    try:
+        path = export_actor(args.policy, args.out)
+    except FileNotFoundError as err:
+        raise ScenarioError(f"--policy: {err}") from None
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, sha256 {file_sha256(path)})")
+    return 0
 
 
 def _verify(args: argparse.Namespace) -> int:
     from catbench.leaderboard.verify import verify_file
 
-    if args.write and args.limit is not None:
-        print("error: --write needs the full re-run (drop --limit)", file=sys.stderr)
-        return 2
     report = verify_file(args.file, resolve_banks(args.bank), limit=args.limit, workers=args.workers, write=args.write)
     print(report.text(), end="")
     return 0 if report.agrees else 1

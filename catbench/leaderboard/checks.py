@@ -1,12 +1,16 @@
 """`leaderboard validate`: every problem of a submission file, each with its JSON path.
 
 Beyond the schema (`catbench.leaderboard.schema`), a submission must be consistent with itself and with its bank:
+- the file is at most `MAX_BYTES` (else, or when it is missing or nested too deeply, `ScenarioError` naming it);
 - each (scenario, agent, seed) — policy: (scenario, seed, setting) — appears once, every agent / seed / setting covers
   the same scenarios, `n_scenarios` counts them, episode seeds are among `seeds`;
+- every episode row holds together (attack success iff an ego crash at frame >= 11, a crash partner iff a crash,
+  an adversary crash only in a successful attack; policy: success only at arrival);
 - every aggregate in `metrics` equals the one recomputed from `episodes` (`catbench.leaderboard.aggregate`);
 - `benchmark.bank_sha256` is the sha256 of one of the banks named (`--bank` / `$CATBENCH_SCENARIOS`, whose
   manifest must hash to it) and the episodes cover exactly that bank's split;
-- `status` "verified" comes with its `verification` record, "self-reported" without one;
+- every file it names is inside the repository with its sha256, and a `verified` record matches the entry as it
+  is now (`catbench.leaderboard.trust`);
 - inside `leaderboard/submissions/<track>/`, the file is `<method.name>.json` in its track's folder.
 """
 
@@ -15,28 +19,18 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 from pydantic import ValidationError
 
 from catbench.leaderboard import aggregate
-from catbench.leaderboard.schema import SUBMISSION, TRACKS, GeneratorSubmission, PolicySubmission
+from catbench.leaderboard.common import Problem
+from catbench.leaderboard.schema import SUBMISSION, TRACKS, GeneratorEpisode, GeneratorSubmission, PolicySubmission
 from catbench.scenario.bank import Bank, bank_sha256
+from catbench.scenario.types import ScenarioError
 
 Submission = GeneratorSubmission | PolicySubmission
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
-
-
-@dataclass(frozen=True)
-class Problem:
-    """One thing wrong with a file: where (a JSON path, "$" the whole document) and what."""
-
-    path: str
-    message: str
-
-    def __str__(self) -> str:
-        return f"{self.path}: {self.message}"
 
 
 def json_path(loc: Iterable[int | str]) -> str:
@@ -63,20 +57,39 @@ def schema_problems(err: ValidationError) -> list[Problem]:
     return problems
 
 
-def parse(path: Path) -> tuple[Submission | None, list[Problem]]:
-    """The submission of a file, or None and the problems that stop it from being one."""
+MAX_BYTES = 50_000_000
+"""The largest submission file read (`validate --max-mb`): the WOMD Table-2 entries are about 0.15 MB."""
+MAX_PROBLEMS = 50
+"""Problems listed per file; the rest are counted (a hostile file can have one per episode)."""
+
+
+def parse(path: Path, max_bytes: int = MAX_BYTES) -> tuple[Submission | None, list[Problem]]:
+    """The submission of a file, or None and the schema problems that stop it from being one. A file that cannot
+    be read as JSON at all (missing, over `max_bytes`, not UTF-8, nested too deeply) raises `ScenarioError` naming
+    it: that is bad input to the command, not a problem of a submission."""
     try:
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise ScenarioError(f"{path}: {size / 1e6:.1f} MB, over the {max_bytes / 1e6:.0f} MB limit (--max-mb)")
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as err:
-        return None, [Problem("$", f"cannot read {path} ({err})")]
+        raise ScenarioError(f"{path}: cannot read ({err})") from None
     try:
         json.loads(text)
     except json.JSONDecodeError as err:
         return None, [Problem("$", f"invalid JSON ({err})")]
+    except RecursionError:
+        raise ScenarioError(f"{path}: JSON nested too deeply to be a submission") from None
     try:
         return SUBMISSION.validate_json(text), []
     except ValidationError as err:
         return None, schema_problems(err)
+
+
+def capped(problems: Sequence[Problem], limit: int = MAX_PROBLEMS) -> list[str]:
+    """The first `limit` problems as lines, then how many more there are."""
+    lines = [str(p) for p in problems[:limit]]
+    return lines + ([f"$: ... and {len(problems) - limit} more problems"] if len(problems) > limit else [])
 
 
 def _unit_problems(sub: Submission, keys: Sequence[str], groups: Sequence[str]) -> list[Problem]:
@@ -112,6 +125,33 @@ def _unit_problems(sub: Submission, keys: Sequence[str], groups: Sequence[str]) 
     return problems
 
 
+def _episode_problems(sub: Submission) -> list[Problem]:
+    """Rows that contradict themselves (the aggregates are recomputed from them, so they must hold together)."""
+    from catbench.bench.generation.config import FIRST_ATTACK_FRAME
+    from catbench.sim.route import ARRIVAL_COMPLETION
+
+    problems = []
+    for i, e in enumerate(sub.episodes):
+        where = f"$.episodes[{i}]"
+        if isinstance(e, GeneratorEpisode):
+            if e.adversary_crash and not e.attack_success:
+                problems.append(Problem(f"{where}.adversary_crash", "true although attack_success is false"))
+            if e.attack_success != (e.first_crash_frame >= FIRST_ATTACK_FRAME):
+                problems.append(Problem(f"{where}.attack_success", f"{e.attack_success}, but first_crash_frame is "
+                                        f"{e.first_crash_frame} (success: an ego crash at frame >= "
+                                        f"{FIRST_ATTACK_FRAME})"))  # fmt: skip
+            if (e.first_crash_frame == -1) != (e.crashed_with == ""):
+                problems.append(Problem(f"{where}.crashed_with", f"{e.crashed_with!r} disagrees with "
+                                        f"first_crash_frame {e.first_crash_frame}"))  # fmt: skip
+        else:
+            if e.is_success and e.route_completion < ARRIVAL_COMPLETION - 1e-6:
+                problems.append(Problem(f"{where}.is_success", f"true at route completion {e.route_completion} "
+                                        f"(arrival: >= {ARRIVAL_COMPLETION})"))  # fmt: skip
+            if e.speed_ratio is not None and (e.mean_speed is None or e.logged_mean_speed is None):
+                problems.append(Problem(f"{where}.speed_ratio", "set although a mean speed is null"))
+    return problems
+
+
 def _aggregate_problems(sub: Submission) -> list[Problem]:
     episodes = aggregate.frame(sub.episodes)
     if isinstance(sub, GeneratorSubmission):
@@ -119,9 +159,6 @@ def _aggregate_problems(sub: Submission) -> list[Problem]:
         extra = sorted(set(episodes["agent"]) - set(agents))
         problems = [Problem("$.metrics.agents", f"episodes of agent {a!r} have no metrics") for a in extra]
         recomputed = aggregate.generator_metrics(episodes, agents)
-        for i, e in enumerate(sub.episodes):
-            if e.adversary_crash and not e.attack_success:
-                problems.append(Problem(f"$.episodes[{i}].adversary_crash", "true although attack_success is false"))
     else:
         problems = [Problem("$.metrics", f"no {s} episodes") for s in ("log_replay", "safety_critical")
                     if not (episodes["setting"] == s).any()]  # fmt: skip
@@ -164,27 +201,26 @@ def _place_problems(sub: Submission, path: Path) -> list[Problem]:
     return problems
 
 
-def check_submission(sub: Submission, banks: Sequence[Bank], path: Path | None = None) -> list[Problem]:
-    """Every consistency problem of a schema-valid submission (see the module docstring)."""
+def check_submission(sub: Submission, banks: Sequence[Bank] | None, path: Path | None = None) -> list[Problem]:
+    """Every consistency problem of a schema-valid submission (see the module docstring); `banks` None skips the
+    bank checks (`render` of an entry whose bank is not here)."""
+    from catbench.leaderboard.trust import path_problems, verification_problems
+
     if isinstance(sub, GeneratorSubmission):
         problems = _unit_problems(sub, ("scenario_id", "agent", "seed"), ("agent", "seed"))
     else:
         problems = _unit_problems(sub, ("scenario_id", "seed", "setting"), ("seed", "setting"))
-    problems += _aggregate_problems(sub)
-    problems += _bank_problems(sub, banks)
-    if (sub.status == "verified") != (sub.verification is not None):
-        problems.append(
-            Problem(
-                "$.verification",
-                f"status {sub.status!r} needs verification to be {'a record' if sub.status == 'verified' else 'null'}",
-            )
-        )
+    problems += _episode_problems(sub) + _aggregate_problems(sub)
+    problems += _bank_problems(sub, banks) if banks is not None else []
+    problems += path_problems(sub) + verification_problems(sub)
     return problems + (_place_problems(sub, path) if path is not None else [])
 
 
-def check_file(path: Path, banks: Sequence[Bank]) -> tuple[Submission | None, list[Problem]]:
+def check_file(
+    path: Path, banks: Sequence[Bank] | None, max_bytes: int = MAX_BYTES
+) -> tuple[Submission | None, list[Problem]]:
     """The submission of a file and all its problems (schema first: a file that fails it is not checked further)."""
-    sub, problems = parse(path)
+    sub, problems = parse(path, max_bytes)
     if sub is None:
         return None, problems
     return sub, check_submission(sub, banks, path)

@@ -20,6 +20,9 @@ from catbench.scenario.types import ScenarioError
 
 MIN_IDENTICAL = 0.99
 """The share of a re-run's episodes that must be identical for it to agree (`catbench.leaderboard.verify`)."""
+FLOAT_TOLERANCE = 1e-5
+"""Absolute difference under which two episode floats are the same: `episodes.csv` keeps 6 significant digits and
+CPUs differ in the last one (route completion 0.951215 on an AMD EPYC, 0.951216 on an Intel Xeon)."""
 
 
 def _version(package: str) -> str | None:
@@ -70,6 +73,17 @@ def read_json(path: Path) -> dict[str, Any]:
 
 
 @dataclass(frozen=True)
+class Problem:
+    """One thing wrong with a file: where (a JSON path, "$" the whole document) and what."""
+
+    path: str
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}"
+
+
+@dataclass(frozen=True)
 class AggregateCheck:
     name: str
     claimed: float
@@ -92,6 +106,10 @@ class VerifyReport:
     aggregates: list[AggregateCheck] = field(default_factory=list)
     elapsed_s: float = 0.0
     written: bool = False
+    scenes: int = 0
+    seeds: list[int] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    """Seeds not re-run and why (a policy file that is not shipped)."""
 
     @property
     def agrees(self) -> bool:
@@ -102,6 +120,7 @@ class VerifyReport:
         lines = [f"{self.file}: {self.n_identical} of {self.n_episodes} episodes identical "
                  f"({100 * self.n_identical / max(self.n_episodes, 1):.1f} %; needed {100 * MIN_IDENTICAL:.0f} %), "
                  f"re-run in {self.elapsed_s:.1f} s"]  # fmt: skip
+        lines += [f"  skipped: {s}" for s in self.skipped]
         lines += [f"  differs: {d}" for d in self.differing]
         for a in self.aggregates:
             mark = "inside" if a.inside else "OUTSIDE"
@@ -112,6 +131,8 @@ class VerifyReport:
 
 
 def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and abs(a - b) <= FLOAT_TOLERANCE:
+        return True
     return bool(a == b) or (pd.isna(a) and pd.isna(b))
 
 

@@ -10,7 +10,6 @@ The matrix is written to `ROOT/cross.json` (`CrossMatrix`), which `leaderboard r
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,15 +26,15 @@ def policy_agent(sub: PolicySubmission, root: Path) -> str:
     "leaderboard:<name>" once its sha256 matches the submission's."""
     from catbench.agents import agent_names, register_agent
     from catbench.agents.rl import TD3Agent
+    from catbench.leaderboard.trust import file_sha256, repo_path
 
     agent = sub.method.parameters.get("agent")
     if isinstance(agent, str) and agent in agent_names():
         return agent
     if sub.artifacts.path is None or sub.artifacts.sha256 is None:
         raise ScenarioError(f"policy {sub.method.name}: needs method.parameters.agent or artifacts.path and sha256")
-    path = Path(sub.artifacts.path)
-    path = path if path.is_absolute() else root.parent / path
-    digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    path = repo_path(sub.artifacts.path, f"policy {sub.method.name}: $.artifacts.path")
+    digest = file_sha256(path) if path.is_file() else None
     if digest != sub.artifacts.sha256:
         raise ScenarioError(f"policy {sub.method.name}: {path} has sha256 {digest}, the submission says "
                             f"{sub.artifacts.sha256}")  # fmt: skip

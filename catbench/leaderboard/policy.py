@@ -3,13 +3,14 @@
 One `eval --out DIR` folder is one seed; `submit --results DIR1 --results DIR2 ...` merges the seeds of one policy
 (the same policy file or registered agent, bank and split) into one submission. For a `bench training` sweep, a
 pipeline's submission is the `eval` of each run's final `runs/<pipeline>-s<seed>/policy.zip` with `--seed <seed>`
-(the sweep's own evaluations keep summaries, not episodes). `verify` re-evaluates every seed with
-`catbench.bench.evaluate.evaluate` (the code of `eval`), after checking each policy file against its sha256.
+(the sweep's own evaluations keep summaries, not episodes). A policy file must lie inside the repository (an
+actor-only copy, `leaderboard export-actor`, is what `eval` needs); `path: null` marks a seed whose file is not
+shipped. `verify` re-evaluates every seed whose file is there with `catbench.bench.evaluate.evaluate` (the code of
+`eval`) and names the seeds it skipped; a registered agent is re-run only with the weight files the entry pins.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 import tempfile
@@ -24,7 +25,14 @@ from catbench import __version__
 from catbench.bench.episodes import load_episodes
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.common import VerifyReport, compare, environment, rate_check, read_json, utc_now
-from catbench.leaderboard.schema import SCHEMA_VERSION, SETTINGS, SUBMISSION, PolicyEpisode, PolicySubmission
+from catbench.leaderboard.schema import (
+    POLICY_FILES,
+    SCHEMA_VERSION,
+    SETTINGS,
+    SUBMISSION,
+    PolicyEpisode,
+    PolicySubmission,
+)
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 
@@ -70,12 +78,15 @@ def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, A
         raise ScenarioError(f"--results: seeds {seeds} repeat; one folder per seed")
     episodes = pd.concat([_episodes(r, s) for r, s in zip(results, seeds, strict=True)], ignore_index=True)
     if first.get("agent"):
+        from catbench.leaderboard.trust import agent_weights
+
         params: dict[str, Any] = {"agent": first["agent"]}
-        artifacts = {"path": None, "url": None, "sha256": None}
+        artifacts = {"path": None, "url": None, "sha256": None, "weights_sha256": agent_weights(first["agent"])}
     else:
         files = {str(s["seed"]): {"path": _relative(s["policy"]), "sha256": s["policy_sha256"]} for s in summaries}
         params = {"policy_files": files}
-        artifacts = {"path": files[str(seeds[0])]["path"], "url": None, "sha256": first["policy_sha256"]}
+        artifacts = {"path": files[str(seeds[0])]["path"], "url": None, "sha256": first["policy_sha256"],
+                     "weights_sha256": {}}
     record = {
         "schema_version": SCHEMA_VERSION,
         "track": "policy",
@@ -87,7 +98,7 @@ def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, A
         "seeds": seeds,
         "metrics": aggregate.policy_metrics(episodes),
         "episodes": json.loads(episodes.to_json(orient="records")),
-        "artifacts": {**artifacts, "weights_sha256": {}},
+        "artifacts": artifacts,
         "environment": environment(),
         "code": {"git_sha": first.get("git_sha"), "dirty": first.get("git_dirty")},
         "created_utc": utc_now(),
@@ -125,41 +136,50 @@ def sweep_submissions(results: Path, name: str, fields: Mapping[str, Any]) -> li
     return out
 
 
-def _agent(sub: PolicySubmission, seed: int, root: Path):
-    """The agent of one seed: the registered agent, or the seed's policy file once its sha256 matches."""
+def _agents(sub: PolicySubmission) -> tuple[dict[int, Any], list[str]]:
+    """The agent of each seed that can be re-run, and why each other seed cannot: the registered agent (its
+    weight files as the entry pins them), or the seed's shipped policy file (path and sha256 checked by
+    `validate`)."""
     from catbench.agents import get_agent
     from catbench.agents.rl import TD3Agent
+    from catbench.leaderboard.trust import agent_weights, repo_path
 
     params = sub.method.parameters
     if isinstance(params.get("agent"), str):
-        return get_agent(params["agent"])
-    entry = (params.get("policy_files") or {}).get(str(seed))
-    if not isinstance(entry, dict):
-        raise ScenarioError(f"$.method.parameters.policy_files: no policy file for seed {seed}")
-    path = Path(str(entry["path"]))
-    path = path if path.is_absolute() else root / path
-    digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
-    if digest != entry.get("sha256"):
-        raise ScenarioError(f"$.method.parameters.policy_files.{seed}: {path} has sha256 {digest}, "
-                            f"the submission says {entry.get('sha256')}")  # fmt: skip
-    return TD3Agent(path)
+        mine = agent_weights(params["agent"])
+        if mine != dict(sub.artifacts.weights_sha256):
+            raise ScenarioError(f"$.artifacts.weights_sha256: {dict(sub.artifacts.weights_sha256)}, this checkout's "
+                                f"{params['agent']!r} loads {mine}")  # fmt: skip
+        return {seed: get_agent(params["agent"]) for seed in sub.seeds}, []
+    files = POLICY_FILES.validate_python(params.get("policy_files"))
+    agents, skipped = {}, []
+    for seed in sub.seeds:
+        entry = files[str(seed)]
+        if entry.path is None:
+            skipped.append(f"seed {seed}: its policy file (sha256 {entry.sha256[:12]}…) is not shipped")
+        else:
+            agents[seed] = TD3Agent(repo_path(entry.path, f"$.method.parameters.policy_files.{seed}.path"))
+    return agents, skipped
 
 
 def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Path):
-    """Re-evaluate every seed (the first `limit` scenes) and compare episode by episode."""
+    """Re-evaluate every seed that can be re-run (the first `limit` scenes) and compare episode by episode."""
     from catbench.bench.evaluate import evaluate, write_outputs
 
-    root = Path(__file__).resolve().parents[2]
+    agents, skipped = _agents(sub)
+    if not agents:
+        raise ScenarioError(f"{file}: no seed can be re-run ({'; '.join(skipped)})")
     started = time.perf_counter()
     frames = []
-    for seed in sub.seeds:
-        result = evaluate(_agent(sub, seed, root), bank, sub.benchmark.split, seed=seed, limit=limit)
+    for seed, agent in agents.items():
+        result = evaluate(agent, bank, sub.benchmark.split, seed=seed, limit=limit)
         with tempfile.TemporaryDirectory(prefix="catbench-verify-") as tmp:
             write_outputs(result, tmp, {})  # the same CSV rounding as the submitted episodes
             frames.append(_episodes(Path(tmp), seed))
     rerun = pd.concat(frames, ignore_index=True)
     claimed = aggregate.frame(sub.episodes)
-    claimed = claimed[claimed["scenario_id"].isin(set(bank.ids(sub.benchmark.split)[: limit or None]))]
+    scenes = set(bank.ids(sub.benchmark.split)[: limit or None])
+    claimed = claimed[claimed["scenario_id"].isin(scenes) & claimed["seed"].isin(set(agents))]
     differing = compare(claimed, rerun, ("scenario_id", "seed", "setting"), aggregate.POLICY_OUTCOMES)
     checks = [
         rate_check(f"{name} ({setting})", claimed.loc[claimed["setting"] == setting, column],
@@ -167,4 +187,5 @@ def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Pa
         for setting in SETTINGS for name, column in aggregate.POLICY_RATES.items()
     ]  # fmt: skip
     n = max(len(claimed), len(rerun))
-    return VerifyReport(file, n, n - len(differing), differing, checks, time.perf_counter() - started)
+    return VerifyReport(file, n, n - len(differing), differing, checks, time.perf_counter() - started,
+                        seeds=list(agents), skipped=skipped)  # fmt: skip

@@ -32,6 +32,9 @@ Rate = Annotated[float, Field(ge=0.0, le=1.0)]
 NonNegative = Annotated[float, Field(ge=0.0)]
 Interval = tuple[Rate, Rate]
 UtcTime = Annotated[str, StringConstraints(pattern=r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$")]
+Line = Annotated[str, StringConstraints(pattern=r"^[^\x00-\x1f\x7f<>]*$", max_length=300)]
+"""One line of plain text: no control character (a newline breaks a Markdown table row) and no markup."""
+Url = Annotated[str, StringConstraints(pattern=r"^https?://[^\s\x00-\x1f\x7f<>\"'|]+$", max_length=300)]
 
 
 class _Strict(BaseModel):
@@ -43,9 +46,9 @@ class Method(_Strict):
     options, rounds; policy: a registered agent name or the policy file's training command)."""
 
     name: Name
-    description: str
-    authors: list[str]
-    url: str | None
+    description: Line
+    authors: Annotated[list[Line], Field(max_length=50)]
+    url: Url | None
     parameters: dict[str, JsonValue]
     num_parameters: Annotated[int, Field(ge=0)] | None
 
@@ -88,14 +91,34 @@ class Code(_Strict):
     dirty: bool | None
 
 
+class PolicyFile(_Strict):
+    """One seed's policy file (`method.parameters.policy_files`): a path relative to the repository, or None where
+    the file is not shipped (that seed cannot be re-run), and the sha256 of the file its episodes were made with."""
+
+    path: str | None
+    sha256: Sha256
+
+
+POLICY_FILES = TypeAdapter(dict[str, PolicyFile])
+
+
 class Verification(_Strict):
-    """Written by `leaderboard verify --write` when a full re-run agreed."""
+    """Written by `leaderboard verify --write` when a re-run agreed: what was re-run (the first `scenes` scenes of
+    the split, with `seeds`), on which commit (modified or not) and weight files, and `digest`, which ties the
+    record to the entry's content (`catbench.leaderboard.digest`): `validate` recomputes it, so an edited entry is
+    no longer verified."""
 
     date_utc: UtcTime
-    machine: str
-    git_sha: GitSha | None
+    machine: Line
+    git_sha: GitSha
+    dirty: bool
+    """Whether the checkout had uncommitted changes under `catbench/` or `assets/` (the code and weights run)."""
+    weights_sha256: dict[str, Sha256]
+    scenes: Annotated[int, Field(ge=1)]
+    seeds: Annotated[list[int], Field(min_length=1)]
     n_episodes: Annotated[int, Field(ge=1)]
     n_identical: Annotated[int, Field(ge=0)]
+    digest: Sha256
 
 
 # ---------------------------------------------------------------------- generator track

@@ -7,14 +7,17 @@ submission's seeds should give the same episodes. Across CPUs a float difference
   are not outcomes), and
 - every binary aggregate of the re-run (per agent: attack success, adversary crash; the plans' feasible and
   off-road rates) lies inside the submission's own Wilson 95 % interval over the same episodes
-(`catbench.leaderboard.common`). With `--limit N` only the first N scenes of the split are re-run and compared;
-`--write` (full re-runs only) marks an agreeing file `verified` with a `verification` record.
+(`catbench.leaderboard.common`; floats within `FLOAT_TOLERANCE`). With `--limit N` only the first N scenes of the
+split are re-run and compared; `--write` marks an agreeing file `verified` with a `verification` record that states
+what was re-run (scenes, seeds, commit, weights) and holds the digest of the entry's content
+(`catbench.leaderboard.digest`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import subprocess
 import tempfile
 import time
 from collections.abc import Sequence
@@ -23,7 +26,8 @@ from typing import Any
 
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.checks import check_submission, parse
-from catbench.leaderboard.common import VerifyReport, compare, environment, rate_check
+from catbench.leaderboard.common import VerifyReport, compare, environment, rate_check, utc_now
+from catbench.leaderboard.digest import Submission, digest, pinned_weights
 from catbench.leaderboard.policy import verify_policy
 from catbench.leaderboard.schema import GeneratorSubmission, Verification, dump
 from catbench.leaderboard.submit import generator_episodes
@@ -60,10 +64,10 @@ def check_parameters(sub: GeneratorSubmission, config) -> None:
     theirs = {k: sub.method.parameters.get(k) for k in ("generator", "rounds", "options")}
     if mine != theirs:
         raise ScenarioError(f"$.method.parameters: this checkout runs {method!r} as {mine}, the submission {theirs}")
-    for name, digest in weight_digests(config).items():
+    for name, loaded in weight_digests(config).items():
         claimed = sub.artifacts.weights_sha256.get(name)
-        if claimed != digest:
-            raise ScenarioError(f"$.artifacts.weights_sha256.{name}: {claimed}, this checkout loads {digest}")
+        if claimed != loaded:
+            raise ScenarioError(f"$.artifacts.weights_sha256.{name}: {claimed}, this checkout loads {loaded}")
 
 
 def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, workers: int) -> VerifyReport:
@@ -100,9 +104,32 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
     return VerifyReport(Path(), n, n - len(differing), differing, checks, elapsed)
 
 
+def _checkout_dirty() -> bool:
+    """Whether the code or weights a re-run loads (`catbench/`, `assets/`) have uncommitted changes."""
+    from catbench.leaderboard.trust import REPO
+
+    out = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--", "catbench", "assets"],
+                         capture_output=True, text=True, timeout=30)  # fmt: skip
+    return out.returncode != 0 or bool(out.stdout.strip())
+
+
+def verification_record(sub: Submission, report: VerifyReport) -> Verification:
+    """The record of an agreeing re-run, its digest over the entry's content and the re-run's scope."""
+    from catbench.io import git_sha
+
+    sha = git_sha()
+    if sha is None:
+        raise ScenarioError("--write: not a git checkout, so the re-run's code cannot be named")
+    scope = {"git_sha": sha, "dirty": _checkout_dirty(), "weights_sha256": pinned_weights(sub),
+             "scenes": report.scenes, "seeds": report.seeds}  # fmt: skip
+    return Verification(date_utc=utc_now(), machine=environment()["cpu"], n_episodes=report.n_episodes,
+                        n_identical=report.n_identical, digest=digest(sub, scope), **scope)  # fmt: skip
+
+
 def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: int = 1, write: bool = False):
-    """Verify one submission file (refusing an invalid one); with `write`, mark an agreeing file verified."""
-    from catbench.io import git_sha, write_atomic
+    """Verify one submission file (refusing an invalid one); with `write`, mark an agreeing file verified with a
+    record of what was re-run (all seeds whose policy files are shipped; the first `limit` scenes)."""
+    from catbench.io import write_atomic
 
     sub, problems = parse(path)
     if sub is not None:
@@ -114,16 +141,10 @@ def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: i
         report = verify_generator(sub, bank, limit, workers)
     else:
         report = verify_policy(sub, bank, limit, path)
-    report = dataclasses.replace(report, file=path)
+    scenes = min(limit or sub.benchmark.n_scenarios, sub.benchmark.n_scenarios)
+    report = dataclasses.replace(report, file=path, scenes=scenes, seeds=report.seeds or list(sub.seeds))
     if write and report.agrees:
-        record = Verification(
-            date_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            machine=environment()["cpu"],
-            git_sha=git_sha(),
-            n_episodes=report.n_episodes,
-            n_identical=report.n_identical,
-        )
-        verified = sub.model_copy(update={"status": "verified", "verification": record})
+        verified = sub.model_copy(update={"status": "verified", "verification": verification_record(sub, report)})
         write_atomic(path, dump(verified).encode())
         report.written = True
     return report
