@@ -33,14 +33,17 @@ RENDER_SPECS = (
 
 
 def generation_csv(bank, out: Path) -> str:
-    """`episodes.csv` of the benchmark on `LIMIT` test scenes, without its wall-time columns."""
+    """`episodes.csv` of the benchmark on `LIMIT` test scenes, without its wall-time columns and the realism
+    columns added after the references were written (new columns only: every older one must keep its value)."""
     from catbench.bench.generation import WALL_TIME_COLUMNS, GenerationConfig, run_generation
+    from catbench.bench.realism import REALISM_COLUMNS
 
     config = GenerationConfig(agents=AGENTS, methods=METHODS, seed=0, limit=LIMIT, workers=1)
     result = run_generation(bank, out, config, progress=False)
     with open(result.out / "episodes.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    return _csv([{k: v for k, v in r.items() if k not in WALL_TIME_COLUMNS} for r in rows])
+    skip = set(WALL_TIME_COLUMNS) | set(REALISM_COLUMNS)
+    return _csv([{k: v for k, v in r.items() if k not in skip} for r in rows])
 
 
 def eval_csv(bank) -> str:

@@ -13,6 +13,7 @@ import numpy as np
 
 from catbench.bench.generation.config import FIRST_ATTACK_FRAME, TRAJECTORIES, GenerationConfig
 from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
+from catbench.bench.realism.episode import REALISM_COLUMNS
 from catbench.io import write_atomic
 
 
@@ -67,8 +68,9 @@ EPISODE_COLUMNS = (
     "scenario_id", "scene_index", "agent", "method", "round", "final", "episode_seed", "attack_success",
     "adversary_crash", "opponent", "candidate", "score", "fallback", "n_removed", "removed", "n_buffered",
     "gen_time_s", "gen_cpu_s", "feasible", "offroad", "offroad_played", "peak_accel", "peak_yaw_rate", "peak_curvature",
-) + tuple(c for c in ROW_COLUMNS if c != "scenario_id")  # fmt: skip
-"""Columns of `episodes.csv`, in order: the attack, the plan and its plausibility, then the rollout's row."""
+) + tuple(c for c in ROW_COLUMNS if c != "scenario_id") + REALISM_COLUMNS  # fmt: skip
+"""Columns of `episodes.csv`, in order: the attack, the plan and its plausibility, the rollout's row, then the
+realism and fault columns (`catbench.bench.realism.REALISM_COLUMNS`)."""
 
 
 WALL_TIME_COLUMNS = ("gen_time_s", "gen_cpu_s")

@@ -123,6 +123,22 @@ def _provenance(
     }
 
 
+def _summary(bank: Bank, config: GenerationConfig, ids: Sequence[str],
+             records: Sequence[Mapping[str, Any]]) -> tuple[dict[str, Any], dict[str, float]]:  # fmt: skip
+    """The summary, and the realism pass's seconds: in the workers (this run's records), for the reference, and
+    for the split's figures."""
+    from catbench.bench.realism import realism_figures, reference_sample, sample_of
+
+    started = time.perf_counter()
+    reference = reference_sample(bank)
+    logs = {**logs_plausibility(bank, ids), "realism": realism_figures(sample_of(bank.load(s) for s in ids), reference)}
+    reference_s = time.perf_counter() - started
+    summary = {"bank_sha256": bank.sha256, **summarize(records, config, len(ids), logs, reference)}
+    figures_s = time.perf_counter() - started - reference_s
+    episodes_s = float(sum(r.get("realism_s", 0.0) for r in records))
+    return summary, {"episodes": episodes_s, "reference_and_logs": reference_s, "figures": figures_s}
+
+
 def run_generation(
     bank: Bank,
     out: str | Path,
@@ -171,8 +187,9 @@ def run_generation(
     id_set = set(ids)
     records = [r for r in load_records(out / RESULTS) if r["scene_id"] in id_set]
     rows = sorted_rows(records, config)
-    summary = {"bank_sha256": bank.sha256, **summarize(records, config, len(ids), logs_plausibility(bank, ids))}
+    summary, realism_s = _summary(bank, config, ids, records)
     summary["provenance"] = _provenance(bank, config, options, manifest, bank_kind, bank_origin, elapsed, len(tasks))
+    summary["provenance"]["realism_s"] = realism_s
     table = render_table(summary)
     write_episodes_csv(rows, out / EPISODES)
     write_atomic(out / SUMMARY, (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())

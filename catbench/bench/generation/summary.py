@@ -41,13 +41,34 @@ def logs_plausibility(bank: Bank, scenario_ids: Iterable[str]) -> dict[str, Any]
     return rates(records)
 
 
+def method_realism(mine: Sequence[Mapping[str, Any]], agents: Sequence[str], reference) -> dict[str, Any]:
+    """A method's realism over its judged plans (whole horizon, and the played frames) against the `reference`
+    sample, pooled over the agents and per agent, with each agent's fault shares (`catbench.bench.realism`)."""
+    from catbench.bench.realism import fault_shares, plans_sample, realism_figures
+
+    def judged(units):
+        pairs = [(row, r.get("realism")) for r in units for row in r["rows"] if row["final"]]
+        return [p[0] for p in pairs], [p[1] for p in pairs]
+
+    rows, stored = judged(mine)
+    out = {"horizon": realism_figures(plans_sample(rows, stored), reference),
+           "played": realism_figures(plans_sample(rows, stored, played=True), reference), "agents": {}}  # fmt: skip
+    for agent in agents:
+        a_rows, a_stored = judged([r for r in mine if r["agent"] == agent])
+        out["agents"][agent] = {"score": realism_figures(plans_sample(a_rows, a_stored), reference)["score"],
+                                **fault_shares(a_rows)}  # fmt: skip
+    return out
+
+
 def summarize(
     records: Sequence[Mapping[str, Any]],
     config: GenerationConfig,
     n_scenes: int,
     logs: Mapping[str, Any],
+    reference=None,
 ) -> dict[str, Any]:
-    """The `summary.json` contract: per method its plans' figures and per agent its attack success."""
+    """The `summary.json` contract: per method its plans' figures and per agent its attack success; with a
+    `reference` sample (`catbench.bench.realism.reference_sample`) also each method's `realism`."""
     from catbench.bench.stats import describe, rate, wilson_interval
 
     methods: dict[str, Any] = {}
@@ -82,6 +103,8 @@ def summarize(
             "skipped": sorted({f"{r['scene_id']}/{r['agent']}: {r['error']}" for r in mine if r["error"]}),
             "agents": agents,
         }
+        if reference is not None:
+            methods[method]["realism"] = method_realism(mine, config.agents, reference)
     return nan_to_none(
         {
             "split": config.split,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -65,10 +66,10 @@ class Worker:
         for method in methods:
             record = {"scene_id": scenario_id, "scene_index": scene_index, "agent": agent_name, "method": method}
             try:
-                rows, last = self.rounds(scenario, scene_index, agent, agent_name, method, log)
-                record.update({"rows": rows, "error": None})
+                rows, last, realism = self.rounds(scenario, scene_index, agent, agent_name, method, log)
+                record.update({"rows": rows, "error": None, **realism})
             except ScenarioError as err:
-                record.update({"rows": [], "error": str(err)})
+                record.update({"rows": [], "error": str(err), "realism": None, "realism_s": 0.0})
                 last = None
             if self.config.plots and last is not None:
                 save_trajectories(self.out, scenario_id, agent_name, method, last.episode.trajectory, last.plan)
@@ -77,17 +78,20 @@ class Worker:
         return done
 
     def rounds(self, scenario: Scenario, scene_index: int, agent: Agent, agent_name: str, method: str,
-               log: Episode) -> tuple[list[dict[str, Any]], Round | None]:  # fmt: skip
-        """One method's episode rows against the logged episode `log` (`catbench.bench.protocol`), and its last
-        round."""
+               log: Episode) -> tuple[list[dict[str, Any]], Round | None, dict[str, Any]]:  # fmt: skip
+        """One method's episode rows against the logged episode `log` (`catbench.bench.protocol`), its last round,
+        and {"realism": the judged plan's stored features, "realism_s": seconds the realism pass took}."""
         from catbench.adversary.plausibility import plan_plausibility, played_offroad
+        from catbench.bench.realism import episode_realism
+        from catbench.scenario.types import LANE_TYPES
 
         spec = self.config.spec(method)
         segments = scenario.road_map.edge_segments()
+        lanes = scenario.road_map.segments(LANE_TYPES)
         attack = generation_attack(self.config.seed, scenario.scenario_id, agent_name, method, spec.rounds)
         env = self.env(agent.ego_control)
         rows: list[dict[str, Any]] = []
-        last = None
+        last, realism = None, {"realism": None, "realism_s": 0.0}
         for last in attack_rounds(env, agent, scenario, self.generator(method), attack, log):
             row, plan = last.episode.row, last.plan
             plaus = plan_plausibility(scenario, plan, segments)
@@ -96,5 +100,9 @@ class Worker:
                 plan, plaus, (last.gen_time_s, last.gen_cpu_s), last.n_buffered,
             )  # fmt: skip
             record["offroad_played"] = played_offroad(scenario, plan, row.frames, segments)
+            started = time.perf_counter()
+            columns, stored = episode_realism(scenario, plan, record, last.episode.trajectory, (segments, lanes))
+            record.update(columns)
+            realism = {"realism": stored, "realism_s": realism["realism_s"] + time.perf_counter() - started}
             rows.append(record)
-        return rows, last
+        return rows, last, realism

@@ -1,0 +1,270 @@
+"""Per-frame realism features of one vehicle track (a plan or a logged future), measured the same way for both.
+
+Kinematics come from the adversary stage's one estimator (`catbench.adversary.kinematics.future_kinematics`, the one
+`plausibility` uses), so the join with the logged frame 10 counts; jerk and yaw acceleration are its first
+differences. Map features use the map's road edges (drawn with the road on their left, as
+`catbench.prior.metrics.beyond_edge` reads them) and lane centre lines (drawn in the travel direction). Interactive
+features use the other agents' boxes (`Others`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from catbench.adversary.collision import SELF_COLLISION_TOLERANCE
+from catbench.adversary.kinematics import future_kinematics, logged_context
+from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.geometry import boxes_overlap, make_boxes, point_segment_distance, wrap_angle
+from catbench.prior.metrics import beyond_edge
+from catbench.scenario.types import LANE_TYPES, LaneState, Scenario
+
+FEATURES = ("speed", "accel", "jerk", "yaw_rate", "yaw_accel", "edge_distance", "lane_misalignment",
+            "nearest_distance", "ttc")  # fmt: skip
+"""Per-frame features, in the order of `TrackFeatures.values`' rows."""
+
+KINEMATIC = ("speed", "accel", "jerk", "yaw_rate", "yaw_accel")
+TTC_CAP = 5.0
+"""Time-to-collision above this (s), or with nothing closing ahead, is reported as the cap (WOSAC's histogram top)."""
+WRONG_WAY_ANGLE = 0.5 * np.pi
+WRONG_WAY_FRAMES = 10
+"""Wrong-way: heading more than 90 deg against the nearest lane on at least this many frames (1 s) while moving,
+so that a frame at a junction whose nearest lane is a crossing one does not count."""
+MOVING_SPEED = 1.0
+"""Speed (m/s) above which a frame can be wrong-way or run a red light."""
+RED_STATES = (LaneState.ARROW_STOP, LaneState.STOP, LaneState.FLASHING_STOP)
+STOP_LINE_REACH = 3.0
+"""A red light is run when the centre passes within this distance (m) of its stop point, moving along its lane."""
+SEARCH_MARGIN = 60.0
+"""Map segments farther than this (m) from the track's bounding box are never nearest to it (WOSAC caps at 40 m)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Others:
+    """The agents around a track over frames 11..10+F (N agents).
+
+    Attributes:
+      xy: [N, F, 2] float64 box centres.
+      yaw: [N, F] float64 headings.
+      vel: [N, F, 2] float64 velocities (m/s).
+      size: [N, 2] float64 length, width (m).
+      valid: [N, F] bool.
+      is_ego: [N] bool; the ego's contacts are the attack, not a collision with other traffic.
+    """
+
+    xy: np.ndarray
+    yaw: np.ndarray
+    vel: np.ndarray
+    size: np.ndarray
+    valid: np.ndarray
+    is_ego: np.ndarray
+
+    def validate(self) -> Others:
+        n, f = self.valid.shape
+        assert self.xy.shape == (n, f, 2) and self.vel.shape == (n, f, 2), "xy, vel must be [N, F, 2]"
+        assert self.yaw.shape == (n, f) and self.size.shape == (n, 2) and self.is_ego.shape == (n,)
+        return self
+
+    def first(self, n: int) -> Others:
+        """The same agents over the first n frames."""
+        return Others(self.xy[:, :n], self.yaw[:, :n], self.vel[:, :n], self.size, self.valid[:, :n], self.is_ego)
+
+
+@dataclass(frozen=True, eq=False)
+class TrackFeatures:
+    """One track's features over its F measured frames (11..10+F).
+
+    Attributes:
+      values: [len(FEATURES), F] float64, NaN where not measurable (no lane, no edge, nobody around).
+      collision_other: the box overlaps (beyond label noise) an agent other than the ego at some frame.
+      wrong_way: heading against the nearest lane (see `WRONG_WAY_FRAMES`).
+      red_light: crossed a red stop line of its lane; None when the scene has no signal states.
+    """
+
+    values: np.ndarray
+    collision_other: bool
+    wrong_way: bool
+    red_light: bool | None
+
+    def validate(self) -> TrackFeatures:
+        assert self.values.ndim == 2 and self.values.shape[0] == len(FEATURES), "values must be [features, F]"
+        return self
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.values.shape[1])
+
+    def feature(self, name: str) -> np.ndarray:
+        return self.values[FEATURES.index(name)]
+
+
+def kinematic_features(scenario: Scenario, agent: int, future_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """([5, F] speed, accel, jerk, yaw rate, yaw accel at frames 11..10+F, [F] heading) of a future [F, 2]."""
+    context_xy, context_yaw = logged_context(scenario, agent)
+    kin = future_kinematics(context_xy, context_yaw, future_xy, scenario.dt)
+    jerk = np.diff(kin.accel) / scenario.dt
+    yaw_accel = np.diff(kin.yaw_rate) / scenario.dt
+    values = np.stack([kin.speed[1:], kin.accel[1:], jerk, kin.yaw_rate[1:], yaw_accel])
+    return values, kin.yaw[1:]
+
+
+def _near(segments: np.ndarray, points: np.ndarray) -> np.ndarray:
+    lo, hi = points.min(axis=0) - SEARCH_MARGIN, points.max(axis=0) + SEARCH_MARGIN
+    keep = np.all((segments.max(axis=1) > lo) & (segments.min(axis=1) < hi), axis=1)
+    return segments[keep]
+
+
+def nearest_segment(points: np.ndarray, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distance [P], index [P]) of the nearest of segments [S, 2, 2] (S >= 1) to each point [P, 2]."""
+    d, _ = point_segment_distance(points[:, None], segments[None, :, 0], segments[None, :, 1])
+    i = np.argmin(d, axis=1)
+    return d[np.arange(len(points)), i], i
+
+
+def signed_edge_distance(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """[P] distance (m) to the nearest road edge, negative on the road and positive beyond it (WOSAC's sign); NaN
+    without an edge nearby."""
+    points = np.asarray(points, np.float64)
+    edges = _near(np.asarray(edges, np.float64).reshape(-1, 2, 2), points)
+    if len(edges) == 0:
+        return np.full(len(points), np.nan)
+    d, _ = nearest_segment(points, edges)
+    return np.where(beyond_edge(points, edges), d, -d)
+
+
+def lane_misalignment(points: np.ndarray, yaw: np.ndarray, lanes: np.ndarray) -> np.ndarray:
+    """[P] |heading - nearest lane segment's direction| in [0, pi]; NaN without a lane nearby."""
+    points = np.asarray(points, np.float64)
+    lanes = _near(np.asarray(lanes, np.float64).reshape(-1, 2, 2), points)
+    if len(lanes) == 0:
+        return np.full(len(points), np.nan)
+    _, i = nearest_segment(points, lanes)
+    d = lanes[i, 1] - lanes[i, 0]
+    return np.abs(wrap_angle(yaw - np.arctan2(d[:, 1], d[:, 0])))
+
+
+def nearest_distance(xy: np.ndarray, others: Others) -> np.ndarray:
+    """[F] centre distance (m) to the nearest valid other agent per frame; NaN when nobody is there."""
+    d = np.linalg.norm(others.xy - xy[None], axis=-1)
+    d = np.where(others.valid, d, np.inf)
+    out = d.min(axis=0) if len(d) else np.full(len(xy), np.inf)
+    return np.where(np.isfinite(out), out, np.nan)
+
+
+def time_to_collision(xy: np.ndarray, yaw: np.ndarray, speed: np.ndarray, size: np.ndarray,
+                      others: Others) -> np.ndarray:  # fmt: skip
+    """[F] seconds until the track's front reaches the nearest agent ahead in its path (box overlapping the
+    track's width), at constant speeds; `TTC_CAP` when nothing closes in."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    rel = others.xy - xy[None]
+    lon = rel[..., 0] * c + rel[..., 1] * s
+    lat = -rel[..., 0] * s + rel[..., 1] * c
+    gap = lon - 0.5 * (size[0] + others.size[:, 0:1])
+    in_path = others.valid & (lon > 0) & (np.abs(lat) < 0.5 * (size[1] + others.size[:, 1:2]))
+    closing = speed[None] - (others.vel[..., 0] * c + others.vel[..., 1] * s)
+    ttc = np.where(in_path & (closing > 0), np.maximum(gap, 0.0) / np.maximum(closing, 1e-9), np.inf)
+    out = ttc.min(axis=0) if len(ttc) else np.full(len(xy), np.inf)
+    return np.minimum(out, TTC_CAP)
+
+
+def collides_with_others(xyyaw: np.ndarray, size: np.ndarray, others: Others) -> bool:
+    """Whether the track's box overlaps a non-ego agent's at a frame where both are valid, both boxes shrunk by
+    `SELF_COLLISION_TOLERANCE` per side (the label noise CAT's self-collision rule tolerates)."""
+    keep = ~others.is_ego
+    if not keep.any():
+        return False
+    shrink = 2.0 * SELF_COLLISION_TOLERANCE
+    mine = make_boxes(xyyaw[:, 0], xyyaw[:, 1], xyyaw[:, 2], size[0] - shrink, size[1] - shrink)
+    o = others.size[keep]
+    theirs = make_boxes(others.xy[keep, :, 0], others.xy[keep, :, 1], others.yaw[keep],
+                        (o[:, 0:1] - shrink), (o[:, 1:2] - shrink))  # fmt: skip
+    return bool(np.any(boxes_overlap(mine[None], theirs) & others.valid[keep]))
+
+
+def wrong_way(misalignment: np.ndarray, speed: np.ndarray) -> bool:
+    against = (misalignment > WRONG_WAY_ANGLE) & (speed > MOVING_SPEED)
+    return int(np.count_nonzero(against)) >= WRONG_WAY_FRAMES
+
+
+def red_light_run(scenario: Scenario, xy: np.ndarray, yaw: np.ndarray, speed: np.ndarray) -> bool | None:
+    """Whether the track crosses the stop line of a signal showing red (moving along that signal's lane, the
+    centre passing from before to beyond its stop point within `STOP_LINE_REACH`); None without signal states."""
+    lights = scenario.traffic_lights
+    known = lights.state[:, CURRENT_INDEX + 1 : CURRENT_INDEX + 1 + len(xy)] != LaneState.UNKNOWN
+    if lights.lane.shape[0] == 0 or not known.any():
+        return None
+    for s in range(lights.lane.shape[0]):
+        lane = int(lights.lane[s])
+        if lane < 0:
+            continue
+        line = scenario.road_map.polyline(lane).astype(np.float64)
+        if len(line) < 2:
+            continue
+        _, i = nearest_segment(lights.stop_point[s : s + 1].astype(np.float64), np.stack([line[:-1], line[1:]], 1))
+        d = line[i[0] + 1] - line[i[0]]
+        direction = d / max(float(np.linalg.norm(d)), 1e-9)
+        rel = xy - lights.stop_point[s].astype(np.float64)
+        along = rel @ direction
+        across = np.abs(rel[:, 0] * direction[1] - rel[:, 1] * direction[0])
+        aligned = np.abs(wrap_angle(yaw - np.arctan2(direction[1], direction[0]))) < 0.25 * np.pi
+        crossed = (along[:-1] < 0) & (along[1:] >= 0) & (across[1:] < STOP_LINE_REACH) & aligned[1:]
+        red = np.isin(lights.state[s, CURRENT_INDEX + 2 : CURRENT_INDEX + 1 + len(xy)], RED_STATES)
+        if np.any(crossed & red & (speed[1:] > MOVING_SPEED)):
+            return True
+    return False
+
+
+def track_features(scenario: Scenario, agent: int, future_xyyaw: np.ndarray, others: Others,
+                   edges: np.ndarray, lanes: np.ndarray) -> TrackFeatures:  # fmt: skip
+    """The features of agent `agent`'s future poses [F, 3] (frames 11..10+F, F >= 2, F <= 80) among `others`
+    (their first F frames are used); `edges`, `lanes` are the map's road-edge and lane segments [S, 2, 2]."""
+    xyyaw = np.asarray(future_xyyaw, np.float64)
+    f = xyyaw.shape[0]
+    xy = xyyaw[:, :2]
+    near = others.first(f)
+    kin, heading = kinematic_features(scenario, agent, xy)
+    size = np.array([scenario.length[agent], scenario.width[agent]], np.float64)
+    misalign = lane_misalignment(xy, heading, lanes)
+    values = np.concatenate([
+        kin,
+        signed_edge_distance(xy, edges)[None],
+        misalign[None],
+        nearest_distance(xy, near)[None],
+        time_to_collision(xy, heading, kin[0], size, near)[None],
+    ])  # fmt: skip
+    return TrackFeatures(
+        values=values,
+        collision_other=collides_with_others(xyyaw, size, near),
+        wrong_way=wrong_way(misalign, kin[0]),
+        red_light=red_light_run(scenario, xy, heading, kin[0]),
+    )
+
+
+def map_segments(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(road-edge segments, lane centre-line segments) [S, 2, 2] of the scene's map."""
+    return scenario.road_map.edge_segments(), scenario.road_map.segments(LANE_TYPES)
+
+
+def logged_others(scenario: Scenario, agent: int, removed: tuple[int, ...] = (),
+                  ego_xyyaw: np.ndarray | None = None) -> Others:  # fmt: skip
+    """Every agent but `agent` and `removed` over frames 11..90, as logged; with `ego_xyyaw` ([K + 1, 3] frames
+    0..K, the driven ego) the ego is where it drove, and absent after frame K."""
+    fut = slice(CURRENT_INDEX + 1, CURRENT_INDEX + 1 + N_FUTURE)
+    idx = np.array([i for i in range(scenario.n_agents) if i != agent and i not in removed], np.int64)
+    xy = np.stack([scenario.x[idx, fut], scenario.y[idx, fut]], axis=-1).astype(np.float64)
+    yaw = scenario.yaw[idx, fut].astype(np.float64)
+    vel = np.stack([scenario.vx[idx, fut], scenario.vy[idx, fut]], axis=-1).astype(np.float64)
+    valid = scenario.valid[idx, fut].copy()
+    is_ego = idx == scenario.sdc
+    if ego_xyyaw is not None and is_ego.any():
+        e = int(np.flatnonzero(is_ego)[0])
+        driven = np.asarray(ego_xyyaw, np.float64)
+        n = min(max(driven.shape[0] - 1 - CURRENT_INDEX, 0), N_FUTURE)
+        step = np.diff(driven[:, :2], axis=0) / scenario.dt
+        played = driven[CURRENT_INDEX + 1 : CURRENT_INDEX + 1 + n]
+        xy[e, :n], yaw[e, :n] = played[:, :2], played[:, 2]
+        vel[e, :n] = step[CURRENT_INDEX : CURRENT_INDEX + n]
+        valid[e] = np.arange(N_FUTURE) < n
+    size = np.stack([scenario.length[idx], scenario.width[idx]], axis=-1).astype(np.float64)
+    return Others(xy, yaw, vel, size, valid, is_ego).validate()
