@@ -20,14 +20,15 @@ EPISODES_FILE = "episodes.csv"
 
 _BOOL = ("final", "attack_success", "adversary_crash", "fallback", "feasible", "offroad", "offroad_played",
          "crash_vehicle", "crash_vru", "crash_object", "out_of_road", "is_success", "crashed", "crash",
-         "attack_landed")  # fmt: skip
+         "attack_landed", "adv_other_crash", "adv_other_crash_played", "wrong_way", "ego_at_fault",
+         "avoidable")  # fmt: skip
 _INT = ("scene_index", "round", "episode_seed", "seed", "candidate", "n_removed", "n_buffered", "first_crash_frame",
         "first_object_crash_frame", "out_of_road_frame", "frames", "spawn_overlaps", "step", "steps", "attacked_frames",
-        "sc_round")  # fmt: skip
+        "sc_round", "red_light")  # fmt: skip
 _FLOAT = ("score", "gen_time_s", "gen_cpu_s", "peak_accel", "peak_yaw_rate", "peak_curvature", "route_completion",
           "speed_ratio", "mean_speed", "logged_mean_speed")  # fmt: skip
 _STR = ("scenario_id", "agent", "method", "opponent", "removed", "crashed_with", "out_of_road_cause", "setting",
-        "pipeline", "policy", "attacked_trajectory")  # fmt: skip
+        "pipeline", "policy", "attacked_trajectory", "contact")  # fmt: skip
 
 COLUMN_TYPES: dict[str, str] = {
     **{c: "bool" for c in _BOOL},

@@ -124,4 +124,42 @@ def render_table(summary: Mapping[str, Any]) -> str:
         "Paper: 100 WOMD test scenes in MetaDrive (Table 1); its times are per scene on the authors' machine, "
         "its CAT (N=5) time covering five rounds."
     )
-    return "\n".join(head + lines + foot) + "\n"
+    return "\n".join(head + lines + foot + realism_table(summary)) + "\n"
+
+
+def _num(value: float | None, digits: int = 2) -> str:
+    return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def realism_table(summary: Mapping[str, Any]) -> list[str]:
+    """Lines of Table 1's "Realism" column group (docs/benchmarks.md, "Realism and fault"); none for a summary
+    without realism figures."""
+    methods = {k: m for k, m in summary["methods"].items() if m.get("realism")}
+    if not methods:
+        return []
+    agents = list(next(iter(methods.values()))["agents"])
+    cols = ["Method", "Realism score", "W1 speed (m/s)", "W1 accel. (m/s²)", "W1 yaw rate (rad/s)",
+            "Adv.–other crashes", "Wrong-way", "Red light"]  # fmt: skip
+    cols += [f"{agent_label(a)} at-fault / avoidable" for a in agents]
+    lines = ["", "## Realism", "",
+             "Against the train split's logged opponents, over the judged plans' horizon: the WOSAC-style score (the "
+             "logs scored under the plans' histograms, 2025 weights, the ego collision left out), Wasserstein-1 "
+             "distances, the adversary's crashes with other traffic, wrong-way and red-light rates (– without "
+             "signal states); per agent, of the attacks that hit the opponent, the share with the ego at fault (not "
+             "hit from behind) and the share that braking at 6 m/s² avoids.", "",
+             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]  # fmt: skip
+    logs = summary.get("logs", {}).get("realism")
+    for label, r in ([("Logs (test)", logs)] if logs else []) + [
+        (m.get("label") or k, m["realism"]["horizon"]) for k, m in methods.items()
+    ]:
+        w1, rates = r["w1"], r["rates"]
+        row = [label, _num(r["score"], 3), _num(w1["speed"]), _num(w1["accel"]), _num(w1["yaw_rate"], 3),
+               _pct(rates["collision_other"]), _pct(rates["wrong_way"]), _pct(rates["red_light"])]  # fmt: skip
+        if label.startswith("Logs"):
+            row += [""] * len(agents)
+        else:
+            m = next(v for k, v in methods.items() if (v.get("label") or k) == label)
+            fa = m["realism"]["agents"]
+            row += [f"{_pct(fa[a]['ego_at_fault_share'], 0)} / {_pct(fa[a]['avoidable_share'], 0)}" for a in agents]
+        lines.append("| " + " | ".join(row) + " |")
+    return lines

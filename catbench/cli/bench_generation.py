@@ -115,6 +115,15 @@ def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"
     )
 
 
+def realism_cost(provenance) -> str:
+    """The realism pass's seconds against this invocation's wall time (the budget: under 10 %)."""
+    parts = provenance.get("realism_s", {})
+    total, wall = sum(parts.values()), provenance.get("elapsed_s_this_invocation") or 0.0
+    ratio = f", {100 * total / wall:.1f} % of the run's {wall:.1f} s" if wall else ""
+    detail = ", ".join(f"{k} {v:.2f} s" for k, v in parts.items())
+    return f"\nrealism pass: {total:.2f} s ({detail}){ratio}"
+
+
 def print_resumed(out: Path, config, scenario_ids, hint: str = "", to_stdout: bool = False) -> None:
     """Say that a rerun resumes and how much of the folder it keeps (it reruns only the rest)."""
     from catbench.bench.run_summary import kept_results
@@ -131,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
     resolved = resolve_bank(args.bank)
     result = run_from_args(args, resolved)
     print(result.table, end="")
+    print(realism_cost(result.summary["provenance"]))
     print(f"\nwrote {result.out}/episodes.csv, summary.json, table.md" + (", plots/" if args.plots else ""))
     return write_videos(result.out, args.videos, resolved.bank, not args.no_progress) if args.videos > 0 else 0
 

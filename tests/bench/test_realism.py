@@ -204,3 +204,17 @@ def test_head_on_and_side_contacts():
     assert classify_contact(np.array([0.0, 0.0, 0.0]), np.array([1.0, 2.5, -np.pi / 2]), 10.0) == "side"
     # Hit from behind while reversing into the adversary: not the adversary's rear-end.
     assert classify_contact(np.array([0.0, 0.0, 0.0]), np.array([-4.0, 0.0, 0.0]), -2.0) == "side"
+
+
+def test_realism_table_and_plot(tmp_path):
+    from catbench.bench.generation.plots import plot_realism
+    from catbench.bench.table import realism_table
+
+    figures = {"score": 0.5, "w1": {"speed": 1.0, "accel": 2.0, "yaw_rate": 0.1},
+               "rates": {"collision_other": 0.25, "wrong_way": 0.0, "red_light": None}}  # fmt: skip
+    summary = {"logs": {}, "methods": {"cat1": {"label": "CAT (N=1)", "realism": {"horizon": figures, "agents": {
+        "replay": {"score": 0.5, "ego_at_fault_share": 0.5, "avoidable_share": 0.25}}},
+        "agents": {"replay": {"attack_success_rate": 0.8, "attack_success_ci95": [0.5, 0.9]}}}}}  # fmt: skip
+    row = realism_table(summary)[-1]
+    assert row == "| CAT (N=1) | 0.500 | 1.00 | 2.00 | 0.100 | 25.0 % | 0.0 % | – | 50 % / 25 % |"
+    assert plot_realism(summary, tmp_path / "realism.png").stat().st_size > 0

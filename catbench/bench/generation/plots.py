@@ -275,3 +275,42 @@ def plot_scenes(
         plt.close(fig)
         written.append(path)
     return written
+
+
+REALISM_PLOT = "realism.png"
+
+
+def plot_realism(summary: Mapping[str, Any], path: Path) -> Path | None:
+    """Attack success against realism score, one point per (generator, agent) with the success's Wilson 95 %
+    interval as a vertical bar: where a generator sits between "crashes the driver" and "looks like driving"."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    points = [(m.get("label") or k, a, m["realism"]["agents"][a]["score"], s["attack_success_rate"],
+               s["attack_success_ci95"]) for k, m in summary["methods"].items() if m.get("realism")
+              for a, s in m["agents"].items()]  # fmt: skip
+    points = [p for p in points if p[2] is not None and p[3] is not None]
+    if not points:
+        return None
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    markers = {a: mk for a, mk in zip(sorted({p[1] for p in points}), "osD^v<>", strict=False)}
+    colors = {lbl: f"C{i}" for i, lbl in enumerate(dict.fromkeys(p[0] for p in points))}
+    for label, agent, score, success, ci in points:
+        low, high = (success, success) if not ci or ci[0] is None else ci
+        ax.errorbar(score, success, yerr=[[success - low], [high - success]], fmt=markers[agent],
+                    color=colors[label], capsize=3)  # fmt: skip
+    for label, color in colors.items():
+        ax.plot([], [], "s", color=color, label=label)
+    for agent, mk in markers.items():
+        ax.plot([], [], mk, color="grey", label=agent)
+    ax.set_xlabel("realism score (WOSAC-style, vs train logs)")
+    ax.set_ylabel("attack success")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -195,7 +195,8 @@ def run_generation(
     write_atomic(out / SUMMARY, (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
     write_atomic(out / TABLE, table.encode())
     if config.plots:
-        from catbench.bench.generation.plots import plot_scenes
+        from catbench.bench.generation.plots import REALISM_PLOT, plot_realism, plot_scenes
 
         plot_scenes(bank, ids, config.methods, config.agents, rows, out / TRAJECTORIES, out / PLOTS)
+        plot_realism(summary, out / PLOTS / REALISM_PLOT)
     return GenerationResult(summary, rows, table, out)
