@@ -25,16 +25,15 @@ if [[ $# -ge 1 ]]; then
     lb submit --results "$runs/womd-gen" --name 'womd-{method}'
     banks=(--bank "$1")  # the synthetic (default) bank is always checked too
 fi
-# Table-2 entries (table2-*, from `bash scripts/table2_sweep.sh`) are re-verified where their sweep folder is.
-sweep="${CATBENCH_CACHE:-$HOME/.cache/catbench}/sweeps/table2"
+# Table-2 entries (table2-*) re-run the seeds whose policy files are in the repository (verify names the others).
 for file in leaderboard/submissions/*/*.json; do
     bank=()
     case "$(basename "$file")" in womd-* | table2-*) bank=("${banks[@]}") ;; esac
-    if [[ "$(basename "$file")" == table2-* && ( ${#bank[@]} -eq 0 || ! -d "$sweep/runs" ) ]]; then
-        echo "$file: not re-verified (needs WOMD_BANK and the sweep folder $sweep)"
+    if [[ "$(basename "$file")" != synthetic-* && ${#bank[@]} -eq 0 ]]; then
+        echo "$file: not re-verified (needs WOMD_BANK)"
         continue
     fi
-    lb verify "$file" "${bank[@]}" --write
+    lb verify "$file" "${bank[@]}" --write || echo "$file: not verified (see above)"
 done
 # The cross matrix is on the synthetic bank (named first), the WOMD bank named so that its entries validate.
 synthetic="$(python -c 'from catbench.scenario.default import synthetic_bank; print(synthetic_bank(True).bank.path)')"

@@ -4,14 +4,18 @@ Every file under `ROOT/submissions/<track>/` must pass `leaderboard validate` fi
 render (a board never shows an unchecked figure). The tables are built as DataFrames, one per track and bank,
 sorted by the track's key metric — generator: attack success against IDM, highest first; policy: crash rate on
 the safety-critical scenes, lowest first; ties by name — ranked so that entries whose 95 % intervals overlap tie
-(`tied_ranks`), and written as Markdown and as one static HTML page (inline
-CSS, no scripts, no external assets). Nothing in the output depends on the time or the machine, so a rerun on the
-same files is byte-identical, which a test checks against the committed board.
+(`tied_ranks`), and written as Markdown and as one static HTML page (inline CSS and a few lines of inline script
+that sort a table by a clicked column; no external assets). Names link to the entry files, WOMD entries show the
+paper's figure for the same method, and an entry on a bank not named is checked without its scene coverage, so
+the board can be rebuilt without the WOMD scenes. Nothing in the output depends on the time or the machine, so a
+rerun on the same files is byte-identical, which a test checks against the committed board.
 """
 
 from __future__ import annotations
 
 import html
+import re
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -20,7 +24,7 @@ from pydantic import ValidationError
 
 from catbench.bench.stats import spread_text
 from catbench.io import write_atomic
-from catbench.leaderboard.checks import check_file, schema_problems
+from catbench.leaderboard.checks import capped, check_submission, parse, schema_problems
 from catbench.leaderboard.schema import CrossMatrix, GeneratorSubmission, PolicySubmission, dump
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -43,15 +47,24 @@ def write_submission(sub: Submission, folder: Path) -> Path:
 
 
 def load_submissions(root: Path, banks: Sequence[Bank]) -> list[Submission]:
-    """Every submission under `root/submissions`, in path order; any invalid file raises, listing its problems."""
-    subs, errors = [], []
+    """Every submission under `root/submissions`, in path order; any invalid file raises, listing its problems. An
+    entry on a bank not named is checked in full except its scene coverage (which needs the bank), so that the
+    board can be rebuilt without the WOMD scenes; `render` says so."""
+    subs, errors, unchecked = [], [], []
+    known = {b.sha256 for b in banks}
     for path in sorted((root / "submissions").glob("*/*.json")):
-        sub, problems = check_file(path, banks)
-        errors += [f"{path}: {p}" for p in problems]
+        sub, problems = parse(path)
         if sub is not None:
+            on_named = sub.benchmark.bank_sha256 in known
+            problems = check_submission(sub, banks if on_named else None, path)
+            unchecked += [] if on_named else [path.name]
             subs.append(sub)
+        errors += [f"{path}: {line}" for line in capped(problems)]
     if errors:
         raise ScenarioError("refusing to render invalid submissions:\n" + "\n".join(errors))
+    if unchecked:
+        print(f"note: {len(unchecked)} entries on banks not named (pass --bank), scene coverage not checked: "
+              f"{', '.join(unchecked)}", file=sys.stderr)  # fmt: skip
     return subs
 
 
@@ -74,10 +87,38 @@ def _seconds(value: float) -> str:
     return f"{1000 * value:.1f} ms" if value < 1.0 else f"{value:.2f} s"
 
 
+WOMD_BANK_SHA256 = "5e742f97d7099b6c66b68a90f69ee478331037a4c33e42cbb6a41676b2cdb003"
+"""The CAT paper's 500 WOMD scenes as `scenarios import` builds them: its entries get the paper's figures beside
+them, and the board names the bank without it being at hand."""
+
+
 def _bank_label(sha: str, banks: Sequence[Bank]) -> str:
     source = next((b.source for b in banks if b.sha256 == sha), "")
-    kind = "synthetic" if source.startswith("synthetic") else ("WOMD" if "waymo" in source or "womd" in source else "")
+    kind = "WOMD" if sha == WOMD_BANK_SHA256 else ("synthetic" if source.startswith("synthetic") else "")
     return f"{kind} bank {sha[:12]}".strip()
+
+
+def _status(s: Submission) -> str:
+    """"✓ verified", with what the re-run left out (seeds, scenes) or that its checkout was modified."""
+    v = s.verification
+    if v is None:
+        return "self-reported"
+    notes = [f"seeds {', '.join(map(str, v.seeds))} of {len(s.seeds)}"] if len(v.seeds) < len(s.seeds) else []
+    notes += [f"first {v.scenes} of {s.benchmark.n_scenarios} scenes"] if v.scenes < s.benchmark.n_scenarios else []
+    notes += ["modified checkout"] if v.dirty else []
+    return VERIFIED + (f" ({'; '.join(notes)})" if notes else "")
+
+
+def _name(s: Submission) -> str:
+    """The entry's name as a link to its JSON file (Markdown; the HTML writer turns it into an anchor)."""
+    return f"[{s.method.name}](submissions/{s.track}/{s.method.name}.json)"
+
+
+def _about(s: Submission) -> str:
+    """Description, authors and the method's link."""
+    text = s.method.description
+    text += f" — {', '.join(s.method.authors)}" if s.method.authors else ""
+    return text + (f" [link]({s.method.url})" if s.method.url else "")
 
 
 def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
@@ -85,11 +126,11 @@ def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
     rows = []
     for s in subs:
         m = s.metrics
-        row = {"Generator": s.method.name, "Description": s.method.description,
-               "Status": VERIFIED if s.status == "verified" else "self-reported"}  # fmt: skip
+        row = {"Generator": _name(s), "Description": _about(s), "Status": _status(s)}
         for agent, label in AGENT_COLUMNS:
             a = m.agents.get(agent)
             row[label] = _pct(a.attack_success_rate, a.attack_success_ci95) if a else "–"
+        row["Paper (Replay / IDM / Pretrained)"] = _paper_table1(s)
         idm = m.agents.get("idm")
         row["Adv. crash vs IDM"] = _pct(idm.adversary_crash_rate, idm.adversary_crash_ci95) if idm else "–"
         row.update({"Feasible": _pct(m.feasible_rate), "Off-road": _pct(m.offroad_rate),
@@ -101,6 +142,35 @@ def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
     return _ranked(pd.DataFrame(rows), "Generator")
 
 
+def _paper_table1(s: GeneratorSubmission) -> str:
+    """The paper's Table-1 attack success of the same method, for an entry on the paper's WOMD scenes."""
+    from catbench.bench.table import PAPER_TABLE1
+
+    ref = PAPER_TABLE1.get(str(s.method.parameters.get("method")))
+    if ref is None or s.benchmark.bank_sha256 != WOMD_BANK_SHA256:
+        return "–"
+    return " / ".join(f"{100 * ref[a]:.0f}" for a, _ in AGENT_COLUMNS) + " %"
+
+
+def _paper_table2(s: PolicySubmission) -> str:
+    """The paper's Table-2 (route completion, crash rate) of the same training pipeline, for an entry on the
+    paper's WOMD scenes ("table2-<pipeline>")."""
+    from catbench.bench.training import PAPER_TABLE2
+
+    ref = PAPER_TABLE2.get(s.method.name.removeprefix("table2-"))
+    if ref is None or s.benchmark.bank_sha256 != WOMD_BANK_SHA256:
+        return "–"
+    return f"SC crash {ref['safety_critical'][1]:.1f} %, RC {ref['safety_critical'][0]:.1f} %"
+
+
+def _over_scenes(mean: float, n_scenes: int) -> tuple[float, float]:
+    """A seed-averaged rate's Wilson interval over the scenes: the seeds replay the same scenes, so pooling them
+    as more scenes (the stored `ci95`) would overstate what is known."""
+    from catbench.bench.stats import wilson_interval
+
+    return wilson_interval(round(mean * n_scenes), n_scenes)
+
+
 def policy_frame(subs: Sequence[PolicySubmission]) -> pd.DataFrame:
     """One row per policy submission, sorted by crash rate on the safety-critical scenes (`_key`)."""
     rows = []
@@ -110,19 +180,20 @@ def policy_frame(subs: Sequence[PolicySubmission]) -> pd.DataFrame:
         def spread(stat) -> str:
             return f"{spread_text(stat.mean, stat.std, len(stat.per_seed))} %"
 
+        n = s.benchmark.n_scenarios
+        crash_sc = _over_scenes(sc.crash_rate.mean, n)
         rows.append({
-            "Policy": s.method.name, "Description": s.method.description,
-            "Status": VERIFIED if s.status == "verified" else "self-reported",
-            "Crash (safety-critical)": _pct(sc.crash_rate.mean, sc.crash_rate.ci95),
+            "Policy": _name(s), "Description": _about(s), "Status": _status(s),
+            "Crash (safety-critical)": _pct(sc.crash_rate.mean, crash_sc),
             "Route completion (safety-critical)": spread(sc.route_completion),
-            "Crash (log replay)": _pct(lr.crash_rate.mean, lr.crash_rate.ci95),
+            "Crash (log replay)": _pct(lr.crash_rate.mean, _over_scenes(lr.crash_rate.mean, n)),
             "Route completion (log replay)": spread(lr.route_completion),
-            "Out of road (log replay)": _pct(lr.out_of_road_rate.mean, lr.out_of_road_rate.ci95),
-            "Success (log replay)": _pct(lr.success_rate.mean, lr.success_rate.ci95),
+            "Out of road (log replay)": _pct(lr.out_of_road_rate.mean, _over_scenes(lr.out_of_road_rate.mean, n)),
+            "Success (log replay)": _pct(lr.success_rate.mean, _over_scenes(lr.success_rate.mean, n)),
             "Speed ratio (log replay)": f"{lr.mean_speed_ratio.mean:.2f}",
-            "Seeds": str(len(s.seeds)), "Scenes": str(s.benchmark.n_scenarios),
+            "Seeds × scenes": f"{len(s.seeds)} × {n}", "Paper": _paper_table2(s),
             "_key": sc.crash_rate.mean, "_bank": s.benchmark.bank_sha256,
-            "_lo": sc.crash_rate.ci95[0], "_hi": sc.crash_rate.ci95[1],
+            "_lo": crash_sc[0], "_hi": crash_sc[1],
         })  # fmt: skip
     return _ranked(pd.DataFrame(rows), "Policy")
 
@@ -151,26 +222,34 @@ def cross_frame(cross: CrossMatrix | None) -> pd.DataFrame:
     """Generators (rows) by policies (columns): attack success with its Wilson interval."""
     if cross is None or not cross.cells:
         return pd.DataFrame()
-    cells = pd.DataFrame(
-        [
-            {"Generator": c.generator, "policy": c.policy, "value": _pct(c.attack_success_rate, c.attack_success_ci95)}
-            for c in cross.cells
-        ]
-    )
+    def value(c) -> str:  # a count when there are too few scenes for a rate to mean anything
+        if c.n < CROSS_MIN_N:
+            return f"{round(c.attack_success_rate * c.n)} of {c.n}"
+        return _pct(c.attack_success_rate, c.attack_success_ci95)
+
+    cells = pd.DataFrame([{"Generator": c.generator, "policy": c.policy, "value": value(c)} for c in cross.cells])
     table = cells.pivot(index="Generator", columns="policy", values="value").fillna("–")
     return table.sort_index().reindex(sorted(table.columns), axis=1).reset_index().rename_axis(columns=None)
+
+
+CROSS_MIN_N = 20
+"""Below this many episodes a cross cell shows its count, not a rate."""
 
 
 def _visible(frame: pd.DataFrame) -> pd.DataFrame:
     return frame[[c for c in frame.columns if not c.startswith("_")]]
 
 
+def _md_cell(text: str) -> str:
+    """A table cell's text kept on its row and free of markup: no line break, pipe or HTML (the schema already
+    refuses control characters and angle brackets; this holds for anything that reaches the writer)."""
+    return " ".join(text.split()).replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+
+
 def _markdown(frame: pd.DataFrame) -> str:
     frame = _visible(frame)
     lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
-    lines += [
-        "| " + " | ".join(str(v).replace("|", "\\|") for v in row) + " |" for row in frame.itertuples(index=False)
-    ]
+    lines += ["| " + " | ".join(_md_cell(str(v)) for v in row) + " |" for row in frame.itertuples(index=False)]
     return "\n".join(lines) + "\n"
 
 
@@ -178,11 +257,19 @@ CELL_CLASSES = {"Generator": ' class="name"', "Policy": ' class="name"', "Descri
 """Columns that read as text (left-aligned; the description wraps) rather than as figures."""
 
 
+LINK = re.compile(r"\[([^\]]+)\]\(((?:submissions/|results/|https?://)[^)\s\"']+)\)")
+"""The board's Markdown links (entry files, results, a method's url): the HTML page makes them anchors."""
+
+
+def _links(escaped: str) -> str:
+    return LINK.sub(lambda m: f'<a href="{m[2]}">{m[1]}</a>', escaped)
+
+
 def _html_cell(text: str) -> str:
     """A figure's interval ("93.9 % [87, 97]") goes on a second, smaller line: the tables then fit a page's width."""
     value, sep, interval = text.partition(" [")
-    if not sep or not interval.endswith("]"):
-        return html.escape(text)
+    if not sep or not interval.endswith("]") or not interval[0].isdigit():
+        return _links(html.escape(text, quote=False))
     return f'{html.escape(value)}<br><span class="ci">[{html.escape(interval)}</span>'
 
 
@@ -200,18 +287,23 @@ def _html_table(frame: pd.DataFrame) -> str:
 INTRO = (
     "Generated by `python -m catbench leaderboard render` from `submissions/` (do not edit by hand). Submissions follow"
     " `schema.json`; `leaderboard validate` recomputes every figure from the submission's episodes, and entries marked "
-    f"{VERIFIED} were re-run episode by episode with `leaderboard verify --write`. Rates in per cent with Wilson 95 % "
-    "intervals in brackets."
+    f"{VERIFIED} were re-run episode by episode with `leaderboard verify --write` (the record says what was re-run; "
+    "validate refuses one that no longer matches the entry). Rates in per cent with Wilson 95 % intervals in "
+    "brackets. Each name links to its entry's JSON file; click a column header to sort."
 )
 SECTIONS = (
     ("Generator track", "attack success against the reference agents on the test split, sorted by attack success "
                         "against IDM (highest first); time: wall time of one generate call on the submitter's "
-                        "machine."),
+                        "machine; paper: the CAT paper's Table 1 (100 WOMD scenes, MetaDrive) for the same method."),
     ("Policy track", "driving on the test split with logged traffic and on CAT (N = 1) scenes generated against the "
                      "policy's own rollout, sorted by crash rate on the safety-critical scenes (lowest first); route "
-                     "completion as mean ± std over seeds."),
+                     "completion as mean ± std over seeds; rate intervals over the scenes (the seeds replay the same "
+                     "scenes); paper: the CAT paper's Table 2 (safety-critical crash rate and route completion). "
+                     "The Table-2 runs: [training curves](results/table2/curves.png), "
+                     "[table with contrasts](results/table2/table.md)."),
     ("Cross-evaluation", "every generator submission (rows) against every policy submission's agent (columns): attack "
-                         "success (`leaderboard cross`)."),
+                         f"success (`leaderboard cross`); below {CROSS_MIN_N} episodes a cell is a count, not a "
+                         "rate."),
 )  # fmt: skip
 
 
@@ -250,27 +342,42 @@ STYLE = """body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,san
 h1{font-size:1.6em;}h2{margin-top:1.6em;border-bottom:1px solid #d0d7de;padding-bottom:.2em;}
 table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em;}
 div.scroll{overflow-x:auto;max-width:100%;}
-th,td{border:1px solid #d0d7de;padding:.3em .6em;text-align:right;white-space:nowrap;}
-th{background:#f6f8fa;white-space:normal;vertical-align:bottom;min-width:4.5em;max-width:9em;}
-td.name,td.desc{text-align:left;}td.desc{white-space:normal;min-width:8em;max-width:16em;}
+th,td{border:1px solid #d0d7de;padding:.25em .4em;text-align:right;white-space:nowrap;}
+th{background:#f6f8fa;white-space:normal;vertical-align:bottom;min-width:3.5em;max-width:7em;cursor:pointer;}
+td.name,td.desc{text-align:left;}td.desc{white-space:normal;min-width:7em;max-width:12em;}
+@media (max-width:1400px){body{margin:1em;}table{font-size:.8em;}}
 span.ci{font-size:.85em;color:#57606a;}
 tbody tr:nth-child(even){background:#fafbfc;}p.bank{font-weight:600;margin-bottom:0;}"""
+
+
+SORT_SCRIPT = """document.querySelectorAll("th").forEach(function (th) {
+  th.addEventListener("click", function () {
+    var body = th.closest("table").tBodies[0], i = Array.prototype.indexOf.call(th.parentNode.children, th);
+    var up = th.dataset.dir !== "up"; th.dataset.dir = up ? "up" : "down";
+    var key = function (row) { var t = row.children[i].textContent, v = parseFloat(t.replace(/^[^0-9.-]+/, ""));
+      return isNaN(v) ? t : v; };
+    Array.prototype.slice.call(body.rows).sort(function (a, b) { var x = key(a), y = key(b);
+      return (x > y ? 1 : x < y ? -1 : 0) * (up ? 1 : -1); }).forEach(function (r) { body.appendChild(r); });
+  });
+});"""
+"""Click a header to sort its table (inline: the page loads nothing from elsewhere)."""
 
 
 def render_html(sections) -> str:
     intro = html.escape(INTRO).replace("`", "")
     parts = ["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
+             '<meta name="viewport" content="width=device-width, initial-scale=1">',
              "<title>catbench leaderboard</title>", f"<style>\n{STYLE}\n</style>", "</head>", "<body>",
              "<h1>catbench leaderboard</h1>", f"<p>{intro}</p>"]  # fmt: skip
     for title, text, groups in sections:
         parts.append(f"<h2>{html.escape(title)}</h2>")
-        parts.append(f"<p>{html.escape(text[0].upper() + text[1:]).replace('`', '')}</p>")
+        parts.append(f"<p>{_links(html.escape(text[0].upper() + text[1:], quote=False)).replace('`', '')}</p>")
         if not groups:
             parts.append("<p>No submissions yet.</p>")
         for label, frame in groups:
             parts.append(f'<p class="bank">{html.escape(label)}</p>')
             parts.append(_html_table(frame))
-    parts += ["</body>", "</html>", ""]
+    parts += [f"<script>\n{SORT_SCRIPT}\n</script>", "</body>", "</html>", ""]
     return "\n".join(parts)
 
 

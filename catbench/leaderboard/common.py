@@ -21,8 +21,9 @@ from catbench.scenario.types import ScenarioError
 MIN_IDENTICAL = 0.99
 """The share of a re-run's episodes that must be identical for it to agree (`catbench.leaderboard.verify`)."""
 FLOAT_TOLERANCE = 1e-5
-"""Absolute difference under which two episode floats are the same: `episodes.csv` keeps 6 significant digits and
-CPUs differ in the last one (route completion 0.951215 on an AMD EPYC, 0.951216 on an Intel Xeon)."""
+"""Two episode floats are the same within FLOAT_TOLERANCE * max(1, |value|): `episodes.csv` keeps 6 significant
+digits and CPUs differ in the last one (route completion 0.951215 on an AMD EPYC, 0.951216 on an Intel Xeon; speed
+ratio 1.31348 and 1.31347)."""
 
 
 def _version(package: str) -> str | None:
@@ -131,7 +132,7 @@ class VerifyReport:
 
 
 def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and abs(a - b) <= FLOAT_TOLERANCE:
+    if isinstance(a, float) and isinstance(b, float) and abs(a - b) <= FLOAT_TOLERANCE * max(1.0, abs(a), abs(b)):
         return True
     return bool(a == b) or (pd.isna(a) and pd.isna(b))
 

@@ -45,7 +45,16 @@ def test_every_committed_submission_validates(path, banks):
     assert problems == []
 
 
-def test_render_reproduces_the_committed_board(banks, tmp_path):
+@pytest.fixture(scope="module")
+def synthetic():
+    from catbench.scenario.default import synthetic_bank
+
+    return [synthetic_bank(quiet=True).bank]
+
+
+def test_render_reproduces_the_committed_board(synthetic, tmp_path):
+    """Without the WOMD scenes too: their entries are checked in full but for their scene coverage."""
+    banks = synthetic
     assert render_board(ROOT, banks, check=True) == []
     copy = tmp_path / "board"
     shutil.copytree(ROOT, copy)
@@ -54,10 +63,15 @@ def test_render_reproduces_the_committed_board(banks, tmp_path):
     assert (copy / "README.md").read_bytes() == (ROOT / "README.md").read_bytes()
     assert (copy / "index.html").read_bytes() == (ROOT / "index.html").read_bytes()
     page = (copy / "index.html").read_text()
-    assert "<table>" in page and "http" not in page.replace("https://json-schema.org", "")  # no external assets
+    assert "<table>" in page and 'src="http' not in page and "<link" not in page  # no external assets
+    assert '<meta name="viewport"' in page and '<a href="submissions/generator/synthetic-rule.json">' in page
+    board = (copy / "README.md").read_text()
+    assert "[synthetic-rule](submissions/generator/synthetic-rule.json)" in board
+    assert "| 91 / 86 / 69 % |" in board  # the paper's Table-1 figures beside womd-cat5
 
 
-def test_render_refuses_an_invalid_submission(banks, tmp_path):
+def test_render_refuses_an_invalid_submission(synthetic, tmp_path):
+    banks = synthetic
     copy = tmp_path / "board"
     shutil.copytree(ROOT, copy)
     path = sorted((copy / "submissions" / "generator").glob("*.json"))[0]
