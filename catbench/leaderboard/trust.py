@@ -97,10 +97,14 @@ def path_problems(sub: Submission) -> list[Problem]:
 
 
 def is_commit(sha: str) -> bool | None:
-    """Whether this repository has commit `sha` (None: no git checkout to ask)."""
+    """Whether this repository has commit `sha` (None: no git checkout to ask, or a shallow clone, which lacks the
+    history a verification names)."""
     try:
-        subprocess.run(["git", "-C", str(REPO), "rev-parse", "--git-dir"], capture_output=True, check=True, timeout=5)
+        shallow = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--is-shallow-repository"],
+                                 capture_output=True, check=True, timeout=5, text=True)  # fmt: skip
     except (OSError, subprocess.SubprocessError):
+        return None
+    if shallow.stdout.strip() == "true":
         return None
     found = subprocess.run(["git", "-C", str(REPO), "cat-file", "-e", f"{sha}^{{commit}}"],
                            capture_output=True, timeout=5)  # fmt: skip
