@@ -18,12 +18,12 @@ usage="usage: table2_sweep.sh run|collect|run-long|collect-long WOMD_BANK [OUT]"
 mode="${1:?$usage}"
 bank="${2:?$usage}"
 case "$mode" in
-*-long) table=table2_long; grid=(--pipelines replay,closed_loop --seeds "${SEEDS:-0,1}" --protocol cpu-long) ;;
-*) table=table2; grid=(--pipelines replay,rule,open_loop,closed_loop --seeds "${SEEDS:-0,1,2,3,4}" --protocol cpu) ;;
+*-long) table=table2_long; pipelines=replay,closed_loop; seeds="${SEEDS:-0,1}"; protocol=cpu-long ;;
+*) table=table2; pipelines=replay,rule,open_loop,closed_loop; seeds="${SEEDS:-0,1,2,3,4}"; protocol=cpu ;;
 esac
 out="${3:-${CATBENCH_CACHE:-$HOME/.cache/catbench}/sweeps/$table}"
 results="leaderboard/results/$table"
-sweep=(bench training "${grid[@]}" --bank "$bank" --out "$out")
+sweep=(bench training --pipelines "$pipelines" --protocol "$protocol" --bank "$bank" --out "$out")
 
 case "$mode" in
 run | run-long)
@@ -38,10 +38,14 @@ run | run-long)
             echo "$name: finished earlier (committed record)"
         fi
     done
-    python -m catbench "${sweep[@]}" --workers 2
+    # One seed at a time, so that every pipeline's run of a seed trains side by side (and finishes) before the next.
+    for seed in ${seeds//,/ }; do
+        python -m catbench "${sweep[@]}" --seeds "$seed" --workers 2
+    done
+    python -m catbench "${sweep[@]}" --seeds "$seeds" --workers 2   # all finished: the whole sweep's report
     ;;
 collect | collect-long)
-    python -m catbench "${sweep[@]}" --report
+    python -m catbench "${sweep[@]}" --seeds "$seeds" --report
     mkdir -p "$results/runs"
     cp "$out/sweep.json" "$out/summary.json" "$out/table.md" "$out/curves.png" "$results/"
     for run in "$out"/runs/*/; do
