@@ -96,7 +96,10 @@ def test_summary_has_the_contract_keys(main_run, synthetic_bank):
     prov = summary["provenance"]
     assert prov["catbench_version"] and prov["methods"]["cat5"]["options"]["n_ego"] == 5
     assert prov["methods"]["cat5"]["rounds"] == 5
-    table = (result.out / "table.md").read_text().splitlines()
+    lines = (result.out / "table.md").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| "))
+    table = lines[start : next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))]
+    # Table 1 proper (the Realism table follows it).
     assert [line.split(" | ")[0] for line in table if line.startswith("| ")][1:] == [
         "| Logs",
         "| Raw data",
@@ -135,7 +138,7 @@ def test_episode_rows_follow_the_protocol(main_run, synthetic_bank):
         for r in rounds:
             assert r["n_buffered"] == min(expected, 5)
             expected += int(r["frames"] - CURRENT_INDEX >= 10)
-    plots = sorted((result.out / "plots").glob("*.png"))
+    plots = sorted(p for p in (result.out / "plots").glob("*.png") if p.name != "realism.png")  # one per scene
     assert len(plots) == n_scenes and plots[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

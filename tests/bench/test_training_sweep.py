@@ -86,7 +86,8 @@ def test_an_interrupted_sweep_resumes_and_finished_runs_stay(local_sweep, synthe
         run_sweep(synthetic_bank, SweepConfig(**{**TINY, "steps": 240}), interrupted, {})
 
 
-def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(local_sweep, synthetic_bank, tmp_path):
+def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(local_sweep, synthetic_bank, tmp_path,
+                                                                              capsys):
     out, _ = local_sweep
     run = out / "runs" / "rule-s0"
     assert main(["eval", "--policy", str(run / "policy.zip"), "--bank", str(synthetic_bank.path), "--split", "test",
@@ -95,18 +96,24 @@ def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(loc
     ours, theirs = (json.loads((d / "summary.json").read_text()) for d in (run / "eval", tmp_path / "eval"))
     assert ours["settings"] == theirs["settings"] and ours["policy_sha256"] == theirs["policy_sha256"]
     assert _evals(out, "rule-s0")[-1] == {"step": 120, "summary": ours["settings"], "skipped": []}
-    subs = tmp_path / "subs"
-    assert main(["leaderboard", "submit", "--results", str(out), "--name", "tiny-{pipeline}", "--out", str(subs)]) == 0
-    assert sorted(p.name for p in subs.glob("*.json")) == ["tiny-replay.json", "tiny-rule.json"]
-    sub = json.loads((subs / "tiny-rule.json").read_text())
-    assert sub["seeds"] == [0] and sub["method"]["parameters"]["policy_files"]["0"]["sha256"] == ours["policy_sha256"]
-    assert main(["leaderboard", "submit", "--results", str(out), "--name", "tiny", "--out", str(subs)]) == 2
+    # One entry per pipeline, a policy file per seed (built without writing: these files lie outside the
+    # repository, so `submit` refuses to write an entry nobody could re-run, naming the field).
+    from catbench.leaderboard.policy import policy_submission, sweep_submissions
+
+    fields = {"description": "", "url": None, "authors": []}
+    subs = {s.method.name: s for s in sweep_submissions(out, "tiny-{pipeline}", fields)}
+    assert sorted(subs) == ["tiny-replay", "tiny-rule"] and subs["tiny-rule"].seeds == [0]
+    assert subs["tiny-rule"].method.parameters["policy_files"]["0"]["sha256"] == ours["policy_sha256"]
+    argv = ["leaderboard", "submit", "--results", str(out), "--name", "tiny-{pipeline}", "--out", str(tmp_path / "s"),
+            "--bank", str(synthetic_bank.path)]  # fmt: skip
+    assert main(argv) == 2 and "policy_files.0.path" in capsys.readouterr().err
+    with pytest.raises(ValueError):
+        sweep_submissions(out, "tiny", fields)  # one name for two pipelines
     # Seeds of one pipeline are separate runs with their own policy files: one entry, a file per seed.
     assert main(["eval", "--policy", str(out / "runs" / "replay-s0" / "policy.zip"), "--bank", str(synthetic_bank.path),
                  "--split", "test", "--seed", "1", "--limit", "1", "--out", str(tmp_path / "eval1"), "--quiet"]) == 0
-    assert main(["leaderboard", "submit", "--results", str(run / "eval"), "--results", str(tmp_path / "eval1"),
-                 "--name", "two-seeds", "--out", str(subs)]) == 0  # fmt: skip
-    files = json.loads((subs / "two-seeds.json").read_text())["method"]["parameters"]["policy_files"]
+    two = policy_submission([run / "eval", tmp_path / "eval1"], "two-seeds", fields)
+    files = two.method.parameters["policy_files"]
     assert files["0"]["sha256"] == ours["policy_sha256"] != files["1"]["sha256"]
 
 

@@ -53,8 +53,15 @@ def test_the_plugins_reach_run_generation_training_and_the_board(plugins, synthe
     # The board's generator columns are the reference agents; a new agent enters it on the policy track (`eval`).
     assert main(["eval", "--agent", "plugin_throttle", "--bank", bank, "--out", str(evaluated), "--quiet"]) == 0
     # The board takes whole splits: every run above covers every test scene.
-    for results, name in ((gen, "plug-{method}"), (sweep, "plug-{pipeline}"), (evaluated, "plug-throttle")):
-        assert main(["leaderboard", "submit", "--results", str(results), "--name", name, "--root", str(root)]) == 0
+    for results, name in ((gen, "plug-{method}"), (evaluated, "plug-throttle")):
+        assert main(["leaderboard", "submit", "--results", str(results), "--name", name, "--root", str(root),
+                     "--bank", bank]) == 0  # fmt: skip
+    # The sweep's entry names its policy files, which lie outside the repository: `submit` refuses to write an
+    # entry nobody could re-run (export the actor into the repository first, `leaderboard export-actor`).
+    argv = ["leaderboard", "submit", "--results", str(sweep), "--name", "plug-{pipeline}", "--root", str(root),
+            "--bank", bank]  # fmt: skip
+    assert main(argv) == 2 and "policy_files.0.path" in capsys.readouterr().err
+    assert "Rule every episode (plug-in)" in (sweep / "table.md").read_text()
     assert main(["leaderboard", "render", "--root", str(root), "--bank", bank]) == 0
     board = (root / "README.md").read_text()
-    assert all(f"| plug-{name} |" in board for name in ("plugin_brake", "plugin_rule", "throttle"))
+    assert all(f"plug-{name}" in board for name in ("plugin_brake", "throttle"))
