@@ -26,10 +26,12 @@ COMMANDS = {" ".join(path): parser for path, parser in _leaves(build_parser())}
 
 WITHOUT = {
     "--limit": {"bench train-speed", "bench training", "calibrate", "leaderboard submit", "leaderboard validate",
-                "leaderboard render", "leaderboard export-actor", "render", "scenarios import", "scenarios info", "scenarios synth", "train"},
+                "leaderboard render", "leaderboard export-actor", "render", "scenarios import", "scenarios info",
+                "scenarios synth", "train"},
     "--split": {"bench train-speed", "bench training", "leaderboard submit", "leaderboard validate",
-                "leaderboard verify", "leaderboard render", "leaderboard cross", "leaderboard export-actor", "prior train", "render",
-                "scenarios import", "scenarios info", "scenarios synth", "strive train", "train"},
+                "leaderboard verify", "leaderboard render", "leaderboard cross", "leaderboard export-actor",
+                "prior train", "render", "scenarios import", "scenarios info", "scenarios synth", "strive train",
+                "train"},
     "--bank": {"leaderboard export-actor", "scenarios import", "scenarios synth"},
 }  # fmt: skip
 """Commands without the argument (`scenarios import` takes --src; `leaderboard export-actor` reads a policy file
