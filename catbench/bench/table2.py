@@ -17,13 +17,15 @@ from typing import Any
 
 import numpy as np
 
-from catbench.bench.stats import holm, paired_contrast, seed_spread, stratified_bootstrap_ci
+from catbench.bench.evaluate import attack_summary
+from catbench.bench.stats import holm, paired_contrast, seed_spread, spread_text, stratified_bootstrap_ci
 
 CONTRASTS = (("closed_loop", "replay"), ("closed_loop", "rule"), ("closed_loop", "open_loop"), ("rule", "replay"))
 """The pre-registered contrasts, A − B (README: fixed before seeds 3 and 4 were trained)."""
 CONTRAST_METRICS = {"crash_rate": "crash", "route_completion": "route_completion"}
 """Summary metric -> episode column; only the crash rate is tested (route completion is reported beside it)."""
 ALPHA = 0.05
+ATTACK_RATES = ("attack_landed_rate", "crash_rate_landed", "crash_rate_fallback")
 ANALYSIS_SEED = 0
 EVAL_EPISODES_DIR = "evals"
 """Per run, `evals/step_<step>.csv.gz`: every evaluation's per-episode rows (`catbench.bench.evaluate`'s columns)."""
@@ -89,21 +91,15 @@ def scene_matrix(rows_by_seed: Mapping[int, Any], setting: str, column: str, sce
 
 
 def attack_figures(rows_by_seed: Mapping[int, Any]) -> dict[str, Any]:
-    """Per seed, then `seed_spread` over seeds: the share of safety-critical episodes whose attack landed, and the
-    crash rate where it landed and where CAT fell back (the rows of the run's last evaluations)."""
-    per_seed: dict[str, dict[str, float]] = {"attack_landed_rate": {}, "crash_rate_landed": {},
-                                             "crash_rate_fallback": {}}  # fmt: skip
+    """Per seed `catbench.bench.evaluate.attack_summary` of the safety-critical rows of the run's last evaluations
+    (attack landed, crash where it landed and where CAT fell back), then `seed_spread` over seeds."""
+    per_seed: dict[str, dict[str, float]] = {k: {} for k in ATTACK_RATES}
     logged = 0
     for seed, rows in rows_by_seed.items():
-        sc = rows[rows["setting"] == "safety_critical"]
-        landed = sc["attack_landed"] if "attack_landed" in sc else ~sc["fallback"]
-        if "attacked_trajectory" in sc:
-            logged += int((sc["attacked_trajectory"] == "logged").sum())
-        per_seed["attack_landed_rate"][str(seed)] = float(landed.mean()) if len(sc) else math.nan
-        per_seed["crash_rate_landed"][str(seed)] = float(sc["crash"][landed].mean()) if landed.any() else math.nan
-        per_seed["crash_rate_fallback"][str(seed)] = (
-            float(sc["crash"][~landed].mean()) if (~landed).any() else math.nan
-        )
+        summary = attack_summary(rows[rows["setting"] == "safety_critical"].to_dict("records"))
+        logged += summary["n_attacked_logged"]
+        for k in ATTACK_RATES:
+            per_seed[k][str(seed)] = summary[k]["value"]
     out: dict[str, Any] = {k: {**seed_spread(list(v.values())), "per_seed": v} for k, v in per_seed.items()}
     out["n_attacked_logged"] = logged
     return out
@@ -208,13 +204,10 @@ def attack_markdown(pipelines: Mapping[str, Any]) -> list[str]:
     ]
     for name, p in pipelines.items():
         a = p["attack"]
-        cells = [_spread(a[k]) for k in ("attack_landed_rate", "crash_rate_landed", "crash_rate_fallback")]
+        cells = [_spread(a[k]) for k in ATTACK_RATES]
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {a['n_attacked_logged']} episodes |")
     return lines
 
 
 def _spread(stat: Mapping[str, Any]) -> str:
-    if not math.isfinite(stat["mean"]):
-        return "—"
-    text = f"{100 * stat['mean']:.1f}"
-    return text if not math.isfinite(stat["std"]) else f"{text} ± {100 * stat['std']:.1f}"
+    return "—" if not math.isfinite(stat["mean"]) else spread_text(stat["mean"], stat["std"], stat["n"])

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from catbench.adversary.collision import SELF_COLLISION_TOLERANCE
+from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, overlap
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.constants import CURRENT_INDEX, N_FUTURE
-from catbench.geometry import boxes_overlap, make_boxes, point_segment_distance, wrap_angle
+from catbench.geometry import point_segment_distance, wrap_angle
 from catbench.prior.metrics import beyond_edge
 from catbench.scenario.types import LANE_TYPES, LaneState, Scenario
 
@@ -175,11 +175,9 @@ def collides_with_others(xyyaw: np.ndarray, size: np.ndarray, others: Others) ->
     if not keep.any():
         return False
     shrink = 2.0 * SELF_COLLISION_TOLERANCE
-    mine = make_boxes(xyyaw[:, 0], xyyaw[:, 1], xyyaw[:, 2], size[0] - shrink, size[1] - shrink)
-    o = others.size[keep]
-    theirs = make_boxes(others.xy[keep, :, 0], others.xy[keep, :, 1], others.yaw[keep],
-                        (o[:, 0:1] - shrink), (o[:, 1:2] - shrink))  # fmt: skip
-    return bool(np.any(boxes_overlap(mine[None], theirs) & others.valid[keep]))
+    theirs = np.concatenate([others.xy[keep], others.yaw[keep][..., None]], axis=-1)
+    hit = overlap(xyyaw[None], np.asarray(size) - shrink, theirs, others.size[keep][:, None] - shrink)
+    return bool(np.any(hit & others.valid[keep]))
 
 
 def wrong_way(misalignment: np.ndarray, speed: np.ndarray) -> bool:
