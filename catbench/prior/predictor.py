@@ -29,8 +29,9 @@ from catbench.prior.metrics import RoadSide
 from catbench.prior.model import PriorNet
 from catbench.prior.nms import select_goals
 from catbench.prior.routing import RoutingConfig, route_modes, scene_lanes
+from catbench.prior.scene_cache import per_map
 from catbench.prior.weights import load_record, save_record
-from catbench.scenario.types import AgentType, Scenario
+from catbench.scenario.types import AgentType, RoadMap, Scenario
 
 WEIGHTS_FORMAT = "catbench-prior/1"
 WEIGHTS_ENV_VAR = "CATBENCH_PRIOR_WEIGHTS"
@@ -186,20 +187,23 @@ class TrafficPrior:
         routed_xy, routed = route_modes(graph, edges, origin, heading, scene_xy, width, RoutingConfig())
         return np.where(routed[:, None, None], to_local(routed_xy, origin, heading), local)
 
+    def chunks(self, road_map: RoadMap) -> MapChunks:
+        """The map resampled at this prior's spacing (`map_chunks`), built once per map object."""
+        c = self.config
+        build = functools.partial(map_chunks, road_map, c)
+        return per_map(road_map, ("chunks", c.point_spacing, c.chunk_points), build)
+
     def forecast_batch(self, requests: list[Request], num_modes: int | None = None) -> list[Forecast]:
         """Forecasts for many requests in one network call; each scene's map is resampled once per call."""
         if not requests:
             return []
         m = num_modes or self.config.num_modes
-        chunks: dict[int, MapChunks] = {}
-        records = []
-        for r in requests:
-            key = id(r.scenario)
-            if key not in chunks:
-                chunks[key] = map_chunks(r.scenario.road_map, self.config)
-            records.append(
-                target_features(r.scenario, r.agent, chunks[key], self.config, r.influencer, r.influencer_future)
+        records = [
+            target_features(
+                r.scenario, r.agent, self.chunks(r.scenario.road_map), self.config, r.influencer, r.influencer_future
             )
+            for r in requests
+        ]
         batch = stack(records)
         inputs = batch_to_torch(batch)
         with torch.inference_mode():
@@ -209,14 +213,10 @@ class TrafficPrior:
             scores_np = scores.numpy().astype(np.float64)
             if self.config.onroad_goals:
                 n_lane_goals = batch["lane"].shape[1] * batch["lane"].shape[2]
-                sides: dict[int, RoadSide] = {}  # one k-d tree per scene and call
                 for i, r in enumerate(requests):
-                    if id(r.scenario) not in sides:
-                        sides[id(r.scenario)] = RoadSide(r.scenario.road_map.edge_segments())
                     origin, heading = batch["origin"][i], float(batch["heading"][i])
-                    self.mask_offroad_goals(
-                        scores_np[i], refined[i], n_lane_goals, origin, heading, sides[id(r.scenario)], m
-                    )
+                    side = per_map(r.scenario.road_map, "road_side", functools.partial(_road_side, r.scenario.road_map))
+                    self.mask_offroad_goals(scores_np[i], refined[i], n_lane_goals, origin, heading, side, m)
             picks = np.stack(
                 [self.select(scores_np[i], refined[i], m, float(batch["speed"][i])) for i in range(len(records))]
             )
@@ -285,6 +285,10 @@ class TrafficPrior:
         """Log density (nats) of the agent's frames 11..90 `trajectory` [80, >=2] under its M-mode mixture."""
         f = self.forecast_batch([Request(scenario, agent_index, influencer, influencer_future)], num_modes)[0]
         return f.log_likelihood(trajectory, mask)
+
+
+def _road_side(road_map: RoadMap) -> RoadSide:
+    return RoadSide(road_map.edge_segments())
 
 
 def default_weights_path() -> Path:

@@ -22,13 +22,13 @@ Only vehicles are routed (pedestrians and cyclists do not follow lane centreline
 from __future__ import annotations
 
 import heapq
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from catbench.geometry import resample_segments
+from catbench.prior.scene_cache import per_map
 from catbench.scenario.types import MapFeatureType, RoadMap, wrap_angle
 
 VEHICLE_LANE_TYPES = np.array(
@@ -80,8 +80,9 @@ class LaneGraph:
       length: [S] segment lengths; arc: [S] arc length at each segment's start within its lane.
       owner: [S] the lane (0..L-1) of each segment; heading: [S] its direction (rad).
       lane_length: [L] lane lengths (m).
-      polylines: L arrays [K, 2] float64; exits, neighbours: L arrays of lane indices (0..L-1), the lanes each
-        lane leads to and its left and right neighbours.
+      polylines: L arrays [K, 2] float64; cum: L arrays [K], the arc length at each of their points.
+      exits, neighbours: L arrays of lane indices (0..L-1), the lanes each lane leads to and its left and right
+        neighbours.
     """
 
     a: np.ndarray
@@ -92,48 +93,45 @@ class LaneGraph:
     heading: np.ndarray
     lane_length: np.ndarray
     polylines: tuple[np.ndarray, ...]
+    cum: tuple[np.ndarray, ...]
     exits: tuple[np.ndarray, ...]
     neighbours: tuple[np.ndarray, ...]
 
     @classmethod
     def build(cls, road_map: RoadMap) -> LaneGraph:
+        """The segment table of the map's vehicle lanes (of two points or more), in feature order."""
         features = road_map.features_of(VEHICLE_LANE_TYPES)
-        lines = [road_map.polyline(int(f)).astype(np.float64) for f in features]
-        keep = [i for i, line in enumerate(lines) if len(line) >= 2]
-        local = {int(features[i]): j for j, i in enumerate(keep)}
-        polylines = tuple(lines[i] for i in keep)
-        def linked(kinds: tuple[str, ...], i: int) -> np.ndarray:
-            ids = [int(e) for k in kinds for e in road_map.links(k, int(features[i]))]
-            return np.array([local[e] for e in ids if e in local], np.int64)
-
-        exits = tuple(linked(("exit",), i) for i in keep)
-        neighbours = tuple(linked(("left", "right"), i) for i in keep)
-        a, d, length, arc, owner = [], [], [], [], []
-        for j, line in enumerate(polylines):
-            seg = np.diff(line, axis=0)
-            seg_len = np.hypot(seg[:, 0], seg[:, 1])
-            a.append(line[:-1])
-            d.append(seg)
-            length.append(seg_len)
-            arc.append(np.concatenate([[0.0], np.cumsum(seg_len)[:-1]]))
-            owner.append(np.full(len(seg), j, np.int64))
-        if not polylines:
+        start, end = road_map.feature_start[features], road_map.feature_start[features + 1]
+        keep = end - start >= 2
+        features, start, end = features[keep], start[keep], end[keep]
+        if len(features) == 0:
             z2, z1 = np.zeros((0, 2)), np.zeros(0)
-            return cls(z2, z2, z1, z1, np.zeros(0, np.int64), z1, z1, (), (), ())
-        length_all = np.concatenate(length)
-        d_all = np.concatenate(d)
-        owner_all = np.concatenate(owner)
+            return cls(z2, z2, z1, z1, np.zeros(0, np.int64), z1, z1, (), (), (), ())
+        local = np.full(road_map.n_features, -1, np.int64)
+        local[features] = np.arange(len(features))
+        points = road_map.points.astype(np.float64)
+        n_seg = end - start - 1
+        owner = np.repeat(np.arange(len(features)), n_seg)
+        first = np.repeat(start - (np.cumsum(n_seg) - n_seg), n_seg) + np.arange(int(n_seg.sum()))
+        a, d = points[first], points[first + 1] - points[first]
+        length = np.hypot(d[:, 0], d[:, 1])
+        bounds = np.concatenate([[0], np.cumsum(n_seg)])
+        cum = tuple(np.concatenate([[0.0], np.cumsum(length[bounds[j] : bounds[j + 1]])]) for j in range(len(n_seg)))
         return cls(
-            a=np.concatenate(a),
-            d=d_all,
-            length=length_all,
-            arc=np.concatenate(arc),
-            owner=owner_all,
-            heading=np.arctan2(d_all[:, 1], d_all[:, 0]),
-            lane_length=np.bincount(owner_all, weights=length_all, minlength=len(polylines)),
-            polylines=polylines,
-            exits=exits,
-            neighbours=neighbours,
+            a=a,
+            d=d,
+            length=length,
+            arc=np.concatenate([c[:-1] for c in cum]),
+            owner=owner,
+            heading=np.arctan2(d[:, 1], d[:, 0]),
+            lane_length=np.bincount(owner, weights=length, minlength=len(features)),
+            polylines=tuple(points[s:e] for s, e in zip(start, end, strict=True)),
+            cum=cum,
+            exits=_links(road_map, "exit", features, local),
+            neighbours=tuple(
+                np.concatenate(pair)
+                for pair in zip(*(_links(road_map, k, features, local) for k in ("left", "right")), strict=True)
+            ),
         )
 
     @property
@@ -158,25 +156,33 @@ class LaneGraph:
 
     def project(self, lane: int, xy: np.ndarray) -> tuple[float, float]:
         """(arc length, distance) of the point of a lane's centreline nearest to `xy`."""
-        seg = np.flatnonzero(self.owner == lane)
+        seg = slice(int(np.searchsorted(self.owner, lane)), int(np.searchsorted(self.owner, lane, side="right")))
         rel = np.asarray(xy, np.float64)[None] - self.a[seg]
         t = np.clip(np.einsum("ij,ij->i", rel, self.d[seg]) / np.maximum(self.length[seg] ** 2, 1e-12), 0.0, 1.0)
         dist = np.hypot(*(rel - t[:, None] * self.d[seg]).T)
         i = int(np.argmin(dist))
-        return float(self.arc[seg[i]] + t[i] * self.length[seg[i]]), float(dist[i])
+        return float(self.arc[seg][i] + t[i] * self.length[seg][i]), float(dist[i])
 
     def point_at(self, lane: int, s: float) -> np.ndarray:
         """The point at arc length `s` (clipped to the lane) of a lane's centreline."""
-        line = self.polylines[lane]
-        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+        line, cum = self.polylines[lane], self.cum[lane]
         return np.array([np.interp(s, cum, line[:, 0]), np.interp(s, cum, line[:, 1])])
 
     def piece(self, lane: int, s0: float, s1: float) -> np.ndarray:
         """[K, 2] the centreline between arc lengths s0 < s1 (both end points included)."""
-        line = self.polylines[lane]
-        cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+        line, cum = self.polylines[lane], self.cum[lane]
         inner = line[(cum > s0) & (cum < s1)]
         return np.concatenate([self.point_at(lane, s0)[None], inner, self.point_at(lane, s1)[None]])
+
+
+def _links(road_map: RoadMap, kind: str, features: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per lane of `features`, the local indices of its `kind` links that are lanes of the graph, in link order."""
+    start, index = getattr(road_map, f"{kind}_start"), local[getattr(road_map, f"{kind}_index")]
+    out = []
+    for f in features:
+        linked = index[start[f] : start[f + 1]]
+        out.append(linked[linked >= 0])
+    return tuple(out)
 
 
 def lane_change_length(offset: float, config: RoutingConfig) -> float:
@@ -244,53 +250,45 @@ def shortest_routes(
     return r
 
 
-def route_end(
-    graph: LaneGraph,
-    routes: Routes,
-    end: np.ndarray,
-    travel: float,
-    config: RoutingConfig,
-) -> tuple[int, float, float] | None:
-    """(lane, arc, distance) of the reachable lane point nearest to the mode's end `end` among those whose route
-    cost lies within [`min_stretch`, `max_stretch`] x `travel`; None when none lies within `snap_distance`
-    (`snap_fraction` x travel, at least `end_match_distance`) of the end."""
+def route_ends(
+    graph: LaneGraph, routes: Routes, ends: np.ndarray, travels: np.ndarray, config: RoutingConfig
+) -> list[tuple[int, float, float] | None]:
+    """Per mode k, (lane, arc, distance) of the reachable lane point nearest to its end `ends[k]` among those whose
+    route cost lies within [`min_stretch`, `max_stretch`] x `travels[k]`; None when none lies within the snap
+    distance (`snap_fraction` x travel, at least `end_match_distance`) of the end. All modes in one array pass."""
     base, entry = routes.base, routes.entry
     reach = np.isfinite(base[graph.owner])
     if not reach.any():
-        return None
+        return [None] * len(ends)
     a, d, length = graph.a[reach], graph.d[reach], graph.length[reach]
     owner, arc = graph.owner[reach], graph.arc[reach]
     s_min = np.nan_to_num(entry[owner], nan=0.0)  # a start lane begins at its entry point
-    lo = np.clip((s_min - arc) / np.maximum(length, 1e-12), 0.0, 1.0)
+    seg = np.maximum(length, 1e-12)
+    lo = np.clip((s_min - arc) / seg, 0.0, 1.0)
     cost0 = base[owner] + arc
+    travel = np.asarray(travels, np.float64)[:, None]
     # The window's ends as fractions along each segment, intersected with [lo, 1].
-    t_lo = np.maximum(lo, (config.min_stretch * travel - cost0) / np.maximum(length, 1e-12))
-    t_hi = np.minimum(1.0, (config.max_stretch * travel - cost0) / np.maximum(length, 1e-12))
-    ok = t_lo <= t_hi
-    rel = np.asarray(end, np.float64)[None] - a
-    t = np.einsum("ij,ij->i", rel, d) / np.maximum(length**2, 1e-12)
+    t_lo = np.maximum(lo, (config.min_stretch * travel - cost0) / seg)
+    t_hi = np.minimum(1.0, (config.max_stretch * travel - cost0) / seg)
+    rel = np.asarray(ends, np.float64)[:, None, :] - a
+    t = (rel[..., 0] * d[:, 0] + rel[..., 1] * d[:, 1]) / np.maximum(length**2, 1e-12)
     t = np.clip(t, t_lo, np.maximum(t_lo, t_hi))
-    dist = np.hypot(*(rel - t[:, None] * d).T)
-    dist = np.where(ok, dist, np.inf)
-    i = int(np.argmin(dist))
-    if dist[i] > max(config.end_match_distance, config.snap_fraction * travel):
-        return None
-    return int(owner[i]), float(arc[i] + t[i] * length[i]), float(dist[i])
+    dist = np.hypot(rel[..., 0] - t * d[:, 0], rel[..., 1] - t * d[:, 1])
+    dist = np.where(t_lo <= t_hi, dist, np.inf)
+    out: list[tuple[int, float, float] | None] = []
+    for k, i in enumerate(np.argmin(dist, axis=1)):
+        snap = max(config.end_match_distance, config.snap_fraction * float(travel[k, 0]))
+        far = dist[k, i] > snap
+        out.append(None if far else (int(owner[i]), float(arc[i] + t[k, i] * length[i]), float(dist[k, i])))
+    return out
 
 
 def route_path(
-    graph: LaneGraph,
-    routes: Routes,
-    origin: np.ndarray,
-    end: np.ndarray,
-    travel: float,
+    graph: LaneGraph, routes: Routes, origin: np.ndarray, end: np.ndarray, found: tuple[int, float, float],
     config: RoutingConfig,
-) -> np.ndarray | None:
-    """[K, 2] the routed path from `origin` along the lanes to the reachable lane point nearest the mode's end
-    (`route_end`), then to the end itself when that is within `end_match_distance`; None without such a point."""
-    found = route_end(graph, routes, end, travel, config)
-    if found is None:
-        return None
+) -> np.ndarray:  # fmt: skip
+    """[K, 2] the routed path from `origin` along the lanes to the lane point `found` (`route_ends`) nearest the
+    mode's end, then to the end itself when that is within `end_match_distance`."""
     lane, s_exit, gap = found
     chain = [lane]
     while routes.prev[chain[-1]] >= 0:
@@ -335,12 +333,20 @@ class EdgeClearance:
 
     def violations(self, path: np.ndarray, clearance: float) -> int:
         """Samples of the polyline [K, 2] (every `spacing` m) closer than `clearance` to a road edge."""
-        if self._tree is None or len(path) < 2:
-            return 0
-        seg = np.stack([path[:-1], path[1:]], axis=1)
-        pts, _ = resample_segments(seg, self.spacing)
+        return int(self.counts([path], clearance)[0])
+
+    def counts(self, paths: list[np.ndarray], clearance: float) -> np.ndarray:
+        """[len(paths)] `violations` of each polyline, in one k-d tree query (samples are per segment, so the
+        batch gives each path's own count)."""
+        out = np.zeros(len(paths), np.int64)
+        keep = [i for i, p in enumerate(paths) if len(p) >= 2]
+        if self._tree is None or not keep:
+            return out
+        seg = np.concatenate([np.stack([paths[i][:-1], paths[i][1:]], axis=1) for i in keep])
+        path_of = np.repeat(np.array(keep, np.int64), [len(paths[i]) - 1 for i in keep])
+        pts, owner = resample_segments(seg, self.spacing)
         d, _ = self._tree.query(pts, k=1, distance_upper_bound=clearance)
-        return int(np.isfinite(d).sum())
+        return np.bincount(path_of[owner], weights=np.isfinite(d), minlength=len(paths)).astype(np.int64)
 
 
 def route_modes(
@@ -353,7 +359,8 @@ def route_modes(
     config: RoutingConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(trajectories [M, T, 2] with the edge-hugging modes re-laid along lanes, [M] bool routed) for modes
-    [M, T, 2] (scene frame) of a vehicle `width` metres wide at `origin` facing `heading` at frame 10."""
+    [M, T, 2] (scene frame) of a vehicle `width` metres wide at `origin` facing `heading` at frame 10. Each mode
+    is decided on its own; the modes share one route search and batched edge queries."""
     out = np.array(trajectories, np.float64, copy=True)
     routed = np.zeros(len(out), bool)
     starts = graph.match(origin, heading, config.match_distance, config.match_angle) if graph.n_lanes else []
@@ -362,41 +369,36 @@ def route_modes(
     origin = np.asarray(origin, np.float64)
     clearance = 0.5 * width + config.clearance_margin
     profiles = [arc_profile(origin, xy) for xy in out]
-    routes = None
-    for m, xy in enumerate(out):
-        profile = profiles[m]
-        travel = profile[-1]
-        path = np.concatenate([origin[None], xy])
-        if travel < config.min_travel:
+    travel = np.array([p[-1] for p in profiles])
+    moving = np.flatnonzero(travel >= config.min_travel)
+    before = edges.counts([np.concatenate([origin[None], out[m]]) for m in moving], clearance)
+    hugging = moving[before > 0]
+    if len(hugging) == 0:
+        return out, routed
+    routes = shortest_routes(graph, starts, config, max_cost=config.max_stretch * float(travel.max()) + 50.0)
+    tried, paths, stretches = [], [], []
+    for m, found in zip(hugging, route_ends(graph, routes, out[hugging, -1], travel[hugging], config), strict=True):
+        if found is None:
             continue
-        before = edges.violations(path, clearance)
-        if before == 0:
-            continue
-        if routes is None:
-            longest = max(p[-1] for p in profiles)
-            routes = shortest_routes(graph, starts, config, max_cost=config.max_stretch * longest + 50.0)
-        new_path = route_path(graph, routes, origin, xy[-1], travel, config)
-        if new_path is None:
-            continue
-        length = float(np.sum(np.hypot(*np.diff(new_path, axis=0).T)))
-        stretch = length / travel
-        if not config.min_stretch <= stretch <= config.max_stretch:
-            continue
-        if edges.violations(new_path, clearance) >= before:
-            continue
-        out[m] = walk(new_path, profile * stretch)
-        routed[m] = True
+        path = route_path(graph, routes, origin, out[m, -1], found, config)
+        stretch = float(np.sum(np.hypot(*np.diff(path, axis=0).T))) / travel[m]
+        if config.min_stretch <= stretch <= config.max_stretch:
+            tried.append(m)
+            paths.append(path)
+            stretches.append(stretch)
+    after = edges.counts(paths, clearance)
+    limit = dict(zip(moving.tolist(), before.tolist(), strict=True))
+    for m, path, stretch, n in zip(tried, paths, stretches, after, strict=True):
+        if n < limit[m]:
+            out[m] = walk(path, profiles[m] * stretch)
+            routed[m] = True
     return out, routed
 
 
-_SCENE_LANES: weakref.WeakKeyDictionary[RoadMap, tuple[LaneGraph, EdgeClearance]] = weakref.WeakKeyDictionary()
-
-
 def scene_lanes(road_map: RoadMap) -> tuple[LaneGraph, EdgeClearance]:
-    """A map's lane graph and road-edge samples, built once per map object (held while the map lives): CAT asks the
-    prior about the same scene in every round."""
-    cached = _SCENE_LANES.get(road_map)
-    if cached is None:
-        cached = (LaneGraph.build(road_map), EdgeClearance(road_map.edge_segments(), RoutingConfig().sample_spacing))
-        _SCENE_LANES[road_map] = cached
-    return cached
+    """A map's lane graph and road-edge samples, built once per map object (`catbench.prior.scene_cache`)."""
+    return per_map(
+        road_map,
+        "lanes",
+        lambda: (LaneGraph.build(road_map), EdgeClearance(road_map.edge_segments(), RoutingConfig().sample_spacing)),
+    )
