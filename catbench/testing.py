@@ -131,3 +131,131 @@ def handmade_scenario(
         traffic_lights=no_lights(n_frames),
     )
     return scenario.validate()
+
+
+# ScenarioNet records of a map given only as lane polygons, as ScenarioNet's nuScenes converter writes it (no road
+# edges, no lane links, no widths), for the importer's derivations (`catbench.scenario.importer.derive`).
+
+LANE_HALF_WIDTH = 1.75
+"""Half-width (m) of the lanes of the polygon-only scenes below."""
+
+
+def lane_outline(centreline: np.ndarray, half_width: float = LANE_HALF_WIDTH) -> np.ndarray:
+    """[2K, 2] a lane's polygon: its left boundary, then its right boundary backwards (offsets along the normals)."""
+    line = np.asarray(centreline, np.float64)
+    tangent = np.gradient(line, axis=0)
+    tangent /= np.hypot(tangent[:, 0], tangent[:, 1])[:, None]
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    return np.concatenate([line + half_width * normal, (line - half_width * normal)[::-1]])
+
+
+def bezier_lane(start: Sequence[float], control: Sequence[float], end: Sequence[float], n: int = 21) -> np.ndarray:
+    """[n, 2] a quadratic Bezier centreline (a junction's turning lane: tangent to both lanes it joins)."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    p0, p1, p2 = (np.asarray(p, np.float64) for p in (start, control, end))
+    return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * p1 + t**2 * p2
+
+
+def straight_lane(start: Sequence[float], end: Sequence[float], spacing: float = 1.0) -> np.ndarray:
+    """[K, 2] a straight centreline from `start` to `end` with points about `spacing` apart."""
+    start_arr, end_arr = np.asarray(start, np.float64), np.asarray(end, np.float64)
+    k = max(int(np.ceil(np.hypot(*(end_arr - start_arr)) / spacing)), 1) + 1
+    return np.linspace(start_arr, end_arr, k)
+
+
+def two_lane_road(opposite: bool = True, x0: float = -60.0, x1: float = 140.0) -> dict[str, np.ndarray]:
+    """Lane "east" along y = 0 (+x) and lane "north" along y = 3.5, driven -x (`opposite`) or +x: a road from
+    y = -1.75 to y = 5.25 between x0 and x1."""
+    other = straight_lane((x1, 3.5), (x0, 3.5)) if opposite else straight_lane((x0, 3.5), (x1, 3.5))
+    return {"east": straight_lane((x0, 0.0), (x1, 0.0)), "north": other}
+
+
+def t_junction_lanes() -> dict[str, np.ndarray]:
+    """A two-way main road along x (eastbound y = 0, westbound y = 3.5) and a two-way side road from the south
+    (northbound x = 1.75, southbound x = -1.75), split at the junction (|x| < 5, y > -5) as nuScenes lanes are:
+    "e_in" -> "e_out" through "e_through", "w_in" -> "w_out" through "w_through", "n_in" turning right into
+    "e_out" ("n_right") and left into "w_out" ("n_left"), "e_in" turning right into "s_out" ("e_right") and
+    "w_in" turning left into it ("w_left")."""
+    return {
+        "e_in": straight_lane((-80.0, 0.0), (-5.0, 0.0)),
+        "e_through": straight_lane((-5.0, 0.0), (5.0, 0.0)),
+        "e_out": straight_lane((5.0, 0.0), (80.0, 0.0)),
+        "w_in": straight_lane((80.0, 3.5), (5.0, 3.5)),
+        "w_through": straight_lane((5.0, 3.5), (-5.0, 3.5)),
+        "w_out": straight_lane((-5.0, 3.5), (-80.0, 3.5)),
+        "n_in": straight_lane((1.75, -80.0), (1.75, -5.0)),
+        "s_out": straight_lane((-1.75, -5.0), (-1.75, -80.0)),
+        "n_right": bezier_lane((1.75, -5.0), (1.75, 0.0), (5.0, 0.0)),
+        "n_left": bezier_lane((1.75, -5.0), (1.75, 3.5), (-5.0, 3.5)),
+        "e_right": bezier_lane((-5.0, 0.0), (-1.75, 0.0), (-1.75, -5.0)),
+        "w_left": bezier_lane((5.0, 3.5), (-1.75, 3.5), (-1.75, -5.0)),
+    }
+
+
+T_JUNCTION_EXITS = {
+    "e_in": ["e_right", "e_through"],
+    "e_through": ["e_out"],
+    "w_in": ["w_left", "w_through"],
+    "w_through": ["w_out"],
+    "n_in": ["n_left", "n_right"],
+    "n_right": ["e_out"],
+    "n_left": ["w_out"],
+    "e_right": ["s_out"],
+    "w_left": ["s_out"],
+}
+"""The exit links of `t_junction_lanes` (lanes not named lead nowhere in the map)."""
+
+
+def path_track(path: np.ndarray, speed: float, start: float = 0.0, n_frames: int = N_FRAMES) -> np.ndarray:
+    """[T, 3] (x, y, yaw) of a car driving along the polyline `path` [K, 2] at `speed` (m/s) from arc length
+    `start` (m); yaw is the path's direction. The path must be long enough for the whole track."""
+    path = np.asarray(path, np.float64)
+    seg = np.diff(path, axis=0)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+    s = start + speed * DT * np.arange(n_frames)
+    if s[-1] > arc[-1]:
+        raise ValueError(f"path of {arc[-1]:.1f} m is shorter than the track's {s[-1]:.1f} m")
+    i = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
+    t = (s - arc[i]) / np.maximum(arc[i + 1] - arc[i], 1e-12)
+    xy = path[i] + t[:, None] * seg[i]
+    return np.stack([xy[:, 0], xy[:, 1], np.arctan2(seg[i, 1], seg[i, 0])], axis=1)
+
+
+def lane_polygon_record(
+    lanes: Mapping[str, np.ndarray],
+    tracks: Mapping[str, np.ndarray],
+    sdc: str = "ego",
+    origin: Sequence[float] = (500.0, -200.0),
+    scene_id: str = "polygon-road",
+) -> dict:
+    """A ScenarioNet scene whose map is only lanes given as centreline `polyline` plus `polygon` (`lane_outline`),
+    without widths, links or road edges; `tracks` are cars (4.5 x 2.0 x 1.5 m) as [T, 3] (x, y, yaw) in the
+    lanes' frame, all valid. Everything is moved by `origin` (source coordinates are not recentred)."""
+    shift = np.asarray(origin, np.float64)
+
+    def lifted(xy: np.ndarray) -> np.ndarray:  # [K, 3] with z = 0, as converters write points
+        return np.concatenate([np.asarray(xy, np.float64) + shift, np.zeros((len(xy), 1))], axis=1)
+
+    features = {
+        lane_id: {"type": "LANE_SURFACE_STREET", "polyline": lifted(line), "polygon": lifted(lane_outline(line))}
+        for lane_id, line in lanes.items()
+    }
+    states = {}
+    for track_id, xyyaw in tracks.items():
+        xyyaw = np.asarray(xyyaw, np.float64)
+        n = len(xyyaw)
+        states[track_id] = {
+            "type": "VEHICLE",
+            "state": {
+                "position": lifted(xyyaw[:, :2]),
+                "heading": xyyaw[:, 2],
+                "velocity": np.gradient(xyyaw[:, :2], DT, axis=0),
+                "valid": np.ones(n, bool),
+                "length": np.full(n, 4.5),
+                "width": np.full(n, 2.0),
+                "height": np.full(n, 1.5),
+            },
+        }
+    n_frames = len(next(iter(tracks.values())))
+    metadata = {"ts": np.arange(n_frames) * DT, "sdc_id": sdc, "dataset": "polygon-lanes", "scenario_id": scene_id}
+    return {"id": scene_id, "tracks": states, "map_features": features, "dynamic_map_states": {}, "metadata": metadata}

@@ -60,7 +60,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     imp.add_argument("--quiet", action="store_true", help="no progress bar")
     imp.set_defaults(func=run_import)
 
-    info = commands.add_parser("info", help="print a bank's size, splits, skipped files, duplicates and box repairs")
+    info = commands.add_parser(
+        "info", help="print a bank's size, splits, skipped files, duplicates, box repairs and map derivations"
+    )
     info.add_argument("bank_arg", nargs="?", type=bank_source, default=None, metavar="BANK", help="the same as --bank")
     add_bank(info)
     info.add_argument("--json", action="store_true", help="print the record as JSON")
@@ -83,11 +85,27 @@ def _summary(bank: Bank) -> str:
         f"  skipped: {len(info['skipped'])}, duplicate scene ids: {len(info['duplicates'])}, "
         f"box repairs: {len(info['repairs'])} (scenarios info --json lists them)",
     ]
+    if info["derived"]:
+        lines.append(_derived_line(info["derived"]))
     lines += [f"    skipped {s['file']}: {s['reason']}" for s in info["skipped"][:SHOWN_SKIPPED]]
     if len(info["skipped"]) > SHOWN_SKIPPED:
         lines.append(f"    ... {len(info['skipped']) - SHOWN_SKIPPED} more (scenarios info --json lists all)")
     lines += [f"    duplicate {d['scene_id']}: {', '.join(d['files'])} (kept {d['kept']})" for d in info["duplicates"]]
     return "\n".join(lines)
+
+
+def _derived_line(derived: list[dict]) -> str:
+    """What the importer derived where the source's maps lack it, counted per action (scenarios)."""
+    scenarios = {d["scenario_id"] for d in derived}
+    actions: dict[str, int] = {}
+    for d in derived:
+        actions[d["action"]] = actions.get(d["action"], 0) + 1
+    counts = ", ".join(f"{action} {n}" for action, n in actions.items())
+    plural = "" if len(scenarios) == 1 else "s"
+    return (
+        f"  map derivations: {len(derived)} in {len(scenarios)} scenario{plural} where the source has none "
+        f"({counts}; docs/other_sources.md; scenarios info --json lists them)"
+    )
 
 
 def run_import(args: argparse.Namespace) -> int:

@@ -2,7 +2,7 @@
 
 Layout of a bank folder::
 
-    manifest.json            # format, bank sha256, source, per-scenario rows, skipped files, duplicates, repairs
+    manifest.json            # format, bank sha256, source, per-scenario rows, skipped, duplicates, repairs, derived
     scenarios/<file>.npz     # one scenario each, see `catbench.scenario.io`
 
 The bank sha256 is the sha256 of the sorted lines "<scenario id> <split> <file sha256>", so it names the content
@@ -50,11 +50,14 @@ class BankReport:
       duplicates: {"scene_id", "files", "kept"} per source scene id seen in more than one file.
       repairs: {"scenario_id", "track_id", "field", "action", "detail", "file"} per box size the importer
         repaired (`catbench.scenario.importer.Converted`), so that no repair is silent.
+      derived: {"scenario_id", "field", "action", "detail", "file"} per map field the importer derived where the
+        source has none (road edges, lane widths, the lane graph: `catbench.scenario.importer.derive`).
     """
 
     skipped: list[dict[str, str]] = field(default_factory=list)
     duplicates: list[dict[str, object]] = field(default_factory=list)
     repairs: list[dict[str, object]] = field(default_factory=list)
+    derived: list[dict[str, object]] = field(default_factory=list)
 
 
 def safe_file_name(scenario_id: str) -> str:
@@ -128,6 +131,7 @@ def write_bank(
             "skipped": report.skipped,
             "duplicates": report.duplicates,
             "repairs": report.repairs,
+            "derived": report.derived,
             **(extra or {}),
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
@@ -204,6 +208,7 @@ class Bank:
             "skipped": self.manifest.get("skipped", []),
             "duplicates": self.manifest.get("duplicates", []),
             "repairs": self.manifest.get("repairs", []),
+            "derived": self.manifest.get("derived", []),
             "sha256": self.sha256,
             "source": self.source,
         }

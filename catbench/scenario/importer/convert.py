@@ -34,14 +34,17 @@ def _choose_adversary(
 
 
 class Converted(NamedTuple):
-    """The scenarios of one source record, why any of its windows produced none, and the box repairs made
-    (`{"scenario_id", "track_id", "field", "action", "detail"}`, action "median", "default" or "swap")."""
+    """The scenarios of one source record, why any of its windows produced none, the box repairs made
+    (`{"scenario_id", "track_id", "field", "action", "detail"}`, action "median", "default" or "swap") and what
+    was derived for the map where the source has none (`{"scenario_id", "field", "action", "detail"}` per
+    scenario, see `catbench.scenario.importer.derive`)."""
 
     scene_id: str
     dataset: str
     scenarios: list[Scenario]
     skipped: list[str]
     repairs: list[dict[str, object]]
+    derived: list[dict[str, object]]
 
 
 def convert_record(record: object, source_file: str, window_stride: int | None = None) -> Converted:
@@ -95,7 +98,8 @@ def convert_record(record: object, source_file: str, window_stride: int | None =
             continue
         scenarios.append(scenario)
         repairs.extend(fixed)
-    return Converted(scene_id, dataset, scenarios, skipped, repairs)
+    derived = [{"scenario_id": s.scenario_id, **d} for s in scenarios for d in road.derived]
+    return Converted(scene_id, dataset, scenarios, skipped, repairs, derived)
 
 
 def _window(

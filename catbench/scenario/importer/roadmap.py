@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from catbench.scenario.importer.derive import MapParts, derive_missing
 from catbench.scenario.importer.fields import RecordError, _field
 from catbench.scenario.types import LaneState, MapFeatureType, RoadMap, TrafficLights
 
@@ -49,6 +50,7 @@ class _MapSource:
     points: np.ndarray
     fields: dict[str, np.ndarray]
     lane_start: dict[str, int]  # source id of each lane -> point index of its first point
+    derived: list[dict[str, str]]  # what the importer derived where the source had none (`derive.derive_missing`)
 
     def road_map(self, offset: np.ndarray) -> RoadMap:
         return RoadMap(points=(self.points - offset).astype(np.float32), **self.fields)
@@ -106,10 +108,23 @@ def _feature_points(feature: Mapping, ftype: MapFeatureType, path: str, file: st
     return pts
 
 
-def _parse_map(features: object, file: str) -> _MapSource:
-    if not isinstance(features, Mapping):
-        raise RecordError(file, f"map_features: must be a dict, got {type(features).__name__}")
-    parts, widths, types, ids, limits, raw_links = [], [], [], [], [], []
+def _lane_polygon(feature: Mapping, path: str, file: str) -> np.ndarray | None:
+    """A lane's outline [K, 2] (ScenarioNet's nuScenes converter writes one per lane), first point not repeated."""
+    if feature.get("polygon") is None:
+        return None
+    try:
+        arr = np.asarray(feature["polygon"], dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise RecordError(file, f"{path}.polygon: not a numeric array ({err})") from None
+    if arr.ndim != 2 or arr.shape[1] < 2 or not np.all(np.isfinite(arr[:, :2])):
+        raise RecordError(file, f"{path}.polygon: shape {arr.shape}, expected finite [K, >=2]")
+    pts = arr[:, :2]
+    return pts[:-1] if len(pts) > 1 and np.array_equal(pts[0], pts[-1]) else pts
+
+
+def _map_parts(features: Mapping, file: str) -> tuple[MapParts, list[dict[str, list[str]]]]:
+    """The features catbench keeps, in source order, and each one's links as source ids."""
+    parts, raw_links = MapParts(), []
     for key, feature in features.items():
         path = f"map_features[{str(key)!r}]"
         if not isinstance(feature, Mapping):
@@ -127,29 +142,39 @@ def _parse_map(features: object, file: str) -> _MapSource:
             if w.shape == (len(pts), 2):
                 width = np.where(np.isfinite(w) & (w > 0) & (w <= MAX_LANE_HALF_WIDTH), w, np.nan)
             links = {kind: _link_ids(feature.get(name)) for kind, name in _LINK_FIELDS.items()}
-        parts.append(pts)
-        widths.append(width)
-        types.append(int(ftype))
-        ids.append(str(key))
-        limits.append(_speed_limit(feature) if ftype.is_lane else np.nan)
+        parts.points.append(pts)
+        parts.width.append(width)
+        parts.types.append(int(ftype))
+        parts.ids.append(str(key))
+        parts.limits.append(_speed_limit(feature) if ftype.is_lane else np.nan)
+        parts.polygons.append(_lane_polygon(feature, path, file) if ftype.is_lane else None)
         raw_links.append(links)
-    n = len(parts)
+    return parts, raw_links
+
+
+def _parse_map(features: object, file: str) -> _MapSource:
+    if not isinstance(features, Mapping):
+        raise RecordError(file, f"map_features: must be a dict, got {type(features).__name__}")
+    parts, raw_links = _map_parts(features, file)
+    lane_index = {fid: i for i, fid in enumerate(parts.ids) if MapFeatureType(parts.types[i]).is_lane}
+    for kind in RoadMap.LINKS:
+        parts.links[kind] = [[lane_index[t] for t in links.get(kind, []) if t in lane_index] for links in raw_links]
+    derived = derive_missing(parts, MAX_LANE_HALF_WIDTH)
+    n = len(parts.points)
     feature_start = np.zeros(n + 1, np.int64)
-    feature_start[1:] = np.cumsum([len(p) for p in parts])
-    lane_index = {ids[i]: i for i in range(n) if MapFeatureType(types[i]).is_lane}
+    feature_start[1:] = np.cumsum([len(p) for p in parts.points])
     fields: dict[str, np.ndarray] = {
         "feature_start": feature_start,
-        "feature_type": np.array(types, np.int16),
-        "feature_id": np.array(ids, dtype=str) if ids else np.zeros(0, "<U1"),
-        "lane_width": (np.concatenate(widths) if widths else np.zeros((0, 2))).astype(np.float32),
-        "speed_limit": np.array(limits, np.float32),
+        "feature_type": np.array(parts.types, np.int16),
+        "feature_id": np.array(parts.ids, dtype=str) if parts.ids else np.zeros(0, "<U1"),
+        "lane_width": (np.concatenate(parts.width) if parts.width else np.zeros((0, 2))).astype(np.float32),
+        "speed_limit": np.array(parts.limits, np.float32),
     }
     for kind in RoadMap.LINKS:
-        rows = [[lane_index[t] for t in links.get(kind, []) if t in lane_index] for links in raw_links]
-        fields[f"{kind}_start"], fields[f"{kind}_index"] = _csr(rows)
-    points = np.concatenate(parts) if parts else np.zeros((0, 2))
+        fields[f"{kind}_start"], fields[f"{kind}_index"] = _csr(parts.links[kind])
+    points = np.concatenate(parts.points) if parts.points else np.zeros((0, 2))
     lane_start = {fid: int(feature_start[i]) for fid, i in lane_index.items()}
-    return _MapSource(points=points, fields=fields, lane_start=lane_start)
+    return _MapSource(points=points, fields=fields, lane_start=lane_start, derived=derived)
 
 
 @dataclass(frozen=True)

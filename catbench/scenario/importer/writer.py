@@ -116,10 +116,10 @@ def import_scenes(
 
     Bad files are skipped and listed with the reason in the manifest's `skipped`; duplicate scene ids are kept once
     (first file in natural order) and listed in `duplicates`; box repairs of the kept scenarios are listed, with
-    their source file, in `repairs` (see `Converted`). Raises `ScenarioError` when `src` holds no scene
-    pickle (e.g. an empty archive) or none of them yields a scenario, and, unless `allow_partial`, when the source
-    holds less than it should (an archive that ends early, an incomplete CAT 500 set); with `allow_partial` those
-    notes go into the manifest's `partial`.
+    their source file, in `repairs`, and what was derived for their maps in `derived` (see `Converted`). Raises
+    `ScenarioError` when `src` holds no scene pickle (e.g. an empty archive) or none of them yields a scenario,
+    and, unless `allow_partial`, when the source holds less than it should (an archive that ends early, an
+    incomplete CAT 500 set); with `allow_partial` those notes go into the manifest's `partial`.
     """
     if not 0.0 <= test_fraction <= 1.0:
         raise ScenarioError(f"test_fraction must be in [0, 1], got {test_fraction}")
@@ -151,12 +151,13 @@ def import_scenes(
         for scene, kept_files in by_scene.items()
         if len(kept_files) > 1
     ]
-    items, repairs = [], []
+    items, repairs, derived = [], [], []
     for scene, scene_files in by_scene.items():
         file = scene_files[0]
         split = _cat500_split(file) if rule == "cat500" else hash_split(scene, test_fraction)
         items.extend((scenario, split, file) for scenario in results[file].scenarios)
         repairs.extend({**r, "file": file} for r in results[file].repairs)
+        derived.extend({**d, "file": file} for d in results[file].derived)
     if not items:
         first = "; ".join(f"{s['file']}: {s['reason']}" for s in skipped[:3])
         raise ScenarioError(f"{source.path}: no scenario could be imported ({len(skipped)} skipped; {first})")
@@ -173,6 +174,6 @@ def import_scenes(
         written,
         out,
         source=f"{datasets}:{source.path.resolve()}",
-        report=BankReport(skipped, duplicates, repairs),
+        report=BankReport(skipped, duplicates, repairs, derived),
         extra=extra,
     )
