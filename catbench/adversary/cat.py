@@ -33,6 +33,8 @@ is rejected the filters are ignored.
 from __future__ import annotations
 
 import functools
+import weakref
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
@@ -187,12 +189,31 @@ def first_collision_sample(first_check: np.ndarray, weights: np.ndarray, check_e
 
 
 class CATGenerator:
-    """The `cat` generator (and `open_loop` with `open_loop=True`); see the module docstring."""
+    """The `cat` generator (and `open_loop` with `open_loop=True`); see the module docstring.
 
-    def __init__(self, prior: TrafficPrior | None = None, name: str = "cat", **options: Any):
+    Its scene-only work (the prior's candidates, their tracking and the road-edge filters: `scene_candidates`,
+    `offroad_mask`) depends on the scene and the opponent, never on the ego rollouts, so with `memo_scenes` (on)
+    it is computed once per (scene object, opponent) and kept, read-only, while the scene lives: the rounds of an
+    attack and a training loop's repeated attacks on its scenes then pay only the scoring against the buffer. The
+    plans are those computed without the memo (tests/adversary/test_generators.py).
+    """
+
+    def __init__(self, prior: TrafficPrior | None = None, name: str = "cat", memo_scenes: bool = True,
+                 **options: Any):  # fmt: skip
         self.config = CATConfig(**options).validate()
         self.prior = prior if prior is not None else default_prior()
         self.name = name
+        self._memo: weakref.WeakKeyDictionary[Scenario, dict[tuple[str, int], Any]] | None = (
+            weakref.WeakKeyDictionary() if memo_scenes else None
+        )
+
+    def _memoised(self, scenario: Scenario, key: tuple[str, int], compute: Callable[[], Any]) -> Any:
+        if self._memo is None:
+            return compute()
+        entries = self._memo.setdefault(scenario, {})
+        if key not in entries:
+            entries[key] = _frozen(compute())
+        return entries[key]
 
     def generate(
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
@@ -244,21 +265,34 @@ class CATGenerator:
             removed=sel.removed, extra=extra,
         )  # fmt: skip
 
-    def scene_candidates(
-        self, scenario: Scenario, opp: int
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def scene_candidates(self, scenario: Scenario, opp: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The part of `generate` that depends on the scene alone, never on the ego rollouts: the candidate poses,
         the prior's probabilities, P^Op and the optional filters' rejections (a training loop that attacks the
         same scenes again and again may memoise it per scene)."""
         cfg = self.config
-        cand, probs, p_op = prior_candidates(
-            self.prior, scenario, opp, cfg.num_modes, cfg.clamp_modes, cfg.kinematic_tracking
-        )
-        return cand, probs, p_op, candidate_filter(scenario, opp, cand, cfg.filter_offroad, cfg.filter_infeasible)
+
+        def compute() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+            cand, probs, p_op = prior_candidates(
+                self.prior, scenario, opp, cfg.num_modes, cfg.clamp_modes, cfg.kinematic_tracking
+            )
+            return cand, probs, p_op, candidate_filter(scenario, opp, cand, cfg.filter_offroad, cfg.filter_infeasible)
+
+        return self._memoised(scenario, ("candidates", int(opp)), compute)
 
     def offroad_mask(self, scenario: Scenario, opp: int, cand: np.ndarray) -> np.ndarray:
         """[M] bool, the candidates whose box crosses a road edge (the on-road rule's; scene-only, as above)."""
-        return candidate_filter(scenario, opp, cand, True, False)
+        return self._memoised(
+            scenario, ("offroad", int(opp)), lambda: candidate_filter(scenario, opp, cand, True, False)
+        )
+
+
+def _frozen(value: Any) -> Any:
+    """A read-only copy of an array, or a tuple of them, so that no caller alters a memoised result."""
+    if isinstance(value, tuple):
+        return tuple(_frozen(v) for v in value)
+    array = np.array(value)
+    array.flags.writeable = False
+    return array
 
 
 def _prefer_onroad(

@@ -207,42 +207,9 @@ def _rule_provider(context: PipelineContext) -> TrafficProvider:
     return _buffer_attack_provider(context, get_generator("rule"), maxlen=1, copies=1)
 
 
-class SceneMemoCAT(CATGenerator):
-    """CAT whose scene-only work (the prior's candidates, their tracking and the road-edge filters:
-    `CATGenerator.scene_candidates` / `offroad_mask`) is computed once per (scene, opponent) in the run.
-
-    None of it depends on the ego rollouts, and the closed-loop pipeline attacks the same train scenes again and
-    again, so the memo leaves each plan unchanged and CAT's per-episode cost is the scoring against the ego
-    buffer (measured in the README's "Training speed"). The arrays kept are read-only, so no caller alters them.
-    """
-
-    def __init__(self, prior: Any = None, **options: Any):
-        super().__init__(prior, **options)
-        self._scene: dict[tuple[str, int], tuple[np.ndarray, ...]] = {}
-        self._offroad: dict[tuple[str, int], np.ndarray] = {}
-
-    def scene_candidates(self, scenario: Scenario, opp: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        key = (scenario.scenario_id, int(opp))
-        if key not in self._scene:
-            self._scene[key] = tuple(_frozen(a) for a in super().scene_candidates(scenario, opp))
-        return self._scene[key]
-
-    def offroad_mask(self, scenario: Scenario, opp: int, cand: np.ndarray) -> np.ndarray:
-        key = (scenario.scenario_id, int(opp))
-        if key not in self._offroad:
-            self._offroad[key] = _frozen(super().offroad_mask(scenario, opp, cand))
-        return self._offroad[key]
-
-
-def _frozen(array: np.ndarray) -> np.ndarray:
-    array = np.array(array)
-    array.flags.writeable = False
-    return array
-
-
 def _closed_loop_provider(context: PipelineContext) -> TrafficProvider:
     try:
-        generator = SceneMemoCAT(n_ego=CLOSED_LOOP_N, ego_weighting=context.options["ego_weighting"])
+        generator = CATGenerator(n_ego=CLOSED_LOOP_N, ego_weighting=context.options["ego_weighting"])
     except ValueError as err:
         raise ScenarioError(f"pipeline 'closed_loop': {err}") from None
     return _buffer_attack_provider(context, generator, maxlen=CLOSED_LOOP_N, copies=CLOSED_LOOP_N)

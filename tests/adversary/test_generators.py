@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 
 from catbench.adversary import GENERATORS, EgoRolloutBuffer, get_generator
+from catbench.adversary.cat import CATGenerator
+from catbench.adversary.prior import default_prior
 from catbench.adversary.rule import bezier, rule_positions
 
 T = np.arange(91) * 0.1
@@ -65,7 +67,7 @@ def test_cat_and_open_loop(scene, fixed_prior):
     again = gen.generate(s, buf, np.random.default_rng(1))
     assert plan.candidate == 1 and plan.score > 0 and not plan.extra["fallback"]
     np.testing.assert_array_equal(plan.xy(), again.xy())
-    assert prior.calls == 2  # no caching across calls
+    assert prior.calls == 1  # the scene-only work is memoised per scene object (CATGenerator's docstring)
     # A buffer whose only rollout stays clear of the crossing: closed-loop CAT falls back; open-loop attacks the log.
     other = EgoRolloutBuffer()
     other.add(s.scenario_id, np.column_stack([np.zeros(80), -20.0 - T[11:], np.zeros(80)]))
@@ -148,3 +150,32 @@ def test_onroad_preference_and_filter_options(scene, fixed_prior):
     assert cat([near, away], prefer_onroad=False).candidate == 0
     fallback = cat([near, away])
     assert fallback.candidate == 1 and fallback.extra["fallback"]
+
+
+class _CountingPrior:
+    def __init__(self):
+        self.prior, self.calls = default_prior(), 0
+
+    def predict(self, scenario, agent_index, num_modes=32):
+        self.calls += 1
+        return self.prior.predict(scenario, agent_index, num_modes=num_modes)
+
+
+def test_cat_scene_memo_plans_as_without_and_asks_the_prior_once_per_scene(synthetic_bank):
+    scenes = [synthetic_bank.load(i) for i in synthetic_bank.ids("train")[:3]]
+    plain_prior, memo_prior = _CountingPrior(), _CountingPrior()
+    plain, memo = CATGenerator(plain_prior, memo_scenes=False, n_ego=5), CATGenerator(memo_prior, n_ego=5)
+    buffer = EgoRolloutBuffer(5)
+    for scenario in scenes:
+        buffer.seed_with_log(scenario, copies=5)
+    for round_ in range(3):  # the buffer changes between rounds, as in training: the scoring must follow it
+        for scenario in scenes:
+            a, b = (g.generate(scenario, buffer, np.random.default_rng(0)) for g in (plain, memo))
+            assert (a.opponent, a.candidate, a.removed, a.score) == (b.opponent, b.candidate, b.removed, b.score)
+            np.testing.assert_array_equal(np.stack([a.x, a.y]), np.stack([b.x, b.y]))
+            drift = buffer.latest(scenario.scenario_id).xyyaw + np.array([0.0, 1.5 * (round_ + 1), 0.0])
+            buffer.add(scenario.scenario_id, drift)
+    assert plain_prior.calls == 3 * len(scenes) and memo_prior.calls == len(scenes)
+    cand = memo.scene_candidates(scenes[0], scenes[0].adversary)[0]
+    with pytest.raises(ValueError, match="read-only"):
+        cand[0, 0, 0] = 0.0

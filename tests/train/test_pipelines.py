@@ -14,9 +14,7 @@ import pytest
 import torch
 from stable_baselines3.common.utils import set_random_seed
 
-from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES, EgoRolloutBuffer
-from catbench.adversary.cat import CATGenerator
-from catbench.adversary.prior import default_prior
+from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES
 from catbench.constants import CURRENT_INDEX
 from catbench.env import CATDriveEnv
 from catbench.train.config import LOOP_PRESETS, default_config
@@ -24,7 +22,6 @@ from catbench.train.pipelines import (
     AdversarialProvider,
     BufferState,
     PipelineContext,
-    SceneMemoCAT,
     adversarial_probability,
     get_pipeline,
     open_loop_cache_path,
@@ -187,35 +184,6 @@ def test_lean_update_does_sb3s_math(synthetic_bank):
                             strict=True):  # fmt: skip
         torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5, msg=name)
     assert models["lean"]._n_updates == 4
-
-
-class _CountingPrior:
-    def __init__(self):
-        self.prior, self.calls = default_prior(), 0
-
-    def predict(self, scenario, agent_index, num_modes=32):
-        self.calls += 1
-        return self.prior.predict(scenario, agent_index, num_modes=num_modes)
-
-
-def test_scene_memo_cat_plans_as_cat_and_asks_the_prior_once_per_scene(synthetic_bank):
-    scenes = [synthetic_bank.load(i) for i in synthetic_bank.ids("train")[:3]]
-    plain_prior, memo_prior = _CountingPrior(), _CountingPrior()
-    plain, memo = CATGenerator(plain_prior, n_ego=5), SceneMemoCAT(memo_prior, n_ego=5)
-    buffer = EgoRolloutBuffer(5)
-    for scenario in scenes:
-        buffer.seed_with_log(scenario, copies=5)
-    for round_ in range(3):  # the buffer changes between rounds, as in training: the scoring must follow it
-        for scenario in scenes:
-            a, b = (g.generate(scenario, buffer, np.random.default_rng(0)) for g in (plain, memo))
-            assert (a.opponent, a.candidate, a.removed, a.score) == (b.opponent, b.candidate, b.removed, b.score)
-            np.testing.assert_array_equal(np.stack([a.x, a.y]), np.stack([b.x, b.y]))
-            drift = buffer.latest(scenario.scenario_id).xyyaw + np.array([0.0, 1.5 * (round_ + 1), 0.0])
-            buffer.add(scenario.scenario_id, drift)
-    assert plain_prior.calls == 3 * len(scenes) and memo_prior.calls == len(scenes)
-    cand = memo.scene_candidates(scenes[0], scenes[0].adversary)[0]
-    with pytest.raises(ValueError, match="read-only"):
-        cand[0, 0, 0] = 0.0
 
 
 def test_lean_batches_are_sb3s_and_its_adam_stays_fused_after_a_restore(synthetic_bank, tmp_path):
