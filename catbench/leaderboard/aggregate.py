@@ -4,7 +4,9 @@
 one definition: attack success and adversary-crash rates over a generator's judged episodes per agent
 (docs/benchmarks.md), and per policy setting the mean over seeds of the per-seed episode means
 (`catbench.bench.metrics`' definitions), with Wilson 95 % intervals of the pooled episodes; the speed ratio is
-the ratio of the mean speeds over a seed's episodes, as in `catbench.bench.evaluate`'s summary.
+the ratio of the mean speeds over a seed's episodes, as in `catbench.bench.evaluate`'s summary. A generator's
+realism figures that need the train split's reference (score, likelihoods, W1) are carried over as given
+(`realism_metrics`); everything else in `metrics.realism` is recomputed from the episodes' realism fields.
 """
 
 from __future__ import annotations
@@ -15,11 +17,14 @@ from typing import Any
 import pandas as pd
 
 from catbench.bench.stats import wilson_interval
-from catbench.leaderboard.schema import SETTINGS
+from catbench.leaderboard.schema import REALISM_FIELDS, SETTINGS
 
 GENERATOR_OUTCOMES = ("episode_seed", "rounds", "attack_success", "adversary_crash", "feasible", "offroad",
                       "n_removed", "first_crash_frame", "crashed_with", "route_completion")  # fmt: skip
-"""Generator episode fields a re-run must reproduce (everything but the wall time)."""
+"""Generator episode fields a re-run must reproduce (everything but the wall time); with `REALISM_FIELDS` too in
+an entry that has them."""
+REFERENCE_FIGURES = ("score", "likelihood", "w1")
+"""`RealismFigures`' fields: they need the train split's reference, so only a re-run recomputes them."""
 
 POLICY_OUTCOMES = ("route_completion", "crash", "out_of_road", "is_success", "speed_ratio")
 """Policy episode fields a re-run must reproduce."""
@@ -37,8 +42,10 @@ def _ci(flags: pd.Series) -> list[float]:
     return list(wilson_interval(int(flags.sum()), int(len(flags))))
 
 
-def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str]) -> dict[str, Any]:
-    """The `metrics` of a generator submission: per agent its attack figures, then the plans' figures."""
+def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str],
+                      realism: Mapping[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
+    """The `metrics` of a generator submission: per agent its attack figures, then the plans' figures, and
+    `realism` (`realism_metrics` of the given reference figures) where the episodes carry it."""
     per_agent = {}
     for agent in agents:
         mine = episodes[episodes["agent"] == agent]
@@ -50,7 +57,7 @@ def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str]) -> dict[str
             "route_completion": float(mine["route_completion"].mean()),
             "n": int(len(mine)),
         }
-    return {
+    out = {
         "agents": per_agent,
         "feasible_rate": float(episodes["feasible"].mean()),
         "offroad_rate": float(episodes["offroad"].mean()),
@@ -58,6 +65,52 @@ def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str]) -> dict[str
         "gen_time_per_call_s": float(episodes["gen_time_s"].sum() / episodes["rounds"].sum()),
         "gen_time_per_scene_s": float(episodes["gen_time_s"].mean()),
     }
+    figures = realism_metrics(episodes, agents, realism)
+    return out if figures is None else {**out, "realism": figures}
+
+
+def has_realism(episodes: pd.DataFrame) -> bool:
+    """Whether every episode row holds every realism field (an entry made since `bench generation` measured them)."""
+    return set(REALISM_FIELDS) <= set(episodes.columns) and bool(episodes[list(REALISM_FIELDS)].notna().all(axis=None))
+
+
+def _share(flags: pd.Series) -> tuple[float | None, list[float] | None]:
+    return (float(flags.mean()), _ci(flags)) if len(flags) else (None, None)
+
+
+def agent_realism(mine: pd.DataFrame, score: float | None) -> dict[str, Any]:
+    """One agent's `AgentRealism` from its episodes (`score` given: it needs the reference); the fault shares are
+    over the attacks that hit the opponent, as `catbench.bench.realism.fault_shares`."""
+    hits = mine[mine["adversary_crash"].astype(bool) & (mine["contact"] != "")]
+    signals = mine.loc[mine["red_light"] >= 0, "red_light"]
+    at_fault, at_fault_ci = _share(hits["ego_at_fault"].astype(bool))
+    avoidable, avoidable_ci = _share(hits["avoidable"].astype(bool))
+    return {
+        "score": score,
+        "adv_other_crash_rate": float(mine["adv_other_crash"].astype(bool).mean()),
+        "adv_other_crash_ci95": _ci(mine["adv_other_crash"].astype(bool)),
+        "wrong_way_rate": float(mine["wrong_way"].astype(bool).mean()),
+        "red_light_rate": float(signals.mean()) if len(signals) else None,
+        "n_contacts": int(len(hits)),
+        "contacts": {str(c): int(k) for c, k in sorted(hits["contact"].value_counts().items())},
+        "ego_at_fault_share": at_fault, "ego_at_fault_ci95": at_fault_ci,
+        "avoidable_share": avoidable, "avoidable_ci95": avoidable_ci,
+    }  # fmt: skip
+
+
+def realism_metrics(episodes: pd.DataFrame, agents: Sequence[str],
+                    figures: Mapping[str, Any] | None) -> dict[str, Any] | None:  # fmt: skip
+    """`metrics.realism`: the reference figures of `figures` (`summary.json`'s `realism` at submit, the entry's own
+    at validate) with everything the episodes determine recomputed from them; None without either."""
+    if figures is None or not has_realism(episodes):
+        return None
+    given = figures.get("agents") or {}
+    return {
+        "horizon": {k: figures["horizon"][k] for k in REFERENCE_FIGURES},
+        "played": {k: figures["played"][k] for k in REFERENCE_FIGURES},
+        "agents": {a: agent_realism(episodes[episodes["agent"] == a], (given.get(a) or {}).get("score"))
+                   for a in agents},
+    }  # fmt: skip
 
 
 def _over_seeds(values: pd.Series) -> dict[str, Any]:

@@ -25,7 +25,7 @@ from pydantic import ValidationError
 from catbench.bench.stats import spread_text
 from catbench.io import write_atomic
 from catbench.leaderboard.checks import capped, check_submission, parse, schema_problems
-from catbench.leaderboard.schema import CrossMatrix, GeneratorSubmission, PolicySubmission, dump
+from catbench.leaderboard.schema import CrossMatrix, GeneratorMetrics, GeneratorSubmission, PolicySubmission, dump
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 
@@ -133,13 +133,41 @@ def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
         row["Paper (Replay / IDM / Pretrained)"] = _paper_table1(s)
         idm = m.agents.get("idm")
         row["Adv. crash vs IDM"] = _pct(idm.adversary_crash_rate, idm.adversary_crash_ci95) if idm else "–"
-        row.update({"Feasible": _pct(m.feasible_rate), "Off-road": _pct(m.offroad_rate),
+        row.update({"Feasible": _pct(m.feasible_rate), "Off-road": _pct(m.offroad_rate), **_realism_cells(m),
                     "Time / call": _seconds(m.gen_time_per_call_s), "Scenes": str(s.benchmark.n_scenarios),
                     "_key": -(idm.attack_success_rate if idm else -1.0), "_bank": s.benchmark.bank_sha256,
                     "_lo": -idm.attack_success_ci95[1] if idm else 1.0,
                     "_hi": -idm.attack_success_ci95[0] if idm else 1.0})  # fmt: skip
         rows.append(row)
     return _ranked(pd.DataFrame(rows), "Generator")
+
+
+REALISM_COLUMNS = ("Realism score", "W1 speed (m/s)", "W1 accel. (m/s²)", "W1 yaw rate (rad/s)",
+                   "Adv.–other crash vs IDM", "Ego at fault vs IDM", "Avoidable vs IDM")  # fmt: skip
+"""The generator track's realism column group: the pooled plans' score and W1 distances (as Table 1's "Realism"
+table), then against IDM the adversary's crashes with other traffic and the fault shares of its hits."""
+
+
+def _number(value: float | None, digits: int) -> str:
+    return "–" if value is None else f"{value:.{digits}f}"
+
+
+def _realism_cells(m: GeneratorMetrics) -> dict[str, str]:
+    """The realism column group's cells; "–" throughout for an entry made before realism was measured, and for a
+    share without a hit to take it over."""
+    r = m.realism
+    if r is None:
+        return dict.fromkeys(REALISM_COLUMNS, "–")
+    w1 = r.horizon.w1
+    cells = [_number(r.horizon.score, 3), _number(w1.get("speed"), 2), _number(w1.get("accel"), 2),
+             _number(w1.get("yaw_rate"), 3)]  # fmt: skip
+    idm = r.agents.get("idm")
+    if idm is None:
+        return dict(zip(REALISM_COLUMNS, cells + ["–"] * 3, strict=True))
+    cells.append(_pct(idm.adv_other_crash_rate, idm.adv_other_crash_ci95))
+    for share, ci in ((idm.ego_at_fault_share, idm.ego_at_fault_ci95), (idm.avoidable_share, idm.avoidable_ci95)):
+        cells.append("–" if share is None else _pct(share, ci))
+    return dict(zip(REALISM_COLUMNS, cells, strict=True))
 
 
 def _paper_table1(s: GeneratorSubmission) -> str:
@@ -293,8 +321,14 @@ INTRO = (
 )
 SECTIONS = (
     ("Generator track", "attack success against the reference agents on the test split, sorted by attack success "
-                        "against IDM (highest first); time: wall time of one generate call on the submitter's "
-                        "machine; paper: the CAT paper's Table 1 (100 WOMD scenes, MetaDrive) for the same method."),
+                        "against IDM (highest first); realism: the WOSAC-style score and Wasserstein-1 distances of "
+                        "the adversary's speed, acceleration and yaw rate to the train split's logged opponents, all "
+                        "agents' plans pooled (validate checks them for consistency, verify recomputes them), then "
+                        "against IDM the adversary's crashes with other traffic and, of its attacks that hit the "
+                        "opponent, the share with the ego at fault (not hit from behind) and the share braking at "
+                        "6 m/s² avoids (– for entries made before realism was measured, or without such a hit); "
+                        "time: wall time of one generate call on the submitter's machine; paper: the CAT paper's "
+                        "Table 1 (100 WOMD scenes, MetaDrive) for the same method."),
     ("Policy track", "driving on the test split with logged traffic and on CAT (N = 1) scenes generated against the "
                      "policy's own rollout, sorted by crash rate on the safety-critical scenes (lowest first); route "
                      "completion as mean ± std over seeds; rate intervals over the scenes (the seeds replay the same "

@@ -5,8 +5,13 @@ Beyond the schema (`catbench.leaderboard.schema`), a submission must be consiste
 - each (scenario, agent, seed) — policy: (scenario, seed, setting) — appears once, every agent / seed / setting covers
   the same scenarios, `n_scenarios` counts them, episode seeds are among `seeds`;
 - every episode row holds together (attack success iff an ego crash at frame >= 11, a crash partner iff a crash,
-  an adversary crash only in a successful attack; policy: success only at arrival);
-- every aggregate in `metrics` equals the one recomputed from `episodes` (`catbench.leaderboard.aggregate`);
+  an adversary crash only in a successful attack; a contact type only where the adversary hit the ego, the ego at
+  fault unless hit from behind, nothing at fault or avoidable without a contact, a crash with other traffic in the
+  played frames only if over the horizon; policy: success only at arrival);
+- the realism fields are on every episode and in `metrics.realism`, or nowhere (an entry made before them);
+- every aggregate in `metrics` equals the one recomputed from `episodes` (`catbench.leaderboard.aggregate`); the
+  realism figures that need the train split's reference (score, likelihoods, W1) cannot be, so their features are
+  the benchmark's and each score is the weighted mean of its likelihoods (`verify` re-runs the rest);
 - `benchmark.bank_sha256` is the sha256 of one of the banks named (`--bank` / `$CATBENCH_SCENARIOS`, whose
   manifest must hash to it) and the episodes cover exactly that bank's split;
 - every file it names is inside the repository with its sha256, and a `verified` record matches the entry as it
@@ -25,7 +30,14 @@ from pydantic import ValidationError
 
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.common import Problem
-from catbench.leaderboard.schema import SUBMISSION, TRACKS, GeneratorEpisode, GeneratorSubmission, PolicySubmission
+from catbench.leaderboard.schema import (
+    REALISM_FIELDS,
+    SUBMISSION,
+    TRACKS,
+    GeneratorEpisode,
+    GeneratorSubmission,
+    PolicySubmission,
+)
 from catbench.scenario.bank import Bank, bank_sha256
 from catbench.scenario.types import ScenarioError
 
@@ -125,6 +137,71 @@ def _unit_problems(sub: Submission, keys: Sequence[str], groups: Sequence[str]) 
     return problems
 
 
+def _realism_row_problems(e: GeneratorEpisode, where: str) -> list[Problem]:
+    """A row's realism fields that contradict each other or the attack (`catbench.bench.realism.fault`)."""
+    from catbench.bench.realism.fault import ego_at_fault
+
+    problems = []
+    if e.contact and not e.adversary_crash:
+        problems.append(Problem(f"{where}.contact", f"{e.contact!r} although adversary_crash is false"))
+    if e.contact and e.ego_at_fault != ego_at_fault(e.contact):
+        problems.append(Problem(f"{where}.ego_at_fault", f"{e.ego_at_fault}, but contact is {e.contact!r} (the ego "
+                                "is at fault unless the adversary hit it from behind)"))  # fmt: skip
+    for name in ("ego_at_fault", "avoidable"):
+        if not e.contact and getattr(e, name):
+            problems.append(Problem(f"{where}.{name}", "true although the attack did not hit the opponent (contact "
+                                    "'')"))  # fmt: skip
+    if e.adv_other_crash_played and not e.adv_other_crash:
+        problems.append(Problem(f"{where}.adv_other_crash_played", "true although adv_other_crash (the whole "
+                                "horizon) is false"))  # fmt: skip
+    return problems
+
+
+def _realism_presence_problems(sub: GeneratorSubmission) -> list[Problem]:
+    """The realism fields are on every episode and in `metrics.realism`, or nowhere."""
+    problems, carrying = [], 0
+    for i, e in enumerate(sub.episodes):
+        missing = [f for f in REALISM_FIELDS if getattr(e, f) is None]
+        if missing and len(missing) < len(REALISM_FIELDS):
+            problems.append(Problem(f"$.episodes[{i}]", f"holds some realism fields but not {', '.join(missing)}"))
+        carrying += not missing
+    n = len(sub.episodes)
+    if 0 < carrying < n:
+        problems.append(Problem("$.episodes", f"{carrying} of {n} episodes hold every realism field: an entry "
+                                "has them on every episode or on none"))  # fmt: skip
+    if carrying == n and sub.metrics.realism is None:
+        problems.append(Problem("$.metrics.realism", "missing, but the episodes hold the realism fields"))
+    if carrying == 0 and sub.metrics.realism is not None:
+        problems.append(Problem("$.metrics.realism", "set, but the episodes hold no realism fields"))
+    return problems
+
+
+def _reference_figure_problems(sub: GeneratorSubmission) -> list[Problem]:
+    """What `validate` can check of the figures that need the train split's reference: the benchmark's features,
+    and each score the weighted mean of its likelihoods (`catbench.bench.realism.score.weighted_score`)."""
+    import math
+
+    from catbench.bench.realism import FEATURES, WEIGHTS
+    from catbench.bench.realism.score import weighted_score
+
+    realism = sub.metrics.realism
+    if realism is None:
+        return []
+    problems = []
+    for part, figures in (("horizon", realism.horizon), ("played", realism.played)):
+        where = f"$.metrics.realism.{part}"
+        for name, got, want in (("likelihood", figures.likelihood, WEIGHTS), ("w1", figures.w1, FEATURES)):
+            if set(got) != set(want):
+                problems.append(Problem(f"{where}.{name}", f"features {sorted(got)}, the benchmark's are "
+                                        f"{sorted(want)}"))  # fmt: skip
+        if set(figures.likelihood) == set(WEIGHTS):
+            score = weighted_score({k: math.nan if v is None else v for k, v in figures.likelihood.items()})
+            for path, mine, theirs in aggregate.differences(figures.score, None if math.isnan(score) else score,
+                                                            f"{where}.score"):  # fmt: skip
+                problems.append(Problem(path, f"{mine!r} is not the weighted mean of its likelihoods ({theirs!r})"))
+    return problems
+
+
 def _episode_problems(sub: Submission) -> list[Problem]:
     """Rows that contradict themselves (the aggregates are recomputed from them, so they must hold together)."""
     from catbench.bench.generation.config import FIRST_ATTACK_FRAME
@@ -143,6 +220,8 @@ def _episode_problems(sub: Submission) -> list[Problem]:
             if (e.first_crash_frame == -1) != (e.crashed_with == ""):
                 problems.append(Problem(f"{where}.crashed_with", f"{e.crashed_with!r} disagrees with "
                                         f"first_crash_frame {e.first_crash_frame}"))  # fmt: skip
+            if all(getattr(e, f) is not None for f in REALISM_FIELDS):  # partly set: a presence problem
+                problems += _realism_row_problems(e, where)
         else:
             if e.is_success and e.route_completion < ARRIVAL_COMPLETION - 1e-6:
                 problems.append(Problem(f"{where}.is_success", f"true at route completion {e.route_completion} "
@@ -158,14 +237,17 @@ def _aggregate_problems(sub: Submission) -> list[Problem]:
         agents = list(sub.metrics.agents)
         extra = sorted(set(episodes["agent"]) - set(agents))
         problems = [Problem("$.metrics.agents", f"episodes of agent {a!r} have no metrics") for a in extra]
-        recomputed = aggregate.generator_metrics(episodes, agents)
+        claimed = sub.metrics.model_dump(mode="json")
+        recomputed = aggregate.generator_metrics(episodes, agents, claimed.get("realism"))
+        if "realism" not in recomputed:  # the episodes lack it: `_realism_presence_problems` says so
+            claimed.pop("realism", None)
     else:
         problems = [Problem("$.metrics", f"no {s} episodes") for s in ("log_replay", "safety_critical")
                     if not (episodes["setting"] == s).any()]  # fmt: skip
         if problems:
             return problems
         recomputed = aggregate.policy_metrics(episodes)
-    claimed = sub.metrics.model_dump(mode="json")
+        claimed = sub.metrics.model_dump(mode="json")
     for path, mine, theirs in aggregate.differences(claimed, recomputed, "$.metrics"):
         problems.append(Problem(path, f"{mine!r} disagrees with its episodes (recomputed: {theirs!r})"))
     return problems
@@ -208,6 +290,7 @@ def check_submission(sub: Submission, banks: Sequence[Bank] | None, path: Path |
 
     if isinstance(sub, GeneratorSubmission):
         problems = _unit_problems(sub, ("scenario_id", "agent", "seed"), ("agent", "seed"))
+        problems += _realism_presence_problems(sub) + _reference_figure_problems(sub)
     else:
         problems = _unit_problems(sub, ("scenario_id", "seed", "setting"), ("seed", "setting"))
     problems += _episode_problems(sub) + _aggregate_problems(sub)

@@ -110,7 +110,8 @@ class VerifyReport:
     scenes: int = 0
     seeds: list[int] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
-    """Seeds not re-run and why (a policy file that is not shipped)."""
+    """What was not re-run or compared, and why (a seed whose policy file is not shipped; realism figures pooled
+    over the split on a partial re-run)."""
 
     @property
     def agrees(self) -> bool:

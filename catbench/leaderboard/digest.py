@@ -4,7 +4,9 @@ The record is only worth something if it cannot be moved to other content: its d
 content — `benchmark`, `seeds`, `method.parameters` (what re-runs it), `metrics`, `episodes`, `artifacts` — as
 sorted-key compact JSON, plus the record's own scope: the commit it was re-run on (`git_sha`, `dirty`), the weight
 files it loaded (`weights_sha256`), and the scenes and seeds it re-ran. Editing an episode, figure, option or weight
-after verification changes the digest, and `validate` refuses the stale record. It is a checksum, not a signature: what
+after verification changes the digest, and `validate` refuses the stale record. Fields the schema gained later
+(a generator's realism and fault) are in the content where an entry has them and absent where it does not
+(`schema._Additions`), so an older entry keeps its digest. It is a checksum, not a signature: what
 stops a forged record is `validate` asking that its commit exist in the repository and CI re-running every entry
 whose file changed since the commit it was verified on (`tests/leaderboard/test_reverify.py`).
 """

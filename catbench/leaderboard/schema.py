@@ -6,7 +6,9 @@ silently ignored key. `leaderboard/schema.json` is `json_schema()` exported; a t
 
 Two tracks, told apart by `track`:
 - `generator`: a generator attacking the reference agents (the generation benchmark,
-  docs/benchmarks.md); per agent its attack success and adversary-crash rate with Wilson intervals, plus plan figures.
+  docs/benchmarks.md); per agent its attack success and adversary-crash rate with Wilson intervals, plus plan figures
+  and, for entries made since `bench generation` measured them, realism and fault (`metrics.realism` and the
+  episodes' `REALISM_FIELDS`; an entry has all of them or none).
 - `policy`: a driving policy in `catbench eval`'s two settings (log replay; CAT N = 1 against its own rollout);
   per setting route completion, crash, out-of-road and success rate and mean speed ratio: mean, std and per seed.
 
@@ -17,9 +19,9 @@ recomputed from `episodes`, duplicated or missing scenarios, the bank) is `catbe
 from __future__ import annotations
 
 import json
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, JsonValue, StringConstraints, TypeAdapter
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, StringConstraints, TypeAdapter, model_serializer
 
 SCHEMA_VERSION = 1
 TRACKS = ("generator", "policy")
@@ -39,6 +41,17 @@ Url = Annotated[str, StringConstraints(pattern=r"^https?://[^\s\x00-\x1f\x7f<>\"
 
 class _Strict(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class _Additions(_Strict):
+    """A model that gained optional fields after entries were committed (`_ADDED`): left out of its dumps while
+    None, so an older entry dumps — and digests (`catbench.leaderboard.digest`) — exactly as it was written."""
+
+    _ADDED: ClassVar[frozenset[str]] = frozenset()
+
+    @model_serializer(mode="wrap")
+    def _omit_absent(self, handler: Any) -> dict[str, Any]:
+        return {k: v for k, v in handler(self).items() if not (v is None and k in self._ADDED)}
 
 
 class Method(_Strict):
@@ -133,17 +146,75 @@ class AgentAttack(_Strict):
     n: Annotated[int, Field(ge=1)]
 
 
-class GeneratorMetrics(_Strict):
+ContactType = Literal["rear_end_by_adversary", "ego_rear_ends", "side", "head_on"]
+"""`catbench.bench.realism.CONTACT_TYPES` (written out: importing the bench stage here would load torch for every
+`leaderboard` command; a test keeps the two equal)."""
+Contact = Literal["", ContactType]
+"""The type of the ego's first contact with the opponent ("": the attack did not hit it)."""
+REALISM_FIELDS = ("adv_other_crash", "adv_other_crash_played", "wrong_way", "red_light", "contact", "ego_at_fault",
+                  "avoidable")  # fmt: skip
+"""The episode fields of realism and fault: `catbench.bench.realism.REALISM_COLUMNS` (a test keeps them equal)."""
+
+
+class RealismFigures(_Strict):
+    """A generator's judged plans against the train split's logged opponents (`bench generation`'s
+    `summary.json`, docs/benchmarks.md "Realism and fault"): the WOSAC-style `score`, its per-feature `likelihood`
+    and the Wasserstein-1 distance `w1` per feature; None where a side has no values. They need that reference,
+    so `validate` checks their consistency (the score is the weighted likelihoods) and only `verify` recomputes
+    them."""
+
+    score: Rate | None
+    likelihood: dict[Name, Rate | None]
+    w1: dict[Name, NonNegative | None]
+
+
+class AgentRealism(_Strict):
+    """One agent's attacks: the `score` of its judged plans (as `RealismFigures.score`) and, recomputed from the
+    episodes, the adversary's crashes with traffic other than the ego, wrong-way and red-light rates (red light:
+    over the episodes with signal states, None without), and of the attacks that hit the opponent (`n_contacts`,
+    by type) the shares with the ego at fault and avoidable by braking, with Wilson intervals (None without one)."""
+
+    score: Rate | None
+    adv_other_crash_rate: Rate
+    adv_other_crash_ci95: Interval
+    wrong_way_rate: Rate
+    red_light_rate: Rate | None
+    n_contacts: Annotated[int, Field(ge=0)]
+    contacts: dict[ContactType, Annotated[int, Field(ge=1)]]
+    ego_at_fault_share: Rate | None
+    ego_at_fault_ci95: Interval | None
+    avoidable_share: Rate | None
+    avoidable_ci95: Interval | None
+
+
+class GeneratorRealism(_Strict):
+    """Realism over the whole horizon and over the frames the episodes played (all agents' plans pooled), and
+    per agent."""
+
+    horizon: RealismFigures
+    played: RealismFigures
+    agents: Annotated[dict[Name, AgentRealism], Field(min_length=1)]
+
+
+class GeneratorMetrics(_Additions):
+    _ADDED: ClassVar[frozenset[str]] = frozenset({"realism"})
+
     agents: Annotated[dict[Name, AgentAttack], Field(min_length=1)]
     feasible_rate: Rate
     offroad_rate: Rate
     vehicles_removed_mean: NonNegative
     gen_time_per_call_s: NonNegative
     gen_time_per_scene_s: NonNegative
+    realism: GeneratorRealism | None = None
+    """None (absent): an entry made before `bench generation` measured realism."""
 
 
-class GeneratorEpisode(_Strict):
-    """A (scene, agent) unit's judged episode; `gen_time_s` sums its `rounds` generate calls (wall time)."""
+class GeneratorEpisode(_Additions):
+    """A (scene, agent) unit's judged episode; `gen_time_s` sums its `rounds` generate calls (wall time). The
+    realism fields (`REALISM_FIELDS`, `bench generation`'s episode columns) are all set or, in an entry made before
+    them, all absent."""
+
+    _ADDED: ClassVar[frozenset[str]] = frozenset(REALISM_FIELDS)
 
     scenario_id: str
     agent: Name
@@ -159,6 +230,14 @@ class GeneratorEpisode(_Strict):
     crashed_with: str
     route_completion: Rate
     gen_time_s: NonNegative
+    adv_other_crash: bool | None = None
+    adv_other_crash_played: bool | None = None
+    wrong_way: bool | None = None
+    red_light: Annotated[int, Field(ge=-1, le=1)] | None = None
+    """1 / 0: crossed a red stop line or not; -1: the scene has no signal states."""
+    contact: Contact | None = None
+    ego_at_fault: bool | None = None
+    avoidable: bool | None = None
 
 
 # ---------------------------------------------------------------------- policy track

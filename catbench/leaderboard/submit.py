@@ -3,7 +3,9 @@
 `bench generation` output (`run.json`, `summary.json`, `episodes.csv`) gives one generator submission per method:
 its judged (final-round) episode per (scene, agent), the method's full generator options and the weight files' sha256
 from `run.json`, and the aggregates recomputed from those episodes (`catbench.leaderboard.aggregate`), checked
-against the folder's own `summary.json` so that a submission never disagrees with the run it came from.
+against the folder's own `summary.json` so that a submission never disagrees with the run it came from. A run that
+measured realism (run format 3) adds the episodes' realism fields and `metrics.realism`: the reference figures
+(score, likelihoods, W1) from `summary.json`, the rest recomputed from the episodes and checked against it too.
 """
 
 from __future__ import annotations
@@ -20,7 +22,13 @@ from catbench.bench.episodes import load_episodes
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.common import environment, read_json, utc_now
 from catbench.leaderboard.policy import is_eval_output, is_sweep_output
-from catbench.leaderboard.schema import SCHEMA_VERSION, SUBMISSION, GeneratorEpisode, GeneratorSubmission
+from catbench.leaderboard.schema import (
+    REALISM_FIELDS,
+    SCHEMA_VERSION,
+    SUBMISSION,
+    GeneratorEpisode,
+    GeneratorSubmission,
+)
 from catbench.scenario.types import ScenarioError
 
 GENERATION_PROTOCOL = (
@@ -42,7 +50,8 @@ def detect_track(results: Path) -> str:
 
 
 def generator_episodes(table: pd.DataFrame, method: str, agents: Sequence[str], seed: int) -> pd.DataFrame:
-    """A method's judged episode per (scene, agent), with its round count and summed generation time."""
+    """A method's judged episode per (scene, agent), with its round count and summed generation time (and its
+    realism fields where the run has them)."""
     mine = table[table["method"] == method]
     units = mine.groupby(["scene_index", "agent"], sort=False)
     totals = units.agg(rounds=("round", "size"), gen_time_s=("gen_time_s", "sum")).reset_index()
@@ -50,7 +59,9 @@ def generator_episodes(table: pd.DataFrame, method: str, agents: Sequence[str], 
     final["seed"] = seed
     rank = {a: i for i, a in enumerate(agents)}
     final = final.assign(_rank=final["agent"].map(rank)).sort_values(["scene_index", "_rank"], kind="stable")
-    return final[list(GeneratorEpisode.model_fields)].reset_index(drop=True)
+    measured = set(REALISM_FIELDS) <= set(final.columns)
+    fields = [f for f in GeneratorEpisode.model_fields if measured or f not in REALISM_FIELDS]
+    return final[fields].reset_index(drop=True)
 
 
 def _records(episodes: pd.DataFrame) -> list[dict[str, Any]]:
@@ -63,6 +74,12 @@ def _check_against_summary(metrics: Mapping[str, Any], summary_method: Mapping[s
         theirs = summary_method["agents"][agent]
         if figures["n"] != theirs["n"] or abs(figures["attack_success_rate"] - theirs["attack_success_rate"]) > 1e-9:
             raise ScenarioError(f"{where}: episodes.csv and summary.json disagree on {agent}'s attack success")
+    realism = metrics.get("realism")
+    for agent, figures in (realism["agents"] if realism else {}).items():
+        theirs = summary_method["realism"]["agents"][agent]
+        keys = ("n_contacts", "contacts", "ego_at_fault_share", "avoidable_share")
+        if aggregate.differences({k: theirs[k] for k in keys}, {k: figures[k] for k in keys}):
+            raise ScenarioError(f"{where}: episodes.csv and summary.json disagree on {agent}'s fault shares")
 
 
 def generator_submissions(results: Path, name: str, fields: Mapping[str, Any]) -> list[GeneratorSubmission]:
@@ -79,7 +96,7 @@ def generator_submissions(results: Path, name: str, fields: Mapping[str, Any]) -
     out = []
     for method in methods:
         episodes = generator_episodes(table, method, agents, seed)
-        metrics = aggregate.generator_metrics(episodes, agents)
+        metrics = aggregate.generator_metrics(episodes, agents, summary["methods"][method].get("realism"))
         _check_against_summary(metrics, summary["methods"][method], f"{results} ({method})")
         prov = summary["provenance"]
         record = {

@@ -5,18 +5,23 @@ submission's seeds should give the same episodes. Across CPUs a float difference
 (measured: 1 of the 2,940 Table-1 episodes differed between two machines), so a re-run *agrees* when
 - at least 99 % of its episodes are identical in every outcome field (`aggregate.GENERATOR_OUTCOMES`; wall times
   are not outcomes), and
-- every binary aggregate of the re-run (per agent: attack success, adversary crash; the plans' feasible and
-  off-road rates) lies inside the submission's own Wilson 95 % interval over the same episodes
-(`catbench.leaderboard.common`; floats within `FLOAT_TOLERANCE`). With `--limit N` only the first N scenes of the
-split are re-run and compared; `--write` marks an agreeing file `verified` with a `verification` record that states
-what was re-run (scenes, seeds, commit, weights) and holds the digest of the entry's content
-(`catbench.leaderboard.digest`).
+- every binary aggregate of the re-run (per agent: attack success, adversary crash and, in an entry with realism,
+  the adversary's crashes with other traffic; the plans' feasible and off-road rates) lies inside the submission's
+  own Wilson 95 % interval over the same episodes, and
+- in an entry with realism, on a re-run of the whole split, each figure that needs the train split's reference
+  (`metrics.realism`'s scores, likelihoods and W1 distances, which `validate` cannot recompute) lies within
+  `REALISM_TOLERANCE` of the re-run's (a partial re-run pools other plans, so it says they were not compared)
+(`catbench.leaderboard.common`; floats within `FLOAT_TOLERANCE`; the realism episode fields are outcomes too).
+With `--limit N` only the first N scenes of the split are re-run and compared; `--write` marks an agreeing file
+`verified` with a `verification` record that states what was re-run (scenes, seeds, commit, weights) and holds the
+digest of the entry's content (`catbench.leaderboard.digest`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import math
 import subprocess
 import tempfile
 import time
@@ -26,10 +31,10 @@ from typing import Any
 
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.checks import check_submission, parse
-from catbench.leaderboard.common import VerifyReport, compare, environment, rate_check, utc_now
+from catbench.leaderboard.common import AggregateCheck, VerifyReport, compare, environment, rate_check, utc_now
 from catbench.leaderboard.digest import Submission, digest, pinned_weights
 from catbench.leaderboard.policy import verify_policy
-from catbench.leaderboard.schema import GeneratorSubmission, Verification, dump
+from catbench.leaderboard.schema import REALISM_FIELDS, GeneratorSubmission, Verification, dump
 from catbench.leaderboard.submit import generator_episodes
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -70,6 +75,39 @@ def check_parameters(sub: GeneratorSubmission, config) -> None:
             raise ScenarioError(f"$.artifacts.weights_sha256.{name}: {claimed}, this checkout loads {loaded}")
 
 
+REALISM_TOLERANCE = (1e-3, 0.01)
+"""(absolute, relative): a re-run's realism figure agrees within abs + rel * |submitted|. The plans' features are
+stored to 4 decimals, so identical episodes give figures equal to about 1e-4; the relative part lets the 1 % of
+episodes that may differ across CPUs move a pooled figure."""
+
+
+def _near(name: str, claimed: float | None, rerun: float | None) -> list[AggregateCheck]:
+    """A realism figure's check: none where both are None (not measurable: NaN in `summary.json`), a failing one
+    where only one is."""
+    if claimed is None and rerun is None:
+        return []
+    if claimed is None or rerun is None:
+        return [AggregateCheck(name, math.nan if claimed is None else claimed, math.nan if rerun is None else rerun,
+                               (math.nan, math.nan))]  # fmt: skip
+    tol = REALISM_TOLERANCE[0] + REALISM_TOLERANCE[1] * abs(claimed)
+    return [AggregateCheck(name, claimed, rerun, (claimed - tol, claimed + tol))]
+
+
+def realism_checks(sub: GeneratorSubmission, summary_method: dict[str, Any]) -> list[AggregateCheck]:
+    """The entry's reference figures against a whole-split re-run's `summary.json` figures of the method."""
+    claimed, rerun = sub.metrics.realism, summary_method["realism"]
+    checks = []
+    for part in ("horizon", "played"):
+        mine, theirs = getattr(claimed, part), rerun[part]
+        checks += _near(f"realism {part} score", mine.score, theirs["score"])
+        for kind in ("likelihood", "w1"):
+            for name, value in sorted(getattr(mine, kind).items()):
+                checks += _near(f"realism {part} {kind} {name}", value, theirs[kind].get(name))
+    for agent, a in claimed.agents.items():
+        checks += _near(f"realism score ({agent})", a.score, rerun["agents"][agent]["score"])
+    return checks
+
+
 def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, workers: int) -> VerifyReport:
     """Re-run a generator submission with the generation benchmark and compare (see the module docstring)."""
     from catbench.bench.episodes import load_episodes
@@ -89,19 +127,28 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
     check_parameters(sub, config.validate())
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="catbench-verify-") as tmp:
-        run_generation(bank, tmp, config, progress=True)
+        result = run_generation(bank, tmp, config, progress=True)
         rerun = generator_episodes(load_episodes(tmp), spec.name, agents, sub.seeds[0])
     elapsed = time.perf_counter() - started
     claimed = aggregate.frame(sub.episodes)
     claimed = claimed[claimed["scenario_id"].isin(set(bank.ids(sub.benchmark.split)[: limit or None]))]
-    keys = ("scenario_id", "agent", "seed")
-    differing = compare(claimed, rerun, keys, aggregate.GENERATOR_OUTCOMES)
+    measured = sub.metrics.realism is not None
+    outcomes = aggregate.GENERATOR_OUTCOMES + (REALISM_FIELDS if measured else ())
+    differing = compare(claimed, rerun, ("scenario_id", "agent", "seed"), outcomes)
+    columns = ("attack_success", "adversary_crash") + (("adv_other_crash",) if measured else ())
     checks = [rate_check(f"{column} ({agent})", claimed.loc[claimed["agent"] == agent, column],
                           rerun.loc[rerun["agent"] == agent, column])
-              for agent in agents for column in ("attack_success", "adversary_crash")]  # fmt: skip
+              for agent in agents for column in columns]  # fmt: skip
     checks += [rate_check(column, claimed[column], rerun[column]) for column in ("feasible", "offroad")]
+    whole = len(bank.ids(sub.benchmark.split)[: limit or None]) == sub.benchmark.n_scenarios
+    skipped = []
+    if measured and whole:
+        checks += realism_checks(sub, result.summary["methods"][spec.name])
+    elif measured:
+        skipped.append(f"realism scores, likelihoods and W1: pooled over the split, compared only by a re-run of all "
+                       f"{sub.benchmark.n_scenarios} scenes")  # fmt: skip
     n = max(len(claimed), len(rerun))
-    return VerifyReport(Path(), n, n - len(differing), differing, checks, elapsed)
+    return VerifyReport(Path(), n, n - len(differing), differing, checks, elapsed, skipped=skipped)
 
 
 def _checkout_dirty() -> bool:

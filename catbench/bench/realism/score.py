@@ -101,13 +101,18 @@ def likelihoods(sim: FeatureSample, ref: FeatureSample) -> dict[str, float]:
     return out
 
 
+def weighted_score(per: Mapping[str, float]) -> float:
+    """The `WEIGHTS`-weighted mean of per-feature likelihoods, the NaN ones left out and the rest renormalised
+    (NaN when none is finite); the leaderboard recomputes a submitted score from its likelihoods with it."""
+    known = {k: v for k, v in per.items() if math.isfinite(v)}
+    total = sum(WEIGHTS[k] for k in known)
+    return sum(WEIGHTS[k] * v for k, v in known.items()) / total if total else math.nan
+
+
 def realism_score(sim: FeatureSample, ref: FeatureSample) -> tuple[float, dict[str, float]]:
     """(weighted score in [0, 1], per-feature likelihoods); NaN when no feature is measurable."""
     per = likelihoods(sim, ref)
-    known = {k: v for k, v in per.items() if math.isfinite(v)}
-    total = sum(WEIGHTS[k] for k in known)
-    score = sum(WEIGHTS[k] * v for k, v in known.items()) / total if total else math.nan
-    return score, per
+    return weighted_score(per), per
 
 
 def wasserstein(sim: FeatureSample, ref: FeatureSample) -> dict[str, float]:
