@@ -212,3 +212,37 @@ def min_distance_to_points(
         d2 = np.einsum("ij,ij->i", q, q)[:, None] + p2[None, :] - 2.0 * (q @ p.T)
         out[rows] = np.sqrt(np.maximum(d2.min(axis=1), 0.0))
     return out
+
+
+NEAR_SPACING = 2.0
+"""Sample spacing (m) along segments in `near_pairs`."""
+
+
+def near_pairs(points: np.ndarray, segments: np.ndarray, slack: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """(point index [K], segment index [K]), sorted by point then segment: for each of `points [P, 2]`, every one
+    of `segments [S, 2, 2]` (S >= 1) that may lie within `slack` m of its nearest one, found through a k-d tree.
+
+    The segments are sampled every `NEAR_SPACING` m or closer (end points included): the nearest point of a segment
+    lies within half a spacing of one of its samples, and no sample is nearer than the nearest segment, so the
+    segments with a sample within (distance to the nearest sample) + spacing / 2 + slack hold every segment within
+    `slack` of the nearest. Exhaustive tests on the pairs then give exactly the answers of a test on all segments.
+    """
+    from scipy.spatial import cKDTree
+
+    samples, owner = resample_segments(segments, NEAR_SPACING)
+    tree = cKDTree(samples)
+    r0, _ = tree.query(points, k=1)
+    groups = tree.query_ball_point(points, r0 + 0.5 * NEAR_SPACING + slack)
+    counts = np.array([len(g) for g in groups], np.int64)
+    p_idx = np.repeat(np.arange(len(points), dtype=np.int64), counts)
+    s_idx = owner[np.concatenate([np.asarray(g, np.int64) for g in groups])] if counts.sum() else p_idx
+    key = np.unique(p_idx * len(segments) + s_idx)
+    return key // len(segments), key % len(segments)
+
+
+def first_of_groups(group: np.ndarray, value: np.ndarray, index: np.ndarray, n: int) -> np.ndarray:
+    """[n] position (into the pair arrays) of the smallest `value` of each group 0..n-1, ties to the smallest
+    `index`: the argmin that an exhaustive [n, S] search returns. Every group must have a pair."""
+    order = np.lexsort((index, value, group))
+    counts = np.bincount(group, minlength=n)
+    return order[np.cumsum(counts) - counts]

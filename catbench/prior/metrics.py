@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from catbench.geometry import split_segments
+from catbench.geometry import first_of_groups, near_pairs, split_segments
 
 MISS_THRESHOLD = 2.0
 """Final displacement (m) above which a forecast misses (> 2 m at K = 6: docs/paper_vs_release.md)."""
@@ -45,23 +45,22 @@ def beyond_edge(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     the logged vehicle positions are almost all on the road), so a point lies off the road when it is to the
     right of the nearest edge. Where the nearest point is a vertex shared by two segments, the side is taken
     against the sum of both segment directions (the usual pseudo-normal rule). No road edge: nothing is off-road.
-    This is the reference, exhaustive over all segments; `RoadSide` answers the same for many points faster.
+    `RoadSide` answers the same for many points of one map faster (its k-d tree is built once).
     """
     points = np.asarray(points, np.float64)
     segments = np.asarray(segments, np.float64).reshape(-1, 2, 2)
     if len(segments) == 0 or len(points) == 0:
         return np.zeros(len(points), bool)
-    a, b = segments[:, 0], segments[:, 1]
-    ab = b - a
+    # The exhaustive rule on the pairs that can hold each point's nearest segment (`near_pairs`: same answers).
+    p_i, s_i = near_pairs(points, segments)
+    a, ab = segments[s_i, 0], segments[s_i, 1] - segments[s_i, 0]
     seg2 = np.maximum((ab**2).sum(-1), 1e-12)
-    ap = points[:, None] - a[None]
-    t = np.clip((ap * ab[None]).sum(-1) / seg2[None], 0.0, 1.0)
-    closest = a[None] + t[..., None] * ab[None]
-    d2 = ((points[:, None] - closest) ** 2).sum(-1)
+    t = np.clip(((points[p_i] - a) * ab).sum(-1) / seg2, 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    d2 = ((points[p_i] - closest) ** 2).sum(-1)
     d2 = d2 + 1e-9 * t  # on an exact tie between a segment's end and the next one's start, prefer the start
-    i = np.argmin(d2, axis=1)
-    rows = np.arange(len(points))
-    return _outer_side(points, segments, i, t[rows, i], closest[rows, i])
+    best = first_of_groups(p_i, d2, s_i, len(points))
+    return _outer_side(points, segments, s_i[best], t[best], closest[best])
 
 
 def _outer_side(points: np.ndarray, segments: np.ndarray, i: np.ndarray, t: np.ndarray, closest: np.ndarray):

@@ -16,7 +16,7 @@ import numpy as np
 from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, overlap
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.constants import CURRENT_INDEX, N_FUTURE
-from catbench.geometry import point_segment_distance, wrap_angle
+from catbench.geometry import first_of_groups, near_pairs, point_segment_distance, wrap_angle
 from catbench.prior.metrics import beyond_edge
 from catbench.scenario.types import LANE_TYPES, LaneState, Scenario
 
@@ -116,10 +116,12 @@ def _near(segments: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def nearest_segment(points: np.ndarray, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(distance [P], index [P]) of the nearest of segments [S, 2, 2] (S >= 1) to each point [P, 2]."""
-    d, _ = point_segment_distance(points[:, None], segments[None, :, 0], segments[None, :, 1])
-    i = np.argmin(d, axis=1)
-    return d[np.arange(len(points)), i], i
+    """(distance [P], index [P]) of the nearest of segments [S, 2, 2] (S >= 1) to each point [P, 2]; ties to the
+    lower index. Exhaustive over the pairs `near_pairs` keeps, so exactly the all-segment answer."""
+    p_i, s_i = near_pairs(points, segments)
+    d, _ = point_segment_distance(points[p_i], segments[s_i, 0], segments[s_i, 1])
+    best = first_of_groups(p_i, d, s_i, len(points))
+    return d[best], s_i[best]
 
 
 def signed_edge_distance(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
