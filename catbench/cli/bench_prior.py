@@ -1,8 +1,10 @@
 """`python -m catbench bench prior`: inference time of the traffic prior for one scene's opponent at M = 32.
 
-Each test scene is loaded first (not timed); then one `predict(scenario, adversary, 32)` call is timed per scene,
-map resampling and features included and nothing cached across calls, in this one process with one torch thread
-and then with two. A fixed matrix-product workload is timed in the same run as the machine's reference.
+Each test scene is loaded (not timed); then two `predict(scenario, adversary, 32)` calls are timed per scene: the
+first builds what the prior derives from the map alone (resampled chunks, road-edge tree, lane graph; kept per map
+object by `catbench.prior.scene_cache`), the second reuses it, as CAT's later rounds and a training loop do. In this
+one process with one torch thread and then with two, each pass on freshly loaded scenes. A fixed matrix-product
+workload is timed in the same run as the machine's reference.
 """
 
 from __future__ import annotations
@@ -41,35 +43,54 @@ def _reference_ms() -> float:
     return float(np.median(times) * 1e3)
 
 
+def _timed_ms(prior, scenario, num_modes: int) -> float:
+    t0 = time.perf_counter()
+    prior.predict(scenario, scenario.adversary, num_modes)
+    return (time.perf_counter() - t0) * 1e3
+
+
+def _figures(prior, bank, ids: list[str], num_modes: int) -> dict[str, float]:
+    """Per scene, freshly loaded (untimed): the first call (the map's chunks, road-edge tree and lane graph built
+    in it) and a second one (those kept: `catbench.prior.scene_cache`), with the same-run reference."""
+    cold, warm = [], []
+    for scenario_id in ids:
+        scenario = bank.load(scenario_id)
+        cold.append(_timed_ms(prior, scenario, num_modes))
+        warm.append(_timed_ms(prior, scenario, num_modes))
+    return {
+        "ms_per_scene_median": float(np.median(cold)),
+        "ms_per_scene_p90": float(np.percentile(cold, 90)),
+        "warm_ms_median": float(np.median(warm)),
+        "warm_ms_p90": float(np.percentile(warm, 90)),
+        "reference_matmul_ms": _reference_ms(),
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     from catbench.prior.predictor import TrafficPrior, load_default_prior
 
     prior = TrafficPrior.load(args.weights) if args.weights else load_default_prior()
     bank = resolve_bank(args.bank, quiet=True).bank
-    scenes = [bank.load(i) for i in bank.ids(args.split)[: args.limit]]
+    ids = bank.ids(args.split)[: args.limit]
+    warm_up = bank.load(ids[0])
     previous = torch.get_num_threads()
     by_threads: dict[str, dict[str, float]] = {}
     try:
         for threads in (1, 2):
             torch.set_num_threads(threads)
-            prior.predict(scenes[0], scenes[0].adversary, args.num_modes)  # warm-up
-            times = []
-            for s in scenes:
-                t0 = time.perf_counter()
-                prior.predict(s, s.adversary, args.num_modes)
-                times.append((time.perf_counter() - t0) * 1e3)
-            by_threads[str(threads)] = {
-                "ms_per_scene_median": float(np.median(times)),
-                "ms_per_scene_p90": float(np.percentile(times, 90)),
-                "reference_matmul_ms": _reference_ms(),
-            }
+            prior.predict(warm_up, warm_up.adversary, args.num_modes)
+            by_threads[str(threads)] = _figures(prior, bank, ids, args.num_modes)
     finally:
         torch.set_num_threads(previous)
+    one = by_threads["1"]
     record = {
-        "ms_per_scene_median": by_threads["1"]["ms_per_scene_median"],
-        "ms_per_scene_p90": by_threads["1"]["ms_per_scene_p90"],
+        "ms_per_scene_median": one["ms_per_scene_median"],
+        "ms_per_scene_p90": one["ms_per_scene_p90"],
+        "warm_ms_median": one["warm_ms_median"],
+        "reference_matmul_ms": one["reference_matmul_ms"],
+        "ratio_to_reference": one["ms_per_scene_median"] / one["reference_matmul_ms"],
         "num_modes": args.num_modes,
-        "n_scenes": len(scenes),
+        "n_scenes": len(ids),
         "threads": by_threads,
     }
     if args.json:
@@ -77,8 +98,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         for t, r in by_threads.items():
             print(
-                f"{t} thread(s): {r['ms_per_scene_median']:.1f} ms median, {r['ms_per_scene_p90']:.1f} ms p90 "
-                f"per scene (M={args.num_modes}, {len(scenes)} scenes; "
-                f"reference matmul {r['reference_matmul_ms']:.2f} ms)"
+                f"{t} thread(s): first call on a scene {r['ms_per_scene_median']:.1f} ms median "
+                f"({r['ms_per_scene_p90']:.1f} ms p90), a later call {r['warm_ms_median']:.1f} ms "
+                f"(M={args.num_modes}, {len(ids)} scenes; reference matmul {r['reference_matmul_ms']:.2f} ms)"
             )
     return 0

@@ -49,5 +49,9 @@ def test_train_resume_eval_and_bench(tmp_path, capsys):
 
     assert main(["bench", "prior", "--bank", str(bank), "--weights", weights, "--json"]) == 0
     bench = json.loads(capsys.readouterr().out)
-    assert set(bench) >= {"ms_per_scene_median", "ms_per_scene_p90", "num_modes"} and bench["num_modes"] == 32
+    assert (
+        set(bench) >= {"ms_per_scene_median", "ms_per_scene_p90", "warm_ms_median", "num_modes"}
+        and bench["num_modes"] == 32
+    )
+    assert bench["ratio_to_reference"] == bench["ms_per_scene_median"] / bench["reference_matmul_ms"]
     assert set(bench["threads"]) == {"1", "2"}
