@@ -102,9 +102,9 @@ def main(argv: list[str] | None = None) -> int:
 
         try:
             configure()
-        except RenderBackendError as err:
+        except RenderBackendError as err:  # before any episode runs: what to install, no traceback
             print(f"error: {err}", file=sys.stderr)
-            return 1
+            return 2
     args = build_parser(commands=[command_of(argv) or ""]).parse_args(argv)
     from catbench.scenario.default import ALLOW_PARTIAL
 

@@ -8,6 +8,7 @@ shows the episode that `bench generation --seed 0` judged. The frames come from 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -20,7 +21,9 @@ import numpy as np
 
 from catbench.bench.generation import METHODS, MethodSpec
 from catbench.bench.metrics import EpisodeRow
-from catbench.render.overlay import Caption, annotate, side_by_side
+from catbench.render.camera import ChaseCamera, FollowCamera, OverviewCamera, Shot, travel_azimuth
+from catbench.render.marks import Marks, agent_box, agent_speed, contact_point, ego_box
+from catbench.render.overlay import Caption, FrameText, Layout, annotate, side_by_side
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import AgentType, Scenario
 from catbench.sim.frames import RenderConfig, SceneRenderer, frame_view
@@ -85,10 +88,13 @@ class Traffic:
 
 @dataclass(frozen=True, eq=False)
 class Panel:
-    """A rendered episode: its raw frames, its row, the agents it crashed into, and the GL that drew it."""
+    """A rendered episode: its raw frames with their text and camera shots, its row, the agents it crashed into,
+    and the GL that drew it."""
 
     traffic: Traffic
     frames: list[np.ndarray]
+    texts: list[FrameText]
+    shots: list[Shot]
     row: EpisodeRow
     crashed_agents: tuple[int, ...]
     backend: str
@@ -159,7 +165,7 @@ def load_agent(name: str):
 
 
 def view_points(scenario: Scenario, traffics: list[Traffic]) -> np.ndarray:
-    """The points a top-down view must show: the logged ego path and each episode's opponent path."""
+    """The points the overview camera must show: the logged ego path and each episode's opponent path."""
     s = scenario
     pts = [np.stack([s.x[s.sdc][s.valid[s.sdc]], s.y[s.sdc][s.valid[s.sdc]]], axis=1)]
     for t in traffics:
@@ -169,44 +175,80 @@ def view_points(scenario: Scenario, traffics: list[Traffic]) -> np.ndarray:
     return np.concatenate(pts).astype(np.float64)
 
 
+def make_camera(config: RenderConfig, layout: Layout, scenario: Scenario, shown: list[Traffic]):
+    """A fresh camera of `config.camera` for one panel (cameras follow their episode frame by frame)."""
+    if config.camera == "chase":
+        return ChaseCamera(layout.viewport, config.chase_distance, config.chase_elevation)
+    if config.camera == "overview":
+        scene = dataclasses.replace(config, height=layout.scene_height)
+        return OverviewCamera(frame_view(view_points(scenario, shown), scene), layout.viewport)
+    return FollowCamera(travel_azimuth(scenario), layout.viewport, config.margin, config.min_car_px)
+
+
+def status_text(sim, scenario: Scenario, opponent: int, shot: Shot) -> str:
+    """The speeds line: the ego's, the opponent's and how far apart their centres are, and the camera's note."""
+    parts = [f"ego {sim.ego.speed:.1f} m/s"]
+    box = agent_box(sim, scenario, opponent)
+    if box is not None:
+        speed = agent_speed(sim, opponent)
+        gap = math.hypot(box.x - sim.ego.x, box.y - sim.ego.y)
+        parts.append(f"opponent {'-' if speed is None else f'{speed:.1f}'} m/s, {gap:.0f} m away")
+    else:
+        parts.append("opponent not on the road")
+    if shot.note:
+        parts.append(shot.note)
+    return "  |  ".join(parts)
+
+
 class _FrameHook:
     """`run_episode`'s per-frame hook for `record`: opens the renderer after the reset (the simulator's scene is
-    loaded then) and draws one frame per call, marking the first crash."""
+    loaded then) and draws one frame per call from the panel's camera, with the marks and the first crash."""
 
-    def __init__(self, env, scenario: Scenario, traffic: Traffic, config: RenderConfig, view, stack: ExitStack,
-                 bar=None):  # fmt: skip
-        self.env, self.scenario, self.traffic, self.config, self.view = env, scenario, traffic, config, view
-        self.stack, self.bar = stack, bar
+    def __init__(self, env, scenario: Scenario, traffic: Traffic, config: RenderConfig, camera, layout: Layout,
+                 stack: ExitStack, bar=None):  # fmt: skip
+        self.env, self.scenario, self.traffic, self.config = env, scenario, traffic, config
+        self.camera, self.layout, self.stack, self.bar = camera, layout, stack, bar
+        self.marks = Marks(scenario, traffic.opponent)
         self.renderer: SceneRenderer | None = None
         self.frames: list[np.ndarray] = []
+        self.texts: list[FrameText] = []
+        self.shots: list[Shot] = []
         self.crash_xy: tuple[float, float] | None = None
 
     def __call__(self, info: dict[str, Any]) -> None:
         sim = self.env.sim
+        crashed: tuple[int, ...] = ()
         if self.renderer is None:
-            self.renderer = self.stack.enter_context(SceneRenderer(sim.scene, self.scenario, self.config, self.view))
-            self.frames.append(self.renderer.frame(sim, self.traffic.opponent))
-            return
-        crashed = info["crashed_agents"]
-        if crashed and self.crash_xy is None:
-            a, f = crashed[0], sim.frame
-            self.crash_xy = (0.5 * (sim.ego.x + float(sim.tracks.x[a, f])),
-                             0.5 * (sim.ego.y + float(sim.tracks.y[a, f])))  # fmt: skip
-        self.frames.append(self.renderer.frame(sim, self.traffic.opponent, crashed, self.crash_xy))
-        if self.bar is not None:
-            self.bar.update(1)
+            scene_config = dataclasses.replace(self.config, height=self.layout.scene_height)
+            self.renderer = self.stack.enter_context(SceneRenderer(sim.scene, self.scenario, scene_config))
+        else:
+            crashed = tuple(info["crashed_agents"])
+            if crashed and self.crash_xy is None:
+                self.crash_xy = contact_point(sim, crashed[0])
+            if self.bar is not None:
+                self.bar.update(1)
+        s, opp = self.scenario, self.traffic.opponent
+        is_car = int(s.agent_type[opp]) == int(AgentType.VEHICLE)
+        shot = self.camera.shot(ego_box(sim, s), agent_box(sim, s, opp), is_car)
+        crash_xy = self.crash_xy
+        self.frames.append(self.renderer.frame(sim, opp, crashed, shot.pose,
+                                               lambda r: self.marks.draw(r, sim, crash_xy)))  # fmt: skip
+        self.texts.append(FrameText(status_text(sim, s, opp, shot), shot.pointer))
+        self.shots.append(shot)
 
 
-def record(env, agent, scenario: Scenario, traffic: Traffic, config: RenderConfig, view, bar=None) -> Panel:
+def record(env, agent, scenario: Scenario, traffic: Traffic, config: RenderConfig, camera, layout: Layout,
+           bar=None) -> Panel:  # fmt: skip
     """Drive the episode once (`catbench.bench.protocol.run_episode`), rendering the simulator's state after the
     reset and after every step."""
     from catbench.bench.protocol import run_episode
 
     with ExitStack() as stack:
-        hook = _FrameHook(env, scenario, traffic, config, view, stack, bar)
+        hook = _FrameHook(env, scenario, traffic, config, camera, layout, stack, bar)
         episode = run_episode(env, agent, scenario.scenario_id, traffic.seed, traffic.override, hook)
         backend, gl = hook.renderer.backend, hook.renderer.gl_renderer
-    return Panel(traffic, hook.frames, episode.row, tuple(episode.info["crashed_agents"]), backend, gl)
+    return Panel(traffic, hook.frames, hook.texts, hook.shots, episode.row, tuple(episode.info["crashed_agents"]),
+                 backend, gl)  # fmt: skip
 
 
 def _who(scenario: Scenario, agent: int, opponent: int) -> str:
@@ -230,17 +272,16 @@ def outcome_text(scenario: Scenario, panel: Panel) -> str:
     return f"outcome: {what}; route {100 * row.route_completion:.0f} %"
 
 
-def annotated(scenario: Scenario, panel: Panel, title: str, n_frames: int) -> list[np.ndarray]:
+def annotated(scenario: Scenario, panel: Panel, title: str, n_frames: int, layout: Layout) -> list[np.ndarray]:
     """The panel's frames with captions, padded to `n_frames` by holding its last frame."""
     caption = Caption(title, outcome_text(scenario, panel))
     crash_at = panel.row.first_crash_frame if panel.row.crashed else -1
-    crash_text = None
-    if crash_at >= 0:
-        crash_text = f"CRASH  {_who(scenario, panel.crashed_agents[0], panel.traffic.opponent)}"
+    crash_text = caption.outcome.replace("outcome: crash", "CRASH", 1) if crash_at >= 0 else None
     out = []
     for i in range(n_frames):
         f = min(i, len(panel.frames) - 1)
-        out.append(annotate(panel.frames[f], caption, f, crash_text if 0 <= crash_at <= f else None))
+        crash = crash_text if 0 <= crash_at <= f else None
+        out.append(annotate(panel.frames[f], layout, caption, f, crash, panel.texts[f]))
     return out
 
 
@@ -260,6 +301,9 @@ def render_episode(
     from catbench.env.drive import CATDriveEnv
 
     config = (config or RenderConfig()).validate()
+    layout = Layout(config.width, config.height)
+    if layout.scene_height < 64:
+        raise ValueError(f"height {config.height} leaves no room for the scene under the captions; use 160 or more")
     method = spec.method()
     if side and method is None:
         raise ValueError("--side-by-side needs a generator: the logged scene is put next to the generated one")
@@ -272,17 +316,17 @@ def render_episode(
     try:
         logged, generated = episode_traffic(env, agent, scenario, spec)
         shown = [logged, generated] if side else [generated or logged]
-        view = frame_view(view_points(scenario, shown), config) if config.camera == "topdown" else None
         bar = _bar(progress, len(shown))
         start = time.perf_counter()
-        panels = [record(env, agent, scenario, t, config, view, bar) for t in shown]
+        panels = [record(env, agent, scenario, t, config, make_camera(config, layout, scenario, shown), layout, bar)
+                  for t in shown]  # fmt: skip
         render_s = time.perf_counter() - start
         if bar is not None:
             bar.close()
     finally:
         env.close()
         torch.set_num_threads(threads)
-    return _write(bank, spec, scenario, panels, config, Path(out), render_s)
+    return _write(bank, spec, scenario, panels, config, layout, Path(out), render_s)
 
 
 def _bar(progress: bool, n_episodes: int):
@@ -301,11 +345,12 @@ def _titles(spec: EpisodeSpec, panels: list[Panel]) -> list[str]:
     return [f"{head} | generator {gen} | seed {spec.seed}"]
 
 
-def _write(bank, spec, scenario, panels: list[Panel], config: RenderConfig, out: Path, render_s: float):
+def _write(bank, spec, scenario, panels: list[Panel], config: RenderConfig, layout: Layout, out: Path,
+           render_s: float):  # fmt: skip
     from catbench.render.video import write_video
 
     n = max(len(p.frames) for p in panels) + int(round(config.hold_s * config.fps))
-    columns = [annotated(scenario, p, t, n) for p, t in zip(panels, _titles(spec, panels), strict=True)]
+    columns = [annotated(scenario, p, t, n, layout) for p, t in zip(panels, _titles(spec, panels), strict=True)]
     frames = columns[0] if len(columns) == 1 else [side_by_side(a, b) for a, b in zip(*columns, strict=True)]
     start = time.perf_counter()
     path = write_video(frames, out, config.fps)
@@ -325,8 +370,18 @@ def _write(bank, spec, scenario, panels: list[Panel], config: RenderConfig, out:
     return result
 
 
+def camera_record(panel: Panel) -> dict[str, Any]:
+    """How the panel's camera framed the episode: frames with the opponent wholly in the picture, and the shortest
+    car length (px) of a top-down view."""
+    px = [shot.car_px for shot in panel.shots if shot.car_px is not None]
+    return {
+        "frames": len(panel.shots),
+        "opponent_in_view_frames": sum(shot.opponent_in_view for shot in panel.shots),
+        "min_car_px": round(min(px), 1) if px else None,
+    }
+
+
 def _sidecar(bank, spec, scenario, panels, config, result: RenderResult) -> Path:
-    import dataclasses
     import json
 
     from catbench import __version__
@@ -342,6 +397,7 @@ def _sidecar(bank, spec, scenario, panels, config, result: RenderResult) -> Path
                 "episode_seed": p.traffic.seed,
                 "opponent": str(scenario.track_id[p.traffic.opponent]),
                 "crash_video_frame": c,
+                "camera": camera_record(p),
                 "outcome": p.row.as_record(),
             }
             for p, c in zip(panels, result.crash_video_frames, strict=True)

@@ -4,38 +4,35 @@ The simulator's compiled model is shared through a cache and never mutated, so t
 that differs only in visual settings (offscreen framebuffer size, orthographic projection, far plane); the
 MjData is the simulator's own, read after every step, so a frame shows exactly the poses that were collided.
 
-Colours are set per frame in the `mjvScene` (not in the model): the ego red, the episode's opponent orange,
-other vehicles blue, pedestrians and cyclists green, the agent the ego crashed into magenta from the crash
-on. Agents the compiler left out of the collision model (they can never reach the ego) are drawn as pale
-boxes from the episode's tracks, so the picture shows the whole traffic. The crash spot gets a magenta disc.
+Colours (`catbench.sim.colors`, shared with the scene plots) are set per frame in the `mjvScene` (not in the
+model): the ego red, the episode's opponent orange, other vehicles blue, pedestrians and cyclists green, the
+agent the ego crashed into magenta from the crash on. Agents the compiler left out of the collision model (they
+can never reach the ego) are drawn as pale boxes from the episode's tracks, so the picture shows the whole
+traffic. A caller places the camera per frame (`CameraPose`) and adds its own marks (`frame(decorate=...)`,
+`add_geom`): `catbench.render` draws trails, plans and the crash mark that way.
 """
 
 from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from catbench.scenario.types import AgentType, Scenario
+from catbench.sim.colors import CRASH, EGO, OPPONENT, OUTSIDE, VEHICLE, VRU
 from catbench.sim.compiler import GEOM_EGO, GROUP_AGENT, GROUP_CURB, GROUP_EGO, GROUP_VISUAL, CompiledScene
 from catbench.sim.gl_backend import RenderBackendError, active, is_software
 from catbench.sim.simulation import Simulation
 
-CAMERAS = ("topdown", "chase")
+CAMERAS = ("topdown", "chase", "overview")
 FOVY = 45.0
-"""Vertical field of view (degrees) of both cameras."""
-
-EGO_RGBA = (0.92, 0.12, 0.10, 1.0)
-OPPONENT_RGBA = (1.0, 0.55, 0.0, 1.0)
-VEHICLE_RGBA = (0.20, 0.42, 0.92, 1.0)
-VRU_RGBA = (0.15, 0.78, 0.30, 1.0)
-OUTSIDE_RGBA = (0.62, 0.68, 0.80, 1.0)
-CRASH_RGBA = (0.95, 0.10, 0.95, 1.0)
-"""Magenta: the crash partner from the crash frame on, the disc at the crash spot and the crash frame's border."""
+"""Vertical field of view (degrees) of every camera."""
+ZFAR = 2000.0
+"""Far plane (m): beyond the farthest camera distance any view uses."""
 
 
 @dataclass(frozen=True)
@@ -44,12 +41,16 @@ class RenderConfig:
 
     Attributes:
       width, height: pixels of one panel (even numbers: H.264 with yuv420p needs them).
-      camera: "topdown" (fixed orthographic view of the whole episode, its long side horizontal) or "chase"
-        (behind and above the ego, following it).
+      camera: "topdown" (orthographic, following the ego and the opponent: both in the frame, each car at
+        least `min_car_px` long), "chase" (behind and above the ego, turned as far as needed to keep the
+        opponent in view: it looks back at an opponent coming from behind) or "overview" (fixed orthographic view
+        of the whole episode, its long side horizontal); see `catbench.render.camera`.
       fps: video frame rate; 10 plays the 10 Hz episode in real time.
       hold_s: seconds the last frame is held, so that a crash stays on screen.
       shadows: None turns shadows and reflections off on software renderers (llvmpipe, OSMesa) only.
-      margin: metres of map around the episode in the top-down view.
+      margin: metres of map around the ego and the opponent (topdown), around the whole episode (overview).
+      min_car_px: the top-down camera never zooms out so far that the ego or a vehicle opponent is shorter
+        than this (pixels); an opponent that does not fit then gets an arrow at the frame's edge.
       chase_distance, chase_elevation: the chase camera's distance (m) and elevation (degrees, negative: above).
       samples: multisamples of the offscreen buffer; 0 renders about 3x faster on llvmpipe, but lane lines
         (0.15 m, under a pixel in a scene-wide view) break into dashes.
@@ -62,6 +63,7 @@ class RenderConfig:
     hold_s: float = 1.0
     shadows: bool | None = None
     margin: float = 12.0
+    min_car_px: float = 40.0
     chase_distance: float = 24.0
     chase_elevation: float = -30.0
     samples: int = 4
@@ -79,7 +81,21 @@ class RenderConfig:
             raise ValueError(f"fps must be in [1, 60], got {self.fps}")
         if not (self.hold_s >= 0 and math.isfinite(self.hold_s)):
             raise ValueError(f"hold_s must be >= 0, got {self.hold_s}")
+        if not (self.min_car_px > 0 and math.isfinite(self.min_car_px)):
+            raise ValueError(f"min_car_px must be > 0, got {self.min_car_px}")
         return self
+
+
+@dataclass(frozen=True)
+class CameraPose:
+    """MuJoCo's free camera: it stands `distance` from `lookat` (m) along azimuth / elevation (degrees, negative
+    elevation: above), looking at it; orthographic views span 2 * distance * tan(FOVY / 2) vertically."""
+
+    lookat: tuple[float, float, float]
+    azimuth: float
+    elevation: float
+    distance: float
+    orthographic: bool = False
 
 
 @dataclass(frozen=True)
@@ -89,6 +105,11 @@ class TopDownView:
     center: tuple[float, float]
     azimuth: float
     extent: float
+
+    def pose(self) -> CameraPose:
+        """The orthographic camera straight above `center`; the image's up is the azimuth."""
+        distance = 0.5 * self.extent / math.tan(math.radians(0.5 * FOVY))
+        return CameraPose((self.center[0], self.center[1], 0.0), self.azimuth, -90.0, distance, True)
 
 
 def frame_view(points: np.ndarray, config: RenderConfig) -> TopDownView:
@@ -118,12 +139,13 @@ def frame_view(points: np.ndarray, config: RenderConfig) -> TopDownView:
 
 
 class SceneRenderer:
-    """Offscreen renderer of one compiled scene; `frame(sim, ...)` draws the simulator's current state.
+    """Offscreen renderer of one compiled scene; `frame(sim, ...)` draws the simulator's current state, seen from
+    the pose it is given or else from the fixed top-down `view`.
 
     Close it (or use it as a context manager): the GL context and its buffers are freed explicitly.
     """
 
-    def __init__(self, scene: CompiledScene, scenario: Scenario, config: RenderConfig, view: TopDownView | None):
+    def __init__(self, scene: CompiledScene, scenario: Scenario, config: RenderConfig, view: TopDownView | None = None):
         backend = active()
         if backend not in ("egl", "osmesa"):
             import os
@@ -139,18 +161,15 @@ class SceneRenderer:
         vis.global_.offwidth = max(int(vis.global_.offwidth), config.width)
         vis.global_.offheight = max(int(vis.global_.offheight), config.height)
         vis.quality.offsamples = config.samples
-        # Near and far planes are in units of the model's extent; a top-down camera stands `_distance` up.
+        # Near and far planes are in units of the model's extent.
         extent = max(float(model.stat.extent), 1e-3)
-        self._distance = 0.5 * view.extent / math.tan(math.radians(0.5 * FOVY)) if view is not None else 0.0
         vis.global_.fovy = FOVY
         vis.map.znear = 0.1 / extent
-        vis.map.zfar = (self._distance + 500.0) / extent
+        vis.map.zfar = ZFAR / extent
         # A headlight along the view lights the boxes' tops evenly (the scene's own light is a spot far above).
         vis.headlight.ambient[:] = (0.35, 0.35, 0.35)
         vis.headlight.diffuse[:] = (0.6, 0.6, 0.6)
         vis.headlight.specular[:] = (0.0, 0.0, 0.0)
-        if config.camera == "topdown" and view is None:
-            raise ValueError("the top-down camera needs a view")
         self.model = model
         self.renderer = mujoco.Renderer(model, config.height, config.width, max_geom=20000)
         from OpenGL import GL
@@ -176,30 +195,32 @@ class SceneRenderer:
         vru = (int(AgentType.PEDESTRIAN), int(AgentType.CYCLIST))
         for g, code in enumerate(self.scene.geom_agent):
             if code == GEOM_EGO:
-                out[g] = EGO_RGBA
+                out[g] = EGO
             elif code >= 0:
-                out[g] = VRU_RGBA if int(self.scenario.agent_type[code]) in vru else VEHICLE_RGBA
+                out[g] = VRU if int(self.scenario.agent_type[code]) in vru else VEHICLE
         return out
 
-    def _place_camera(self, sim: Simulation) -> None:
+    def _place_camera(self, pose: CameraPose) -> None:
         cam = self.camera
-        if self.config.camera == "topdown":
-            view = self.view
-            cam.lookat[:] = (view.center[0], view.center[1], 0.0)
-            cam.azimuth, cam.elevation, cam.distance = view.azimuth, -90.0, self._distance
-            cam.orthographic = 1  # MuJoCo's orthographic view spans 2 * distance * tan(fovy / 2) vertically
-        else:
-            ego = sim.ego
-            ahead = 6.0
-            cam.lookat[:] = (ego.x + ahead * math.cos(ego.yaw), ego.y + ahead * math.sin(ego.yaw), 0.5)
-            cam.azimuth = math.degrees(ego.yaw)
-            cam.elevation, cam.distance = self.config.chase_elevation, self.config.chase_distance
+        cam.lookat[:] = pose.lookat
+        cam.azimuth, cam.elevation, cam.distance = pose.azimuth, pose.elevation, pose.distance
+        cam.orthographic = int(pose.orthographic)
 
     def frame(
-        self, sim: Simulation, opponent: int, crashed: Sequence[int] = (), crash_xy: tuple[float, float] | None = None
+        self,
+        sim: Simulation,
+        opponent: int,
+        crashed: Sequence[int] = (),
+        pose: CameraPose | None = None,
+        decorate: Callable[[SceneRenderer], None] | None = None,
     ) -> np.ndarray:
-        """[H, W, 3] uint8: the simulator's current state; `crashed` agents magenta, a disc at `crash_xy`."""
-        self._place_camera(sim)
+        """[H, W, 3] uint8: the simulator's current state seen from `pose` (default: the fixed `view`), `crashed`
+        agents magenta; `decorate(self)` adds geoms (`add_geom`, `add_connector`) before the frame is drawn."""
+        if pose is None:
+            if self.view is None:
+                raise ValueError("a frame needs a camera pose or the renderer's fixed view")
+            pose = self.view.pose()
+        self._place_camera(pose)
         r = self.renderer
         r.update_scene(sim.data, camera=self.camera, scene_option=self.option)
         scn = r.scene
@@ -216,18 +237,17 @@ class SceneRenderer:
                 continue
             code = int(geom_agent[g.objid])
             if code in crashed_set:
-                rgba = CRASH_RGBA
+                rgba = CRASH
             elif code == opponent:
-                rgba = OPPONENT_RGBA
+                rgba = OPPONENT
             g.rgba[:] = rgba
         self._add_outside_agents(sim)
-        if crash_xy is not None:
-            # A flat disc (cylinder size: radius, half-height) under the boxes, so the two cars stay visible.
-            self._add_geom(mujoco.mjtGeom.mjGEOM_CYLINDER, (3.0, 0.02, 0.0), (*crash_xy, 0.03), 0.0,
-                           (CRASH_RGBA[0], CRASH_RGBA[1], CRASH_RGBA[2], 0.5))  # fmt: skip
+        if decorate is not None:
+            decorate(self)
         return r.render()
 
-    def _add_geom(self, kind, size, pos, yaw: float, rgba) -> None:
+    def add_geom(self, kind, size, pos, yaw: float, rgba) -> None:
+        """One more geom in this frame's scene (dropped when the scene is full)."""
         scn = self.renderer.scene
         if scn.ngeom >= scn.maxgeom:
             return
@@ -235,6 +255,16 @@ class SceneRenderer:
         mat = np.array([c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0])
         mujoco.mjv_initGeom(scn.geoms[scn.ngeom], kind, np.asarray(size, np.float64), np.asarray(pos, np.float64),
                             mat, np.asarray(rgba, np.float32))  # fmt: skip
+        scn.ngeom += 1
+
+    def add_connector(self, kind, width: float, start, end, rgba) -> None:
+        """A line (width in pixels), capsule or arrow (width in m) from `start` to `end` [3] in this frame's scene."""
+        scn = self.renderer.scene
+        if scn.ngeom >= scn.maxgeom:
+            return
+        g = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(g, kind, np.zeros(3), np.zeros(3), np.eye(3).ravel(), np.asarray(rgba, np.float32))
+        mujoco.mjv_connector(g, kind, width, np.asarray(start, np.float64), np.asarray(end, np.float64))
         scn.ngeom += 1
 
     def _add_outside_agents(self, sim: Simulation) -> None:
@@ -245,7 +275,7 @@ class SceneRenderer:
                 continue
             size = (0.5 * float(s.length[a]), 0.5 * float(s.width[a]), 0.5 * float(s.height[a]))
             pos = (float(tracks.x[a, f]), float(tracks.y[a, f]), size[2])
-            self._add_geom(mujoco.mjtGeom.mjGEOM_BOX, size, pos, float(tracks.yaw[a, f]), OUTSIDE_RGBA)
+            self.add_geom(mujoco.mjtGeom.mjGEOM_BOX, size, pos, float(tracks.yaw[a, f]), OUTSIDE)
 
     def close(self) -> None:
         self.renderer.close()

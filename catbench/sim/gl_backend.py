@@ -1,9 +1,10 @@
 """Which OpenGL backend MuJoCo renders offscreen with, chosen before `mujoco` is imported.
 
 MuJoCo reads `MUJOCO_GL` once, when `mujoco` is imported, and defaults to GLFW, which needs a display. So a
-process that renders must settle `MUJOCO_GL` first: a user's own value is respected as it is; otherwise `egl`
-and then `osmesa` are tried, each in a subprocess (a failing GL library can abort the process that loads it),
-and the first that creates a context wins. This module never imports mujoco itself.
+process that renders must settle `MUJOCO_GL` first: a user's own value is used as it is, once a tiny offscreen
+context opens with it (otherwise the process stops with what to install, before any episode is simulated);
+without one, `egl` and then `osmesa` are tried. Each try runs in a subprocess (a failing GL library can abort the
+process that loads it). This module never imports mujoco itself.
 """
 
 from __future__ import annotations
@@ -21,6 +22,13 @@ INSTALL_HINT = (
     "install one of: Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri) or OSMesa "
     "(apt-get install libosmesa6), or set MUJOCO_GL to a backend that works here (egl, osmesa, glfw with a display)"
 )
+
+BACKEND_HINTS = {
+    "egl": "Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri, or use MUJOCO_GL=osmesa",
+    "osmesa": "Debian/Ubuntu: apt-get install libosmesa6, or use MUJOCO_GL=egl",
+    "glfw": "GLFW needs a display (DISPLAY); without one use MUJOCO_GL=egl or MUJOCO_GL=osmesa",
+}
+"""What to do when the backend a user set cannot open a context."""
 
 _PROBE = (
     "import mujoco\n"
@@ -54,12 +62,17 @@ def probe(backend: str, timeout: float = 60.0) -> str | None:
 
 
 def configure(candidates: tuple[str, ...] = CANDIDATES) -> str:
-    """Set `MUJOCO_GL` for this process (a value already set is kept) and return it.
+    """Set `MUJOCO_GL` for this process (a value already set is kept, once it opens a context) and return it.
 
-    Raises `RenderBackendError` naming what to install when no candidate works, and when mujoco was imported
-    before a value was chosen (too late to change it)."""
+    Raises `RenderBackendError` naming what to install when the value set cannot open a context, when no
+    candidate works, and when mujoco was imported before a value was chosen (too late to change it)."""
     chosen = os.environ.get(GL_ENV, "").strip().lower()
     if chosen:
+        reason = probe(chosen)
+        if reason is not None:
+            known = ", ".join(BACKEND_HINTS)
+            hint = BACKEND_HINTS.get(chosen, f"{GL_ENV} must name a backend that works here: {known}")
+            raise RenderBackendError(f"{GL_ENV}={chosen} cannot open an offscreen OpenGL context ({reason}); {hint}")
         return chosen
     if "mujoco" in sys.modules:
         raise RenderBackendError(

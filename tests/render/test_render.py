@@ -1,4 +1,5 @@
-"""Offscreen videos: the framing, the backend choice, the captions, and real clips rendered by the CLI.
+"""Offscreen videos: the overview framing, the backend choice, the captions, and real clips rendered by the CLI
+(the cameras' framing: `test_camera.py`).
 
 The clips are rendered in a subprocess: MuJoCo fixes its GL backend when it is first imported, which the test
 process did long before (through other tests) without `MUJOCO_GL`; the CLI must choose one itself.
@@ -15,9 +16,10 @@ import sys
 import numpy as np
 import pytest
 
-from catbench.render.overlay import BORDER, Caption, annotate
+from catbench.render.overlay import BORDER, Caption, FrameText, Layout, annotate
 from catbench.sim import gl_backend as backend
-from catbench.sim.frames import CRASH_RGBA, RenderConfig, frame_view
+from catbench.sim.colors import CRASH, OPPONENT
+from catbench.sim.frames import RenderConfig, frame_view
 
 SIZE = (320, 240)
 
@@ -40,16 +42,46 @@ def test_frame_view_of_a_point_keeps_the_margin() -> None:
     assert view.extent == pytest.approx(20.0)
 
 
-@pytest.mark.parametrize("bad", [{"camera": "fisheye"}, {"width": 641}, {"height": 10}, {"fps": 0}, {"samples": 3}])
+@pytest.mark.parametrize(
+    "bad", [{"camera": "fisheye"}, {"width": 641}, {"height": 10}, {"fps": 0}, {"samples": 3}, {"min_car_px": 0}]
+)
 def test_render_config_rejects_bad_values(bad: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(bad))):
         RenderConfig(**bad).validate()
 
 
-def test_configure_keeps_the_users_backend(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_configure_keeps_the_users_backend_once_it_opens_a_context(monkeypatch: pytest.MonkeyPatch) -> None:
+    probed = []
     monkeypatch.setenv(backend.GL_ENV, "OSMesa")
-    monkeypatch.setattr(backend, "probe", lambda name, timeout=60.0: pytest.fail("must not probe"))
-    assert backend.configure() == "osmesa"
+    monkeypatch.setattr(backend, "probe", lambda name, timeout=60.0: probed.append(name))
+    assert backend.configure() == "osmesa" and probed == ["osmesa"]
+
+
+def test_an_unusable_users_backend_says_what_to_install(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(backend.GL_ENV, "osmesa")
+    monkeypatch.setattr(backend, "probe", lambda name, timeout=60.0: "NullFunctionError: OSMesaCreateContextAttribs")
+    with pytest.raises(backend.RenderBackendError, match="libosmesa6") as err:
+        backend.configure()
+    assert "MUJOCO_GL=osmesa" in str(err.value) and "MUJOCO_GL=egl" in str(err.value)
+
+
+def test_render_stops_before_the_episode_when_the_users_backend_is_unusable(synthetic_bank, tmp_path, monkeypatch,
+                                                                            capsys) -> None:  # fmt: skip
+    # MUJOCO_GL=osmesa without libosmesa6 used to simulate the episode, then fail with a NullFunctionError
+    # traceback: now the probe fails first, and the command exits 2 with one line naming what to install.
+    from catbench.cli import main
+    from catbench.render import episode
+
+    monkeypatch.setenv(backend.GL_ENV, "osmesa")
+    monkeypatch.setattr(backend, "probe", lambda name, timeout=60.0: "NullFunctionError: OSMesaCreateContextAttribs")
+    monkeypatch.setattr(episode, "render_episode", lambda *a, **k: pytest.fail("the episode must not run"))
+    sid = synthetic_bank.ids(None)[0]
+    out = tmp_path / "a.mp4"
+    assert main(["render", "--bank", str(synthetic_bank.path), "--scenario", sid, "--agent", "replay", "--out",
+                 str(out)]) == 2  # fmt: skip
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: MUJOCO_GL=osmesa") and "apt-get install libosmesa6" in err
+    assert not out.exists()
 
 
 def test_configure_refuses_when_mujoco_is_already_imported(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -86,20 +118,39 @@ def test_wants_rendering() -> None:
     assert not wants_rendering(["rollout", "--agent", "idm"])
 
 
-def _magenta(pixels: np.ndarray, tol: int = 60) -> np.ndarray:
-    want = np.array([round(255 * c) for c in CRASH_RGBA[:3]])
+def _colour(pixels: np.ndarray, rgba, tol: int = 60) -> np.ndarray:
+    want = np.array([round(255 * c) for c in rgba[:3]])
     return (np.abs(pixels.astype(int) - want) <= tol).all(axis=-1)
 
 
-def test_annotate_marks_only_crash_frames() -> None:
-    frame = np.full((240, 320, 3), 60, np.uint8)
+def _magenta(pixels: np.ndarray, tol: int = 60) -> np.ndarray:
+    return _colour(pixels, CRASH, tol)
+
+
+def test_captions_sit_above_and_below_the_scene() -> None:
+    # 480 px high: a 14 px font, two bands of 2 * (14 + 4) + 4 = 40 px, the scene 400 px between them.
+    layout = Layout(640, 480)
+    assert (layout.size, layout.band, layout.viewport) == (14, 40, (640, 400))
+    layout = Layout(*SIZE)
+    scene = np.random.default_rng(0).integers(0, 256, (layout.scene_height, SIZE[0], 3), dtype=np.uint8)
     caption = Caption("scene | agent idm", "outcome: crash")
-    plain = annotate(frame, caption, 3, None)
-    crash = annotate(frame, caption, 4, "CRASH vehicle 7")
-    assert plain.shape == crash.shape == frame.shape
+    plain = annotate(scene, layout, caption, 3, None, FrameText("ego 8.0 m/s"))
+    crash = annotate(scene, layout, caption, 4, "CRASH at 0.4 s")
+    assert plain.shape == crash.shape == (SIZE[1], SIZE[0], 3)
+    assert np.array_equal(plain[layout.band : layout.band + layout.scene_height], scene)  # no text over the scene
+    assert plain[: layout.band].any() and plain[-layout.band :].any()
     assert _magenta(crash[:, :BORDER]).all() and _magenta(crash[-BORDER:]).all()
-    assert not _magenta(plain[:, :BORDER]).any()
-    assert (plain[:20] != frame[:20]).any()  # the caption band is drawn
+    assert _magenta(crash[BORDER : layout.band - 2, -40:-BORDER]).mean() > 0.9  # the top band turns magenta
+    assert not _magenta(plain[: layout.band, :BORDER]).any() and not _magenta(plain[-layout.band :, :BORDER]).any()
+
+
+def test_an_opponent_outside_the_picture_gets_an_arrow_at_its_edge() -> None:
+    layout = Layout(*SIZE)
+    scene = np.full((layout.scene_height, SIZE[0], 3), 60, np.uint8)
+    frame = annotate(scene, layout, Caption("t", "o"), 0, None, FrameText("", (-500.0, 0.5 * layout.scene_height)))
+    body = frame[layout.band : layout.band + layout.scene_height]
+    orange = np.argwhere(_colour(body, OPPONENT, 40))
+    assert len(orange) > 20 and orange[:, 1].max() < 0.25 * SIZE[0]  # at the left edge, where the opponent is
 
 
 # ---------------------------------------------------------------------- real clips (subprocess)
@@ -131,12 +182,13 @@ def _require_backend() -> None:
         pytest.skip(message)
 
 
-def _ego_centroid(frame: np.ndarray) -> np.ndarray:
-    """Centre (row, col) of the ego's red pixels below the caption band (the ego is the only red thing)."""
-    body = frame[40:-24].astype(int)
+def _ego_length_px(frame: np.ndarray) -> int:
+    """The ego's length in pixels: the columns of the scene with at least 6 red pixels (its box; its 3 px trail
+    and the pale route are not counted), the ego driving left to right."""
+    layout = Layout(*SIZE)
+    body = frame[layout.band : layout.band + layout.scene_height].astype(int)
     red = (body[..., 0] > 150) & (body[..., 1] < 90) & (body[..., 2] < 90)
-    assert red.sum() >= 4, "the ego is not visible"
-    return np.argwhere(red).mean(axis=0)
+    return int((red.sum(axis=0) >= 6).sum())
 
 
 def test_render_clip_shows_the_simulated_episode(synthetic_bank, tmp_path) -> None:
@@ -164,8 +216,12 @@ def test_render_clip_shows_the_simulated_episode(synthetic_bank, tmp_path) -> No
     assert frames[0].shape == (SIZE[1], SIZE[0], 3)
     for frame in frames:
         assert frame.std() > 10, "a blank frame"
-    moved = np.linalg.norm(_ego_centroid(frames[crash - 5]) - _ego_centroid(frames[0]))
-    assert moved > 10, f"the ego moved {moved:.1f} px in {crash - 5} frames"
+    # The default camera follows both cars: the opponent is in every frame, no car under 40 px (measured on
+    # the ego's pixels too, within 2 px of antialiasing), and the map moves under the ego.
+    camera = meta["panels"][0]["camera"]
+    assert camera["opponent_in_view_frames"] == camera["frames"] == crash + 1 and camera["min_car_px"] >= 40
+    assert min(_ego_length_px(frames[k]) for k in (0, crash // 2, crash)) >= 38
+    assert np.abs(frames[crash - 5].astype(int) - frames[0].astype(int)).mean() > 2
     edge = BORDER // 2
     assert _magenta(frames[crash][:, edge]).mean() > 0.9 and _magenta(frames[-1][edge]).mean() > 0.9
     assert _magenta(frames[crash - 1][:, edge]).mean() < 0.1
@@ -186,7 +242,8 @@ def test_render_with_osmesa_when_installed(synthetic_bank, tmp_path) -> None:
 def test_render_rejects_bad_input(synthetic_bank, tmp_path, monkeypatch, capsys) -> None:
     from catbench.cli import main
 
-    monkeypatch.setenv(backend.GL_ENV, "egl")  # respected as given: nothing is probed for commands that fail early
+    monkeypatch.setenv(backend.GL_ENV, "egl")  # used as given once it opens a context (here: said to)
+    monkeypatch.setattr(backend, "probe", lambda name, timeout=60.0: None)
     base = ["render", "--bank", str(synthetic_bank.path), "--agent", "replay"]
     first = synthetic_bank.ids(None)[0]
     for args, needle in (

@@ -1,8 +1,9 @@
 """Bird's-eye PNGs of the generation benchmark: per scene, one panel per (agent, method) of its judged episode.
 
-Road edges dark grey, lane centres light grey, other agents' boxes at frame 10 grey; the ego red, the opponent
-blue. Solid lines are what the episode played (the ego's driven path, the opponent's plan), dashed ones the log;
-dots along them mark every second, labelled every 3 s, and an arrow at the end gives the direction. Filled boxes
+Road edges dark grey, lane centres light grey, other agents' boxes at frame 10 blue (vehicles) or green
+(pedestrians, cyclists); the ego red, the opponent orange: the videos' colours (`catbench.sim.colors`). Solid
+lines are what the episode played (the ego's driven path, the opponent's plan), dashed ones the log; dots along
+them mark every second, labelled every 3 s, and an arrow at the end gives the direction. Filled boxes
 are where the ego and opponent stand at frame 10 (when the attack starts), outlined boxes where they are at the
 ego's first crash; an agent other than the opponent that the ego hits is outlined in magenta. Each panel's
 title names what the ego hit. The `raw` column is the logged scene.
@@ -25,10 +26,13 @@ from catbench.constants import CURRENT_INDEX, DT
 from catbench.geometry import box_corners, make_boxes
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, AgentType, Scenario
+from catbench.sim.colors import CRASH, EGO, OPPONENT, VEHICLE, VRU, hex_color
 
-EGO_COLOR = "#d62728"
-ADV_COLOR = "#1f77b4"
-PARTNER_COLOR = "#e020e0"
+EGO_COLOR, ADV_COLOR, PARTNER_COLOR = hex_color(EGO), hex_color(OPPONENT), hex_color(CRASH)
+VEHICLE_COLOR, VRU_COLOR = hex_color(VEHICLE), hex_color(VRU)
+LEGEND_COLUMN_IN, LEGEND_ROW_IN = 2.3, 0.17
+"""Inches one legend column is wide and one legend row high: the legend gets as many columns as the figure is wide
+for (at most 4) and the rows it then needs below the panels, so it is never cut off."""
 MARGIN = 15.0
 """Metres of map shown around the ego's and opponent's paths."""
 MAX_ASPECT = 3.0
@@ -132,7 +136,10 @@ def draw_panel(ax, scenario: Scenario, ego: np.ndarray | None, plan_xy: np.ndarr
     corners = frame.xy(box_corners(make_boxes(s.x[others, now], s.y[others, now], s.yaw[others, now],
                                               s.length[others], s.width[others])))  # fmt: skip
     visible = np.all((corners >= lo) & (corners <= hi), axis=-1).any(axis=-1)
-    ax.add_collection(PolyCollection(corners[visible], facecolors="#bbbbbb", edgecolors="none", zorder=3))
+    vru = np.isin(s.agent_type[others], (int(AgentType.PEDESTRIAN), int(AgentType.CYCLIST)))
+    colors = np.where(vru, VRU_COLOR, VEHICLE_COLOR)
+    ax.add_collection(PolyCollection(corners[visible], facecolors=colors[visible], edgecolors="none", alpha=0.55,
+                                     zorder=3))  # fmt: skip
     fut = slice(now + 1, None)
     for agent, color in ((sdc, EGO_COLOR), (opp, ADV_COLOR)):
         logged = np.stack([s.x[agent, fut], s.y[agent, fut]], axis=1)[s.valid[agent, fut]]
@@ -209,7 +216,7 @@ def _view_points(s: Scenario, egos: Sequence[np.ndarray | None], plans: Sequence
     return np.concatenate(pts)
 
 
-def _legend(fig) -> None:
+def _legend_handles() -> list:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -218,11 +225,12 @@ def _legend(fig) -> None:
         Patch(color=ADV_COLOR, label="opponent at frame 10 (filled)"),
         Patch(fill=False, ec="black", label="at the first crash (outlined)"),
         Patch(fill=False, ec=PARTNER_COLOR, lw=1.8, label="other agent hit"),
-        Patch(color="#bbbbbb", label="other agents at frame 10"),
+        Patch(color=VEHICLE_COLOR, alpha=0.55, label="other vehicles at frame 10"),
+        Patch(color=VRU_COLOR, alpha=0.55, label="pedestrians, cyclists"),
         Line2D([], [], color="black", lw=1.6, marker="o", ms=2.2, label="driven / planned path, dot per second"),
         Line2D([], [], color="black", lw=0.8, ls="--", label="logged path"),
     ]
-    fig.legend(handles=handles, loc="lower center", ncol=4, fontsize=7, frameon=False)
+    return handles
 
 
 def plot_scenes(
@@ -260,16 +268,20 @@ def plot_scenes(
         points = _view_points(scenario, [c[0] for c in cells.values()], [c[1] for c in cells.values()])
         frame = panel_frame(points, _travel(scenario))
         w = 3.0 * math.sqrt(frame.aspect)
-        fig, axes = plt.subplots(len(agents), len(methods), figsize=(w * len(methods), w / frame.aspect *
-                                 len(agents) + 1.1), squeeze=False)  # fmt: skip
+        ncol = int(np.clip(w * len(methods) // LEGEND_COLUMN_IN, 1, 4))
+        handles = _legend_handles()
+        legend_in = LEGEND_ROW_IN * math.ceil(len(handles) / ncol) + 0.15
+        height = w / frame.aspect * len(agents) + 0.6 + legend_in
+        fig, axes = plt.subplots(len(agents), len(methods), figsize=(max(w * len(methods), ncol * LEGEND_COLUMN_IN),
+                                 height), squeeze=False)  # fmt: skip
         for i, agent in enumerate(agents):
             for j, method in enumerate(methods):
                 ego, plan, row = cells[agent, method]
                 draw_panel(axes[i, j], scenario, ego, plan, row, frame)
                 axes[i, j].set_title(f"{method} · {agent}\n{verdict(scenario, row)}", fontsize=7)
-        fig.suptitle(f"{sid}  (ego red, opponent blue; solid: played, dashed: logged)", fontsize=9)
-        _legend(fig)
-        fig.tight_layout(rect=(0, 0.09 if len(agents) < 3 else 0.05, 1, 1))
+        fig.suptitle(f"{sid}  (ego red, opponent orange; solid: played, dashed: logged)", fontsize=9)
+        fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
+        fig.tight_layout(rect=(0, legend_in / height, 1, 1))
         path = out / f"{safe_name(sid)}.png"
         fig.savefig(path, dpi=100)
         plt.close(fig)
