@@ -174,9 +174,15 @@ class RoadMap:
 
         The one source of road edges for every stage: the prior's "beyond an edge" test on points
         (`catbench.prior.metrics.beyond_edge`) and the adversary's "box crossing an edge" test
-        (`catbench.adversary.plausibility.crosses_edges`) read the same segments.
+        (`catbench.adversary.plausibility.crosses_edges`) read the same segments. Built once per map (read-only):
+        the prior, the adversary and the metrics ask for them on every call.
         """
-        return self.segments(ROAD_EDGE_TYPES)
+        cached = self.__dict__.get("_edge_segments")
+        if cached is None:
+            cached = self.segments(ROAD_EDGE_TYPES)
+            cached.flags.writeable = False
+            object.__setattr__(self, "_edge_segments", cached)
+        return cached
 
     def validate(self) -> None:
         n_f, n_p = self.n_features, self.points.shape[0]
