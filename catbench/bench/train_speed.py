@@ -82,6 +82,7 @@ def td3_update_flop(obs_dim: int, act_dim: int, hidden: Sequence[int], batch: in
     `policy_delay` steps. Critic step: target actor and both target critics forward, both critics forward and
     backward (weight gradients of every layer, input gradients below the first). Actor step, every `policy_delay`:
     actor and Q1 forward, Q1 backward to the action columns only, actor backward (weights, inputs below the first)."""
+
     def macs(sizes: list[int], skip_first: bool = False) -> int:
         pairs = list(zip(sizes[:-1], sizes[1:], strict=True))
         return sum(a * b for a, b in (pairs[1:] if skip_first else pairs))
@@ -94,7 +95,7 @@ def td3_update_flop(obs_dim: int, act_dim: int, hidden: Sequence[int], batch: in
 
 
 def updating_steps_per_s(bank_path: str, pipeline: str, steps: int, warmup: int, seed: int, update: str,
-                         env: dict[str, str] | None = None) -> float:  # fmt: skip
+                         env: dict[str, str] | None = None, device: str = "cpu") -> float:  # fmt: skip
     """Steps/s of a run's updating phase: train to the end of the warm-up, then on to `steps`, and divide the
     steps by the second part's training wall time (scene compilation during the warm-up is left out)."""
     import torch
@@ -107,22 +108,25 @@ def updating_steps_per_s(bank_path: str, pipeline: str, steps: int, warmup: int,
     bank = Bank(bank_path)
     config = default_config().for_steps(steps, learning_starts=warmup)
     with tempfile.TemporaryDirectory(prefix="catbench-train-speed-") as tmp:
-        kwargs = dict(pipeline=pipeline, config=config, checkpoint_every=0, threads=1, update=update, command=[])
+        kwargs = dict(pipeline=pipeline, config=config, checkpoint_every=0, threads=1, update=update, command=[],
+                      device=device)  # fmt: skip
         first = train(bank, steps, seed, tmp, stop_at=warmup, **kwargs)
         second = train(bank, steps, seed, tmp, resume=True, **kwargs)
     return (steps - warmup) / (second.metadata["wall_s"] - first.metadata["wall_s"])
 
 
-def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000, warmup: int = 500,
-                        seed: int = 0, workers: int = 2, repeats: int = 1) -> dict[str, Any]:  # fmt: skip
+def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000, warmup: int = 500, seed: int = 0,
+                        workers: int = 2, repeats: int = 1, device: str = "cpu") -> dict[str, Any]:  # fmt: skip
     """The figures of the module docstring (see there), with the targets and the ratios to them. With `repeats` > 1
     every timed run is repeated, alternating (all pipelines, SB3, the sweep, then again), and each figure is the
-    median of its repeats (each repeat under `runs`): one run's figure moves from run to run on a shared machine."""
+    median of its repeats (each repeat under `runs`): one run's figure moves from run to run on a shared machine.
+    `device` is where the lean runs' TD3 update runs (the SB3 reference and the bare env stay on the CPU)."""
     from catbench.env.drive import CATDriveEnv
 
     child_env = {k: os.environ[k] for k in ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS") if k in os.environ}
     path = str(bank.path)
-    record: dict[str, Any] = {"steps": steps, "warmup": warmup, "workers": workers, "repeats": repeats}
+    record: dict[str, Any] = {"steps": steps, "warmup": warmup, "workers": workers, "repeats": repeats,
+                              "device": device}  # fmt: skip
     env = CATDriveEnv(bank, split="train")
     record["bare_env_steps_per_s"] = bare_env_steps_per_s(env, steps, seed)
     record["matmul_gflops"] = matmul_gflops()
@@ -130,10 +134,10 @@ def measure_train_speed(bank: Bank, pipelines: Sequence[str], steps: int = 2_000
     timed: dict[str, list[float]] = {name: [] for name in [*pipelines, "sb3", "sweep"]}
     for _ in range(repeats):
         for p in pipelines:
-            timed[p].append(updating_steps_per_s(path, p, steps, warmup, seed, "lean"))
+            timed[p].append(updating_steps_per_s(path, p, steps, warmup, seed, "lean", None, device))
         timed["sb3"].append(updating_steps_per_s(path, "replay", steps, warmup, seed, "sb3"))
         with cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            args = [(path, sweep_pipeline, steps, warmup, seed + i, "lean", child_env) for i in range(workers)]
+            args = [(path, sweep_pipeline, steps, warmup, seed + i, "lean", child_env, device) for i in range(workers)]
             rates = list(pool.map(updating_steps_per_s, *zip(*args, strict=True)))
         timed["sweep"].append(float(sum(rates)))
     record["runs"] = timed

@@ -59,6 +59,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--pipeline-option", action="append", default=[], metavar="KEY=VALUE",
         help="a pipeline option, e.g. ego_weighting=policy for closed_loop (repeatable)",
     )  # fmt: skip
+    parser.add_argument(
+        "--device",
+        default="cpu",
+        help="where the TD3 update runs: cpu (default), cuda or cuda:N (the env stays on the CPU)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 
@@ -78,6 +83,8 @@ def command_line(args: argparse.Namespace) -> list[str]:
         command += ["--pipeline-option", option]
     if args.time_limit is not None:
         command += ["--time-limit", str(args.time_limit)]
+    if args.device != "cpu":
+        command += ["--device", args.device]
     return command + (["--resume"] if args.resume else [])
 
 
@@ -93,8 +100,9 @@ def pipeline_options(items: list[str]) -> dict[str, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from catbench.train.td3 import train
+    from catbench.train.td3 import resolve_device, train
 
+    resolve_device(args.device)  # before the bank is read
     resolved = resolve_bank(args.bank)
     print(f"training on {resolved.describe()}", file=sys.stderr)
     result = train(
@@ -113,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         loop=LOOP_PRESETS[args.loop],
         update=args.update,
         pipeline_options=pipeline_options(args.pipeline_option),
+        device=args.device,
     )
     meta = result.metadata
     print_json({k: meta[k] for k in ("steps", "seed", "wall_s", "steps_per_s", "episodes", "last_100_episodes")})

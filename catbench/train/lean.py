@@ -71,7 +71,8 @@ class LeanTD3(TD3):
         upper = buffer.buffer_size if buffer.full else buffer.pos
         # SB3's own draw (numpy's global state, seeded by SB3's `seed=`), so both paths sample the same batches.
         index = torch.from_numpy(np.random.randint(0, upper, size=batch_size))  # noqa: NPY002
-        obs, actions, next_obs, rewards, dones, timeouts = (v.index_select(0, index) for v in self._buffer_views[1])
+        batch = (v.index_select(0, index).to(self.device) for v in self._buffer_views[1])  # no copy on the CPU
+        obs, actions, next_obs, rewards, dones, timeouts = batch
         return obs, actions, next_obs, rewards[:, None], (dones * (1.0 - timeouts))[:, None]
 
     def _lean_parameters(self) -> _LeanNets:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -95,6 +96,24 @@ class _RunOptions:
     pipeline_options: dict | None = None
     stop_at: int | None = None
     on_checkpoint: CheckpointHook | None = None
+    device: str = "cpu"
+
+
+def resolve_device(name: str) -> str:
+    """`name` ("cpu", "cuda" or "cuda:N") checked against this machine: a CUDA device that torch cannot use is
+    refused before any work, naming the argument. The TD3 update runs there; the env and the buffer stay on the
+    CPU (a batch is copied over per update). Runs on a GPU are not bitwise repeatable across machines."""
+    if name == "cpu":
+        return name
+    if not re.fullmatch(r"cuda(:\d+)?", name):
+        raise ScenarioError(f"device: expected cpu, cuda or cuda:N, got {name!r}")
+    if not torch.cuda.is_available():
+        built = "without CUDA" if torch.version.cuda is None else f"with CUDA {torch.version.cuda}, but sees no GPU"
+        raise ScenarioError(f"device: {name} requested, but torch {torch.__version__} was built {built}; use cpu")
+    index = int(name.partition(":")[2] or 0)
+    if index >= torch.cuda.device_count():
+        raise ScenarioError(f"device: {name} requested, but torch sees {torch.cuda.device_count()} GPU(s)")
+    return name
 
 
 @dataclass
@@ -107,8 +126,9 @@ class _RunState:
 
 
 def make_model(
-    env: gym.Env, config: TD3Config, seed: int, update: str = "lean", timeouts_terminal: bool = False
-) -> TD3:
+    env: gym.Env, config: TD3Config, seed: int, update: str = "lean", timeouts_terminal: bool = False,
+    device: str = "cpu",
+) -> TD3:  # fmt: skip
     """SB3 TD3 with `config`'s hyper-parameters (one update per env step when train_freq = gradient_steps = 1),
     updated by the `update` path; `timeouts_terminal` stores time-outs as terminal transitions.
 
@@ -137,7 +157,7 @@ def make_model(
         policy_kwargs={"net_arch": list(config.net_arch)},
         replay_buffer_kwargs={"handle_timeout_termination": not timeouts_terminal},
         seed=seed,
-        device="cpu",
+        device=device,
         verbose=0,
     )
     model.set_logger(Logger(folder=None, output_formats=[]))
@@ -234,7 +254,8 @@ class _Trainer:
             self._warmup_in_episode = True
             return
         with torch.no_grad():
-            mean = model.actor(torch.as_tensor(model._last_obs, dtype=torch.float32)).numpy()
+            obs = torch.as_tensor(model._last_obs, dtype=torch.float32, device=model.device)
+            mean = model.actor(obs).cpu().numpy()
         self._episode_actions.append(np.asarray(action, np.float64).reshape(-1))
         self._episode_means.append(mean.astype(np.float64).reshape(-1))
 
@@ -322,8 +343,8 @@ class _Trainer:
     def restore(self, stem: Path, state: dict) -> None:
         """Weights, optimiser states, counters and (unless the run is already complete) the replay buffer."""
         model = self.model
-        _, params, _ = load_from_zip_file(stem.with_suffix(".zip"), load_data=False, device="cpu")
-        model.set_parameters(params, exact_match=True, device="cpu")
+        _, params, _ = load_from_zip_file(stem.with_suffix(".zip"), load_data=False, device=model.device)
+        model.set_parameters(params, exact_match=True, device=model.device)
         model.num_timesteps = int(state["step"])
         self.context.progress.num_timesteps = model.num_timesteps  # the first episode's p(t) is the checkpoint's
         model._n_updates = int(state["n_updates"])
@@ -366,7 +387,7 @@ class _Trainer:
         if state is not None:  # the run goes on with its own hyper-parameters (buffer size, warm-up)
             self.config = TD3Config(**{**state["td3"], "net_arch": tuple(state["td3"]["net_arch"])})
         self.model = make_model(
-            env, self.config, self.seed, self.options.update, self.options.loop.timeouts_terminal
+            env, self.config, self.seed, self.options.update, self.options.loop.timeouts_terminal, self.options.device
         )
         if stem is not None:
             self.restore(stem, state)
@@ -427,6 +448,7 @@ class _Trainer:
             "bank": {"path": str(self.bank.path), "sha256": self.bank.sha256, "train": len(self.bank.ids("train"))},
             "td3": self.config.to_dict(),
             "torch_threads": self.threads,
+            "device": self.options.device,
             "update": self.options.update,
             "loop": self.options.loop.to_dict(),
             "pipeline_options": dict(self.context.options),
@@ -477,6 +499,7 @@ def train(
     pipeline_options: dict | None = None,
     stop_at: int | None = None,
     on_checkpoint: CheckpointHook | None = None,
+    device: str = "cpu",
 ) -> TrainResult:
     """Train TD3 for `steps` env steps on `bank`'s train split with `pipeline`'s traffic; write into `out`.
 
@@ -489,6 +512,7 @@ def train(
     path, `pipeline_options` the pipeline's options (e.g. {"ego_weighting": "policy"}). `stop_at` ends this
     invocation at that step (checkpoint and policy written) while the run keeps its length `steps` (the adversary
     schedule's T); `on_checkpoint(step, stem)` runs after every checkpoint (the sweep evaluates there).
+    `device` is where the TD3 update runs (`resolve_device`).
     """
     if steps < 1:
         raise ScenarioError(f"steps: must be >= 1, got {steps}")
@@ -496,7 +520,7 @@ def train(
         raise ScenarioError(f"threads: must be >= 1, got {threads}")
     config = default_config().for_steps(steps) if config is None else config
     loop = (loop or LoopConfig()).validate()
-    options = _RunOptions(loop, update, pipeline_options, stop_at, on_checkpoint)
+    options = _RunOptions(loop, update, pipeline_options, stop_at, on_checkpoint, resolve_device(device))
     trainer = _Trainer(
         pipeline, bank, steps, seed, Path(out), config, drive_config, checkpoint_every, threads, progress_bar,
         command if command is not None else sys.argv, time_limit_s, options,
