@@ -42,7 +42,7 @@ import numpy as np
 
 from catbench.agents import Agent
 from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
-from catbench.bench.protocol import Episode, EvalSeeds, attack_rounds, eval_attack, run_episode
+from catbench.bench.protocol import Episode, EvalSeeds, attack_rounds, eval_attack, one_torch_thread, run_episode
 from catbench.bench.stats import Z95, rate, wilson_interval
 from catbench.env.drive import CATDriveEnv, DriveConfig
 from catbench.scenario.bank import Bank
@@ -149,17 +149,18 @@ def evaluate(
     env = CATDriveEnv(bank, split=None, config=drive, ego_control=agent.ego_control, scenario_ids=ids)
     episodes: list[dict[str, Any]] = []
     skipped: list[str] = []
-    for scenario_id in ids:
-        scenario = env.load_scenario(scenario_id)
-        log_seed = EvalSeeds(seed, scenario_id).log()
-        log = run_episode(env, agent, scenario_id, log_seed, None)
-        episodes.append(episode_record("log_replay", scenario, seed, log_seed, log.row, log.speeds))
-        try:
-            episodes.append(_attack(env, agent, scenario, seed, generator, sc_rounds, log))
-        except ScenarioError as err:
-            skipped.append(f"{scenario_id}: {err}")
-        if progress is not None:
-            progress(1)
+    with one_torch_thread():
+        for scenario_id in ids:
+            scenario = env.load_scenario(scenario_id)
+            log_seed = EvalSeeds(seed, scenario_id).log()
+            log = run_episode(env, agent, scenario_id, log_seed, None)
+            episodes.append(episode_record("log_replay", scenario, seed, log_seed, log.row, log.speeds))
+            try:
+                episodes.append(_attack(env, agent, scenario, seed, generator, sc_rounds, log))
+            except ScenarioError as err:
+                skipped.append(f"{scenario_id}: {err}")
+            if progress is not None:
+                progress(1)
     env.close()
     return EvalResult(tuple(episodes), summarize(episodes), tuple(skipped))
 

@@ -22,6 +22,7 @@ Seeds, one derivation (`catbench.adversary.seeds.seed_sequence`) in three key la
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -220,6 +221,21 @@ def attack_rounds(
         latest = episode.trajectory
 
 
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Torch on one thread for the block, as the benchmark's workers run: the policy's and the prior's matrices are
+    small (threads only add hand-offs, and on a busy machine they wait for cores), and one thread is the arithmetic
+    every committed episode was computed with."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 def timed_generate(generator: Any, scenario: Scenario, buffer: EgoRolloutBuffer | None,
                    rng: np.random.Generator) -> tuple[AdversarialPlan, float, float]:  # fmt: skip
     """(plan, wall s, CPU s) of one `generate` call: the one timing of a generator (prior inference included)."""
@@ -239,6 +255,7 @@ __all__ = [
     "RoundSeeds",
     "attack_rounds",
     "eval_attack",
+    "one_torch_thread",
     "generation_attack",
     "run_episode",
     "scene_seeds",
