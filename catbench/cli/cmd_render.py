@@ -1,11 +1,14 @@
 """`python -m catbench render`: one episode to an offscreen-rendered video.
 
-    python -m catbench render --bank BANK --scenario ID --agent A [--generator G] [--camera topdown|chase]
-        [--side-by-side] --out FILE.mp4 [--seed S]
+    python -m catbench render --bank BANK --scenario ID --agent A [--generator G]
+        [--camera topdown|chase|overview] [--side-by-side] --out FILE.mp4 [--seed S]
 
 The episode is the one `bench generation --seed S` runs for that scene, agent and method (G: raw, rule, m2i,
-strive, cat1, cat5, ... or a generator name; none: the logged traffic). Writes FILE.mp4 (or .gif) and FILE.json
-(outcome, timings, provenance). MUJOCO_GL is respected; otherwise egl, then osmesa, is chosen before mujoco loads.
+strive, cat1, cat5, ... or a generator name; none: the logged traffic). Cameras: topdown (default) follows the ego
+and the opponent, cars at least 40 px long; chase rides behind the ego and turns round to keep the opponent in
+view; overview is the fixed view of the whole episode. Writes FILE.mp4 (or .gif) and FILE.json (outcome, framing,
+timings, provenance). A MUJOCO_GL you set is used once it opens a context (else: exit 2 with what to install);
+otherwise egl, then osmesa, is chosen before mujoco loads.
 """
 
 from __future__ import annotations
@@ -16,12 +19,20 @@ from pathlib import Path
 
 from catbench.cli.common import add_bank, add_seed
 
+CAMERAS = ("topdown", "chase", "overview")
+"""`catbench.sim.frames.CAMERAS`, named here so that `--help` needs no MuJoCo."""
 
-def _even(text: str) -> int:
-    value = int(text)
-    if value < 64 or value > 4096 or value % 2:
-        raise argparse.ArgumentTypeError(f"expected an even number of pixels in [64, 4096], got {text}")
-    return value
+
+def _pixels(low: int):
+    """An argparse type: an even number of pixels in [low, 4096] (H.264 with yuv420p needs even sizes)."""
+
+    def parse(text: str) -> int:
+        value = int(text)
+        if value < low or value > 4096 or value % 2:
+            raise argparse.ArgumentTypeError(f"expected an even number of pixels in [{low}, 4096], got {text}")
+        return value
+
+    return parse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -36,11 +47,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--scenario", required=True, help="scenario id in the bank")
     parser.add_argument("--agent", required=True, help="agent name (replay, idm, pretrained, ...) or a policy .zip")
     parser.add_argument("--generator", default=None, help="benchmark method or generator (default: logged traffic)")
-    parser.add_argument("--camera", choices=("topdown", "chase"), default="topdown", help="default topdown")
+    parser.add_argument(
+        "--camera", choices=CAMERAS, default="topdown",
+        help="topdown (follows ego and opponent; default), chase (turns to keep the opponent in view), overview",
+    )  # fmt: skip
     parser.add_argument("--side-by-side", action="store_true", help="the logged episode left, the generated right")
     parser.add_argument("--out", type=Path, required=True, help="the video file (.mp4, or .gif)")
-    parser.add_argument("--width", type=_even, default=640, help="pixels per panel (default 640)")
-    parser.add_argument("--height", type=_even, default=480, help="pixels (default 480)")
+    parser.add_argument("--width", type=_pixels(64), default=640, help="pixels per panel (default 640)")
+    parser.add_argument("--height", type=_pixels(160), default=480, help="pixels, captions included (default 480)")
     parser.add_argument(
         "--env", type=_env_change, action="append", default=[], metavar="KEY=VALUE",
         help="change the env config as in bench generation (repeatable)",
@@ -72,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     except RenderBackendError as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
+        return 2
     for label, row in zip(("logged", "generated"), result.rows, strict=False) if args.side_by_side else []:
         print(f"{label}: crash frame {row.first_crash_frame}, route {row.route_completion:.2f}")
     print(

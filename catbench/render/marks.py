@@ -3,8 +3,9 @@ and the opponent, the opponent's path ahead (its plan), heading arrows, halos un
 the crash ring.
 
 Everything lies flat just above the road markings (lane lines are at 1 cm) and under the boxes, so it never hides
-a car; lines are MuJoCo line geoms (width in pixels, the same at every zoom). The crash is a ring around the
-contact, so the contact itself stays visible. Colours: `catbench.sim.colors`.
+a car, except the heading arrows, drawn on the roofs; lines are MuJoCo line geoms (width in pixels, the same at
+every zoom). The crash is a ring around the contact, so the contact itself stays visible. Colours:
+`catbench.sim.colors`.
 """
 
 from __future__ import annotations
@@ -90,14 +91,17 @@ def _ring(r: SceneRenderer, centre: tuple[float, float], radius: float, z: float
 
 
 def _arrow(r: SceneRenderer, box: Box) -> None:
-    """A heading arrow on the box's roof, from its centre towards its front."""
-    length = max(0.45 * box.length, 0.8)
+    """A heading arrow drawn in lines on the box's roof: a shaft from behind its centre to near its front, and a
+    head (crisp at every zoom, and flat, so it does not loom in the chase view)."""
     c, s = math.cos(box.yaw), math.sin(box.yaw)
-    z = box.height + 0.05
-    width = max(0.18 * box.width, 0.12)
-    start = (box.x - 0.15 * length * c, box.y - 0.15 * length * s, z)
-    end = (box.x + length * c, box.y + length * s, z)
-    r.add_connector(mujoco.mjtGeom.mjGEOM_ARROW, width, start, end, ARROW_RGBA)
+    half = max(0.35 * box.length, 0.4)
+    head = min(0.45 * half, 0.4 * box.width) + 0.1
+    z = box.height + 0.03
+    tip = (box.x + half * c, box.y + half * s, z)
+    r.add_connector(LINE, 3.0, (box.x - half * c, box.y - half * s, z), tip, ARROW_RGBA)
+    for side in (1.0, -1.0):
+        back = (tip[0] - head * c - side * head * s, tip[1] - head * s + side * head * c, z)
+        r.add_connector(LINE, 3.0, back, tip, ARROW_RGBA)
 
 
 def _route(r: SceneRenderer, sim) -> None:

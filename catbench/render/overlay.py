@@ -129,11 +129,11 @@ def annotate(scene: np.ndarray, layout: Layout, caption: Caption, frame_index: i
     draw.text((PAD + 2, PAD + size + PAD), second, font=font, fill=(255, 230, 120) if crash is None else (255,) * 3)
     if text.pointer is not None:
         _pointer(draw, top, w, h, text.pointer, size)
-    y = top + h + PAD
+    y = top + h + PAD - 1
     _legend(draw, y, w, max(9, size - 2))
     stamp = f"t = {frame_index / 10:.1f} s  (frame {frame_index})"
     tw = draw.textlength(stamp, font=small)
-    y2 = y + size + PAD
+    y2 = y + size + PAD - 1  # the second line ends above the crash border
     draw.text((w - tw - 2 * PAD, y2), stamp, font=small, fill=(255, 255, 255))
     draw.text((PAD + 2, y2), text.status, font=small, fill=(255, 230, 120))
     if crash is not None:

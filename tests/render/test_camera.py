@@ -180,3 +180,56 @@ def test_chase_camera_follows_an_opponent_overtaking_from_behind() -> None:
         turns.append(camera.turn)
     assert max(abs(t) for t in turns[:40]) > 90  # it looked back
     assert turns[100] == 0.0  # and ahead again with the opponent 40 m in front
+
+
+WOMD_REAR_END = "e7951bb8c4dabeb6"
+"""A WOMD test scene where CAT (N = 1, seed 0) makes its adversary, 30 m behind the pretrained agent at frame 0,
+rear-end it at frame 38 (`bench generation` classifies the contact `rear_end_by_adversary`)."""
+
+
+def test_womd_rear_end_attack_is_framed_in_both_cameras(womd_bank) -> None:
+    # The episode `render --scenario e7951bb8c4dabeb6 --agent pretrained --generator cat1` shows, rebuilt
+    # without rendering; the cameras are fed the scene's boxes frame by frame, and MuJoCo's camera checks them.
+    import torch
+
+    from catbench.agents import get_agent
+    from catbench.bench.protocol import run_episode
+    from catbench.bench.realism.fault import classify_contact
+    from catbench.env.drive import CATDriveEnv
+    from catbench.render.episode import EpisodeSpec, episode_traffic
+    from catbench.render.marks import agent_box, ego_box
+
+    scenario = womd_bank.load(WOMD_REAR_END)
+    agent = get_agent("pretrained")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as render_episode and the benchmark's workers
+    try:
+        env = CATDriveEnv(womd_bank, split=None, ego_control=agent.ego_control, scenario_ids=[WOMD_REAR_END])
+        _, attack = episode_traffic(env, agent, scenario, EpisodeSpec(WOMD_REAR_END, "pretrained", "cat1", 0))
+        boxes: list[tuple[Box, Box | None]] = []
+        hook = lambda info: boxes.append((ego_box(env.sim, scenario), agent_box(env.sim, scenario, attack.opponent)))  # noqa: E731
+        row = run_episode(env, agent, WOMD_REAR_END, attack.seed, attack.override, hook).row
+        env.close()
+    finally:
+        torch.set_num_threads(threads)
+    assert row.crashed and row.crashed_with == (str(scenario.track_id[attack.opponent]),)
+    ego, opponent = boxes[row.first_crash_frame]
+    assert classify_contact(np.array([ego.x, ego.y, ego.yaw]), np.array([opponent.x, opponent.y, opponent.yaw]),
+                            1.0) == "rear_end_by_adversary"  # fmt: skip
+    e0, o0 = boxes[0]
+    assert (o0.x - e0.x) * math.cos(e0.yaw) + (o0.y - e0.y) * math.sin(e0.yaw) < -20.0  # 20 m behind, or more
+
+    chase = ChaseCamera(VIEWPORT, 24.0, -30.0)
+    top = FollowCamera(travel_azimuth(scenario), VIEWPORT, 12.0, 40.0)
+    for k, (ego, opponent) in enumerate(boxes):
+        shot = chase.shot(ego, opponent)
+        px, depth = _pixels(shot.pose, opponent.corners3())
+        assert shot.opponent_in_view and depth.min() > 0 and _inside(px), f"chase view, frame {k}"
+        shot = top.shot(ego, opponent)
+        for box in (ego, opponent):
+            px, _ = _pixels(shot.pose, box.corners3())
+            assert _inside(px), f"top-down view, frame {k}"
+            ends = _pixels(shot.pose, np.array([[box.x + s * 0.5 * box.length * math.cos(box.yaw),
+                                                 box.y + s * 0.5 * box.length * math.sin(box.yaw), 0.0]
+                                                for s in (-1, 1)]))[0]  # fmt: skip
+            assert np.linalg.norm(ends[1] - ends[0]) >= 40.0 - 1e-3, f"top-down view, frame {k}"

@@ -278,3 +278,10 @@ def test_bench_generation_videos_show_the_judged_episodes(synthetic_bank, tmp_pa
         meta = json.loads((out / "videos" / f"{row['scenario_id']}.replay.{row['method']}.json").read_text())
         assert meta["panels"][0]["crash_video_frame"] == int(row["first_crash_frame"])
     assert [r["method"] for r in rows] == ["rule"] and int(rows[0]["first_crash_frame"]) > 0
+
+
+def test_the_render_command_offers_the_renderers_cameras() -> None:
+    from catbench.cli import cmd_render
+    from catbench.sim.frames import CAMERAS
+
+    assert cmd_render.CAMERAS == CAMERAS
