@@ -217,10 +217,11 @@ def test_render_clip_shows_the_simulated_episode(synthetic_bank, tmp_path) -> No
     for frame in frames:
         assert frame.std() > 10, "a blank frame"
     # The default camera follows both cars: the opponent is in every frame, no car under 40 px (measured on
-    # the ego's pixels too, within 2 px of antialiasing), and the map moves under the ego.
+    # the ego's pixels too, within 4 px: antialiased ends, the white heading arrow's head), and the map moves
+    # under the ego.
     camera = meta["panels"][0]["camera"]
     assert camera["opponent_in_view_frames"] == camera["frames"] == crash + 1 and camera["min_car_px"] >= 40
-    assert min(_ego_length_px(frames[k]) for k in (0, crash // 2, crash)) >= 38
+    assert min(_ego_length_px(frames[k]) for k in (0, crash // 2, crash)) >= 36
     assert np.abs(frames[crash - 5].astype(int) - frames[0].astype(int)).mean() > 2
     edge = BORDER // 2
     assert _magenta(frames[crash][:, edge]).mean() > 0.9 and _magenta(frames[-1][edge]).mean() > 0.9
