@@ -15,6 +15,7 @@ import time
 import numpy as np
 import torch
 
+from catbench.bench.reference_workload import matmul_reference_ms
 from catbench.cli.common import add_bank, add_limit, add_split, print_json
 from catbench.scenario.default import resolve_bank
 
@@ -28,19 +29,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--num-modes", type=int, default=32)
     parser.add_argument("--json", action="store_true")
     parser.set_defaults(func=run)
-
-
-def _reference_ms() -> float:
-    """Median time of a fixed 256 x 256 float32 matrix product chain (the machine's reference workload)."""
-    a = torch.ones(256, 256) / 256.0
-    times = []
-    for _ in range(20):
-        t0 = time.perf_counter()
-        x = a
-        for _ in range(10):
-            x = x @ a
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times) * 1e3)
 
 
 def _timed_ms(prior, scenario, num_modes: int) -> float:
@@ -62,7 +50,7 @@ def _figures(prior, bank, ids: list[str], num_modes: int) -> dict[str, float]:
         "ms_per_scene_p90": float(np.percentile(cold, 90)),
         "warm_ms_median": float(np.median(warm)),
         "warm_ms_p90": float(np.percentile(warm, 90)),
-        "reference_matmul_ms": _reference_ms(),
+        "reference_matmul_ms": matmul_reference_ms(),
     }
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 from catbench.cli.common import add_bank, add_limit, add_seed, add_split, out_folder, positive_int, print_json
 from catbench.scenario.types import ScenarioError
@@ -58,6 +59,7 @@ def load_agent(policy: str | None, agent: str | None):
 
 def run(args: argparse.Namespace) -> int:
     from catbench.bench.evaluate import eval_record, evaluate, write_outputs
+    from catbench.bench.reference_workload import matmul_reference_ms
     from catbench.scenario.default import resolve_bank
 
     if args.videos and not args.out:
@@ -73,8 +75,10 @@ def run(args: argparse.Namespace) -> int:
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc="eval", unit="scene", leave=False)
+    started = time.perf_counter()
     result = evaluate(agent, resolved.bank, args.split, seed=args.seed, limit=args.limit,
                       progress=bar.update if bar is not None else None, sc_rounds=args.sc_rounds)  # fmt: skip
+    wall_s = time.perf_counter() - started
     if bar is not None:
         bar.close()
     record = eval_record(result, resolved, args.seed, args.split, n, policy=args.policy, agent=args.agent,
@@ -88,10 +92,12 @@ def run(args: argparse.Namespace) -> int:
                 where = r.path if r.path is not None else "skipped"
                 print(f"video {r.scenario_id} {r.method}: {where}" + (f" ({r.problem})" if r.problem else ""),
                       file=sys.stderr)  # fmt: skip
+    timing = {"wall_s": wall_s, "s_per_scene": wall_s / n, "reference_matmul_ms": matmul_reference_ms()}
+    timing["ratio_to_reference"] = timing["wall_s"] * 1e3 / timing["reference_matmul_ms"]
     if args.json:
         from catbench.bench.generation import nan_to_none
 
-        print_json(nan_to_none(record))
+        print_json(nan_to_none({**record, "timing": timing}))
     else:
         print(f"bank: {resolved.describe()}")
         for setting, s in result.summary.items():
@@ -107,4 +113,6 @@ def run(args: argparse.Namespace) -> int:
                     f"landed {s['crash_rate_landed']['value']:.3f}, where it fell back "
                     f"{s['crash_rate_fallback']['value']:.3f}"
                 )
+        print(f"{n} scenes in {wall_s:.1f} s ({1e3 * timing['s_per_scene']:.0f} ms per scene; same-run reference "
+              f"matmul chain {timing['reference_matmul_ms']:.2f} ms)")  # fmt: skip
     return 0

@@ -102,6 +102,7 @@ def _provenance(
     bank: Bank, config: GenerationConfig, options: Mapping[str, Any], manifest: Mapping[str, Any],
     bank_kind: str, bank_origin: str, elapsed: float, n_tasks: int,
 ) -> dict[str, Any]:  # fmt: skip
+    from catbench.bench.reference_workload import matmul_reference_ms
     from catbench.io import git_sha
 
     return {
@@ -119,6 +120,7 @@ def _provenance(
         "static-object contacts (crash_object) excluded",
         "gen_time": "wall time of one generate call; comparable across methods only with workers=1",
         "elapsed_s_this_invocation": elapsed,
+        "reference_matmul_ms": matmul_reference_ms(),
         "tasks_run_this_invocation": n_tasks,
     }
 
