@@ -3,7 +3,9 @@
 The package imports nothing heavy: `catbench.sim.gl_backend` must be usable before mujoco is imported, because
 MuJoCo reads `MUJOCO_GL` at import. The rendering API is reached through these lazily imported names:
 `EpisodeSpec`, `RenderConfig`, `render_episode` (one episode, or a logged/generated pair side by side) and
-`render_results` (the first N episodes of a results folder).
+`render_results` (the first N episodes of a results folder). Where the camera stands each frame is
+`catbench.render.camera` (plain geometry, no MuJoCo); what is drawn besides the boxes, `catbench.render.marks`;
+the captions, `catbench.render.overlay`.
 """
 
 from __future__ import annotations
