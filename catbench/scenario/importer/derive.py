@@ -49,9 +49,11 @@ class MapParts:
                 out.append(i)
         return out
 
-    def half_width(self, i: int) -> float:
-        """A lane's typical half-width: the median of its known half-widths, else `edges.DEFAULT_HALF_WIDTH`."""
-        known = self.width[i][np.isfinite(self.width[i])]
+    def half_width(self, i: int, side: int | None = None) -> float:
+        """A lane's typical half-width: the median of its known half-widths (on one side: 0 left, 1 right), else
+        `edges.DEFAULT_HALF_WIDTH`."""
+        width = self.width[i] if side is None else self.width[i][:, side]
+        known = width[np.isfinite(width)]
         return float(np.median(known)) if len(known) else edges.DEFAULT_HALF_WIDTH
 
 
@@ -93,7 +95,7 @@ def _derive_links(parts: MapParts) -> list[dict[str, str]]:
     if lanes and not any(parts.links[k][i] for k in ("left", "right") for i in lanes):
         n = 0
         for group in (parts.lanes(bike=False), parts.lanes(bike=True)):
-            half = np.array([parts.half_width(i) for i in group])
+            half = np.array([[parts.half_width(i, 0), parts.half_width(i, 1)] for i in group]).reshape(-1, 2)
             left, right = lanegraph.neighbours([parts.points[i] for i in group], half)
             for kind, rows in (("left", left), ("right", right)):
                 for i, row in zip(group, rows, strict=True):
@@ -125,7 +127,8 @@ def _derive_edges(parts: MapParts) -> list[dict[str, str]]:
         return []
     areas = [edges.lane_area(parts.points[i], parts.polygons[i], parts.half_width(i)) for i in lanes]
     n_polygons = sum(parts.polygons[i] is not None for i in lanes)
-    lines = edges.road_edges([a for a in areas if a is not None], _dead_ends(parts, lanes))
+    samples = np.concatenate([lanegraph.samples(parts.points[i], 1.0)[0] for i in lanes])
+    lines = edges.road_edges([a for a in areas if a is not None], _dead_ends(parts, lanes), samples)
     for k, line in enumerate(lines):
         parts.points.append(line)
         parts.width.append(np.full((len(line), 2), np.nan))

@@ -7,8 +7,8 @@ so without links every mode and plan would be judged on a map with no roads to f
   exactly and within 3 degrees). Entry links are the same links read backwards.
 - Neighbours: lane j is a left (right) neighbour of lane i when, along at least `NEIGHBOUR_OVERLAP` metres of i
   (or half of a shorter lane), j runs within `NEIGHBOUR_ANGLE` of i's direction at a lateral offset to the left
-  (right) of about one lane width: `NEIGHBOUR_SPACING` x the sum of the two lanes' half-widths. Left and right are
-  kept consistent (j left of i makes i right of j).
+  (right) of about one lane width: `NEIGHBOUR_SPACING` x (i's left (right) half-width + j's right (left) one), at
+  most `NEIGHBOUR_MAX_OFFSET`. Left and right are kept consistent (j left of i makes i right of j).
 """
 
 from __future__ import annotations
@@ -24,9 +24,11 @@ NEIGHBOUR_ANGLE = np.radians(20.0)
 """Largest angle (rad) between two neighbour lanes' directions at a sample."""
 NEIGHBOUR_SPACING = (0.6, 1.5)
 """Lateral offset of a neighbour, as a fraction of the sum of the two lanes' half-widths (one lane width)."""
-NEIGHBOUR_OVERLAP = 5.0
+NEIGHBOUR_MAX_OFFSET = 6.0
+"""... and never farther than this (m) centre to centre: no lane is wider."""
+NEIGHBOUR_OVERLAP = 8.0
 """Length (m) over which two lanes must run side by side to be neighbours (half of a shorter lane suffices)."""
-SAMPLE_SPACING = 1.0
+SAMPLE_SPACING = 2.0
 """Spacing (m) of the centreline samples compared for neighbours."""
 DIRECTION_BASE = 0.5
 """A lane's end direction is taken over at least this distance (m) back from its end."""
@@ -65,24 +67,25 @@ def entry_links(exits: list[list[int]]) -> list[list[int]]:
     return entries
 
 
-def _samples(line: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Points no more than `SAMPLE_SPACING` apart along a centreline, and the unit direction at each."""
+def samples(line: np.ndarray, spacing: float = SAMPLE_SPACING) -> tuple[np.ndarray, np.ndarray]:
+    """Points no more than `spacing` apart along a centreline [K, 2], and the unit direction at each."""
     seg = np.diff(line, axis=0)
     length = np.hypot(seg[:, 0], seg[:, 1])
     seg, line0 = seg[length > 0], line[:-1][length > 0]
     length = length[length > 0]
     if len(seg) == 0:
         return np.zeros((0, 2)), np.zeros((0, 2))
-    counts = np.maximum(np.ceil(length / SAMPLE_SPACING).astype(np.int64), 1)
+    counts = np.maximum(np.ceil(length / spacing).astype(np.int64), 1)
     owner = np.repeat(np.arange(len(seg)), counts)
     t = (np.arange(len(owner)) - np.repeat(np.cumsum(counts) - counts, counts)) / counts[owner]
     return line0[owner] + t[:, None] * seg[owner], seg[owner] / length[owner, None]
 
 
 def neighbours(lines: list[np.ndarray], half_width: np.ndarray) -> tuple[list[list[int]], list[list[int]]]:
-    """(left, right): each lane's neighbour lanes (indices into `lines`); `half_width` [L] per lane (m)."""
+    """(left, right): each lane's neighbour lanes (indices into `lines`); `half_width` [L, 2] (left, right) per lane
+    (m): a left neighbour's expected offset is the lane's left half-width plus the neighbour's right one."""
     n = len(lines)
-    sampled = [_samples(line) for line in lines]
+    sampled = [samples(line) for line in lines]
     counts = np.array([len(p) for p, _ in sampled], np.int64)
     left: list[set[int]] = [set() for _ in range(n)]
     right: list[set[int]] = [set() for _ in range(n)]
@@ -91,25 +94,22 @@ def neighbours(lines: list[np.ndarray], half_width: np.ndarray) -> tuple[list[li
     pts = np.concatenate([p for p, _ in sampled])
     dirs = np.concatenate([d for _, d in sampled])
     owner = np.repeat(np.arange(n), counts)
-    sample = np.arange(len(pts))
-    radius = NEIGHBOUR_SPACING[1] * 2.0 * float(np.max(half_width)) + SAMPLE_SPACING
-    near = cKDTree(pts).query_ball_point(pts, radius)
-    a = np.repeat(sample, [len(g) for g in near])
-    b = np.concatenate([np.asarray(g, np.int64) for g in near])
+    pairs = cKDTree(pts).query_pairs(np.hypot(NEIGHBOUR_MAX_OFFSET, SAMPLE_SPACING), output_type="ndarray")
+    a, b = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
+    keep = (owner[a] != owner[b]) & ((dirs[a] * dirs[b]).sum(1) >= np.cos(NEIGHBOUR_ANGLE))
+    a, b = a[keep], b[keep]
     rel = pts[b] - pts[a]
     lon = (rel * dirs[a]).sum(1)
     lat = dirs[a, 0] * rel[:, 1] - dirs[a, 1] * rel[:, 0]
-    spacing = half_width[owner[a]] + half_width[owner[b]]
-    ok = (owner[a] != owner[b]) & ((dirs[a] * dirs[b]).sum(1) >= np.cos(NEIGHBOUR_ANGLE))
-    ok &= (np.abs(lon) <= 0.5 * SAMPLE_SPACING) & (np.abs(lat) >= NEIGHBOUR_SPACING[0] * spacing)
-    ok &= np.abs(lat) <= NEIGHBOUR_SPACING[1] * spacing
-    for side, sign in ((left, 1.0), (right, -1.0)):
-        hit = ok & (np.sign(lat) == sign)
+    for side, sign, mine, theirs in ((left, 1.0, 0, 1), (right, -1.0, 1, 0)):
+        spacing = half_width[owner[a], mine] + half_width[owner[b], theirs]
+        offset = sign * lat
+        hit = (np.abs(lon) <= 0.5 * SAMPLE_SPACING) & (offset >= NEIGHBOUR_SPACING[0] * spacing)
+        hit &= offset <= np.minimum(NEIGHBOUR_SPACING[1] * spacing, NEIGHBOUR_MAX_OFFSET)
         pairs = np.unique(np.stack([a[hit], owner[b[hit]]], axis=1), axis=0)  # (sample of i, lane j)
         lanes, shared = np.unique(np.stack([owner[pairs[:, 0]], pairs[:, 1]], axis=1), axis=0, return_counts=True)
         for (i, j), k in zip(lanes, shared, strict=True):
-            need = min(NEIGHBOUR_OVERLAP / SAMPLE_SPACING, 0.5 * min(counts[i], counts[j]))
-            if k >= need:
+            if k >= min(NEIGHBOUR_OVERLAP / SAMPLE_SPACING, 0.5 * min(counts[i], counts[j])):
                 side[int(i)].add(int(j))
     for i in range(n):  # j left of i <=> i right of j
         for j in left[i]:
