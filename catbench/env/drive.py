@@ -287,6 +287,7 @@ class CATDriveEnv(gym.Env):
         sim = self.sim
         self._crash_vehicle = self._crash_vru = self._crash_object = False
         self._crashed: list[int] = []
+        self._crashed_ids: tuple[str, ...] = ()
         self._first_crash_frame = self._first_object_crash_frame = -1
         self._out_of_road_cause = ""
         self._out_of_road_frame = -1
@@ -309,7 +310,7 @@ class CATDriveEnv(gym.Env):
         frame = sim.frame
         proj = sim.projection
         ego = sim.ego
-        crash, touched = self._record_crashes(events.crashed, frame)
+        crash, touched = self._record_crashes(events.crashed, frame) if events.crashed else (False, False)
         off_road = False
         if not self._out_of_road_cause:
             if events.curb:
@@ -391,6 +392,7 @@ class CATDriveEnv(gym.Env):
                 crash = self._crash_vru = True
             if agent not in self._crashed:
                 self._crashed.append(agent)
+                self._crashed_ids = tuple(str(self.scenario.track_id[a]) for a in self._crashed)
         if crash and self._first_crash_frame < 0:
             self._first_crash_frame = frame
         if touched and self._first_object_crash_frame < 0:
@@ -417,10 +419,12 @@ class CATDriveEnv(gym.Env):
             head.append((c * dx + s * dy) * inv_cp)
             head.append((c * dy - s * dx) * inv_cp)
         obs = np.empty(self._n_obs, np.float32)
-        obs[: len(head)] = [min(max(v, -1.0), 1.0) for v in head]
-        lidar = sim.lidar_scan()
-        lidar *= inv_lidar
-        obs[len(head) : -2] = lidar
+        # Clipped after the float32 cast: the same floats as clipping before it (the cast is monotone, +-1 exact).
+        first = obs[: len(head)]
+        first[:] = head
+        np.maximum(first, -1.0, out=first)
+        np.minimum(first, 1.0, out=first)
+        np.multiply(sim.lidar_scan(), inv_lidar, out=obs[len(head) : -2])  # in float64, then cast
         left, right = sim.side_distances()
         obs[-2] = left * inv_side
         obs[-1] = right * inv_side
@@ -435,7 +439,7 @@ class CATDriveEnv(gym.Env):
             "crash_vehicle": self._crash_vehicle,
             "crash_vru": self._crash_vru,
             "crash_object": self._crash_object,
-            "crashed_with": tuple(str(scenario.track_id[a]) for a in self._crashed),
+            "crashed_with": self._crashed_ids,
             "crashed_agents": tuple(self._crashed),
             "first_crash_frame": self._first_crash_frame,
             "first_object_crash_frame": self._first_object_crash_frame,

@@ -81,17 +81,50 @@ def advance(
 ) -> tuple[float, float, float, float, float]:
     """One substep of `dt` seconds under constant steer and acceleration, on plain floats (the hot loop's form):
     returns the new (x, y, yaw, speed, yaw_rate)."""  # fmt: skip
-    v1 = min(max(speed + accel * dt, 0.0), config.max_speed)
-    ds = 0.5 * (speed + v1) * dt
-    dpsi = ds * math.tan(steer) / wheelbase
-    half = 0.5 * dpsi
-    chord = ds * (math.sin(half) / half if abs(half) > 1e-9 else 1.0)
+    xs, ys, yaws, v1, yaw_rate = advance_substeps(x, y, yaw, speed, steer, accel, wheelbase, dt, config, 1)
+    return xs[0], ys[0], yaws[0], v1, yaw_rate
+
+
+def advance_substeps(
+    x: float,
+    y: float,
+    yaw: float,
+    speed: float,
+    steer: float,
+    accel: float,
+    wheelbase: float,
+    dt: float,
+    config: BicycleConfig,
+    n: int,
+) -> tuple[list[float], list[float], list[float], float, float]:
+    """`n` substeps of `dt` seconds under one constant command, in one call (a decision step's substeps; the ego
+    is kinematic, so its poses do not wait for the contacts): the centre and heading after each substep, then
+    the final speed and yaw rate. Loop-invariant terms are hoisted without changing any float."""
+    xs: list[float] = []
+    ys: list[float] = []
+    yaws: list[float] = []
+    tan_steer = math.tan(steer)
     back = 0.5 * wheelbase
-    yaw1 = yaw + dpsi
-    mid = yaw + half
-    x1 = x - back * math.cos(yaw) + chord * math.cos(mid) + back * math.cos(yaw1)
-    y1 = y - back * math.sin(yaw) + chord * math.sin(mid) + back * math.sin(yaw1)
-    return x1, y1, (yaw1 + math.pi) % (2.0 * math.pi) - math.pi, v1, dpsi / dt
+    dv = accel * dt
+    max_speed = config.max_speed
+    cos, sin, pi, two_pi = math.cos, math.sin, math.pi, 2.0 * math.pi
+    dpsi = 0.0
+    for _ in range(n):
+        v1 = min(max(speed + dv, 0.0), max_speed)
+        ds = 0.5 * (speed + v1) * dt
+        dpsi = ds * tan_steer / wheelbase
+        half = 0.5 * dpsi
+        chord = ds * (sin(half) / half if abs(half) > 1e-9 else 1.0)
+        yaw1 = yaw + dpsi
+        mid = yaw + half
+        x = x - back * cos(yaw) + chord * cos(mid) + back * cos(yaw1)
+        y = y - back * sin(yaw) + chord * sin(mid) + back * sin(yaw1)
+        yaw = (yaw1 + pi) % two_pi - pi
+        speed = v1
+        xs.append(x)
+        ys.append(y)
+        yaws.append(yaw)
+    return xs, ys, yaws, speed, dpsi / dt
 
 
 def step_bicycle(

@@ -29,24 +29,26 @@ def beam_angles(n_beams: int) -> np.ndarray:
 class LidarFrames:
     """Per-frame box tables of the M agents the lidar sees (T frames).
 
-    For box i, row i holds its length axis u_i and row M + i its width axis v_i (unit vectors).
+    Box i has two axes, its length axis u_i (row [0, i] of the axis tables) and its width axis v_i (row [1, i]),
+    unit vectors; one gather per table picks the boxes in range.
 
     Attributes:
       x, y: [T, M] float64 box centres.
       valid: [T, M] bool.
-      axes: [T, 2M, 2] float64 the axes.
-      axes_over_half: [T, 2M, 2] the axes divided by the box's half extent along them.
-      centre: [T, 2M] the box centre's coordinate along each axis (u_i . c_i, v_i . c_i).
-      reach2: [M] squared distance beyond which a box cannot intersect a beam.
+      reach2: [T, M] squared distance beyond which a box cannot intersect a beam; -inf where the box is invalid, so
+        that the range test drops invalid boxes too.
+      axes: [T, 2, M, 2] float64 the axes.
+      axes_over_half: [T, 2, M, 2] the axes divided by the box's half extent along them.
+      centre: [T, 2, M] the box centre's coordinate along each axis (u_i . c_i, v_i . c_i).
     """
 
     x: np.ndarray
     y: np.ndarray
     valid: np.ndarray
+    reach2: np.ndarray
     axes: np.ndarray
     axes_over_half: np.ndarray
     centre: np.ndarray
-    reach2: np.ndarray
 
 
 class Lidar:
@@ -71,13 +73,12 @@ class Lidar:
         y = np.asarray(y, np.float64)
         yaw = np.where(valid, yaw, 0.0)  # invalid frames may hold anything, NaN included
         c, s = np.cos(yaw), np.sin(yaw)
-        axes = np.stack([np.concatenate([c, -s], axis=1), np.concatenate([s, c], axis=1)], axis=-1)
-        extent = np.concatenate([half[:, 0], half[:, 1]])
-        centre = np.concatenate([c * x + s * y, c * y - s * x], axis=1)
+        axes = np.stack([np.stack([c, s], axis=-1), np.stack([-s, c], axis=-1)], axis=1).astype(np.float64)
         reach = self.max_range + np.hypot(half[:, 0], half[:, 1])
         return LidarFrames(
-            x=np.ascontiguousarray(x), y=np.ascontiguousarray(y), valid=np.ascontiguousarray(valid), axes=axes,
-            axes_over_half=axes / extent[None, :, None], centre=centre, reach2=reach * reach,
+            x=np.ascontiguousarray(x), y=np.ascontiguousarray(y), valid=np.ascontiguousarray(valid),
+            reach2=np.where(valid, reach * reach, -np.inf), axes=axes,
+            axes_over_half=axes / half.T[None, :, :, None], centre=np.stack([c * x + s * y, c * y - s * x], axis=1),
         )  # fmt: skip
 
     def scan_frame(self, frames: LidarFrames, f: int, x: float, y: float, yaw: float) -> np.ndarray:
@@ -87,29 +88,30 @@ class Lidar:
         dx *= dx
         dy *= dy
         dx += dy
-        idx = ((dx <= frames.reach2) & frames.valid[f]).nonzero()[0]
+        idx = (dx <= frames.reach2[f]).nonzero()[0]
         n = len(idx)
         if n == 0:
             return np.full(self.n_beams, self.max_range)
-        rows = np.concatenate([idx, idx + len(dx)])
-        axes = frames.axes[f][rows]
-        # Along a box axis a (unit), where the box centre sits at c relative to the ego and the box spans c +- h,
-        # beam j (unit d_j) is inside the slab for t in [c / (a.d_j) -+ h / |a.d_j|]. Both terms are
-        # reciprocals of rows of one matrix product [a / c; a / h] @ D, so the [2n, B] work is a few whole-array
-        # operations. (c += 1e-12 keeps an ego exactly on an axis line finite.)
-        centre = frames.centre[f][rows] - axes @ np.array([x, y])
+        # Rows u_0 .. u_n-1, v_0 .. v_n-1: along a box axis a (unit), where the box centre sits at c relative to the
+        # ego and the box spans c +- h, beam j (unit d_j) is inside the slab for t in [c / (a.d_j) -+ h / |a.d_j|].
+        # Both terms are reciprocals of rows of one matrix product [a / c; a / h] @ D, so the [2n, B] work is a
+        # few whole-array operations. (c += 1e-12 keeps an ego exactly on an axis line finite.)
+        axes = frames.axes[f].take(idx, axis=1).reshape(2 * n, 2)
+        centre = frames.centre[f].take(idx, axis=1).reshape(2 * n)
+        centre -= np.dot(axes, np.array([x, y]))
         centre += 1e-12
-        a = np.concatenate([axes / centre[:, None], frames.axes_over_half[f][rows]])
+        a = np.concatenate([axes / centre[:, None], frames.axes_over_half[f].take(idx, axis=1).reshape(2 * n, 2)])
         c, s = math.cos(yaw), math.sin(yaw)
-        inv = a @ (np.array([[c, -s], [s, c]]) @ self.beams)
+        inv = np.dot(a, np.dot(np.array([[c, -s], [s, c]]), self.beams))
         np.reciprocal(inv, out=inv)
         mid = inv[: 2 * n]
-        spread = np.abs(inv[2 * n :])
+        spread = inv[2 * n :]
+        np.abs(spread, out=spread)
         t_near = mid - spread
         mid += spread  # now t_far
         enter = np.maximum(t_near[:n], t_near[n:])
         np.maximum(enter, 0.0, out=enter)
-        enter[np.minimum(mid[:n], mid[n:]) < enter] = np.inf
+        np.putmask(enter, np.minimum(mid[:n], mid[n:]) < enter, np.inf)
         out = np.minimum.reduce(enter, axis=0)
         np.minimum(out, self.max_range, out=out)
         return out
@@ -139,8 +141,9 @@ class EdgeSensor:
         self._dx = seg[:, 1, 0] - seg[:, 0, 0]
         self._dy = seg[:, 1, 1] - seg[:, 0, 1]
         len2 = self._dx * self._dx + self._dy * self._dy
-        self._dx_l = self._dx / np.where(len2 > 0, len2, 1.0)
-        self._dy_l = self._dy / np.where(len2 > 0, len2, 1.0)
+        # -d / |d|^2: negated here, so that the closest point's parameter needs no negation per call (exact).
+        self._ndx_l = -self._dx / np.where(len2 > 0, len2, 1.0)
+        self._ndy_l = -self._dy / np.where(len2 > 0, len2, 1.0)
 
     def distances(self, x: float, y: float, yaw: float) -> tuple[float, float]:
         """(left, right) distances in [0, max_range] (m)."""
@@ -149,9 +152,8 @@ class EdgeSensor:
             return cap, cap
         wx = self._ax - x  # ego -> segment start
         wy = self._ay - y
-        t = wx * self._dx_l
-        t += wy * self._dy_l
-        np.negative(t, out=t)
+        t = wx * self._ndx_l
+        t += wy * self._ndy_l
         np.maximum(t, 0.0, out=t)
         np.minimum(t, 1.0, out=t)
         wx += t * self._dx  # ego -> closest point

@@ -12,6 +12,7 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -48,10 +49,10 @@ class RouteConfig:
     window_ahead: float = 10.0
 
 
-@dataclass(frozen=True, eq=False)
-class Projection:
+class Projection(NamedTuple):
     """A point projected on the route: arc length `s` (m), signed `lateral` offset (m, positive to the left of the
-    direction of travel) and the route's tangent `heading` (rad) there."""
+    direction of travel) and the route's tangent `heading` (rad) there. A named tuple: the simulator makes one per
+    decision step, and a frozen dataclass costs several times as much to build."""
 
     s: float
     lateral: float
@@ -82,7 +83,8 @@ class Route:
         length = np.linalg.norm(seg, axis=1)
         # Points as complex numbers: a projection is then ~8 array operations.
         object.__setattr__(self, "_start", self.points[:-1, 0] + 1j * self.points[:-1, 1])
-        object.__setattr__(self, "_dir", (seg[:, 0] + 1j * seg[:, 1]) / length)
+        # The conjugate directions (each segment's frame), kept rather than conjugated per projection.
+        object.__setattr__(self, "_dir_conj", ((seg[:, 0] + 1j * seg[:, 1]) / length).conjugate())
         object.__setattr__(self, "_len", length)
         object.__setattr__(self, "_heading", np.arctan2(seg[:, 1], seg[:, 0]).tolist())
         object.__setattr__(self, "_s_list", self.s.tolist())
@@ -111,8 +113,7 @@ class Route:
         return proj
 
     def _project(self, x: float, y: float, lo: int, hi: int) -> Projection:
-        direction = self._dir[lo:hi]
-        local = (complex(x, y) - self._start[lo:hi]) * direction.conjugate()  # in each segment's frame
+        local = (complex(x, y) - self._start[lo:hi]) * self._dir_conj[lo:hi]  # in each segment's frame
         t = np.minimum(np.maximum(local.real, 0.0), self._len[lo:hi])
         i = int(np.abs(local - t).argmin())
         along, across = local[i].real, local[i].imag

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -43,7 +44,7 @@ from catbench.sim.compiler import (
     content_hash,
     reachable_mask,
 )
-from catbench.sim.dynamics import BicycleConfig, BicycleState, advance, command
+from catbench.sim.dynamics import BicycleConfig, BicycleState, advance_substeps, command
 from catbench.sim.lidar import EdgeSensor, Lidar, LidarFrames
 from catbench.sim.route import Projection, Route, RouteConfig, build_route, logged_ego_poses
 
@@ -192,9 +193,8 @@ def _episode_tables(
     return _Tables(pos, quat, appear, lidar)
 
 
-@dataclass(frozen=True, eq=False)
-class StepEvents:
-    """What happened during one decision step.
+class StepEvents(NamedTuple):
+    """What happened during one decision step (a named tuple: one is made per step, cheaper than a dataclass).
 
     Attributes:
       crashed: scenario indices of agents the ego penetrated this step (spawn overlaps excluded), first-hit order.
@@ -299,15 +299,15 @@ class Simulation:
         self.model = scene.model
         self._t = tables
         self._col_of = {int(a): j for j, a in enumerate(scene.agents)}
-        self._mocap_pos_view = self.data.mocap_pos
-        self._mocap_quat_view = self.data.mocap_quat
-        n_a = len(scene.agents)
+        mocap_pos, mocap_quat = self.data.mocap_pos, self.data.mocap_quat
         if scene.ego_qpos >= 0:
-            self._ego_qpos = self.data.qpos[scene.ego_qpos : scene.ego_qpos + 7]
-            self._agent_pos, self._agent_quat = self._mocap_pos_view, self._mocap_quat_view
+            qpos = self.data.qpos[scene.ego_qpos : scene.ego_qpos + 7]
+            self._ego_pos, self._ego_quat = qpos[:3], qpos[3:]
+            self._agent_pos, self._agent_quat = mocap_pos, mocap_quat
         else:
-            self._ego_qpos = None
-            self._agent_pos, self._agent_quat = self._mocap_pos_view[:n_a], self._mocap_quat_view[:n_a]
+            m, n_a = scene.ego_mocap, len(scene.agents)
+            self._ego_pos, self._ego_quat = mocap_pos[m], mocap_quat[m]
+            self._agent_pos, self._agent_quat = mocap_pos[:n_a], mocap_quat[:n_a]
 
     def _reset_ego(self, scenario: Scenario, ego_control: str) -> None:
         """The ego at its first logged pose (replay: the logged table's first substep) and the episode's records."""
@@ -366,63 +366,61 @@ class Simulation:
     def collide(self, k: int, x: float, y: float, yaw: float) -> tuple[list[int], bool]:
         """Place the agents at substep k and the ego at (x, y, yaw), run the collision pipeline; return the agents
         the ego penetrates and whether it penetrates a curb."""
-        data = self.data
         half = 0.5 * yaw
-        qw, qz = math.cos(half), math.sin(half)
-        if self._ego_qpos is not None:
-            self._ego_qpos[:] = (x, y, self._ego_z, qw, 0.0, 0.0, qz)
-        else:
-            m = self.scene.ego_mocap
-            self._mocap_pos_view[m] = (x, y, self._ego_z)
-            self._mocap_quat_view[m] = (qw, 0.0, 0.0, qz)
+        self._ego_pos[:] = (x, y, self._ego_z)
+        self._ego_quat[:] = (math.cos(half), 0.0, 0.0, math.sin(half))
         self._agent_pos[:] = self._t.mocap_pos[k]
         self._agent_quat[:] = self._t.mocap_quat[k]
-        mujoco.mj_kinematics(self.model, data)
-        mujoco.mj_collision(self.model, data)
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_collision(self.model, self.data)
+        return self._contacts() if self.data.ncon else ([], False)
+
+    def _contacts(self) -> tuple[list[int], bool]:
+        """The agents the ego penetrates after the last collision pass (first-hit order), and whether a curb."""
+        contact = self.data.contact
+        geom_agent = self.scene.geom_agent
+        geoms = contact.geom
         touching: list[int] = []
         curb = False
-        if data.ncon:
-            contact = data.contact
-            geom_agent = self.scene.geom_agent
-            geoms = contact.geom
-            for c in np.flatnonzero(contact.dist < 0):
-                g1, g2 = geoms[c]
-                code = int(geom_agent[g2] if geom_agent[g1] == GEOM_EGO else geom_agent[g1])
-                if code == GEOM_CURB:
-                    curb = True
-                elif code >= 0 and code not in touching:
-                    touching.append(code)
+        for c in np.flatnonzero(contact.dist < 0):
+            g1, g2 = geoms[c]
+            code = int(geom_agent[g2] if geom_agent[g1] == GEOM_EGO else geom_agent[g1])
+            if code == GEOM_CURB:
+                curb = True
+            elif code >= 0 and code not in touching:
+                touching.append(code)
         return touching, curb
 
-    def step(self, action0: float = 0.0, action1: float = 0.0) -> StepEvents:
-        """One decision: apply the normalised action (ignored under replay) for `substeps` substeps."""
-        cfg = self.config
-        ego = self.ego
-        replay = self.ego_control == "replay"
-        dt = cfg.substep_dt
-        dyn = cfg.dynamics
-        wheelbase = self.wheelbase
-        if replay:
-            tx, ty, tyaw, tspeed = self._ego_table
-        else:
-            steer, accel = command(action0, action1, dyn)
-        x, y, yaw, speed, yaw_rate = ego.x, ego.y, ego.yaw, ego.speed, ego.yaw_rate
+    def _collide_substeps(self, xs: list[float], ys: list[float], yaws: list[float]) -> tuple[list[int], bool, int]:
+        """Substeps `_k + 1 ...` with the ego at these poses: (crashes in first-hit order, a curb touched, new spawn
+        overlaps). The hot loop: only the ego's x, y and heading quaternion are written (the rest of its pose is
+        constant, written by `collide` at reset), and contacts are read only when MuJoCo reports any."""
+        pos, quat = self._ego_pos, self._ego_quat
+        agent_pos, agent_quat = self._agent_pos, self._agent_quat
+        table_pos, table_quat, appear_table = self._t.mocap_pos, self._t.mocap_quat, self._t.appear
+        model, data = self.model, self.data
+        kinematics, collision = mujoco.mj_kinematics, mujoco.mj_collision
+        cos, sin = math.cos, math.sin
+        excused = self._excused
         crashed: list[int] = []
         curb_hit = False
         new_spawn = 0
-        appear_table = self._t.appear
-        for _ in range(cfg.substeps):
-            self._k += 1
-            k = self._k
-            if replay:
-                prev = yaw
-                x, y, yaw, speed = float(tx[k]), float(ty[k]), float(tyaw[k]), float(tspeed[k])
-                yaw_rate = ((yaw - prev + math.pi) % (2.0 * math.pi) - math.pi) / dt
-            else:
-                x, y, yaw, speed, yaw_rate = advance(x, y, yaw, speed, steer, accel, wheelbase, dt, dyn)
-            touching, curb = self.collide(k, x, y, yaw)
-            curb_hit |= curb
-            excused = self._excused
+        k = self._k
+        for x, y, yaw in zip(xs, ys, yaws, strict=True):
+            k += 1
+            half = 0.5 * yaw
+            pos[0] = x
+            pos[1] = y
+            quat[0] = cos(half)
+            quat[3] = sin(half)
+            agent_pos[:] = table_pos[k]
+            agent_quat[:] = table_quat[k]
+            kinematics(model, data)
+            collision(model, data)
+            touching: list[int] = []
+            if data.ncon:
+                touching, curb = self._contacts()
+                curb_hit |= curb
             if touching or excused:
                 appear = appear_table[k]
                 col = self._col_of
@@ -434,9 +432,31 @@ class Simulation:
                         new_spawn += 1
                     elif a not in crashed:
                         crashed.append(a)
-                self._excused = excused.intersection(touching)
-        if replay:
-            steer = math.atan(wheelbase * yaw_rate / speed) if speed > 0.5 else 0.0
+                excused = excused.intersection(touching)
+        self._k = k
+        self._excused = excused
+        return crashed, curb_hit, new_spawn
+
+    def step(self, action0: float = 0.0, action1: float = 0.0) -> StepEvents:
+        """One decision: apply the normalised action (ignored under replay) for `substeps` substeps."""
+        cfg = self.config
+        ego = self.ego
+        n = cfg.substeps
+        dt = cfg.substep_dt
+        if self.ego_control == "replay":
+            k = self._k
+            xs, ys, yaws, speeds = (v[k + 1 : k + n + 1].tolist() for v in self._ego_table)
+            prev = yaws[-2] if n > 1 else ego.yaw
+            speed = speeds[-1]
+            yaw_rate = ((yaws[-1] - prev + math.pi) % (2.0 * math.pi) - math.pi) / dt
+            steer = math.atan(self.wheelbase * yaw_rate / speed) if speed > 0.5 else 0.0
+        else:
+            steer, accel = command(action0, action1, cfg.dynamics)
+            xs, ys, yaws, speed, yaw_rate = advance_substeps(
+                ego.x, ego.y, ego.yaw, ego.speed, steer, accel, self.wheelbase, dt, cfg.dynamics, n
+            )
+        crashed, curb_hit, new_spawn = self._collide_substeps(xs, ys, yaws)
+        x, y, yaw = xs[-1], ys[-1], yaws[-1]
         ego.x, ego.y, ego.yaw, ego.speed, ego.steer, ego.yaw_rate = x, y, yaw, speed, steer, yaw_rate
         self.frame += 1
         self.spawn_overlaps += new_spawn
