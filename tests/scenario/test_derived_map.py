@@ -17,6 +17,7 @@ from catbench.geometry import point_segment_distance
 from catbench.scenario.bank import Bank
 from catbench.scenario.importer import import_scenes
 from catbench.scenario.importer.derive import DERIVED_PREFIX
+from catbench.scenario.importer.edges import ROAD_MARGIN
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, MapFeatureType, Scenario
 
 ACTIONS = [
@@ -69,9 +70,11 @@ def test_a_two_lane_road_of_polygons_gets_a_curb_on_each_outer_side_and_none_bet
     assert set(road.feature_type[edge_features]) == {MapFeatureType.ROAD_EDGE_BOUNDARY}
     south, north = sorted(edges_of(scenario), key=lambda e: e[:, 1].mean())
     assert len(edges_of(scenario)) == 2
-    # each runs along the polygons' outer side, the road on its left: +x along y = -1.75, -x along y = 5.25
-    assert np.abs(south[:, 1] + 1.75).max() < 0.05 and np.all(np.diff(south[:, 0]) > 0)
-    assert np.abs(north[:, 1] - 5.25).max() < 0.05 and np.all(np.diff(north[:, 0]) < 0)
+    # each runs along the polygons' outer side (ROAD_MARGIN beyond; rounded at the map's ends), the road on its
+    # left: +x along y = -1.75 - m, -x along y = 5.25 + m
+    inner = [(e[:, 0] > -58.0) & (e[:, 0] < 138.0) for e in (south, north)]
+    assert np.abs(south[inner[0], 1] + 1.75 + ROAD_MARGIN).max() < 0.05 and np.all(np.diff(south[:, 0]) > 0)
+    assert np.abs(north[inner[1], 1] - 5.25 - ROAD_MARGIN).max() < 0.05 and np.all(np.diff(north[:, 0]) < 0)
     # open at the two ends of the map (no curb across the road), nearly the road's whole 200 m otherwise
     for edge in (south, north):
         assert edge[:, 0].min() < -58.0 and edge[:, 0].max() > 138.0
@@ -113,7 +116,7 @@ def test_opposite_lanes_are_not_neighbours_and_parallel_ones_are(road_bank, tmp_
     assert len(road.links("right", lanes["east"])) == 0 and len(road.links("exit", lanes["east"])) == 0
     # two curbs still, none between the lanes
     sides = sorted(float(e[:, 1].mean()) for e in edges_of(same))
-    assert np.allclose(sides, [-1.75, 5.25], atol=0.05)
+    assert np.allclose(sides, [-1.75 - ROAD_MARGIN, 5.25 + ROAD_MARGIN], atol=0.05)
 
 
 @pytest.fixture(scope="module")
@@ -143,7 +146,7 @@ def test_a_t_junctions_curbs_follow_the_roads_sides_and_leave_every_lane_on_the_
     centre = np.concatenate([lane_frame(junction, road.polyline(f)) for f in lanes_by_id(junction).values()])
     segments = np.concatenate([np.stack([e[:-1], e[1:]], axis=1) for e in edges])
     distance = np.min(point_segment_distance(centre[:, None], segments[None, :, 0], segments[None, :, 1])[0], axis=1)
-    assert distance.min() > T.LANE_HALF_WIDTH - 0.15  # no curb cuts a lane, also not in the junction
+    assert distance.min() > T.LANE_HALF_WIDTH + ROAD_MARGIN - 0.15  # no curb cuts a lane, also not in the junction
 
 
 def test_a_map_with_its_own_edges_links_and_widths_is_left_alone(tmp_path):

@@ -1,9 +1,10 @@
 """Road edges and lane widths from lane outlines, for sources that have neither (ScenarioNet's nuScenes converter
 writes each lane as a centreline plus a `polygon`, no `ROAD_EDGE_*` features and no `width`).
 
-The road is the union of the lanes' areas: each lane's polygon, or its centreline buffered by its half-width where
-it has none. The union, its boundary and the simplification are shapely's (GEOS): a hand-written polygon clipper
-would have to get overlapping, touching and self-intersecting lane outlines right, which GEOS does. Then:
+The road is the union of the lanes' areas (each lane's polygon, or its centreline buffered by its half-width where
+it has none), grown by `ROAD_MARGIN`. The union, its boundary and the simplification are shapely's (GEOS): a
+hand-written polygon clipper would have to get overlapping, touching and self-intersecting lane outlines right,
+which GEOS does. Then:
 
 1. a morphological closing by `CLOSE_GAP` fills the slivers between lanes whose outlines almost touch (buffered
    centrelines of neighbour lanes are rarely flush), and holes smaller than `MIN_HOLE_AREA` or narrower than
@@ -28,6 +29,11 @@ from shapely.geometry.polygon import orient
 
 DEFAULT_HALF_WIDTH = 1.75
 """Half-width (m) of a lane with neither a polygon nor a width: a 3.5 m lane."""
+ROAD_MARGIN = 0.5
+"""The road reaches this far (m) beyond the lanes' outlines: a curb stands past the outermost lane line (a gutter),
+and logged cars cut the inside of turns past a turning lane's outline. On a nuScenes-style view of the 98 WOMD test
+scenes (docs/other_sources.md) the logged opponent's future box crosses a derived edge in 20 scenes with no margin,
+10 with 0.5 m and 5 with 1 m (4 on WOMD's own edges); a wider margin also merges roads and islands that close."""
 CLOSE_GAP = 0.3
 """Radius (m) of the closing that joins lane areas less than twice this apart."""
 MIN_HOLE_AREA = 20.0
@@ -128,8 +134,9 @@ def _sliver(hole: shapely.Polygon) -> bool:
 
 
 def _oriented_rings(area: shapely.Geometry) -> list[np.ndarray]:
-    """The closed rings [M + 1, 2] of the road's area, road on their left, simplified, points `EDGE_SPACING` apart."""
-    road = area.buffer(CLOSE_GAP, quad_segs=4).buffer(-CLOSE_GAP, quad_segs=4)
+    """The closed rings [M + 1, 2] of the road (the lanes' `area` grown by `ROAD_MARGIN`, closed by `CLOSE_GAP`),
+    road on their left, simplified, points `EDGE_SPACING` apart."""
+    road = area.buffer(CLOSE_GAP + ROAD_MARGIN, quad_segs=4).buffer(-CLOSE_GAP, quad_segs=4)
     rings = []
     for poly in shapely.get_parts(road):
         if not isinstance(poly, shapely.Polygon) or poly.is_empty:
@@ -152,19 +159,20 @@ def _cap_mask(ring: np.ndarray, caps: np.ndarray) -> np.ndarray:
     seg = b - a
     length = np.hypot(seg[:, 0], seg[:, 1])
     seg /= np.maximum(length, 1e-12)[:, None]
-    reach = CAP_DEPTH + CAP_MARGIN + float(caps[:, 4].max())
+    reach = CAP_DEPTH + CAP_MARGIN + 2.0 * ROAD_MARGIN + float(caps[:, 4].max())
     near = cKDTree(caps[:, :2]).query_ball_point(mid, reach)
     s = np.repeat(np.arange(len(mid)), [len(g) for g in near])
     c = np.concatenate([np.asarray(g, np.int64) for g in near])
     u = caps[c, 2:4]
     rel = mid[s] - caps[c, :2]
-    lon = (rel * u).sum(1)
+    lon = (rel * u).sum(1) - ROAD_MARGIN  # the road reaches ROAD_MARGIN past the lane's end and sides
     lat = u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0]
+    half = caps[c, 4] + ROAD_MARGIN
     across = np.abs((seg[s] * u).sum(1)) <= np.cos(CAP_ANGLE)
-    hit = across & (np.abs(lon) <= CAP_DEPTH) & (np.abs(lat) <= caps[c, 4] + CAP_MARGIN)
+    hit = across & (np.abs(lon) <= CAP_DEPTH) & (np.abs(lat) <= half + CAP_MARGIN)
     # a cap runs across the whole lane: a shorter stretch across its end is a step in the road's side, kept
     across_length = np.bincount(c[hit], weights=length[s[hit]], minlength=len(caps))
-    hit &= across_length[c] >= CAP_MIN_FRACTION * 2.0 * caps[c, 4]
+    hit &= across_length[c] >= CAP_MIN_FRACTION * 2.0 * half
     mask = np.zeros(len(mid), bool)
     mask[s[hit]] = True
     return mask
