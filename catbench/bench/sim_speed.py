@@ -1,18 +1,22 @@
-"""Simulator speed: env decision steps per second (lidar on) beside bare MuJoCo collision on the same models.
+"""Simulator speed: env decision steps per second (lidar on) beside bare MuJoCo collision on the same scenes.
 
-Per scene of the split, after one untimed reset (which compiles the scene into the shared cache):
+Per scene of the split:
+- first reset: the env's first reset of the scene (the bank read, the scene's compilation, its tables), timed;
 - env: `steps` calls of `env.step` with a constant action, timed one by one (the resets between episodes are not
   timed); steps/s = steps / summed step time;
-- bare: `steps` decisions of `substeps` x (`mj_kinematics` + `mj_collision`) on the env's compiled model and data,
-  nothing else, in the same process right after.
-The figures are medians over scenes; `ratio` = env / bare says how much of a decision step is MuJoCo's collision
-pipeline (1.0) and how much is everything else (the bicycle, interpolated traffic, lidar, observation, info).
+- bare: `steps` decisions of `substeps` x (`mj_kinematics` + `mj_collision`) on the scene compiled with one slot
+  (`CompilerConfig.batch_substeps=False`: one collision pass per substep, the cost of the physics alone), in the
+  state the env's last episode ended in, nothing else, in the same process right after. The env itself checks
+  a decision's substeps in one pass over a model with one slot per substep.
+The figures are medians over scenes; `ratio` = env / bare says how the whole decision step (the bicycle,
+interpolated traffic, lidar, observation, info and the env's own collision pass) compares with bare physics.
 Wall-clock rates are the headline; the same rates per CPU second of this process (`*_per_cpu_s`) are printed beside
 them because on a shared machine other processes stretch wall time but not this process's CPU time.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 from collections.abc import Sequence
@@ -22,9 +26,13 @@ import numpy as np
 
 from catbench.env.drive import CATDriveEnv
 from catbench.scenario.bank import Bank
+from catbench.sim.compiler import SceneCache
+from catbench.sim.simulation import Simulation
 
-TARGET_ENV_STEPS_PER_S = 5000
-"""The issue's target on the 2-core reference machine."""
+TARGET_ENV_STEPS_PER_S = 10_000
+TARGET_RATIO = 0.2
+TARGET_FIRST_RESET_MS = 10.0
+"""Issue 22's targets: env steps/s on the 2-core reference machine, env / bare in the same run, first reset."""
 
 
 def _bare_steps_per_s(model: mujoco.MjModel, data: mujoco.MjData, steps: int, substeps: int) -> tuple[float, float]:
@@ -38,6 +46,21 @@ def _bare_steps_per_s(model: mujoco.MjModel, data: mujoco.MjData, steps: int, su
     return steps / (time.perf_counter() - t0), steps / max(time.process_time() - c0, 1e-9)
 
 
+def one_slot_copy(sim: Simulation) -> Simulation:
+    """The simulator's scene compiled with one slot (one collision pass per substep), in the simulator's state: the
+    agents at its current substep, the ego where it is."""
+    cfg = sim.config
+    ref = Simulation(dataclasses.replace(cfg, compiler=dataclasses.replace(cfg.compiler, batch_substeps=False)),
+                     SceneCache(maxsize=1))  # fmt: skip
+    ref.reset(sim.scenario)
+    ref.collide(sim.frame * cfg.substeps, sim.ego.x, sim.ego.y, sim.ego.yaw)
+    return ref
+
+
+def _p90(values: Sequence[float]) -> float:
+    return float(np.percentile(values, 90))
+
+
 def measure_sim_speed(
     bank: Bank,
     split: str | None = "test",
@@ -48,7 +71,7 @@ def measure_sim_speed(
 ) -> dict[str, float | int]:
     """Median env and bare-MuJoCo decision steps per second over the scenes of `split` (at most `limit`)."""
     ids = bank.ids(split)[:limit] if limit is not None else bank.ids(split)
-    env = CATDriveEnv(bank, split=None, scenario_ids=ids, config={"terminate_on_crash": False})
+    env = CATDriveEnv(bank, split=None, scenario_ids=ids, config={"terminate_on_crash": False}, cache=SceneCache())
     act = np.asarray(action, np.float32)
     substeps = env.config.sim.substeps
     env_rates, env_cpu_rates, bare_rates, bare_cpu_rates, first_resets, resets = [], [], [], [], [], []
@@ -70,7 +93,8 @@ def measure_sim_speed(
                 resets.append(time.perf_counter() - t0)
         env_rates.append(done_steps / elapsed)
         env_cpu_rates.append(done_steps / max(cpu, 1e-9))
-        bare, bare_cpu = _bare_steps_per_s(env.sim.model, env.sim.data, steps, substeps)
+        ref = one_slot_copy(env.sim)
+        bare, bare_cpu = _bare_steps_per_s(ref.model, ref.data, steps, substeps)
         bare_rates.append(bare)
         bare_cpu_rates.append(bare_cpu)
     env.close()
@@ -88,6 +112,9 @@ def measure_sim_speed(
         "env_steps_per_cpu_s": statistics.median(env_cpu_rates),
         "bare_mujoco_steps_per_cpu_s": statistics.median(bare_cpu_rates),
         "first_reset_ms_median": 1e3 * statistics.median(first_resets),
+        "first_reset_ms_p90": 1e3 * _p90(first_resets),
         "reset_ms_median": 1e3 * statistics.median(resets) if resets else float("nan"),
         "target_env_steps_per_s": TARGET_ENV_STEPS_PER_S,
+        "target_ratio": TARGET_RATIO,
+        "target_first_reset_ms": TARGET_FIRST_RESET_MS,
     }

@@ -97,6 +97,9 @@ def uniform_sampler(ids: Sequence[str], rng: np.random.Generator) -> str:
     return ids[int(rng.integers(len(ids)))]
 
 
+_MINUS_ONE, _ONE = np.float32(-1.0), np.float32(1.0)
+"""The observation's clip bounds, as float32 scalars (the cheapest clip of a float32 slice)."""
+
 OBS_NAMES = ("speed", "steer", "yaw_rate", "heading_error", "lateral", "cp1_x", "cp1_y", "cp2_x", "cp2_y")
 """Names of the observation's first entries; lidar beams and the two side distances follow."""
 
@@ -422,9 +425,11 @@ class CATDriveEnv(gym.Env):
         # Clipped after the float32 cast: the same floats as clipping before it (the cast is monotone, +-1 exact).
         first = obs[: len(head)]
         first[:] = head
-        np.maximum(first, -1.0, out=first)
-        np.minimum(first, 1.0, out=first)
-        np.multiply(sim.lidar_scan(), inv_lidar, out=obs[len(head) : -2])  # in float64, then cast
+        np.maximum(first, _MINUS_ONE, out=first)
+        np.minimum(first, _ONE, out=first)
+        lidar = sim.lidar_scan()
+        lidar *= inv_lidar
+        obs[len(head) : -2] = lidar
         left, right = sim.side_distances()
         obs[-2] = left * inv_side
         obs[-1] = right * inv_side

@@ -13,6 +13,13 @@ What the model holds:
   each other). `"mocap_pairs"`: a mocap body with an explicit <pair> to every curb and agent (two mocap bodies
   never collide through bits, MuJoCo treats them as static). On the test scenes the free joint is ~1.4x faster
   (see `catbench.bench.sim_design`), hence the default.
+- one *slot* per physics substep of a decision (`batch_substeps`, the default): the agents and the ego once per slot,
+  slot s colliding only with itself (contype / conaffinity bit s; the curbs take every bit), so that one
+  `mj_kinematics` + `mj_collision` pass checks all substeps of a decision step. The last slot is the visible one
+  (the groups above, `CompiledScene.geom_agent`); the earlier slots' geoms are in group `GROUP_SLOT`, which the
+  renderer leaves out. MuJoCo sorts contacts by body pair, so each slot sees its contacts in the order a
+  one-slot model gives them; every collision test of a slot (the world body's tree against its ego, its ego
+  against each of its agents) is the same computation on the same poses, so the contacts are the same.
 
 Reach. The simulation ends an episode once the ego centre is more than `lateral_limit` from the route (checked at
 every decision step, between which the ego moves at most `max_speed * dt`), so the ego's box never gets farther
@@ -56,6 +63,11 @@ GROUP_CURB = 0
 GROUP_AGENT = 1
 GROUP_VISUAL = 2
 GROUP_EGO = 3
+GROUP_SLOT = 4
+"""The agents and egos of the slots before the last (substeps that the renderer does not draw)."""
+
+MAX_SLOTS = 30
+"""Slots a model can hold (one contype / conaffinity bit each)."""
 
 GEOM_EGO = -2
 GEOM_CURB = -1
@@ -97,6 +109,8 @@ class CompilerConfig:
       drop_logged_crossings: remove the pieces of curb that the logged SDC box itself penetrates (module docstring).
       crossing_piece: length (m) of the pieces a crossed curb segment is cut into before the crossed ones go.
       ego_variant: "free" or "mocap_pairs" (module docstring).
+      batch_substeps: one slot per physics substep (module docstring); False gives one slot, one collision pass
+        per substep (`bench sim`'s bare-MuJoCo reference is such a model).
       visual: add the ground plane, road lines and crosswalks (visual only; they never change a result).
       visual_radius: road lines and crosswalks farther than this from the route are left out (m).
       line_width: width of a painted line in the visual mesh (m).
@@ -109,6 +123,7 @@ class CompilerConfig:
     drop_logged_crossings: bool = True
     crossing_piece: float = 1.0
     ego_variant: str = "free"
+    batch_substeps: bool = True
     visual: bool = True
     visual_radius: float = 80.0
     line_width: float = 0.15
@@ -120,16 +135,19 @@ class CompilerConfig:
 
 @dataclass(frozen=True, eq=False)
 class CompiledScene:
-    """A compiled scene and the maps from MuJoCo ids back to the scenario (A agents in the model, C curbs).
+    """A compiled scene and the maps from MuJoCo ids back to the scenario (A agents in the model, C curbs, S slots).
 
     Attributes:
       model: the MuJoCo model (never mutated after compilation; share it, give each user its own MjData).
       key: the cache key it was compiled under.
-      agents: [A] int64 scenario indices of the agents in the model; agent j is mocap body j.
-      geom_agent: [ngeom] int64 scenario agent index of each agent geom; `GEOM_EGO`, `GEOM_CURB` or `GEOM_OTHER`.
-      ego_geom: geom id of the ego's box.
-      ego_qpos: qpos address of the ego's free joint (-1 for the mocap variant).
-      ego_mocap: mocap index of the ego (-1 for the free variant).
+      agents: [A] int64 scenario indices of the agents in the model; agent j of slot s is mocap body s * A + j.
+      geom_agent: [ngeom] int64 scenario agent index of each agent geom of the visible (last) slot; `GEOM_EGO` for
+        its ego, `GEOM_CURB`, or `GEOM_OTHER` (visual geoms and the earlier slots).
+      geom_code: [ngeom] int64 as `geom_agent`, for the geoms of every slot.
+      geom_slot: [ngeom] int64 slot of each agent and ego geom, -1 for the others.
+      ego_geom: geom id of the visible ego's box.
+      ego_qpos: qpos address of slot 0's ego free joint, the slots' egos following 7 apart (-1 for the mocap variant).
+      ego_mocap: mocap index of slot 0's ego, the slots' egos following it (-1 for the free variant).
       curb_segments: [C, 2, 2] float32 simplified, culled road-edge segments, one per curb box.
       reach: the reach distance (m) the model was culled with.
       stats: edge and agent counts before / after simplification and culling, and the compile time (s).
@@ -144,7 +162,13 @@ class CompiledScene:
     ego_mocap: int
     curb_segments: np.ndarray
     reach: float
+    geom_code: np.ndarray
+    geom_slot: np.ndarray
     stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def slots(self) -> int:
+        return int(self.geom_slot.max(initial=0)) + 1
 
 
 def _segment_distances(segments: np.ndarray, route_pts: np.ndarray, cutoff: float) -> np.ndarray:
@@ -345,55 +369,89 @@ def _reachable_curbs(
     return curbs, stats
 
 
+def _slot_names(slot: int, slots: int) -> str:
+    """Name suffix of a slot's bodies and geoms: none for the visible (last) slot, as in a one-slot model."""
+    return "" if slot == slots - 1 else f"@{slot}"
+
+
 def _add_bodies(
-    spec: mujoco.MjSpec, scenario: Scenario, curbs: np.ndarray, agents: np.ndarray, config: CompilerConfig
-) -> bool:
-    """Curb, agent and ego geoms (and the ego's contact pairs unless it is free); returns whether the ego is free."""
+    spec: mujoco.MjSpec, scenario: Scenario, curbs: np.ndarray, agents: np.ndarray, config: CompilerConfig,
+    slots: int,
+) -> bool:  # fmt: skip
+    """Curb geoms, then each slot's agents, then each slot's ego (and the egos' contact pairs unless they are
+    free); returns whether the ego is free. With one slot this is the one-slot model, bit for bit."""
     world = spec.worldbody
     box = mujoco.mjtGeom.mjGEOM_BOX
     half_h = 0.5 * config.curb_height
+    every_slot = (1 << slots) - 1
     for i, (cx, cy, cyaw, clen, cwid) in enumerate(segments_to_boxes(curbs, config.curb_thickness)):
         world.add_geom(
             name=f"curb{i}", type=box, size=[0.5 * clen, 0.5 * cwid, half_h], pos=[cx, cy, half_h],
-            quat=_quat(float(cyaw)), contype=0, conaffinity=1, group=GROUP_CURB, rgba=[0.55, 0.5, 0.45, 1],
+            quat=_quat(float(cyaw)), contype=0, conaffinity=every_slot, group=GROUP_CURB, rgba=[0.55, 0.5, 0.45, 1],
         )  # fmt: skip
-    for j, a in enumerate(agents):
-        a = int(a)
-        body = world.add_body(name=f"agent{j}", mocap=True, pos=[0, 0, PARK_Z - j])
-        body.add_geom(
-            name=f"agent{j}", type=box,
-            size=[0.5 * scenario.length[a], 0.5 * scenario.width[a], 0.5 * scenario.height[a]],
-            contype=0, conaffinity=1, group=GROUP_AGENT, rgba=[0.2, 0.4, 0.9, 1],
-        )  # fmt: skip
+    for slot in range(slots):
+        suffix, visible = _slot_names(slot, slots), slot == slots - 1
+        for j, a in enumerate(agents):
+            a = int(a)
+            body = world.add_body(name=f"agent{j}{suffix}", mocap=True, pos=[0, 0, PARK_Z - j])
+            body.add_geom(
+                name=f"agent{j}{suffix}", type=box,
+                size=[0.5 * scenario.length[a], 0.5 * scenario.width[a], 0.5 * scenario.height[a]],
+                contype=0, conaffinity=1 << slot, group=GROUP_AGENT if visible else GROUP_SLOT, rgba=[0.2, 0.4, 0.9, 1],
+            )  # fmt: skip
     ego = scenario.sdc
     ego_size = [0.5 * scenario.length[ego], 0.5 * scenario.width[ego], 0.5 * scenario.height[ego]]
     free = config.ego_variant == "free"
-    ego_body = world.add_body(name="ego", mocap=not free, pos=[0, 0, ego_size[2]])
-    if free:
-        ego_body.add_freejoint(name="ego")
-    ego_body.add_geom(
-        name="ego", type=box, size=ego_size, contype=1 if free else 0, conaffinity=1 if free else 0,
-        group=GROUP_EGO, rgba=[0.9, 0.2, 0.2, 1],
-    )  # fmt: skip
-    if not free:
-        for i in range(len(curbs)):
-            spec.add_pair(geomname1="ego", geomname2=f"curb{i}")
-        for j in range(len(agents)):
-            spec.add_pair(geomname1="ego", geomname2=f"agent{j}")
+    for slot in range(slots):
+        suffix, bit = _slot_names(slot, slots), 1 << slot
+        ego_body = world.add_body(name=f"ego{suffix}", mocap=not free, pos=[0, 0, ego_size[2]])
+        if free:
+            ego_body.add_freejoint(name=f"ego{suffix}")
+        ego_body.add_geom(
+            name=f"ego{suffix}", type=box, size=ego_size, contype=bit if free else 0, conaffinity=bit if free else 0,
+            group=GROUP_EGO if slot == slots - 1 else GROUP_SLOT, rgba=[0.9, 0.2, 0.2, 1],
+        )  # fmt: skip
+        if not free:
+            for i in range(len(curbs)):
+                spec.add_pair(geomname1=f"ego{suffix}", geomname2=f"curb{i}")
+            for j in range(len(agents)):
+                spec.add_pair(geomname1=f"ego{suffix}", geomname2=f"agent{j}{suffix}")
     return free
 
 
-def _geom_owners(model: mujoco.MjModel, agents: np.ndarray) -> tuple[np.ndarray, int, int]:
-    """Per geom its agent index (or GEOM_CURB / GEOM_EGO / GEOM_OTHER), the ego's geom id and its body id."""
-    geom_agent = np.full(model.ngeom, GEOM_OTHER, np.int64)
-    geom_agent[model.geom_group == GROUP_CURB] = GEOM_CURB
-    ego_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "ego")
-    geom_agent[ego_geom] = GEOM_EGO
-    for j, a in enumerate(agents):
-        geom_agent[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"agent{j}")] = int(a)
-        if int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"agent{j}")]) != j:
-            raise AssertionError("agent mocap ids must follow the agent order")
-    return geom_agent, int(ego_geom), mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "ego")
+def _geom_owners(model: mujoco.MjModel, agents: np.ndarray, slots: int) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Per geom its code (agent index, GEOM_CURB, GEOM_EGO or GEOM_OTHER) and slot (-1: none), and each slot's ego
+    body id; checks that the mocap and joint layout is the one the simulator writes into."""
+    geom_code = np.full(model.ngeom, GEOM_OTHER, np.int64)
+    geom_slot = np.full(model.ngeom, -1, np.int64)
+    geom_code[model.geom_group == GROUP_CURB] = GEOM_CURB
+    ego_bodies = []
+    name2id = mujoco.mj_name2id
+    for slot in range(slots):
+        suffix = _slot_names(slot, slots)
+        g = name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"ego{suffix}")
+        geom_code[g], geom_slot[g] = GEOM_EGO, slot
+        ego_bodies.append(name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"ego{suffix}"))
+        for j, a in enumerate(agents):
+            g = name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"agent{j}{suffix}")
+            geom_code[g], geom_slot[g] = int(a), slot
+            body = name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"agent{j}{suffix}")
+            if int(model.body_mocapid[body]) != slot * len(agents) + j:
+                raise AssertionError("agent mocap ids must follow the slot and agent order")
+    return geom_code, geom_slot, ego_bodies
+
+
+def _ego_addresses(model: mujoco.MjModel, ego_bodies: list[int], free: bool) -> tuple[int, int]:
+    """(qpos address, mocap index) of slot 0's ego; the slots' egos must follow it (7 qpos or 1 mocap apart)."""
+    if free:
+        adr = [int(model.jnt_qposadr[model.body_jntadr[b]]) for b in ego_bodies]
+        step, out = 7, (adr[0], -1)
+    else:
+        adr = [int(model.body_mocapid[b]) for b in ego_bodies]
+        step, out = 1, (-1, adr[0])
+    if adr != list(range(adr[0], adr[0] + step * len(adr), step)):
+        raise AssertionError("the slots' egos must be consecutive in qpos / mocap")
+    return out
 
 
 def compile_scene(
@@ -407,9 +465,13 @@ def compile_scene(
     key: tuple = (),
 ) -> CompiledScene:
     """Build and compile the model of `scenario` with the given agents (scenario indices) in it; `substeps` per
-    frame is the resolution at which the logged SDC is replayed (for `drop_logged_crossings`), and `timestep` the
-    model's physics step (s), `SimConfig.substep_dt`, so that the model's clock agrees with the simulation's."""
+    frame is the resolution at which the logged SDC is replayed (for `drop_logged_crossings`) and, with
+    `batch_substeps`, the number of slots; `timestep` is the model's physics step (s), `SimConfig.substep_dt`, so
+    that the model's clock agrees with the simulation's."""
     t0 = time.perf_counter()
+    slots = substeps if config.batch_substeps else 1
+    if not 1 <= slots <= MAX_SLOTS:
+        raise ValueError(f"batch_substeps needs 1 to {MAX_SLOTS} substeps, got {substeps}")
     spec = mujoco.MjSpec()
     spec.modelname = "catbench_scene"
     spec.option.timestep = timestep
@@ -417,22 +479,27 @@ def compile_scene(
     curbs, stats = _reachable_curbs(scenario, route_pts, reach, config, substeps)
     stats["agents_total"] = float(scenario.n_agents - 1)
     stats["agents_in_model"] = float(len(agents))
+    stats["slots"] = float(slots)
     if config.visual:
         _add_visuals(spec, scenario, route_pts, config)
-    free = _add_bodies(spec, scenario, curbs, agents, config)
+    free = _add_bodies(spec, scenario, curbs, agents, config, slots)
     model = spec.compile()
-    geom_agent, ego_geom, ego_body_id = _geom_owners(model, agents)
+    geom_code, geom_slot, ego_bodies = _geom_owners(model, agents, slots)
+    ego_qpos, ego_mocap = _ego_addresses(model, ego_bodies, free)
+    geom_agent = np.where(geom_slot == slots - 1, geom_code, np.where(geom_code == GEOM_CURB, GEOM_CURB, GEOM_OTHER))
     stats["compile_s"] = time.perf_counter() - t0
     return CompiledScene(
         model=model,
         key=key,
         agents=np.asarray(agents, np.int64),
         geom_agent=geom_agent,
-        ego_geom=ego_geom,
-        ego_qpos=int(model.jnt_qposadr[model.body_jntadr[ego_body_id]]) if free else -1,
-        ego_mocap=-1 if free else int(model.body_mocapid[ego_body_id]),
+        ego_geom=int(np.flatnonzero((geom_code == GEOM_EGO) & (geom_slot == slots - 1))[0]),
+        ego_qpos=ego_qpos,
+        ego_mocap=ego_mocap,
         curb_segments=curbs,
         reach=reach,
+        geom_code=geom_code,
+        geom_slot=geom_slot,
         stats=stats,
     )
 

@@ -299,15 +299,17 @@ class Simulation:
         self.model = scene.model
         self._t = tables
         self._col_of = {int(a): j for j, a in enumerate(scene.agents)}
+        slots, n_a = scene.slots, len(scene.agents)
         mocap_pos, mocap_quat = self.data.mocap_pos, self.data.mocap_quat
         if scene.ego_qpos >= 0:
-            qpos = self.data.qpos[scene.ego_qpos : scene.ego_qpos + 7]
-            self._ego_pos, self._ego_quat = qpos[:3], qpos[3:]
-            self._agent_pos, self._agent_quat = mocap_pos, mocap_quat
+            qpos = self.data.qpos[scene.ego_qpos : scene.ego_qpos + 7 * slots].reshape(slots, 7)
+            self._ego_pos, self._ego_quat = qpos[:, :3], qpos[:, 3:]
         else:
-            m, n_a = scene.ego_mocap, len(scene.agents)
-            self._ego_pos, self._ego_quat = mocap_pos[m], mocap_quat[m]
-            self._agent_pos, self._agent_quat = mocap_pos[:n_a], mocap_quat[:n_a]
+            m = scene.ego_mocap
+            self._ego_pos, self._ego_quat = mocap_pos[m : m + slots], mocap_quat[m : m + slots]
+        # [slots * A, 3 | 4], slot-major: one table slice fills every slot.
+        self._agent_pos, self._agent_quat = mocap_pos[: slots * n_a], mocap_quat[: slots * n_a]
+        self._no_contacts: list[tuple[list[int], bool]] = [([], False)] * slots
 
     def _reset_ego(self, scenario: Scenario, ego_control: str) -> None:
         """The ego at its first logged pose (replay: the logged table's first substep) and the episode's records."""
@@ -364,75 +366,78 @@ class Simulation:
         return self._t.lidar
 
     def collide(self, k: int, x: float, y: float, yaw: float) -> tuple[list[int], bool]:
-        """Place the agents at substep k and the ego at (x, y, yaw), run the collision pipeline; return the agents
-        the ego penetrates and whether it penetrates a curb."""
+        """Place the agents at substep k and the ego at (x, y, yaw) (in every slot), run the collision pipeline;
+        return the agents the ego penetrates and whether it penetrates a curb."""
         half = 0.5 * yaw
         self._ego_pos[:] = (x, y, self._ego_z)
         self._ego_quat[:] = (math.cos(half), 0.0, 0.0, math.sin(half))
-        self._agent_pos[:] = self._t.mocap_pos[k]
-        self._agent_quat[:] = self._t.mocap_quat[k]
+        n_a = len(self.scene.agents)
+        self._agent_pos.reshape(-1, n_a, 3)[:] = self._t.mocap_pos[k]
+        self._agent_quat.reshape(-1, n_a, 4)[:] = self._t.mocap_quat[k]
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_collision(self.model, self.data)
-        return self._contacts() if self.data.ncon else ([], False)
+        return self._contacts()[-1]
 
-    def _contacts(self) -> tuple[list[int], bool]:
-        """The agents the ego penetrates after the last collision pass (first-hit order), and whether a curb."""
+    def _contacts(self) -> list[tuple[list[int], bool]]:
+        """Per slot, after the last collision pass: the agents its ego penetrates (first-hit order) and whether it
+        penetrates a curb."""
+        out: list[tuple[list[int], bool]] = [([], False) for _ in range(self.scene.slots)]
+        if not self.data.ncon:
+            return out
         contact = self.data.contact
-        geom_agent = self.scene.geom_agent
+        code, slot = self.scene.geom_code, self.scene.geom_slot
         geoms = contact.geom
-        touching: list[int] = []
-        curb = False
         for c in np.flatnonzero(contact.dist < 0):
             g1, g2 = geoms[c]
-            code = int(geom_agent[g2] if geom_agent[g1] == GEOM_EGO else geom_agent[g1])
-            if code == GEOM_CURB:
-                curb = True
-            elif code >= 0 and code not in touching:
-                touching.append(code)
-        return touching, curb
+            ego, other = (g1, g2) if code[g1] == GEOM_EGO else (g2, g1)
+            touching, curb = out[slot[ego]]
+            agent = int(code[other])
+            if agent == GEOM_CURB:
+                out[slot[ego]] = (touching, True)
+            elif agent >= 0 and agent not in touching:
+                touching.append(agent)
+        return out
 
     def _collide_substeps(self, xs: list[float], ys: list[float], yaws: list[float]) -> tuple[list[int], bool, int]:
         """Substeps `_k + 1 ...` with the ego at these poses: (crashes in first-hit order, a curb touched, new spawn
-        overlaps). The hot loop: only the ego's x, y and heading quaternion are written (the rest of its pose is
-        constant, written by `collide` at reset), and contacts are read only when MuJoCo reports any."""
+        overlaps). One collision pass covers as many substeps as the model has slots; only the ego's x, y and
+        heading quaternion are written (the rest of its pose is constant, written by `collide` at reset)."""
         pos, quat = self._ego_pos, self._ego_quat
         agent_pos, agent_quat = self._agent_pos, self._agent_quat
         table_pos, table_quat, appear_table = self._t.mocap_pos, self._t.mocap_quat, self._t.appear
         model, data = self.model, self.data
-        kinematics, collision = mujoco.mj_kinematics, mujoco.mj_collision
+        slots = len(pos)
         cos, sin = math.cos, math.sin
         excused = self._excused
         crashed: list[int] = []
         curb_hit = False
         new_spawn = 0
         k = self._k
-        for x, y, yaw in zip(xs, ys, yaws, strict=True):
-            k += 1
-            half = 0.5 * yaw
-            pos[0] = x
-            pos[1] = y
-            quat[0] = cos(half)
-            quat[3] = sin(half)
-            agent_pos[:] = table_pos[k]
-            agent_quat[:] = table_quat[k]
-            kinematics(model, data)
-            collision(model, data)
-            touching: list[int] = []
-            if data.ncon:
-                touching, curb = self._contacts()
+        for start in range(0, len(xs), slots):
+            pos[:, 0] = xs[start : start + slots]
+            pos[:, 1] = ys[start : start + slots]
+            half = [0.5 * yaw for yaw in yaws[start : start + slots]]
+            quat[:, 0] = [cos(h) for h in half]
+            quat[:, 3] = [sin(h) for h in half]
+            agent_pos[:] = table_pos[k + 1 : k + 1 + slots].reshape(agent_pos.shape)
+            agent_quat[:] = table_quat[k + 1 : k + 1 + slots].reshape(agent_quat.shape)
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_collision(model, data)
+            for touching, curb in self._contacts() if data.ncon else self._no_contacts:
+                k += 1
                 curb_hit |= curb
-            if touching or excused:
-                appear = appear_table[k]
-                col = self._col_of
-                for a in touching:
-                    if a in excused:
-                        continue
-                    if appear[col[a]]:
-                        excused.add(a)
-                        new_spawn += 1
-                    elif a not in crashed:
-                        crashed.append(a)
-                excused = excused.intersection(touching)
+                if touching or excused:
+                    appear = appear_table[k]
+                    col = self._col_of
+                    for a in touching:
+                        if a in excused:
+                            continue
+                        if appear[col[a]]:
+                            excused.add(a)
+                            new_spawn += 1
+                        elif a not in crashed:
+                            crashed.append(a)
+                    excused = excused.intersection(touching)
         self._k = k
         self._excused = excused
         return crashed, curb_hit, new_spawn
