@@ -92,13 +92,15 @@ def convert(src: Path, bank: Path, split: str, out: Path) -> None:
     print(f"{written} of {len(wanted)} {split} scenes written to {out}")
 
 
-def _near_share(a: np.ndarray, b: np.ndarray, tol: float = 1.0) -> float:
-    """Share of the points of a [N, 2] within `tol` of a point of b [M, 2] (both sampled every 0.5 m or finer)."""
+def _near(a: np.ndarray, b: np.ndarray, tol: float = 1.0) -> tuple[float, float]:
+    """Share of the points of a [N, 2] within `tol` of a point of b [M, 2] (both sampled every 0.5 m or finer), and
+    their median distance to b."""
     from scipy.spatial import cKDTree
 
     if len(a) == 0 or len(b) == 0:
-        return float("nan")
-    return float(np.mean(cKDTree(b).query(a, k=1)[0] <= tol))
+        return float("nan"), float("nan")
+    dist = cKDTree(b).query(a, k=1)[0]
+    return float(np.mean(dist <= tol)), float(np.median(dist))
 
 
 def _links(scenario, kinds: tuple[str, ...]) -> set[tuple[str, str]]:
@@ -124,20 +126,22 @@ def compare(womd: Path, derived: Path, split: str) -> None:
         moving = ((s.agent_type == 0) & (travel > 5.0))[:, None] & s.valid  # vehicles that drive, not parked
         sdc = np.stack([s.x[s.sdc][s.valid[s.sdc]], s.y[s.sdc][s.valid[s.sdc]]], axis=1)
         xy = np.stack([s.x[moving], s.y[moving]], axis=1)
-        row = [_near_share(pb, pa), _near_share(pa, pb)]
+        row = [*_near(pb, pa), *_near(pa, pb)]
         for kinds in (("exit",), ("left", "right")):
             truth, got = _links(s, kinds), _links(t, kinds)
             row += [len(truth & got) / max(len(got), 1), len(truth & got) / max(len(truth), 1)]
         for points in (sdc, xy):
             row += [beyond_edge(points, scene.road_map.edge_segments()).mean() for scene in (s, t)]
         rows.append(row)
-    m = np.nanmean(np.array(rows), axis=0) * 100
-    print(f"{len(rows)} {split} scenes (means over scenes, %):")
-    print(f"  derived edge points within 1 m of a WOMD edge: {m[0]:.1f}; WOMD edge points within 1 m of a derived one: "
-          f"{m[1]:.1f}")  # fmt: skip
-    print(f"  exit links: precision {m[2]:.1f}, recall {m[3]:.1f}; neighbours: precision {m[4]:.1f}, recall {m[5]:.1f}")
-    print(f"  logged SDC positions beyond an edge: WOMD edges {m[6]:.2f}, derived edges {m[7]:.2f}")
-    print(f"  positions of logged vehicles that drive (> 5 m): WOMD edges {m[8]:.2f}, derived edges {m[9]:.2f}")
+    rows = np.array(rows)
+    m = np.nanmean(rows, axis=0) * 100
+    d = np.nanmedian(rows[:, [1, 3]], axis=0)
+    print(f"{len(rows)} {split} scenes (means over scenes, %; distances: median over scenes of the median, m):")
+    print(f"  derived edge points within 1 m of a WOMD edge: {m[0]:.1f} ({d[0]:.2f} m away); WOMD edge points within "
+          f"1 m of a derived one: {m[2]:.1f} ({d[1]:.2f} m)")  # fmt: skip
+    print(f"  exit links: precision {m[4]:.1f}, recall {m[5]:.1f}; neighbours: precision {m[6]:.1f}, recall {m[7]:.1f}")
+    print(f"  logged SDC positions beyond an edge: WOMD edges {m[8]:.2f}, derived edges {m[9]:.2f}")
+    print(f"  positions of logged vehicles that drive (> 5 m): WOMD edges {m[10]:.2f}, derived edges {m[11]:.2f}")
 
 
 def main() -> None:

@@ -31,7 +31,9 @@ Conversion (`convert_record`), per source scene of T frames:
   speed limit in m/s, 0 = unknown becomes NaN; entry/exit/neighbour links mapped from source ids to feature
   indices, links to ids that are not lanes of this map dropped), road lines, road edges (a ROAD_EDGE_SIDEWALK
   polygon becomes a closed ROAD_EDGE_UNKNOWN ring), crosswalk / speed bump / driveway polygons, stop signs as one
-  point. Unknown feature types and features without points are left out.
+  point. Unknown feature types and features without points are left out. What a map lacks altogether (road edges,
+  lane widths where a lane has a polygon, entry/exit links, neighbours) is derived from the lanes' geometry and
+  listed per scenario (`Converted.derived`, the manifest's `derived`; see `derive`); WOMD maps lack none of it.
 - Traffic lights: controlled lane as a feature index (-1 if not in the map), stop point (the lane's first point
   where the source gives none), per-frame `LaneState` from "LANE_STATE_*" strings, the Waymo integer codes 0..8,
   or MetaDrive's "TRAFFIC_LIGHT_GREEN/YELLOW/RED/UNKNOWN"; anything else (None: not observed) is UNKNOWN.
