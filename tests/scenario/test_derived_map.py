@@ -17,7 +17,7 @@ from catbench.geometry import point_segment_distance
 from catbench.scenario.bank import Bank
 from catbench.scenario.importer import import_scenes
 from catbench.scenario.importer.derive import DERIVED_PREFIX
-from catbench.scenario.importer.edges import ROAD_MARGIN
+from catbench.scenario.importer.edges import DEFAULT_HALF_WIDTH, ROAD_MARGIN
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, MapFeatureType, Scenario
 
 ACTIONS = [
@@ -154,3 +154,14 @@ def test_a_map_with_its_own_edges_links_and_widths_is_left_alone(tmp_path):
     assert bank.manifest["derived"] == [] and bank.info()["derived"] == []
     (scenario,) = bank.scenarios()
     assert not any(str(i).startswith(DERIVED_PREFIX) for i in scenario.road_map.feature_id)
+
+
+def test_lanes_without_a_usable_polygon_are_buffered_by_the_default_half_width(tmp_path):
+    record = road_scene()
+    record["map_features"]["east"]["polygon"] = "not an outline"  # unusable: ignored, the lane is kept
+    del record["map_features"]["north"]["polygon"]
+    bank = import_records(tmp_path, {"0.pkl": record})
+    (scenario,) = bank.scenarios()
+    assert [d["action"] for d in bank.manifest["derived"]] == ACTIONS[1:3] + ["edges_from_lane_centrelines"]
+    sides = sorted(float(np.median(e[:, 1])) for e in edges_of(scenario))
+    assert np.allclose(sides, [-DEFAULT_HALF_WIDTH - ROAD_MARGIN, 3.5 + DEFAULT_HALF_WIDTH + ROAD_MARGIN], atol=0.05)

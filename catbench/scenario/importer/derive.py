@@ -58,6 +58,7 @@ class MapParts:
 
 
 def _derive_widths(parts: MapParts, max_half_width: float) -> list[dict[str, str]]:
+    """Half-widths across the polygon of every lane that has one but no width."""
     measured = []
     for i in parts.lanes():
         polygon = parts.polygons[i]
@@ -76,37 +77,41 @@ def _derive_widths(parts: MapParts, max_half_width: float) -> list[dict[str, str
     return [{"field": "lane_width", "action": "width_from_lane_polygon", "detail": detail}]
 
 
-def _derive_links(parts: MapParts) -> list[dict[str, str]]:
+def _derive_exits(parts: MapParts) -> list[dict[str, str]]:
+    """Entry and exit links where no lane has one (bike lanes linked among themselves)."""
     lanes = parts.lanes()
-    out = []
-    if lanes and not any(parts.links[k][i] for k in ("entry", "exit") for i in lanes):
-        n = 0
-        for group in (parts.lanes(bike=False), parts.lanes(bike=True)):
-            exits = lanegraph.exit_links([parts.points[i] for i in group])
-            for kind, rows in (("exit", exits), ("entry", lanegraph.entry_links(exits))):
-                for i, row in zip(group, rows, strict=True):
-                    parts.links[kind][i] = [group[j] for j in row]
-            n += sum(len(r) for r in exits)
-        detail = (
-            f"{n} exit links between {len(lanes)} lanes: a lane's end within {lanegraph.LINK_DISTANCE:g} m of the "
-            f"next one's start, turning less than {np.degrees(lanegraph.LINK_ANGLE):.0f} deg"
-        )
-        out.append({"field": "entry_lanes/exit_lanes", "action": "lane_graph_from_geometry", "detail": detail})
-    if lanes and not any(parts.links[k][i] for k in ("left", "right") for i in lanes):
-        n = 0
-        for group in (parts.lanes(bike=False), parts.lanes(bike=True)):
-            half = np.array([[parts.half_width(i, 0), parts.half_width(i, 1)] for i in group]).reshape(-1, 2)
-            left, right = lanegraph.neighbours([parts.points[i] for i in group], half)
-            for kind, rows in (("left", left), ("right", right)):
-                for i, row in zip(group, rows, strict=True):
-                    parts.links[kind][i] = [group[j] for j in row]
-            n += sum(len(r) for r in left)
-        detail = (
-            f"{n} left/right neighbour pairs between {len(lanes)} lanes: parallel lanes "
-            f"{lanegraph.NEIGHBOUR_SPACING[0]:g}-{lanegraph.NEIGHBOUR_SPACING[1]:g} lane widths apart"
-        )
-        out.append({"field": "left_neighbor/right_neighbor", "action": "neighbours_from_geometry", "detail": detail})
-    return out
+    if not lanes or any(parts.links[k][i] for k in ("entry", "exit") for i in lanes):
+        return []
+    n = 0
+    for group in (parts.lanes(bike=False), parts.lanes(bike=True)):
+        exits = lanegraph.exit_links([parts.points[i] for i in group])
+        for kind, rows in (("exit", exits), ("entry", lanegraph.entry_links(exits))):
+            for i, row in zip(group, rows, strict=True):
+                parts.links[kind][i] = [group[j] for j in row]
+        n += sum(len(r) for r in exits)
+    detail = (
+        f"{n} exit links between {len(lanes)} lanes: a lane's end within {lanegraph.LINK_DISTANCE:g} m of the "
+        f"next one's start, turning less than {np.degrees(lanegraph.LINK_ANGLE):.0f} deg"
+    )
+    return [{"field": "entry_lanes/exit_lanes", "action": "lane_graph_from_geometry", "detail": detail}]
+
+
+def _derive_neighbours(parts: MapParts) -> list[dict[str, str]]:
+    """Left and right neighbours where no lane has one (bike lanes among themselves)."""
+    lanes = parts.lanes()
+    if not lanes or any(parts.links[k][i] for k in ("left", "right") for i in lanes):
+        return []
+    n = 0
+    for group in (parts.lanes(bike=False), parts.lanes(bike=True)):
+        half = np.array([[parts.half_width(i, 0), parts.half_width(i, 1)] for i in group]).reshape(-1, 2)
+        left, right = lanegraph.neighbours([parts.points[i] for i in group], half)
+        for kind, rows in (("left", left), ("right", right)):
+            for i, row in zip(group, rows, strict=True):
+                parts.links[kind][i] = [group[j] for j in row]
+        n += sum(len(r) for r in left)
+    low, high = lanegraph.NEIGHBOUR_SPACING
+    detail = f"{n} left/right neighbour pairs between {len(lanes)} lanes: parallel, {low:g}-{high:g} lane widths apart"
+    return [{"field": "left_neighbor/right_neighbor", "action": "neighbours_from_geometry", "detail": detail}]
 
 
 def _dead_ends(parts: MapParts, lanes: list[int]) -> np.ndarray:
@@ -122,6 +127,8 @@ def _dead_ends(parts: MapParts, lanes: list[int]) -> np.ndarray:
 
 
 def _derive_edges(parts: MapParts) -> list[dict[str, str]]:
+    """ROAD_EDGE_BOUNDARY features around the lanes where the map has no road edge (after the links: the lane ends
+    that lead nowhere are where the edges open)."""
     lanes = parts.lanes()
     if not lanes or any(MapFeatureType(t).is_road_edge for t in parts.types):
         return []
@@ -148,4 +155,9 @@ def _derive_edges(parts: MapParts) -> list[dict[str, str]]:
 
 def derive_missing(parts: MapParts, max_half_width: float) -> list[dict[str, str]]:
     """Fill in what the map lacks (see the module doc), in place; the derivations made, in order."""
-    return [*_derive_widths(parts, max_half_width), *_derive_links(parts), *_derive_edges(parts)]
+    return [
+        *_derive_widths(parts, max_half_width),
+        *_derive_exits(parts),
+        *_derive_neighbours(parts),
+        *_derive_edges(parts),
+    ]

@@ -108,18 +108,17 @@ def _feature_points(feature: Mapping, ftype: MapFeatureType, path: str, file: st
     return pts
 
 
-def _lane_polygon(feature: Mapping, path: str, file: str) -> np.ndarray | None:
-    """A lane's outline [K, 2] (ScenarioNet's nuScenes converter writes one per lane), first point not repeated."""
-    if feature.get("polygon") is None:
-        return None
+def _lane_polygon(feature: Mapping) -> np.ndarray | None:
+    """A lane's outline [K, 2] (ScenarioNet's nuScenes converter writes one per lane), first point not repeated;
+    None where there is none or it is not a finite [K >= 3, >= 2] array (it is optional: the lane is kept)."""
     try:
-        arr = np.asarray(feature["polygon"], dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise RecordError(file, f"{path}.polygon: not a numeric array ({err})") from None
-    if arr.ndim != 2 or arr.shape[1] < 2 or not np.all(np.isfinite(arr[:, :2])):
-        raise RecordError(file, f"{path}.polygon: shape {arr.shape}, expected finite [K, >=2]")
+        arr = np.asarray(feature.get("polygon", ()), dtype=np.float64)
+    except (TypeError, ValueError):
+        return None
+    if arr.ndim != 2 or arr.shape[0] < 3 or arr.shape[1] < 2 or not np.all(np.isfinite(arr[:, :2])):
+        return None
     pts = arr[:, :2]
-    return pts[:-1] if len(pts) > 1 and np.array_equal(pts[0], pts[-1]) else pts
+    return pts[:-1] if np.array_equal(pts[0], pts[-1]) else pts
 
 
 def _map_parts(features: Mapping, file: str) -> tuple[MapParts, list[dict[str, list[str]]]]:
@@ -147,7 +146,7 @@ def _map_parts(features: Mapping, file: str) -> tuple[MapParts, list[dict[str, l
         parts.types.append(int(ftype))
         parts.ids.append(str(key))
         parts.limits.append(_speed_limit(feature) if ftype.is_lane else np.nan)
-        parts.polygons.append(_lane_polygon(feature, path, file) if ftype.is_lane else None)
+        parts.polygons.append(_lane_polygon(feature) if ftype.is_lane else None)
         raw_links.append(links)
     return parts, raw_links
 
