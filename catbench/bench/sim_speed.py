@@ -1,7 +1,9 @@
 """Simulator speed: env decision steps per second (lidar on) beside bare MuJoCo collision on the same scenes.
 
 Per scene of the split:
-- first reset: the env's first reset of the scene (the bank read, the scene's compilation, its tables), timed;
+- first reset: the env's first reset of the scene (the bank read, the scene's model, its tables), timed twice: in an
+  env that compiles every scene (`cold`), and in one that finds the scenes an earlier run compiled in the catbench
+  cache's scene store (`catbench.sim.store`, as the default env does; `first_reset_store_hits` says how many);
 - env: `steps` calls of `env.step` with a constant action, timed one by one (the resets between episodes are not
   timed); steps/s = steps / summed step time;
 - bare: `steps` decisions of `substeps` x (`mj_kinematics` + `mj_collision`) on the scene compiled with one slot
@@ -61,6 +63,41 @@ def _p90(values: Sequence[float]) -> float:
     return float(np.percentile(values, 90))
 
 
+def _cold_first_resets(bank: Bank, ids: Sequence[str]) -> list[float]:
+    """Seconds of each scene's first reset in an env whose scene cache has no store: compiled from scratch."""
+    env = CATDriveEnv(bank, split=None, scenario_ids=ids, cache=SceneCache())
+    out = []
+    for scenario_id in ids:
+        t0 = time.perf_counter()
+        env.reset(options={"scenario_id": scenario_id})
+        out.append(time.perf_counter() - t0)
+    env.close()
+    return out
+
+
+def _drive(
+    env: CATDriveEnv, scenario_id: str, seed: int, steps: int, act: np.ndarray
+) -> tuple[float, float, float, list[float]]:
+    """One scene: (first reset s, env steps/s, env steps per CPU s, the repeated resets' s)."""
+    options = {"scenario_id": scenario_id}
+    resets = []
+    t0 = time.perf_counter()
+    env.reset(seed=seed, options=options)
+    first = time.perf_counter() - t0
+    elapsed, cpu, done_steps = 0.0, 0.0, 0
+    while done_steps < steps:
+        t0, c0 = time.perf_counter(), time.process_time()
+        _, _, terminated, truncated, _ = env.step(act)
+        elapsed += time.perf_counter() - t0
+        cpu += time.process_time() - c0
+        done_steps += 1
+        if terminated or truncated:
+            t0 = time.perf_counter()
+            env.reset(options=options)
+            resets.append(time.perf_counter() - t0)
+    return first, done_steps / elapsed, done_steps / max(cpu, 1e-9), resets
+
+
 def measure_sim_speed(
     bank: Bank,
     split: str | None = "test",
@@ -69,30 +106,22 @@ def measure_sim_speed(
     action: Sequence[float] = (0.0, 0.0),
     seed: int = 0,
 ) -> dict[str, float | int]:
-    """Median env and bare-MuJoCo decision steps per second over the scenes of `split` (at most `limit`)."""
+    """Median env and bare-MuJoCo decision steps per second over the scenes of `split` (at most `limit`), and the
+    first reset of each scene, compiled from scratch (`cold`) and as the default env meets it (the catbench
+    cache's scene store, which holds the scenes an earlier run compiled)."""
     ids = bank.ids(split)[:limit] if limit is not None else bank.ids(split)
-    env = CATDriveEnv(bank, split=None, scenario_ids=ids, config={"terminate_on_crash": False}, cache=SceneCache())
+    cold = _cold_first_resets(bank, ids)
+    cache = SceneCache(store="default")
+    env = CATDriveEnv(bank, split=None, scenario_ids=ids, config={"terminate_on_crash": False}, cache=cache)
     act = np.asarray(action, np.float32)
     substeps = env.config.sim.substeps
-    env_rates, env_cpu_rates, bare_rates, bare_cpu_rates, first_resets, resets = [], [], [], [], [], []
+    first_resets, env_rates, env_cpu_rates, bare_rates, bare_cpu_rates, resets = [], [], [], [], [], []
     for i, scenario_id in enumerate(ids):
-        options = {"scenario_id": scenario_id}
-        t0 = time.perf_counter()
-        env.reset(seed=seed + i, options=options)
-        first_resets.append(time.perf_counter() - t0)
-        elapsed, cpu, done_steps = 0.0, 0.0, 0
-        while done_steps < steps:
-            t0, c0 = time.perf_counter(), time.process_time()
-            _, _, terminated, truncated, _ = env.step(act)
-            elapsed += time.perf_counter() - t0
-            cpu += time.process_time() - c0
-            done_steps += 1
-            if terminated or truncated:
-                t0 = time.perf_counter()
-                env.reset(options=options)
-                resets.append(time.perf_counter() - t0)
-        env_rates.append(done_steps / elapsed)
-        env_cpu_rates.append(done_steps / max(cpu, 1e-9))
+        first, rate, cpu_rate, scene_resets = _drive(env, scenario_id, seed + i, steps, act)
+        first_resets.append(first)
+        resets += scene_resets
+        env_rates.append(rate)
+        env_cpu_rates.append(cpu_rate)
         ref = one_slot_copy(env.sim)
         bare, bare_cpu = _bare_steps_per_s(ref.model, ref.data, steps, substeps)
         bare_rates.append(bare)
@@ -113,6 +142,9 @@ def measure_sim_speed(
         "bare_mujoco_steps_per_cpu_s": statistics.median(bare_cpu_rates),
         "first_reset_ms_median": 1e3 * statistics.median(first_resets),
         "first_reset_ms_p90": 1e3 * _p90(first_resets),
+        "first_reset_store_hits": cache.store_hits,
+        "first_reset_cold_ms_median": 1e3 * statistics.median(cold),
+        "first_reset_cold_ms_p90": 1e3 * _p90(cold),
         "reset_ms_median": 1e3 * statistics.median(resets) if resets else float("nan"),
         "target_env_steps_per_s": TARGET_ENV_STEPS_PER_S,
         "target_ratio": TARGET_RATIO,

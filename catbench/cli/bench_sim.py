@@ -14,7 +14,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="env steps/s (lidar on, median over scenes) and first-reset times beside bare MuJoCo collision",
         description="Median over the split's scenes of env decision steps per second, and of bare MuJoCo "
         "(substeps x mj_kinematics + mj_collision) on the same scenes compiled with one slot, measured in the same "
-        "process; also the env's first reset of each scene (median, p90).",
+        "process; also the env's first reset of each scene (median, p90), compiled and from the scene store.",
     )
     add_bank(parser)
     add_split(parser)
@@ -42,7 +42,9 @@ def run(args: argparse.Namespace) -> int:
             f"env {record['env_steps_per_s']:.0f} steps/s (lidar {record['lidar_beams']} beams), bare MuJoCo "
             f"{record['bare_mujoco_steps_per_s']:.0f} steps/s ({record['substeps']} substeps), ratio "
             f"{record['ratio']:.3f}; first reset {record['first_reset_ms_median']:.1f} ms (p90 "
-            f"{record['first_reset_ms_p90']:.1f} ms), repeated reset {record['reset_ms_median']:.2f} ms; medians "
+            f"{record['first_reset_ms_p90']:.1f} ms; {record['first_reset_store_hits']} scenes from the scene store), "
+            f"compiled {record['first_reset_cold_ms_median']:.1f} ms (p90 {record['first_reset_cold_ms_p90']:.1f} ms), "
+            f"repeated reset {record['reset_ms_median']:.2f} ms; medians "
             f"over {record['n_scenes']} scenes; targets {record['target_env_steps_per_s']} env steps/s, ratio "
             f"{record['target_ratio']}, first reset {record['target_first_reset_ms']:.0f} ms"
         )

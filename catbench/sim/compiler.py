@@ -58,6 +58,7 @@ from catbench.geometry import (
 )
 from catbench.scenario.types import ROAD_EDGE_TYPES, MapFeatureType, Scenario
 from catbench.sim.route import Route, logged_ego_poses
+from catbench.sim.store import SceneStore, default_store, store_key
 
 GROUP_CURB = 0
 GROUP_AGENT = 1
@@ -377,9 +378,9 @@ def _slot_names(slot: int, slots: int) -> str:
 def _add_bodies(
     spec: mujoco.MjSpec, scenario: Scenario, curbs: np.ndarray, agents: np.ndarray, config: CompilerConfig,
     slots: int,
-) -> bool:  # fmt: skip
+) -> None:  # fmt: skip
     """Curb geoms, then each slot's agents, then each slot's ego (and the egos' contact pairs unless they are
-    free); returns whether the ego is free. With one slot this is the one-slot model, bit for bit."""
+    free). With one slot this is the one-slot model, bit for bit."""
     world = spec.worldbody
     box = mujoco.mjtGeom.mjGEOM_BOX
     half_h = 0.5 * config.curb_height
@@ -416,7 +417,6 @@ def _add_bodies(
                 spec.add_pair(geomname1=f"ego{suffix}", geomname2=f"curb{i}")
             for j in range(len(agents)):
                 spec.add_pair(geomname1=f"ego{suffix}", geomname2=f"agent{j}{suffix}")
-    return free
 
 
 def _geom_owners(model: mujoco.MjModel, agents: np.ndarray, slots: int) -> tuple[np.ndarray, np.ndarray, list[int]]:
@@ -482,12 +482,21 @@ def compile_scene(
     stats["slots"] = float(slots)
     if config.visual:
         _add_visuals(spec, scenario, route_pts, config)
-    free = _add_bodies(spec, scenario, curbs, agents, config, slots)
+    _add_bodies(spec, scenario, curbs, agents, config, slots)
     model = spec.compile()
-    geom_code, geom_slot, ego_bodies = _geom_owners(model, agents, slots)
-    ego_qpos, ego_mocap = _ego_addresses(model, ego_bodies, free)
-    geom_agent = np.where(geom_slot == slots - 1, geom_code, np.where(geom_code == GEOM_CURB, GEOM_CURB, GEOM_OTHER))
     stats["compile_s"] = time.perf_counter() - t0
+    return scene_from_model(model, key, agents, curbs, reach, config, slots, stats)
+
+
+def scene_from_model(
+    model: mujoco.MjModel, key: tuple, agents: np.ndarray, curbs: np.ndarray, reach: float, config: CompilerConfig,
+    slots: int, stats: dict[str, float],
+) -> CompiledScene:  # fmt: skip
+    """The `CompiledScene` of a model compiled (or stored) with these agents, curbs and slots: the maps from
+    its geom ids back to the scenario."""
+    geom_code, geom_slot, ego_bodies = _geom_owners(model, agents, slots)
+    ego_qpos, ego_mocap = _ego_addresses(model, ego_bodies, config.ego_variant == "free")
+    geom_agent = np.where(geom_slot == slots - 1, geom_code, np.where(geom_code == GEOM_CURB, GEOM_CURB, GEOM_OTHER))
     return CompiledScene(
         model=model,
         key=key,
@@ -530,16 +539,20 @@ def content_hash(scenario: Scenario) -> str:
 
 class SceneCache:
     """LRU cache of compiled scenes keyed by scenario id, content hash, route and compiler configs, reach and the
-    set of agents in the model.
+    set of agents in the model, optionally in front of a `SceneStore` on disk ("default": the one in the catbench
+    cache), which serves the scenes other processes compiled. `DEFAULT_CACHE` has the default store; a cache made
+    without one compiles every scene it has not seen.
 
     Compiled models are immutable in use, so one cache can serve every env in a process.
     """
 
-    def __init__(self, maxsize: int = 512):
+    def __init__(self, maxsize: int = 512, store: SceneStore | str | None = None):
         self.maxsize = maxsize
+        self.store = store
         self._items: OrderedDict[tuple, CompiledScene] = OrderedDict()
         self.hits = 0
         self.misses = 0
+        self.store_hits = 0
 
     def __len__(self) -> int:
         return len(self._items)
@@ -564,12 +577,34 @@ class SceneCache:
             self._items.move_to_end(key)
             return scene
         self.misses += 1
-        scene = compile_scene(scenario, route, reach, agents, config, substeps, timestep, key)
+        scene = self._stored(key, agents, config, reach, substeps)
+        if scene is None:
+            scene = compile_scene(scenario, route, reach, agents, config, substeps, timestep, key)
+            scene.stats["stored"] = 0.0
+            if self.store is not None:
+                self._store().save(store_key(key[1:]), scene.model, scene.curb_segments, scene.stats)
         self._items[key] = scene
         while len(self._items) > self.maxsize:
             self._items.popitem(last=False)
         return scene
 
+    def _store(self) -> SceneStore:
+        # The default store is looked up at each use, so that it follows $CATBENCH_CACHE.
+        return default_store() if self.store == "default" else self.store
 
-DEFAULT_CACHE = SceneCache()
-"""The process-wide cache every env uses unless given its own."""
+    def _stored(
+        self, key: tuple, agents: np.ndarray, config: CompilerConfig, reach: float, substeps: int
+    ) -> CompiledScene | None:
+        if self.store is None:
+            return None
+        hit = self._store().load(store_key(key[1:]))
+        if hit is None:
+            return None
+        self.store_hits += 1
+        model, curbs, stats = hit
+        slots = substeps if config.batch_substeps else 1
+        return scene_from_model(model, key, agents, curbs, reach, config, slots, {**stats, "stored": 1.0})
+
+
+DEFAULT_CACHE = SceneCache(store="default")
+"""The process-wide cache every env uses unless given its own (with the scene store of the catbench cache)."""
