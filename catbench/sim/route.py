@@ -88,6 +88,7 @@ class Route:
         object.__setattr__(self, "_len", length)
         object.__setattr__(self, "_heading", np.arctan2(seg[:, 1], seg[:, 0]).tolist())
         object.__setattr__(self, "_s_list", self.s.tolist())
+        object.__setattr__(self, "_window", (self.config.spacing, self.config.window_back, self.config.window_ahead))
         object.__setattr__(self, "_x_list", self.points[:, 0].tolist())
         object.__setattr__(self, "_y_list", self.points[:, 1].tolist())
 
@@ -104,9 +105,9 @@ class Route:
             return self._project(x, y, 0, n)
         # Points are `spacing` apart up to the path's end, so the window's indices follow from s directly (one
         # segment of slack on either side covers the shorter segment at the end of the path).
-        step = self.config.spacing
-        lo = min(max(int((s_hint - self.config.window_back) / step) - 1, 0), n - 1)
-        hi = min(max(int((s_hint + self.config.window_ahead) / step) + 2, lo + 1), n)
+        step, back, ahead = self._window
+        lo = min(max(int((s_hint - back) / step) - 1, 0), n - 1)
+        hi = min(max(int((s_hint + ahead) / step) + 2, lo + 1), n)
         proj = self._project(x, y, lo, hi)
         if (lo > 0 and proj.s <= self._s_list[lo]) or (hi < n and proj.s >= self._s_list[hi]):
             return self._project(x, y, 0, n)
@@ -115,12 +116,12 @@ class Route:
     def _project(self, x: float, y: float, lo: int, hi: int) -> Projection:
         local = (complex(x, y) - self._start[lo:hi]) * self._dir_conj[lo:hi]  # in each segment's frame
         t = np.minimum(np.maximum(local.real, 0.0), self._len[lo:hi])
-        i = int(np.abs(local - t).argmin())
-        along, across = local[i].real, local[i].imag
-        dist = math.hypot(along - t[i], across)
+        local.real -= t  # the offset from each segment's closest point (in place: no complex copy of t)
+        i = int(np.abs(local).argmin())
+        offset = local[i]
         return Projection(
             s=self._s_list[lo + i] + float(t[i]),
-            lateral=math.copysign(dist, across),
+            lateral=math.copysign(math.hypot(offset.real, offset.imag), offset.imag),
             heading=self._heading[lo + i],
         )
 
