@@ -11,6 +11,9 @@ def test_sim_speed_record(synthetic_bank):
     record = measure_sim_speed(synthetic_bank, "test", steps=20, limit=2)
     assert {"env_steps_per_s", "bare_mujoco_steps_per_s", "ratio", "n_scenes", "substeps"} <= set(record)
     assert 0 < record["first_reset_ms_median"] <= record["first_reset_ms_p90"]
+    assert 0 < record["first_reset_cold_ms_median"] <= record["first_reset_cold_ms_p90"]
+    again = measure_sim_speed(synthetic_bank, "test", steps=5, limit=2)
+    assert again["first_reset_store_hits"] == 2  # the first measurement stored both scenes (if no test had)
     assert record["n_scenes"] == 2 and record["substeps"] == 5 and record["lidar_beams"] == 72
     assert record["env_steps_per_s"] > 0 and record["bare_mujoco_steps_per_s"] > 0
     assert record["ratio"] == record["env_steps_per_s"] / record["bare_mujoco_steps_per_s"]
