@@ -11,7 +11,7 @@ and settings, and a contrast is a `difference` when the adjusted p-value is belo
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,9 @@ CONTRAST_METRICS = {"crash_rate": "crash", "route_completion": "route_completion
 ALPHA = 0.05
 ATTACK_RATES = ("attack_landed_rate", "crash_rate_landed", "crash_rate_fallback")
 ANALYSIS_SEED = 0
+GROWTH_CONTRAST = ("closed_loop", "replay")
+GROWTH_EARLY_END = 150_000
+"""The longer runs are read at their end and at the committed protocol's length (README, pre-registered)."""
 EVAL_EPISODES_DIR = "evals"
 """Per run, `evals/step_<step>.csv.gz`: every evaluation's per-episode rows (`catbench.bench.evaluate`'s columns)."""
 
@@ -105,21 +108,37 @@ def attack_figures(rows_by_seed: Mapping[int, Any]) -> dict[str, Any]:
     return out
 
 
-def analyse(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final_step: int) -> dict[str, Any]:
-    """{"pipelines": {name: {"evals_with_rows", "attack", "bootstrap_ci95"}}, "contrasts": ...} from the runs' rows;
-    runs without rows are left out (and listed under `without_rows`)."""
+Rows = dict[str, dict[int, Any]]
+"""Episode rows per pipeline and seed."""
+
+
+def _window_rows(runs: Sequence[Mapping[str, Any]], out: Path, pick: Callable[[list[int]], list[int]],
+                 final_step: int) -> tuple[Rows, dict[str, dict[str, int]], list[str]]:  # fmt: skip
+    """(rows per pipeline and seed, evaluations with rows per run, runs without rows) of the evaluations `pick`
+    chooses from each run's sorted evaluation steps."""
     rows: dict[str, dict[int, Any]] = {}
     evals_with_rows: dict[str, dict[str, int]] = {}
     without = []
     for run in sorted(runs, key=lambda r: (r["pipeline"], r["seed"])):
-        steps = sorted(e["step"] for e in run["evals"])[-last_evals:]
+        steps = pick(sorted(e["step"] for e in run["evals"]))
         frame, n = run_rows(out / "runs" / run_name(run["pipeline"], run["seed"]), steps, final_step)
         if frame is None:
             without.append(run_name(run["pipeline"], run["seed"]))
             continue
         rows.setdefault(run["pipeline"], {})[int(run["seed"])] = frame
         evals_with_rows.setdefault(run["pipeline"], {})[str(run["seed"])] = n
-    scenes = sorted({s for by_seed in rows.values() for f in by_seed.values() for s in f["scenario_id"]})
+    return rows, evals_with_rows, without
+
+
+def _scenes(rows: Mapping[str, Mapping[int, Any]]) -> list[str]:
+    return sorted({s for by_seed in rows.values() for f in by_seed.values() for s in f["scenario_id"]})
+
+
+def analyse(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final_step: int) -> dict[str, Any]:
+    """{"pipelines": {name: {"evals_with_rows", "attack", "bootstrap_ci95"}}, "contrasts": ...} from the runs' rows;
+    runs without rows are left out (and listed under `without_rows`)."""
+    rows, evals_with_rows, without = _window_rows(runs, out, lambda steps: steps[-last_evals:], final_step)
+    scenes = _scenes(rows)
     pipelines = {}
     for name, by_seed in rows.items():
         rng = np.random.default_rng(np.random.SeedSequence(ANALYSIS_SEED, spawn_key=(len(name),)))
@@ -127,12 +146,58 @@ def analyse(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final
             "evals_with_rows": evals_with_rows[name],
             "attack": attack_figures(by_seed),
             "bootstrap_ci95": {
-                s: {m: stratified_bootstrap_ci(scene_matrix(by_seed, s, c, scenes), rng)
-                    for m, c in CONTRAST_METRICS.items()}
+                s: {
+                    m: stratified_bootstrap_ci(scene_matrix(by_seed, s, c, scenes), rng)
+                    for m, c in CONTRAST_METRICS.items()
+                }
                 for s in ("log_replay", "safety_critical")
             },  # fmt: skip
         }
     return {"pipelines": pipelines, "contrasts": contrasts(rows, scenes), "without_rows": without}
+
+
+def gap_growth(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final_step: int,
+               early_end: int = GROWTH_EARLY_END) -> dict[str, Any] | None:  # fmt: skip
+    """The README's reading of the longer runs: closed-loop − replay (crash rate, points) on the last `last_evals`
+    evaluations ("late"), on the `last_evals` evaluations up to `early_end` ("early"), and "growth", each (seed,
+    scene) pair's late minus early difference, with the two-way bootstrap; None without both pipelines' rows."""
+    a, b = GROWTH_CONTRAST
+    late, _, _ = _window_rows(runs, out, lambda steps: steps[-last_evals:], final_step)
+    early, _, _ = _window_rows(runs, out, lambda st: [s for s in st if s <= early_end][-last_evals:], final_step)
+    if not all(p in w for p in (a, b) for w in (late, early)):
+        return None
+    seeds = sorted(set(late[a]) & set(late[b]) & set(early[a]) & set(early[b]))
+    scenes = _scenes({p: w[p] for w in (late, early) for p in (a, b)})
+    result: dict[str, Any] = {"a": a, "b": b, "seeds": seeds, "early_end": early_end, "last_evals": last_evals}
+    for setting in ("log_replay", "safety_critical"):
+        m = {(w, p): scene_matrix({s: rows[p][s] for s in seeds}, setting, "crash", scenes)
+             for w, rows in (("late", late), ("early", early)) for p in (a, b)}  # fmt: skip
+        rng = np.random.default_rng(np.random.SeedSequence(ANALYSIS_SEED))
+        result[setting] = {
+            "late": paired_contrast(m["late", a], m["late", b], rng),
+            "early": paired_contrast(m["early", a], m["early", b], rng),
+            "growth": paired_contrast(m["late", a] - m["late", b], m["early", a] - m["early", b], rng),
+        }
+    return result
+
+
+def growth_markdown(growth: Mapping[str, Any]) -> list[str]:
+    """The gap-growth table under the longer runs' Table 2."""
+    lines = [
+        f"Closed-loop − replay, crash rate (points, paired by seed and scene; seeds {growth['seeds']}): on the last "
+        f"{growth['last_evals']} evaluations (late), on the {growth['last_evals']} up to {growth['early_end']} steps "
+        "(early), and late − early (growth); two-way bootstrap 95 % intervals.",
+        "",
+        "| Setting | Early [95 % CI] | Late [95 % CI] | Growth [95 % CI] | p (growth) | p flip seeds (growth) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for setting in ("log_replay", "safety_critical"):
+        g = growth[setting]
+        cells = [f"{_points(g[k]['difference'])} [{_points(g[k]['ci95'][0])}, {_points(g[k]['ci95'][1])}]"
+                 for k in ("early", "late", "growth")]  # fmt: skip
+        p, flip = _p(g["growth"]["p_value"]), _p(g["growth"]["p_sign_flip_seeds"])
+        lines.append(f"| {setting.replace('_', ' ')} | {' | '.join(cells)} | {p} | {flip} |")
+    return lines
 
 
 def contrasts(rows: Mapping[str, Mapping[int, Any]], scenes: Sequence[str]) -> dict[str, Any]:

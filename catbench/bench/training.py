@@ -35,7 +35,16 @@ from typing import Any
 import numpy as np
 
 from catbench.bench.stats import seed_spread
-from catbench.bench.table2 import analyse, attack_markdown, contrasts_markdown, eval_episodes_path, run_name
+from catbench.bench.table2 import (
+    GROWTH_EARLY_END,
+    analyse,
+    attack_markdown,
+    contrasts_markdown,
+    eval_episodes_path,
+    gap_growth,
+    growth_markdown,
+    run_name,
+)
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
 
@@ -383,6 +392,8 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
             pipelines[name].update(extra)
         summary["contrasts"] = analysis["contrasts"]
         summary["runs_without_episode_rows"] = analysis["without_rows"]
+        if config.steps > GROWTH_EARLY_END:
+            summary["growth"] = gap_growth(runs, Path(out), LAST_EVALS, config.steps)
     summary["eval"] = {"split": config.eval_split, "limit": config.eval_limit, "last_evals": LAST_EVALS}
     summary["training"] = {"update": config.update, "loop": config.loop, "workers": config.workers,
                            "executor": config.executor}  # fmt: skip
@@ -429,6 +440,8 @@ def table_markdown(summary: Mapping[str, Any]) -> str:
         lines += ["", *attack_markdown({k: p for k, p in summary["pipelines"].items() if "attack" in p})]
     if any(summary.get("contrasts", {}).values()):
         lines += ["", *contrasts_markdown(summary["contrasts"])]
+    if summary.get("growth"):
+        lines += ["", *growth_markdown(summary["growth"])]
     if summary.get("missing_runs"):
         lines += ["", f"Not finished (left out): {', '.join(summary['missing_runs'])}."]
     return "\n".join(lines) + "\n"
