@@ -21,6 +21,11 @@ from catbench.scenario.types import ScenarioError
 MIN_IDENTICAL = 0.99
 """The share of a re-run's episodes that must be identical for it to agree (`catbench.leaderboard.verify`)."""
 FLOAT_TOLERANCE = 1e-5
+DRIFT_TOLERANCE = 0.01
+"""An episode whose discrete outcomes (crash, success, flags, counts, ids) all agree and whose floats differ by at most
+DRIFT_TOLERANCE * max(1, |value|) drifted, not differed: a closed-loop episode accumulates a CPU's last-bit float
+differences (a policy trained on an AMD EPYC re-run on an Intel Xeon: route completion 0.698446 -> 0.697812 with
+every outcome equal). Drifted episodes count as agreeing and are listed apart."""
 """Two episode floats are the same within FLOAT_TOLERANCE * max(1, |value|): `episodes.csv` keeps 6 significant
 digits and CPUs differ in the last one (route completion 0.951215 on an AMD EPYC, 0.951216 on an Intel Xeon; speed
 ratio 1.31348 and 1.31347)."""
@@ -112,6 +117,8 @@ class VerifyReport:
     skipped: list[str] = field(default_factory=list)
     """What was not re-run or compared, and why (a seed whose policy file is not shipped; realism figures pooled
     over the split on a partial re-run)."""
+    drifted: list[str] = field(default_factory=list)
+    """Episodes that agree in every discrete outcome, their floats within `DRIFT_TOLERANCE` (counted identical)."""
 
     @property
     def agrees(self) -> bool:
@@ -123,6 +130,7 @@ class VerifyReport:
                  f"({100 * self.n_identical / max(self.n_episodes, 1):.1f} %; needed {100 * MIN_IDENTICAL:.0f} %), "
                  f"re-run in {self.elapsed_s:.1f} s"]  # fmt: skip
         lines += [f"  skipped: {s}" for s in self.skipped]
+        lines += [f"  drifts (float only, counted identical): {d}" for d in self.drifted]
         lines += [f"  differs: {d}" for d in self.differing]
         for a in self.aggregates:
             mark = "inside" if a.inside else "OUTSIDE"
@@ -132,25 +140,30 @@ class VerifyReport:
         return "\n".join(lines) + "\n"
 
 
-def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, float) and isinstance(b, float) and abs(a - b) <= FLOAT_TOLERANCE * max(1.0, abs(a), abs(b)):
+def _same(a: Any, b: Any, tolerance: float = FLOAT_TOLERANCE) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and abs(a - b) <= tolerance * max(1.0, abs(a), abs(b)):
         return True
     return bool(a == b) or (pd.isna(a) and pd.isna(b))
 
 
-def compare(claimed: pd.DataFrame, rerun: pd.DataFrame, keys: Sequence[str], fields: Sequence[str]) -> list[str]:
-    """One line per episode whose outcome fields differ (or that one side lacks)."""
+def compare(claimed: pd.DataFrame, rerun: pd.DataFrame, keys: Sequence[str],
+            fields: Sequence[str]) -> tuple[list[str], list[str]]:  # fmt: skip
+    """(one line per episode whose outcome fields differ or that one side lacks, one line per episode that only
+    drifted: every differing field a float within `DRIFT_TOLERANCE`)."""
     joined = claimed.merge(rerun, on=list(keys), how="outer", suffixes=("", "_rerun"), indicator=True)
-    out = []
+    differing, drifted = [], []
     for _, row in joined.iterrows():
         where = "/".join(str(row[k]) for k in keys)
         if row["_merge"] != "both":
-            out.append(f"{where}: only in the {'submission' if row['_merge'] == 'left_only' else 're-run'}")
+            differing.append(f"{where}: only in the {'submission' if row['_merge'] == 'left_only' else 're-run'}")
             continue
-        diffs = [f"{f} {row[f]!r} -> {row[f + '_rerun']!r}" for f in fields if not _same(row[f], row[f + "_rerun"])]
-        if diffs:
-            out.append(f"{where}: " + ", ".join(diffs))
-    return out
+        fields_off = [f for f in fields if not _same(row[f], row[f + "_rerun"])]
+        if not fields_off:
+            continue
+        line = f"{where}: " + ", ".join(f"{f} {row[f]!r} -> {row[f + '_rerun']!r}" for f in fields_off)
+        drift = all(_same(row[f], row[f + "_rerun"], DRIFT_TOLERANCE) for f in fields_off)
+        (drifted if drift else differing).append(line)
+    return differing, drifted
 
 
 def rate_check(name: str, claimed: pd.Series, rerun: pd.Series) -> AggregateCheck:

@@ -57,6 +57,19 @@ def _relative(path: str) -> str:
     return str(resolved.relative_to(checkout)) if resolved.is_relative_to(checkout) else str(path)
 
 
+def _policy_file(results: Path, summary: Mapping[str, Any]) -> dict[str, Any]:
+    """The entry's file for one seed: the actor-only export beside the run's record (`leaderboard export-actor`,
+    its `actor.json` naming the evaluated policy's sha256) when there is one, else the evaluated policy where it
+    lies inside the checkout; else no path (the seed cannot be re-run from the repository, and `verify` says so)."""
+    record = Path(results).parent / "actor.json"
+    if record.is_file():
+        actor = read_json(record)
+        if actor.get("source_sha256") == summary["policy_sha256"] and (record.parent / actor["actor"]).is_file():
+            return {"path": _relative(str(record.parent / actor["actor"])), "sha256": actor["actor_sha256"]}
+    path = _relative(summary["policy"])
+    return {"path": None if Path(path).is_absolute() else path, "sha256": summary["policy_sha256"]}
+
+
 def _episodes(results: Path, seed: int) -> pd.DataFrame:
     table = load_episodes(results)
     if set(table["seed"]) != {seed}:
@@ -83,9 +96,9 @@ def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, A
         params: dict[str, Any] = {"agent": first["agent"]}
         artifacts = {"path": None, "url": None, "sha256": None, "weights_sha256": agent_weights(first["agent"])}
     else:
-        files = {str(s["seed"]): {"path": _relative(s["policy"]), "sha256": s["policy_sha256"]} for s in summaries}
+        files = {str(s["seed"]): _policy_file(r, s) for r, s in zip(results, summaries, strict=True)}
         params = {"policy_files": files}
-        artifacts = {"path": files[str(seeds[0])]["path"], "url": None, "sha256": first["policy_sha256"],
+        artifacts = {"path": files[str(seeds[0])]["path"], "url": None, "sha256": files[str(seeds[0])]["sha256"],
                      "weights_sha256": {}}
     record = {
         "schema_version": SCHEMA_VERSION,
@@ -180,7 +193,7 @@ def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Pa
     claimed = aggregate.frame(sub.episodes)
     scenes = set(bank.ids(sub.benchmark.split)[: limit or None])
     claimed = claimed[claimed["scenario_id"].isin(scenes) & claimed["seed"].isin(set(agents))]
-    differing = compare(claimed, rerun, ("scenario_id", "seed", "setting"), aggregate.POLICY_OUTCOMES)
+    differing, drifted = compare(claimed, rerun, ("scenario_id", "seed", "setting"), aggregate.POLICY_OUTCOMES)
     checks = [
         rate_check(f"{name} ({setting})", claimed.loc[claimed["setting"] == setting, column],
                     rerun.loc[rerun["setting"] == setting, column])
@@ -188,4 +201,4 @@ def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Pa
     ]  # fmt: skip
     n = max(len(claimed), len(rerun))
     return VerifyReport(file, n, n - len(differing), differing, checks, time.perf_counter() - started,
-                        seeds=list(agents), skipped=skipped)  # fmt: skip
+                        seeds=list(agents), skipped=skipped, drifted=drifted)  # fmt: skip

@@ -4,7 +4,8 @@ catbench's episodes are deterministic on a CPU (seeds from `SeedSequence`, one t
 submission's seeds should give the same episodes. Across CPUs a float difference can flip a borderline episode
 (measured: 1 of the 2,940 Table-1 episodes differed between two machines), so a re-run *agrees* when
 - at least 99 % of its episodes are identical in every outcome field (`aggregate.GENERATOR_OUTCOMES`; wall times
-  are not outcomes), and
+  are not outcomes; an episode whose discrete outcomes all agree and whose floats drifted by at most
+  `DRIFT_TOLERANCE` counts as identical and is listed apart), and
 - every binary aggregate of the re-run (per agent: attack success, adversary crash and, in an entry with realism,
   the adversary's crashes with other traffic; the plans' feasible and off-road rates) lies inside the submission's
   own Wilson 95 % interval over the same episodes, and
@@ -134,7 +135,7 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
     claimed = claimed[claimed["scenario_id"].isin(set(bank.ids(sub.benchmark.split)[: limit or None]))]
     measured = sub.metrics.realism is not None
     outcomes = aggregate.GENERATOR_OUTCOMES + (REALISM_FIELDS if measured else ())
-    differing = compare(claimed, rerun, ("scenario_id", "agent", "seed"), outcomes)
+    differing, drifted = compare(claimed, rerun, ("scenario_id", "agent", "seed"), outcomes)
     columns = ("attack_success", "adversary_crash") + (("adv_other_crash",) if measured else ())
     checks = [rate_check(f"{column} ({agent})", claimed.loc[claimed["agent"] == agent, column],
                           rerun.loc[rerun["agent"] == agent, column])
@@ -148,7 +149,7 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
         skipped.append(f"realism scores, likelihoods and W1: pooled over the split, compared only by a re-run of all "
                        f"{sub.benchmark.n_scenarios} scenes")  # fmt: skip
     n = max(len(claimed), len(rerun))
-    return VerifyReport(Path(), n, n - len(differing), differing, checks, elapsed, skipped=skipped)
+    return VerifyReport(Path(), n, n - len(differing), differing, checks, elapsed, skipped=skipped, drifted=drifted)
 
 
 def _checkout_dirty() -> bool:

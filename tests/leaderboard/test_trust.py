@@ -77,7 +77,7 @@ def test_episode_rows_must_agree_with_each_other(synthetic, tmp_path):
     ("assets/agents/pretrained/policy.zip", "has sha256 2a2f832aa989…"),
 ])  # fmt: skip
 def test_policy_paths_stay_in_the_repository_and_exist(path, message, tmp_path):
-    data = _entry("table2-closed_loop")
+    data = {**_entry("table2-closed_loop"), "status": "self-reported", "verification": None}  # edited: unverified
     data["method"]["parameters"]["policy_files"]["1"]["path"] = path
     problems = _problems(data, tmp_path, None)
     assert len(problems) == 1 and problems[0].startswith("$.method.parameters.policy_files.1.path: ")
@@ -135,7 +135,7 @@ def test_verify_names_the_seeds_it_cannot_rerun():
 
     sub = SUBMISSION.validate_json(json.dumps(_entry("table2-closed_loop")))
     agents, skipped = _agents(sub)
-    assert list(agents) == [0] and [s.split(":")[0] for s in skipped] == ["seed 1", "seed 2"]
+    assert list(agents) == [0, 3, 4] and [s.split(":")[0] for s in skipped] == ["seed 1", "seed 2"]
     assert all("is not shipped" in s for s in skipped)
 
 
@@ -149,8 +149,8 @@ def test_submit_validates_and_refuses_to_overwrite(tmp_path, capsys):
     with pytest.raises(ScenarioError, match="exists .*--force"):
         _write_checked(sub, tmp_path, banks, force=False)
     assert _write_checked(sub, tmp_path, banks, force=True).read_text() == dump(sub)
-    bad = sub.model_copy(update={"seeds": [0, 1, 2, 3]})
-    with pytest.raises(ScenarioError, match=r"would not validate:\n.*policy_files: no entry for seed 3"):
+    bad = sub.model_copy(update={"seeds": [0, 1, 2, 3, 4, 5]})
+    with pytest.raises(ScenarioError, match=r"would not validate:\n.*policy_files: no entry for seed 5"):
         _write_checked(bad, tmp_path / "new", banks, force=False)
     assert not (tmp_path / "new").exists()
 
