@@ -98,7 +98,8 @@ def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, A
     else:
         files = {str(s["seed"]): _policy_file(r, s) for r, s in zip(results, summaries, strict=True)}
         params = {"policy_files": files}
-        artifacts = {"path": files[str(seeds[0])]["path"], "url": None, "sha256": files[str(seeds[0])]["sha256"],
+        shown = next((files[str(k)] for k in seeds if files[str(k)]["path"] is not None), files[str(seeds[0])])
+        artifacts = {"path": shown["path"], "url": None, "sha256": shown["sha256"],
                      "weights_sha256": {}}
     record = {
         "schema_version": SCHEMA_VERSION,
