@@ -35,7 +35,12 @@ for file in leaderboard/submissions/*/*.json; do
     fi
     lb verify "$file" "${bank[@]}" --write || echo "$file: not verified (see above)"
 done
-# The cross matrix is on the synthetic bank (named first), the WOMD bank named so that its entries validate.
-synthetic="$(python -c 'from catbench.scenario.default import synthetic_bank; print(synthetic_bank(True).bank.path)')"
-lb cross --limit 2 --bank "$synthetic" "${banks[@]}"
+# The cross matrix: with WOMD_BANK on its first 20 test scenes (6 generators x 6 policies, about 15 min on two
+# cores), else on the synthetic bank's first 2 (named first, the other banks named so that their entries validate).
+if [[ $# -ge 1 ]]; then
+    lb cross --limit 20 --bank "$1"
+else
+    synthetic="$(python -c 'from catbench.scenario.default import synthetic_bank; print(synthetic_bank(True).bank.path)')"
+    lb cross --limit 2 --bank "$synthetic"
+fi
 lb render "${banks[@]}"
