@@ -116,10 +116,13 @@ def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"
 
 
 def realism_cost(provenance) -> str:
-    """The realism pass's seconds against this invocation's wall time (the budget: under 10 %)."""
+    """The realism pass's seconds against this invocation's wall time (the budget: under 10 %): the workers' share
+    ran on `workers` processes at once, so it costs the run its seconds / workers; the rest ran alone."""
     parts = provenance.get("realism_s", {})
     total, wall = sum(parts.values()), provenance.get("elapsed_s_this_invocation") or 0.0
-    ratio = f", {100 * total / wall:.1f} % of the run's {wall:.1f} s" if wall else ""
+    workers = max(int(provenance.get("workers") or 1), 1)
+    cost = parts.get("episodes", 0.0) / workers + sum(v for k, v in parts.items() if k != "episodes")
+    ratio = f", {100 * cost / wall:.1f} % of the run's {wall:.1f} s wall time ({workers} workers)" if wall else ""
     detail = ", ".join(f"{k} {v:.2f} s" for k, v in parts.items())
     return f"\nrealism pass: {total:.2f} s ({detail}){ratio}"
 
