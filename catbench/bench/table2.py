@@ -237,9 +237,10 @@ def _p(x: float) -> str:
 
 def contrasts_markdown(contrasts_: Mapping[str, Any]) -> list[str]:
     """The contrasts as markdown lines (crash rate, points; the README's pre-registered analysis)."""
+    n_tests = sum(len(by_setting) for by_setting in contrasts_.values())
     lines = [
         "Pre-registered contrasts (crash rate, A − B in points, paired by seed and scene; 95 % interval and p from a "
-        "two-way seed × scene bootstrap; Holm over the 8 tests; sign-flip tests over scenes and over seeds):",
+        f"two-way seed × scene bootstrap; Holm over the {n_tests} tests; sign-flip tests over scenes and over seeds):",
         "",
         "| Setting | Contrast | Difference | 95 % CI | Relative | p | p (Holm) | p flip scenes | p flip seeds "
         "| Per seed | Route completion | Reading |",

@@ -59,15 +59,17 @@ def _relative(path: str) -> str:
 
 def _policy_file(results: Path, summary: Mapping[str, Any]) -> dict[str, Any]:
     """The entry's file for one seed: the actor-only export beside the run's record (`leaderboard export-actor`,
-    its `actor.json` naming the evaluated policy's sha256) when there is one, else the evaluated policy where it
-    lies inside the checkout; else no path (the seed cannot be re-run from the repository, and `verify` says so)."""
+    its `actor.json` naming the evaluated policy's sha256) when there is one, else the evaluated policy's path (one
+    outside the checkout is refused by `validate`: export its actor beside the record); no path where that file no
+    longer exists (the seed cannot be re-run, and `verify` says so)."""
     record = Path(results).parent / "actor.json"
     if record.is_file():
         actor = read_json(record)
         if actor.get("source_sha256") == summary["policy_sha256"] and (record.parent / actor["actor"]).is_file():
             return {"path": _relative(str(record.parent / actor["actor"])), "sha256": actor["actor_sha256"]}
     path = _relative(summary["policy"])
-    return {"path": None if Path(path).is_absolute() else path, "sha256": summary["policy_sha256"]}
+    lost = Path(path).is_absolute() and not Path(path).is_file()  # kept outside the checkout: `validate` refuses it
+    return {"path": None if lost else path, "sha256": summary["policy_sha256"]}
 
 
 def _episodes(results: Path, seed: int) -> pd.DataFrame:
