@@ -230,7 +230,7 @@ def near_pairs(points: np.ndarray, segments: np.ndarray, slack: float = 1e-3) ->
     from scipy.spatial import cKDTree
 
     samples, owner = resample_segments(segments, NEAR_SPACING)
-    tree = cKDTree(samples)
+    tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)  # built per call: build speed over query speed
     r0, _ = tree.query(points, k=1)
     groups = tree.query_ball_point(points, r0 + 0.5 * NEAR_SPACING + slack)
     counts = np.array([len(g) for g in groups], np.int64)

@@ -100,7 +100,7 @@ class RoadSide:
 
         seg = np.asarray(segments, np.float64).reshape(-1, 2, 2)
         self.pieces = split_segments(seg, self.PIECE) if len(seg) else seg
-        self._tree = cKDTree(self.pieces.mean(axis=1)) if len(seg) else None
+        self._tree = cKDTree(self.pieces.mean(axis=1), balanced_tree=False, compact_nodes=False) if len(seg) else None
 
     def beyond_edge(self, points: np.ndarray) -> np.ndarray:
         """[N] bool, as `beyond_edge(points, segments)`."""

@@ -329,7 +329,7 @@ class EdgeClearance:
     def __init__(self, segments: np.ndarray, spacing: float):
         pts, _ = resample_segments(np.asarray(segments, np.float64).reshape(-1, 2, 2), spacing)
         self.spacing = spacing
-        self._tree = cKDTree(pts) if len(pts) else None
+        self._tree = cKDTree(pts, balanced_tree=False, compact_nodes=False) if len(pts) else None
 
     def violations(self, path: np.ndarray, clearance: float) -> int:
         """Samples of the polyline [K, 2] (every `spacing` m) closer than `clearance` to a road edge."""
