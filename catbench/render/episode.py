@@ -296,8 +296,7 @@ def render_episode(
     """Render the episode of `spec` to `out` (.mp4, or .gif); `side`: the logged episode on the left, the
     generated one on the right, both under one camera. Writes `out` with a `.json` sidecar (what, outcome,
     timings, provenance) beside it."""
-    import torch
-
+    from catbench.bench.protocol import one_torch_thread
     from catbench.env.drive import CATDriveEnv
 
     config = (config or RenderConfig()).validate()
@@ -309,23 +308,21 @@ def render_episode(
         raise ValueError("--side-by-side needs a generator: the logged scene is put next to the generated one")
     scenario = bank.load(spec.scenario_id)
     agent = load_agent(spec.agent)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as the benchmark's workers: the same arithmetic, the same episodes
     env = CATDriveEnv(bank, split=None, config=dict(spec.drive) or None, ego_control=agent.ego_control,
                       scenario_ids=[spec.scenario_id])  # fmt: skip
     try:
-        logged, generated = episode_traffic(env, agent, scenario, spec)
-        shown = [logged, generated] if side else [generated or logged]
-        bar = _bar(progress, len(shown))
-        start = time.perf_counter()
-        panels = [record(env, agent, scenario, t, config, make_camera(config, layout, scenario, shown), layout, bar)
-                  for t in shown]  # fmt: skip
-        render_s = time.perf_counter() - start
+        with one_torch_thread():  # as the benchmark's workers: the same arithmetic, the same episodes
+            logged, generated = episode_traffic(env, agent, scenario, spec)
+            shown = [logged, generated] if side else [generated or logged]
+            bar = _bar(progress, len(shown))
+            start = time.perf_counter()
+            panels = [record(env, agent, scenario, t, config, make_camera(config, layout, scenario, shown), layout,
+                             bar) for t in shown]  # fmt: skip
+            render_s = time.perf_counter() - start
         if bar is not None:
             bar.close()
     finally:
         env.close()
-        torch.set_num_threads(threads)
     return _write(bank, spec, scenario, panels, config, layout, Path(out), render_s)
 
 
