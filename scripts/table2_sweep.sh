@@ -3,10 +3,12 @@
 #
 #   bash scripts/table2_sweep.sh run WOMD_BANK [OUT]        Table 2: 4 pipelines x seeds 0-4, --protocol cpu (150k)
 #   bash scripts/table2_sweep.sh run-long WOMD_BANK [OUT]   the longer runs: replay, closed_loop x seeds 0-1, cpu-long
-#   bash scripts/table2_sweep.sh collect[-long] WOMD_BANK [OUT]   commit-ready results of the runs finished so far
+#   bash scripts/table2_sweep.sh run-release WOMD_BANK [OUT]   the release's training loop (--loop release):
+#                                                           replay, closed_loop x seeds 0-2, --protocol cpu (150k)
+#   bash scripts/table2_sweep.sh collect[-long|-release] WOMD_BANK [OUT]   commit-ready results of the runs finished
 #
 # run trains the runs not finished yet (resumable; hours). OUT (default ${CATBENCH_CACHE:-~/.cache/catbench}/
-# sweeps/table2 or .../table2_long) is the working folder, outside the work tree. A finished run's record (done.json:
+# sweeps/table2, .../table2_long or .../table2_release) is the working folder, outside the work tree. A finished run's record (done.json:
 # metadata and every evaluation's summary; evals/: every evaluation's episodes; eval/: its final evaluation) is all
 # the sweep needs of it, so `run` first copies the committed records of leaderboard/results/<table>/runs/ into OUT:
 # on a new machine only the unfinished runs train. `collect` writes summary.json, table.md and curves.png of the
@@ -14,19 +16,21 @@
 # checkpoints) into leaderboard/results/<table>/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: table2_sweep.sh run|collect|run-long|collect-long WOMD_BANK [OUT]"
+usage="usage: table2_sweep.sh run|collect|run-long|collect-long|run-release|collect-release WOMD_BANK [OUT]"
 mode="${1:?$usage}"
 bank="${2:?$usage}"
+loop=paper
 case "$mode" in
 *-long) table=table2_long; pipelines=replay,closed_loop; seeds="${SEEDS:-0,1}"; protocol=cpu-long ;;
+*-release) table=table2_release; pipelines=replay,closed_loop; seeds="${SEEDS:-0,1,2}"; protocol=cpu; loop=release ;;
 *) table=table2; pipelines=replay,rule,open_loop,closed_loop; seeds="${SEEDS:-0,1,2,3,4}"; protocol=cpu ;;
 esac
 out="${3:-${CATBENCH_CACHE:-$HOME/.cache/catbench}/sweeps/$table}"
 results="leaderboard/results/$table"
-sweep=(bench training --pipelines "$pipelines" --protocol "$protocol" --bank "$bank" --out "$out")
+sweep=(bench training --pipelines "$pipelines" --protocol "$protocol" --bank "$bank" --out "$out" --loop "$loop")
 
 case "$mode" in
-run | run-long)
+run | run-long | run-release)
     mkdir -p "$out/runs"
     [[ -f "$out/sweep.json" || ! -f "$results/sweep.json" ]] || cp "$results/sweep.json" "$out/sweep.json"
     for record in "$results"/runs/*/; do
@@ -44,7 +48,7 @@ run | run-long)
     done
     python -m catbench "${sweep[@]}" --seeds "$seeds" --workers 2   # all finished: the whole sweep's report
     ;;
-collect | collect-long)
+collect | collect-long | collect-release)
     python -m catbench "${sweep[@]}" --seeds "$seeds" --report
     mkdir -p "$results/runs"
     cp "$out/sweep.json" "$out/summary.json" "$out/table.md" "$out/curves.png" "$results/"
