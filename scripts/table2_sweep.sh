@@ -20,14 +20,16 @@ usage="usage: table2_sweep.sh run|collect|run-long|collect-long|run-release|coll
 mode="${1:?$usage}"
 bank="${2:?$usage}"
 loop=paper
+against=()
 case "$mode" in
 *-long) table=table2_long; pipelines=replay,closed_loop; seeds="${SEEDS:-0,1}"; protocol=cpu-long ;;
-*-release) table=table2_release; pipelines=replay,closed_loop; seeds="${SEEDS:-0,1,2}"; protocol=cpu; loop=release ;;
+*-release) table=table2_release; pipelines=replay,closed_loop; seeds="${SEEDS:-0,1,2}"; protocol=cpu; loop=release
+    against=(--baseline leaderboard/results/table2) ;;   # read against the committed paper-loop runs
 *) table=table2; pipelines=replay,rule,open_loop,closed_loop; seeds="${SEEDS:-0,1,2,3,4}"; protocol=cpu ;;
 esac
 out="${3:-${CATBENCH_CACHE:-$HOME/.cache/catbench}/sweeps/$table}"
 results="leaderboard/results/$table"
-sweep=(bench training --pipelines "$pipelines" --protocol "$protocol" --bank "$bank" --out "$out" --loop "$loop")
+sweep=(bench training --pipelines "$pipelines" --protocol "$protocol" --bank "$bank" --out "$out" --loop "$loop" "${against[@]}")
 
 case "$mode" in
 run | run-long | run-release)

@@ -200,6 +200,71 @@ def growth_markdown(growth: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+def versus_baseline(runs: Sequence[Mapping[str, Any]], out: Path, baseline_runs: Sequence[Mapping[str, Any]],
+                    baseline_out: Path, final_step: int,
+                    contrasts_: Mapping[str, Any]) -> dict[str, Any] | None:  # fmt: skip
+    """The release-loop ablation's pre-registered reading (docs/training.md, "Pre-registered readings"): on the final
+    evaluation of this sweep and of a baseline sweep of the same protocol, closed-loop − replay here minus the same
+    there, each (seed, scene) pair's difference of differences ("gap"), and each pipeline here − there; Holm over
+    this sweep's closed-loop − replay crash-rate tests (`contrasts_`) and the gap tests. None without both sides'
+    rows of both pipelines."""
+    a, b = GROWTH_CONTRAST
+    sides = {w: _window_rows(r, o, lambda steps: steps[-1:], final_step)[0]
+             for w, r, o in (("mine", runs, out), ("base", baseline_runs, baseline_out))}  # fmt: skip
+    if not all(p in rows for p in (a, b) for rows in sides.values()):
+        return None
+    seeds = sorted(set.intersection(*(set(rows[p]) for p in (a, b) for rows in sides.values())))
+    if not seeds:
+        return None
+    scenes = _scenes({f"{w}-{p}": rows[p] for w, rows in sides.items() for p in (a, b)})
+    result: dict[str, Any] = {"a": a, "b": b, "seeds": seeds, "step": final_step}
+    for setting in ("log_replay", "safety_critical"):
+        m = {(w, p, c): scene_matrix({s: rows[p][s] for s in seeds}, setting, c, scenes)
+             for w, rows in sides.items() for p in (a, b) for c in ("crash", "route_completion")}  # fmt: skip
+        rng = np.random.default_rng(np.random.SeedSequence(ANALYSIS_SEED))
+        gap = paired_contrast(m["mine", a, "crash"] - m["mine", b, "crash"],
+                              m["base", a, "crash"] - m["base", b, "crash"], rng)  # fmt: skip
+        per_pipeline = {p: {metric: paired_contrast(m["mine", p, c], m["base", p, c], rng)
+                            for metric, c in CONTRAST_METRICS.items()} for p in (a, b)}  # fmt: skip
+        result[setting] = {"gap": gap, "pipelines": per_pipeline}
+    tests = [(s, "contrast", contrasts_[s][f"{a}-{b}"]["crash_rate"]["p_value"])
+             for s in ("log_replay", "safety_critical") if f"{a}-{b}" in contrasts_.get(s, {})]  # fmt: skip
+    tests += [(s, "gap", result[s]["gap"]["p_value"]) for s in ("log_replay", "safety_critical")]
+    adjusted = holm([p for _, _, p in tests])
+    result["holm"] = [{"setting": s, "reading": k, "p_value": p, "p_holm": h,
+                       "decision": "difference" if h < ALPHA else "not resolved"}
+                      for (s, k, p), h in zip(tests, adjusted, strict=True)]  # fmt: skip
+    return result
+
+
+def versus_markdown(versus: Mapping[str, Any], baseline: str) -> list[str]:
+    """The ablation's reading under its Table 2: gap and per-pipeline differences, then the Holm-adjusted tests."""
+    a, b = versus["a"], versus["b"]
+    lines = [
+        f"Against the baseline sweep {baseline} (same seeds {versus['seeds']}, both on the {versus['step']}-step "
+        "evaluation; crash rate, points, paired by seed and scene, two-way bootstrap 95 % intervals): this sweep's "
+        f"{versus['a']} − {versus['b']} minus the baseline's (gap), and each pipeline this − baseline.",
+        "",
+        f"| Setting | Gap [95 % CI] | p (gap) | p flip seeds (gap) | {versus['a']} [95 % CI] | {versus['b']} [95 % CI] "
+        "| Route completion (a / b) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for setting in ("log_replay", "safety_critical"):
+        v = versus[setting]
+        cells = [v["gap"], *(v["pipelines"][p]["crash_rate"] for p in (a, b))]
+        ci = [f"{_points(c['difference'])} [{_points(c['ci95'][0])}, {_points(c['ci95'][1])}]" for c in cells]
+        rc = " / ".join(_points(v["pipelines"][p]["route_completion"]["difference"]) for p in (a, b))
+        lines.append(f"| {setting.replace('_', ' ')} | {ci[0]} | {_p(v['gap']['p_value'])} | "
+                     f"{_p(v['gap']['p_sign_flip_seeds'])} | {ci[1]} | {ci[2]} | {rc} |")  # fmt: skip
+    lines += ["", f"Holm over the {len(versus['holm'])} pre-registered tests:", "",
+              "| Setting | Reading | p | p (Holm) | Reading |", "|---|---|---|---|---|"]  # fmt: skip
+    for t in versus["holm"]:
+        what = f"{versus['a']} − {versus['b']}" if t["reading"] == "contrast" else "gap vs baseline"
+        lines.append(f"| {t['setting'].replace('_', ' ')} | {what} | {_p(t['p_value'])} | {_p(t['p_holm'])} | "
+                     f"{t['decision']} |")  # fmt: skip
+    return lines
+
+
 def contrasts(rows: Mapping[str, Mapping[int, Any]], scenes: Sequence[str]) -> dict[str, Any]:
     """{setting: {"A-B": {metric: `paired_contrast`, "decision"}}} over the seeds both pipelines have."""
     out: dict[str, dict[str, Any]] = {}

@@ -44,6 +44,8 @@ from catbench.bench.table2 import (
     gap_growth,
     growth_markdown,
     run_name,
+    versus_baseline,
+    versus_markdown,
 )
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -126,6 +128,15 @@ class SweepConfig:
         """What must match for a rerun to resume (pipelines and seeds may change between reruns)."""
         keys = ("steps", "eval_every", "eval_split", "eval_limit", "update", "loop")
         return {"format": SWEEP_FORMAT, "bank_sha256": bank.sha256, **{k: getattr(self, k) for k in keys}}
+
+
+@dataclass(frozen=True)
+class Baseline:
+    """A finished sweep to read this one against (`load_baseline`): its folder, training loop and run records."""
+
+    path: Path
+    loop: str
+    runs: list[dict[str, Any]]
 
 
 # ---------------------------------------------------------------------- one run (in a worker)
@@ -281,23 +292,28 @@ def _check_manifest(out: Path, config: SweepConfig, bank: Bank, create: bool) ->
         raise ScenarioError(f"--out {out}: no sweep here (no sweep.json)")
 
 
-def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any]) -> dict[str, Any]:
-    """Run (or resume) every run of the sweep, then write `summary.json`, `table.md` and `curves.png`."""
+def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any],
+              baseline: str | Path | None = None) -> dict[str, Any]:  # fmt: skip
+    """Run (or resume) every run of the sweep, then write `summary.json`, `table.md` and `curves.png` (read against
+    the finished `baseline` sweep, `load_baseline`, when given)."""
     config.validate()
     out = Path(out)
+    base = load_baseline(baseline, config, bank) if baseline is not None else None
     _check_manifest(out, config, bank, create=True)
     env = {k: os.environ[k] for k in RUN_ENV_VARS if k in os.environ}
     record = {**asdict(config), "pipelines": list(config.pipelines), "seeds": list(config.seeds)}
     jobs = [(str(bank.path), record, p, s, str(out), env) for p in config.pipelines for s in config.seeds]
     submit = _submit_ray if config.executor == "ray" else _submit_local
-    return write_report(submit(jobs, config.workers), [], config, bank, out, provenance)
+    return write_report(submit(jobs, config.workers), [], config, bank, out, provenance, base)
 
 
-def report_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any]) -> dict[str, Any]:
+def report_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any],
+                 baseline: str | Path | None = None) -> dict[str, Any]:  # fmt: skip
     """`summary.json`, `table.md` and `curves.png` from the runs of `config` already finished in `out`, training
     nothing: a partial sweep's table (the unfinished runs are listed in the summary's `missing_runs`)."""
     config.validate()
     out = Path(out)
+    base = load_baseline(baseline, config, bank) if baseline is not None else None
     _check_manifest(out, config, bank, create=False)
     runs, missing = [], []
     for pipeline in config.pipelines:
@@ -309,15 +325,50 @@ def report_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: M
                 missing.append(run_name(pipeline, seed))
     if not runs:
         raise ScenarioError(f"--out {out}: none of the {len(missing)} runs asked for has finished")
-    return write_report(runs, missing, config, bank, out, provenance)
+    return write_report(runs, missing, config, bank, out, provenance, base)
+
+
+def load_baseline(path: str | Path, config: SweepConfig, bank: Bank) -> Baseline:
+    """The finished runs of a baseline sweep folder (a sweep's `--out`, or its committed `leaderboard/results/<table>/`)
+    whose settings (`sweep.json`) are this sweep's but for the training loop; bad folders raise naming the file."""
+    path = Path(path)
+    manifest = path / "sweep.json"
+    try:
+        before = json.loads(manifest.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"--baseline {path}: no sweep here (no sweep.json)") from None
+    except (OSError, ValueError) as e:
+        raise ScenarioError(f"--baseline {manifest}: cannot read it as JSON ({e})") from None
+    if not isinstance(before, dict):
+        raise ScenarioError(f"--baseline {manifest}: not a sweep manifest (a JSON object)")
+    mine = config.manifest(bank)
+    diff = sorted(k for k in mine if k != "loop" and before.get(k) != mine[k])
+    if diff:
+        raise ScenarioError(f"--baseline {manifest}: other settings than this sweep ({', '.join(diff)})")
+    runs = []
+    for done in sorted(path.glob("runs/*/done.json")):
+        try:
+            run = json.loads(done.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise ScenarioError(f"--baseline {done}: cannot read it as JSON ({e})") from None
+        if not isinstance(run, dict) or not {"pipeline", "seed", "evals"} <= run.keys():
+            raise ScenarioError(f"--baseline {done}: not a run record (pipeline, seed, evals)")
+        runs.append(run)
+    if not runs:
+        raise ScenarioError(f"--baseline {path}: no finished run (runs/*/done.json)")
+    return Baseline(path, str(before.get("loop")), runs)
 
 
 def write_report(runs: Sequence[Mapping[str, Any]], missing: Sequence[str], config: SweepConfig, bank: Bank,
-                 out: Path, provenance: Mapping[str, Any]) -> dict[str, Any]:  # fmt: skip
+                 out: Path, provenance: Mapping[str, Any],
+                 baseline: Baseline | None = None) -> dict[str, Any]:  # fmt: skip
     from catbench.bench.generation import nan_to_none
     from catbench.io import write_atomic
 
     summary = aggregate(runs, config, bank, provenance, out)
+    if baseline is not None:
+        versus = versus_baseline(runs, out, baseline.runs, baseline.path, config.steps, summary.get("contrasts", {}))
+        summary["versus_baseline"] = {"path": str(baseline.path), "loop": baseline.loop, **(versus or {})}
     summary["missing_runs"] = list(missing)
     write_atomic(out / "summary.json", (json.dumps(nan_to_none(summary), indent=1) + "\n").encode())
     write_atomic(out / "table.md", table_markdown(summary).encode())
@@ -442,6 +493,9 @@ def table_markdown(summary: Mapping[str, Any]) -> str:
         lines += ["", *contrasts_markdown(summary["contrasts"])]
     if summary.get("growth"):
         lines += ["", *growth_markdown(summary["growth"])]
+    versus = summary.get("versus_baseline", {})
+    if versus.get("holm"):
+        lines += ["", *versus_markdown(versus, f"{versus['path']} (loop {versus['loop']})")]
     if summary.get("missing_runs"):
         lines += ["", f"Not finished (left out): {', '.join(summary['missing_runs'])}."]
     return "\n".join(lines) + "\n"

@@ -39,6 +39,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--report", action="store_true", help="train nothing: summarise the runs already finished in --out"
     )
+    parser.add_argument(
+        "--baseline",
+        default=None,
+        metavar="DIR",
+        help="a finished sweep of the same settings but the training loop (e.g. leaderboard/results/table2) to read "
+        "this one against: summary.json gains versus_baseline",
+    )
     parser.add_argument("--json", action="store_true", help="print summary.json")
     parser.set_defaults(func=run)
 
@@ -76,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     resolved = resolve_bank(args.bank, quiet=True)
     print(f"sweep on {resolved.describe()}: {len(config.pipelines) * len(config.seeds)} runs", file=sys.stderr)
     sweep = report_sweep if args.report else run_sweep
-    summary = sweep(resolved.bank, config, args.out, provenance(resolved))
+    summary = sweep(resolved.bank, config, args.out, provenance(resolved), args.baseline)
     if args.json:
         from catbench.bench.generation import nan_to_none
 

@@ -215,3 +215,28 @@ def test_every_evaluation_keeps_its_episodes_and_they_recompute_its_summary(loca
             "relative_change", "per_seed"} <= set(contrast["crash_rate"])  # fmt: skip
     assert contrast["decision"] in ("difference", "not resolved")
     assert "Pre-registered contrasts" in (out / "table.md").read_text()
+
+
+def test_baseline_must_be_a_finished_sweep_of_the_same_settings_but_the_loop(local_sweep, synthetic_bank, tmp_path,
+                                                                             capsys):  # fmt: skip
+    out, _ = local_sweep
+    base = tmp_path / "base"
+    shutil.copytree(out, base)
+    manifest = json.loads((base / "sweep.json").read_text())
+    (base / "sweep.json").write_text(json.dumps({**manifest, "loop": "release"}))
+    args = ["bench", "training", "--bank", str(synthetic_bank.path), "--pipelines", "replay,rule", "--seeds", "0",
+            "--steps", "120", "--eval-every", "60", "--eval-limit", "1", "--out", str(out), "--report"]  # fmt: skip
+    assert main([*args, "--baseline", str(base), "--json"]) == 0
+    versus = json.loads(capsys.readouterr().out)["versus_baseline"]
+    assert versus == {"path": str(base), "loop": "release"}  # no closed_loop runs: nothing to read against
+    (base / "sweep.json").write_text(json.dumps({**manifest, "steps": 150_000}))
+    assert main([*args, "--baseline", str(base)]) == 2
+    assert "other settings than this sweep (steps)" in capsys.readouterr().err
+    (base / "sweep.json").write_text("{not json")
+    assert main([*args, "--baseline", str(base)]) == 2
+    assert "sweep.json: cannot read it as JSON" in capsys.readouterr().err
+    assert main([*args, "--baseline", str(tmp_path / "nothing")]) == 2 and "no sweep here" in capsys.readouterr().err
+    (base / "sweep.json").write_text(json.dumps(manifest))
+    (base / "runs" / "rule-s0" / "done.json").write_text("[]")
+    assert main([*args, "--baseline", str(base)]) == 2
+    assert "rule-s0/done.json: not a run record" in capsys.readouterr().err
