@@ -16,7 +16,7 @@ from catbench.bench.table2 import eval_episodes_path
 from catbench.bench.training import LAST_EVALS, METRICS
 
 RESULTS = Path(__file__).resolve().parents[2] / "leaderboard" / "results"
-TABLES = [d for d in (RESULTS / "table2", RESULTS / "table2_long") if (d / "summary.json").is_file()]
+TABLES = [RESULTS / t for t in ("table2", "table2_long", "table2_release") if (RESULTS / t / "summary.json").is_file()]
 RUNS = sorted(run for table in TABLES for run in (table / "runs").iterdir() if (run / "done.json").is_file())
 
 
@@ -70,3 +70,28 @@ def test_summary_figures_recompute_from_the_run_records(table):
                     m = sum(values) / len(values)
                     sd = math.sqrt(sum((v - m) ** 2 for v in values) / (len(values) - 1))
                     assert figures[metric]["std"] == pytest.approx(sd) and figures[metric]["ddof"] == 1
+
+
+VERSUS = [t for t in TABLES if json.loads((t / "summary.json").read_text()).get("versus_baseline", {}).get("holm")]
+
+
+def _final_crash(table: Path, pipeline: str, seed: int, setting: str) -> dict[str, float]:
+    rows = load_episodes(table / "runs" / f"{pipeline}-s{seed}" / "eval" / "episodes.csv")
+    mine = rows[rows["setting"] == setting]
+    return mine.groupby("scenario_id")["crash"].mean().to_dict()
+
+
+@pytest.mark.parametrize("table", VERSUS, ids=lambda p: p.name)
+def test_versus_baseline_gap_recomputes_from_both_sweeps_final_episodes(table):
+    """The gap is the mean over (seed, scene) of (closed − replay) here minus there, on both final evaluations."""
+    versus = json.loads((table / "summary.json").read_text())["versus_baseline"]
+    base = RESULTS / Path(versus["path"]).name
+    for setting in ("log_replay", "safety_critical"):
+        gaps = []
+        for seed in versus["seeds"]:
+            here = [_final_crash(table, p, seed, setting) for p in ("closed_loop", "replay")]
+            there = [_final_crash(base, p, seed, setting) for p in ("closed_loop", "replay")]
+            scenes = set(here[0]) & set(here[1]) & set(there[0]) & set(there[1])
+            gaps += [here[0][s] - here[1][s] - (there[0][s] - there[1][s]) for s in scenes]
+        assert versus[setting]["gap"]["difference"] == pytest.approx(sum(gaps) / len(gaps)), setting
+        assert versus[setting]["gap"]["n_pairs"] == len(gaps)
