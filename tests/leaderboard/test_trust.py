@@ -172,8 +172,9 @@ def test_the_actor_only_export_acts_identically(tmp_path):
 def test_shipped_table2_actors_match_their_records():
     import hashlib
 
-    runs = sorted((ROOT / "results" / "table2" / "runs").glob("*/actor.json"))
-    assert runs
+    tables = ("table2", "table2_long", "table2_release")
+    runs = sorted(r for t in tables for r in (ROOT / "results" / t).glob("runs/*/actor.json"))
+    assert {r.parts[-4] for r in runs} >= {"table2", "table2_long"}
     for record in runs:
         meta = json.loads(record.read_text())
         assert hashlib.sha256((record.parent / "actor.zip").read_bytes()).hexdigest() == meta["actor_sha256"]
