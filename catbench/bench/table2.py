@@ -243,9 +243,9 @@ def versus_markdown(versus: Mapping[str, Any], baseline: str) -> list[str]:
     lines = [
         f"Against the baseline sweep {baseline} (same seeds {versus['seeds']}, both on the {versus['step']}-step "
         "evaluation; crash rate, points, paired by seed and scene, two-way bootstrap 95 % intervals): this sweep's "
-        f"{versus['a']} − {versus['b']} minus the baseline's (gap), and each pipeline this − baseline.",
+        f"{a} − {b} minus the baseline's (gap), and each pipeline this − baseline.",
         "",
-        f"| Setting | Gap [95 % CI] | p (gap) | p flip seeds (gap) | {versus['a']} [95 % CI] | {versus['b']} [95 % CI] "
+        f"| Setting | Gap [95 % CI] | p (gap) | p flip seeds (gap) | {a} [95 % CI] | {b} [95 % CI] "
         "| Route completion (a / b) |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -259,7 +259,7 @@ def versus_markdown(versus: Mapping[str, Any], baseline: str) -> list[str]:
     lines += ["", f"Holm over the {len(versus['holm'])} pre-registered tests:", "",
               "| Setting | Reading | p | p (Holm) | Reading |", "|---|---|---|---|---|"]  # fmt: skip
     for t in versus["holm"]:
-        what = f"{versus['a']} − {versus['b']}" if t["reading"] == "contrast" else "gap vs baseline"
+        what = f"{a} − {b}" if t["reading"] == "contrast" else "gap vs baseline"
         lines.append(f"| {t['setting'].replace('_', ' ')} | {what} | {_p(t['p_value'])} | {_p(t['p_holm'])} | "
                      f"{t['decision']} |")  # fmt: skip
     return lines

@@ -21,14 +21,14 @@ from catbench.scenario.types import ScenarioError
 MIN_IDENTICAL = 0.99
 """The share of a re-run's episodes that must be identical for it to agree (`catbench.leaderboard.verify`)."""
 FLOAT_TOLERANCE = 1e-5
+"""Two episode floats are the same within FLOAT_TOLERANCE * max(1, |value|): `episodes.csv` keeps 6 significant
+digits and CPUs differ in the last one (route completion 0.951215 on an AMD EPYC, 0.951216 on an Intel Xeon; speed
+ratio 1.31348 and 1.31347)."""
 DRIFT_TOLERANCE = 0.01
 """An episode whose discrete outcomes (crash, success, flags, counts, ids) all agree and whose floats differ by at most
 DRIFT_TOLERANCE * max(1, |value|) drifted, not differed: a closed-loop episode accumulates a CPU's last-bit float
 differences (a policy trained on an AMD EPYC re-run on an Intel Xeon: route completion 0.698446 -> 0.697812 with
 every outcome equal). Drifted episodes count as agreeing and are listed apart."""
-"""Two episode floats are the same within FLOAT_TOLERANCE * max(1, |value|): `episodes.csv` keeps 6 significant
-digits and CPUs differ in the last one (route completion 0.951215 on an AMD EPYC, 0.951216 on an Intel Xeon; speed
-ratio 1.31348 and 1.31347)."""
 
 
 def _version(package: str) -> str | None:
