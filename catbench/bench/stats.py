@@ -22,7 +22,6 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy import stats as scipy_stats
 
 Z95 = 1.959963984540054
 """The standard normal's 97.5 % quantile: a two-sided 95 % interval."""
@@ -80,6 +79,8 @@ def seed_spread(values: Sequence[float], z_level: float = 0.95) -> dict[str, Any
     n = int(x.size)
     if n == 0:
         return {"mean": math.nan, "std": math.nan, "ddof": 1, "ci95": [math.nan, math.nan], "iqm": math.nan, "n": 0}
+    from scipy import stats as scipy_stats  # here: SciPy's import is most of a command's `--help` time
+
     mean = float(x.mean())
     std = float(x.std(ddof=1)) if n > 1 else math.nan
     half = float(scipy_stats.t.ppf(0.5 + z_level / 2, n - 1)) * std / math.sqrt(n) if n > 1 else math.nan
@@ -89,6 +90,8 @@ def seed_spread(values: Sequence[float], z_level: float = 0.95) -> dict[str, Any
 def iqm(values: Sequence[float]) -> float:
     """Interquartile mean (the mean of the middle 50 %, `scipy.stats.trim_mean` at 25 %), rliable's robust figure
     over runs; NaN when empty."""
+    from scipy import stats as scipy_stats
+
     x = np.asarray(values, float)
     return float(scipy_stats.trim_mean(x, 0.25)) if x.size else math.nan
 

@@ -13,9 +13,7 @@ import argparse
 import time
 
 import numpy as np
-import torch
 
-from catbench.bench.reference_workload import matmul_reference_ms
 from catbench.cli.common import add_bank, add_limit, add_split, print_json
 from catbench.scenario.default import resolve_bank
 
@@ -40,6 +38,8 @@ def _timed_ms(prior, scenario, num_modes: int) -> float:
 def _figures(prior, bank, ids: list[str], num_modes: int) -> dict[str, float]:
     """Per scene, freshly loaded (untimed): the first call (the map's chunks, road-edge tree and lane graph built
     in it) and a second one (those kept: `catbench.prior.scene_cache`), with the same-run reference."""
+    from catbench.bench.reference_workload import matmul_reference_ms
+
     cold, warm = [], []
     for scenario_id in ids:
         scenario = bank.load(scenario_id)
@@ -55,6 +55,8 @@ def _figures(prior, bank, ids: list[str], num_modes: int) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch  # here, not at the top: `bench prior --help` stays quick
+
     from catbench.prior.predictor import TrafficPrior, load_default_prior
 
     prior = TrafficPrior.load(args.weights) if args.weights else load_default_prior()

@@ -28,12 +28,13 @@ def _add_banks(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def _add_root(parser: argparse.ArgumentParser) -> None:
-    from catbench.leaderboard.board import default_root
+DEFAULT_ROOT = Path(__file__).resolve().parents[2] / "leaderboard"
+"""The checkout's `leaderboard/` folder (`catbench.leaderboard.board.default_root`), without importing the board
+(pandas, SciPy) for `--help`."""
 
-    parser.add_argument(
-        "--root", type=Path, default=default_root(), help="the leaderboard folder (default: %(default)s)"
-    )
+
+def _add_root(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--root", type=Path, default=DEFAULT_ROOT, help="the leaderboard folder (default: %(default)s)")
 
 
 def _positive(text: str) -> int:

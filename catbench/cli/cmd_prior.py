@@ -9,8 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
 from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
 from catbench.scenario.default import resolve_bank
 
@@ -47,6 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
+    import torch  # here, not at the top: `prior --help` stays quick
+
     from catbench.prior.config import default_config, default_train_config
     from catbench.prior.train import build_targets, train_prior
 
@@ -79,6 +79,8 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_eval(args: argparse.Namespace) -> int:
+    import torch
+
     from catbench.prior.evaluate import evaluate
     from catbench.prior.predictor import TrafficPrior, default_weights_path
 

@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
@@ -32,6 +31,8 @@ def _train_command(args: argparse.Namespace) -> str:
 
 
 def _train(args: argparse.Namespace) -> int:
+    import torch  # here, not at the top: `strive --help` stays quick
+
     from catbench.prior.cvae import CVAEConfig
     from catbench.prior.cvae_train import WEIGHTS, CVAETrainConfig, build_cvae_targets, train_cvae
 
@@ -70,6 +71,8 @@ def _load_model(path: str | None):
 
 
 def _eval(args: argparse.Namespace) -> int:
+    import torch
+
     from catbench.prior.cvae_train import evaluate_cvae
 
     torch.set_num_threads(args.threads)
@@ -80,6 +83,8 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _attack(args: argparse.Namespace) -> int:
+    import torch
+
     from catbench.adversary import get_generator
     from catbench.adversary.buffer import logged_ego_rollout
     from catbench.adversary.plausibility import logged_plausibility, plan_plausibility

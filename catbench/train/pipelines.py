@@ -25,18 +25,20 @@ import json
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from catbench.adversary.cat import CATGenerator
 from catbench.adversary.seeds import seed_sequence
 from catbench.constants import CURRENT_INDEX, N_FUTURE
-from catbench.env.drive import TrafficProvider
 from catbench.registry import Entry, Registry
 from catbench.scenario.bank import Bank
 from catbench.scenario.traffic import AgentFuture, TrafficOverride
 from catbench.scenario.types import Scenario, ScenarioError
+
+if TYPE_CHECKING:  # the env (MuJoCo) is imported where an episode runs, not by `train --help`
+    from catbench.env.drive import TrafficProvider
 
 ADVERSARIAL_RAMP = 1.8
 """p(t) = min(ADVERSARIAL_RAMP * t / T, ADVERSARIAL_MAX): 0.9 reached at half the run (the release)."""

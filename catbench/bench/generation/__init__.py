@@ -30,40 +30,42 @@ Modules: `config` (methods, `GenerationConfig`, file names), `worker` (one scene
 
 Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (`summarize`'s figures plus
 provenance), `table.md` (`catbench.bench.table`), and with `plots` one bird's-eye PNG per scene in `plots/`.
+
+The names below load their module on first use (PEP 562): reading a constant such as `DEFAULT_AGENTS` (what a
+command's `--help` shows) does not import the workers, the traffic prior and torch.
 """
 
-from catbench.bench.generation.config import (
-    DEFAULT_AGENTS,
-    DEFAULT_METHODS,
-    EPISODES,
-    FIRST_ATTACK_FRAME,
-    METHODS,
-    PLOTS,
-    RESULTS,
-    RUN_FORMAT,
-    RUN_MANIFEST,
-    SUMMARY,
-    TABLE,
-    TRAJECTORIES,
-    GenerationConfig,
-    MethodSpec,
-)
-from catbench.bench.generation.manifest import check_available, generator_options, weight_digests
-from catbench.bench.generation.records import (
-    EPISODE_COLUMNS,
-    WALL_TIME_COLUMNS,
-    append_record,
-    attack_success,
-    episode_record,
-    load_records,
-    safe_name,
-    save_trajectories,
-    sorted_rows,
-    write_episodes_csv,
-)
-from catbench.bench.generation.run import GenerationResult, run_generation
-from catbench.bench.generation.summary import json_safe, logs_plausibility, nan_to_none, summarize
-from catbench.bench.protocol import BUFFER_SIZE, unit_seeds
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_MODULES = {
+    "config": ("DEFAULT_AGENTS", "DEFAULT_METHODS", "EPISODES", "FIRST_ATTACK_FRAME", "METHODS", "PLOTS", "RESULTS",
+               "RUN_FORMAT", "RUN_MANIFEST", "SUMMARY", "TABLE", "TRAJECTORIES", "GenerationConfig", "MethodSpec"),
+    "manifest": ("check_available", "generator_options", "weight_digests"),
+    "records": ("EPISODE_COLUMNS", "WALL_TIME_COLUMNS", "append_record", "attack_success", "episode_record",
+                "load_records", "safe_name", "save_trajectories", "sorted_rows", "write_episodes_csv"),
+    "run": ("GenerationResult", "run_generation"),
+    "summary": ("json_safe", "logs_plausibility", "nan_to_none", "summarize"),
+    "catbench.bench.protocol": ("BUFFER_SIZE", "unit_seeds"),
+}  # fmt: skip
+_HOME = {name: module for module, names in _MODULES.items() for name in names}
+"""Exported name -> the module that defines it (a bare name is a module of this package)."""
+
+
+def __getattr__(name: str) -> Any:
+    module = _HOME.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module if "." in module else f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_HOME})
+
 
 __all__ = [
     "BUFFER_SIZE",
