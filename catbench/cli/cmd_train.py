@@ -1,11 +1,18 @@
-"""`python -m catbench train`: train a TD3 driving policy with a training pipeline (see `catbench.train`)."""
+"""`python -m catbench train`: train a TD3 driving policy with a training pipeline (see `catbench.train`).
+
+A rerun never loses a run: into an OUT that holds one, the same command resumes it from its latest checkpoint (as
+the Ctrl-C message says); a command whose run settings differ from those OUT's `metadata.json` records is refused,
+naming `--resume` (continue that run anyway, e.g. to more steps) and `--fresh` (remove it and start over). Only
+`--fresh` removes an earlier run's files.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from catbench.cli.common import add_bank, add_seed, print_json
+from catbench.cli.common import add_bank, add_seed, out_folder, print_json
 from catbench.scenario.default import resolve_bank
 from catbench.scenario.types import ScenarioError
 from catbench.train.config import LOOP_PRESETS, default_config
@@ -29,8 +36,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_bank(parser)
     parser.add_argument("--steps", type=int, required=True, help="env steps to train in all (the paper: 1e6)")
     add_seed(parser)
-    parser.add_argument("--out", required=True, help="output folder (policy, metadata, episode log, checkpoints)")
-    parser.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in OUT")
+    parser.add_argument(
+        "--out", type=out_folder, required=True, help="output folder (policy, metadata, episode log, checkpoints)"
+    )
+    rerun = parser.add_mutually_exclusive_group()
+    rerun.add_argument(
+        "--resume", action="store_true",
+        help="continue from the latest checkpoint in OUT even when its run had other settings (the same command "
+        "resumes without it)",
+    )  # fmt: skip
+    rerun.add_argument("--fresh", action="store_true", help="remove the run already in OUT and start over")
     parser.add_argument(
         "--warmup",
         type=int,
@@ -99,11 +114,68 @@ def pipeline_options(items: list[str]) -> dict[str, str]:
     return options
 
 
+RUN_FILES = ("policy.zip", "metadata.json", "episodes.csv")
+"""What `catbench.train.td3.train` writes in OUT besides `checkpoints/step_*`."""
+
+
+def earlier_run(out: Path) -> list[Path]:
+    """The files of a run already in `out` (what `--fresh` removes)."""
+    checkpoints = sorted((out / "checkpoints").glob("step_*")) if (out / "checkpoints").is_dir() else []
+    return [out / name for name in RUN_FILES if (out / name).is_file()] + checkpoints
+
+
+def _settings(args: argparse.Namespace, bank_sha256: str) -> dict:
+    """The settings that make a run what it is, keyed as in `metadata.json`."""
+    return {
+        "pipeline": args.pipeline, "seed": args.seed, "steps_requested": args.steps, "bank": bank_sha256,
+        "loop": LOOP_PRESETS[args.loop].to_dict(), "update": args.update,
+    }  # fmt: skip
+
+
+def _recorded_settings(out: Path) -> dict | None:
+    """The settings of the run `out/metadata.json` records; None when there is none or it cannot be read."""
+    import json
+
+    try:
+        meta = json.loads((out / "metadata.json").read_text())
+        return {**{k: meta.get(k) for k in ("pipeline", "seed", "steps_requested", "loop", "update")},
+                "bank": meta["bank"]["sha256"]}  # fmt: skip
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def rerun_resumes(args: argparse.Namespace, bank_sha256: str) -> bool:
+    """Whether this invocation resumes the run in OUT; with `--fresh` that run's files are removed first. A run
+    with other settings, or files without a checkpoint, is refused (ScenarioError): nothing is deleted unasked."""
+    out = Path(args.out)
+    files = earlier_run(out)
+    if args.fresh:
+        for path in files:
+            path.unlink()
+        if files:
+            print(f"--fresh: removed the earlier run in {out} ({len(files)} files)", file=sys.stderr)
+        return False
+    if args.resume or not files:
+        return args.resume
+    if not any(p.parent.name == "checkpoints" and p.suffix == ".json" for p in files):
+        names = ", ".join(p.name for p in files)
+        raise ScenarioError(f"{out} holds an earlier run's files ({names}) but no checkpoint to resume; pass "
+                            "--fresh to remove them and start over, or choose another --out")  # fmt: skip
+    recorded, wanted = _recorded_settings(out), _settings(args, bank_sha256)
+    if recorded is not None and recorded != wanted:
+        differ = ", ".join(f"{k} {recorded[k]!r} (now {wanted[k]!r})" for k in wanted if recorded[k] != wanted[k])
+        raise ScenarioError(f"{out} holds a run with other settings: {differ}; pass --resume to continue it "
+                            "anyway, or --fresh to remove it and start over")  # fmt: skip
+    print(f"{out} holds this run: resuming it (--fresh starts over)", file=sys.stderr)
+    return True
+
+
 def run(args: argparse.Namespace) -> int:
     from catbench.train.td3 import resolve_device, train
 
     resolve_device(args.device)  # before the bank is read
     resolved = resolve_bank(args.bank)
+    resume = rerun_resumes(args, resolved.bank.sha256)
     print(f"training on {resolved.describe()}", file=sys.stderr)
     result = train(
         resolved.bank,
@@ -111,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         out=args.out,
         pipeline=args.pipeline,
-        resume=args.resume,
+        resume=resume,
         config=default_config().for_steps(args.steps, learning_starts=args.warmup),
         checkpoint_every=args.checkpoint_every,
         threads=args.threads,
