@@ -1,3 +1,3 @@
-from catbench.cli import main
+from catbench.kernels import console_main
 
-raise SystemExit(main())
+raise SystemExit(console_main())

@@ -5,7 +5,17 @@
 #   bash scripts/table2_sweep.sh run-long WOMD_BANK [OUT]   the longer runs: replay, closed_loop x seeds 0-1, cpu-long
 #   bash scripts/table2_sweep.sh run-release WOMD_BANK [OUT]   the release's training loop (--loop release):
 #                                                           replay, closed_loop x seeds 0-2, --protocol cpu (150k)
-#   bash scripts/table2_sweep.sh collect[-long|-release] WOMD_BANK [OUT]   commit-ready results of the runs finished
+#   bash scripts/table2_sweep.sh run-v2 WOMD_BANK [OUT]     the headline Table 2 (issue 28): --protocol cpu-v2,
+#                                                           replay + closed_loop x seeds 0-11, then rule + open_loop
+#                                                           x seeds 0-5, two runs at once, a seed pair at a time
+#   bash scripts/table2_sweep.sh collect[-long|-release|-v2] WOMD_BANK [OUT]   commit-ready results of the runs finished
+#
+# run-v2 refuses to start from a modified checkout: every v2 run comes from one commit (its record names the sha).
+# Run it from a detached worktree of that commit, e.g.
+#   git worktree add --detach ~/.cache/catbench/worktree-v2 <sha> && cd ~/.cache/catbench/worktree-v2 &&
+#   nohup bash scripts/table2_sweep.sh run-v2 BANK > ~/.cache/catbench/v2.log 2>&1 &
+# and watch it with `tail -f ~/.cache/catbench/sweeps/table2_v2/progress.log`; collect-v2 from the main checkout
+# copies each finished run (record, every evaluation's rows, actor.zip, actor.json) into leaderboard/results/table2_v2.
 #
 # run trains the runs not finished yet (resumable; hours). OUT (default ${CATBENCH_CACHE:-~/.cache/catbench}/
 # sweeps/table2, .../table2_long or .../table2_release) is the working folder, outside the work tree. A finished run's record (done.json:
@@ -16,7 +26,7 @@
 # checkpoints) into leaderboard/results/<table>/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage="usage: table2_sweep.sh run|collect|run-long|collect-long|run-release|collect-release WOMD_BANK [OUT]"
+usage="usage: table2_sweep.sh run|collect|run-long|collect-long|run-release|collect-release|run-v2|collect-v2 WOMD_BANK [OUT]"
 mode="${1:?$usage}"
 bank="${2:?$usage}"
 loop=paper
@@ -25,14 +35,20 @@ case "$mode" in
 *-long) table=table2_long; pipelines=replay,closed_loop; seeds="${SEEDS:-0,1}"; protocol=cpu-long ;;
 *-release) table=table2_release; pipelines=replay,closed_loop; seeds="${SEEDS:-0,1,2}"; protocol=cpu; loop=release
     against=(--baseline leaderboard/results/table2) ;;   # read against the committed paper-loop runs
+*-v2) table=table2_v2; pipelines=replay,rule,open_loop,closed_loop; seeds="${SEEDS:-0,1,2,3,4,5,6,7,8,9,10,11}"
+    protocol=cpu-v2 ;;
 *) table=table2; pipelines=replay,rule,open_loop,closed_loop; seeds="${SEEDS:-0,1,2,3,4}"; protocol=cpu ;;
 esac
 out="${3:-${CATBENCH_CACHE:-$HOME/.cache/catbench}/sweeps/$table}"
 results="leaderboard/results/$table"
 sweep=(bench training --pipelines "$pipelines" --protocol "$protocol" --bank "$bank" --out "$out" --loop "$loop" "${against[@]}")
 
+if [[ "$mode" == run-v2 ]] && ! git diff --quiet HEAD; then
+    echo "run-v2: the checkout has uncommitted changes; run it from a clean detached worktree of one commit" >&2
+    exit 2
+fi
 case "$mode" in
-run | run-long | run-release)
+run | run-long | run-release | run-v2)
     mkdir -p "$out/runs"
     [[ -f "$out/sweep.json" || ! -f "$results/sweep.json" ]] || cp "$results/sweep.json" "$out/sweep.json"
     for record in "$results"/runs/*/; do
@@ -44,13 +60,26 @@ run | run-long | run-release)
             echo "$name: finished earlier (committed record)"
         fi
     done
+    if [[ "$mode" == run-v2 ]]; then
+        # The primary contrast's pair of each seed first (replay + closed_loop, seeds 0-11), then the secondary
+        # pipelines' (rule + open_loop, seeds 0-5); each pair trains side by side. --pipelines is one sweep's
+        # subset, so the manifest (sweep.json) is the same for every call.
+        for seed in ${seeds//,/ }; do
+            python -m catbench "${sweep[@]}" --pipelines replay,closed_loop --seeds "$seed" --workers 2
+        done
+        secondary="${SECONDARY_SEEDS:-0,1,2,3,4,5}"
+        for seed in ${secondary//,/ }; do
+            python -m catbench "${sweep[@]}" --pipelines rule,open_loop --seeds "$seed" --workers 2
+        done
+        exit 0
+    fi
     # One seed at a time, so that every pipeline's run of a seed trains side by side (and finishes) before the next.
     for seed in ${seeds//,/ }; do
         python -m catbench "${sweep[@]}" --seeds "$seed" --workers 2
     done
     python -m catbench "${sweep[@]}" --seeds "$seeds" --workers 2   # all finished: the whole sweep's report
     ;;
-collect | collect-long | collect-release)
+collect | collect-long | collect-release | collect-v2)
     python -m catbench "${sweep[@]}" --seeds "$seeds" --report
     mkdir -p "$results/runs"
     cp "$out/sweep.json" "$out/summary.json" "$out/table.md" "$out/curves.png" "$results/"
@@ -64,6 +93,9 @@ collect | collect-long | collect-release)
             mkdir -p "$results/runs/$name/evals"
             cp "$run"/evals/*.csv.gz "$results/runs/$name/evals/"
         fi
+        for small in actor.zip actor.json; do   # the actor-only policy (v2 runs write it when they finish)
+            [[ -f "$run/$small" ]] && cp "$run/$small" "$results/runs/$name/"
+        done
     done
     ;;
 *)

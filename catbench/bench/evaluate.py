@@ -6,8 +6,9 @@ paper's protocol, and the release's evaluation of every pipeline (docs/paper_vs_
 Per setting: route completion, crash rate
 (vehicle or VRU, as the env counts them; static-object contacts are reported apart), out-of-road rate and success
 rate, and the policy's mean speed beside the logged SDC's over the same frames (frames 1..F of each episode where
-the log holds the SDC; the summary's `speed_ratio` is the ratio of the two means): a policy that drives twice the
-logged speed arrives sooner and is harder to attack.
+the log holds the SDC; the summary's `speed_ratio` is the ratio of the two means, a row's is empty where the logged
+SDC travels under `MIN_LOGGED_TRAVEL_M`): a policy that drives twice the logged speed arrives sooner and is harder to
+attack.
 
 Intervals: the three rates are binomial, so they get Wilson 95 % intervals (`catbench.bench.stats`); route
 completion is a mean of fractions, not a count, so it gets the normal interval mean +- 1.96 s / sqrt(n), clipped
@@ -70,23 +71,30 @@ class EvalResult:
     skipped: tuple[str, ...]
 
 
-def mean_speeds(scenario: Scenario, ego_speed: np.ndarray) -> tuple[float, float]:
-    """(policy, logged SDC) mean speed over frames 1..F of an episode of F frames where the log holds the SDC."""
+MIN_LOGGED_TRAVEL_M = 5.0
+"""A row's `speed_ratio` is empty where the logged SDC travels less than this over the episode's frames: the ratio
+of a moving policy to a parked SDC reaches the thousands and says nothing."""
+
+
+def mean_speeds(scenario: Scenario, ego_speed: np.ndarray) -> tuple[float, float, float]:
+    """(policy, logged SDC) mean speed over frames 1..F of an episode of F frames where the log holds the SDC, and
+    the logged SDC's travel over those frames (m: mean logged speed times their duration)."""
     sdc = scenario.sdc
     n = min(len(ego_speed), scenario.n_frames)
     frames = np.arange(1, n)
     frames = frames[scenario.valid[sdc, frames]]
     if frames.size == 0:
-        return math.nan, math.nan
+        return math.nan, math.nan, 0.0
     logged = np.hypot(scenario.vx[sdc, frames], scenario.vy[sdc, frames])
-    return float(np.mean(np.asarray(ego_speed)[frames])), float(np.mean(logged))
+    travel = float(np.sum(logged)) * scenario.dt
+    return float(np.mean(np.asarray(ego_speed)[frames])), float(np.mean(logged)), travel
 
 
 def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: int, row: EpisodeRow, speeds,
                    plan=None, attacked_frames: int = -1, sc_round: int = 0) -> dict[str, Any]:  # fmt: skip
     """One `episodes.csv` row (`attacked_frames` / `sc_round`: the attacked rollout's driven frames and the round,
     safety-critical rows only; -1 / 0 elsewhere)."""
-    mean_speed, logged = mean_speeds(scenario, speeds)
+    mean_speed, logged, travel = mean_speeds(scenario, speeds)
     fallback = bool(plan is not None and plan.extra.get("fallback", False))
     source = "" if plan is None else plan.extra.get("ego_source", "buffer")
     record: dict[str, Any] = {
@@ -97,7 +105,7 @@ def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: in
         "crash": bool(row.crashed),
         "mean_speed": mean_speed,
         "logged_mean_speed": logged,
-        "speed_ratio": mean_speed / logged if logged > 0 else math.nan,
+        "speed_ratio": mean_speed / logged if travel >= MIN_LOGGED_TRAVEL_M else math.nan,
         "opponent": "" if plan is None else str(scenario.track_id[plan.opponent]),
         "fallback": fallback,
         "attack_landed": plan is not None and not fallback,

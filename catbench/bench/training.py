@@ -26,6 +26,7 @@ import json
 import math
 import multiprocessing
 import os
+import subprocess
 import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -55,14 +56,21 @@ PROTOCOLS: dict[str, dict[str, int]] = {
     "paper": {"steps": 1_000_000, "eval_every": 25_000},
     "cpu": {"steps": 150_000, "eval_every": 10_000},
     "cpu-long": {"steps": 500_000, "eval_every": 25_000},
+    "cpu-v2": {"steps": 150_000, "eval_every": 10_000, "dense_from": 100_000, "dense_every": 5_000, "last_evals": 5},
 }
-"""`paper`: the paper's 1M steps, evaluated every 25k (a GPU or a large machine); `cpu`: the committed sweep, sized
+"""`paper`: the paper's 1M steps, evaluated every 25k (a GPU or a large machine); `cpu`: the five-seed sweep, sized
 for two cores (the authors' released curves separate after ~150k steps, docs/paper_vs_release.md;
 docs/measured.md holds its measured cost); `cpu-long`: 500k steps, evaluated every 25k — the schedule's full T,
-to see whether the gap grows with training (`leaderboard/results/table2_long/`)."""
+to see whether the gap grows with training (`leaderboard/results/table2_long/`); `cpu-v2`: `cpu`'s runs evaluated
+every 10k up to 100k and every 5k after it, each run's figure the mean of its last 5 evaluations (130k-150k): the
+headline Table 2 (`leaderboard/results/table2_v2/`, README "Table 2"), whose power comes from more (seed, scene,
+evaluation) cells (docs/training.md, "Power")."""
 DEFAULT_PIPELINES = ("replay", "rule", "open_loop", "closed_loop")
 LAST_EVALS = 3
-"""Each run's figure is the mean of its last 3 evaluations (single evaluations swing by about +-5 points)."""
+"""A run's figure is the mean of its last 3 evaluations (single evaluations swing by about +-5 points), unless its
+protocol says otherwise (`cpu-v2`: 5)."""
+PROGRESS_LOG = "progress.log"
+"""One line per evaluation of every run of a sweep, in the sweep folder: `tail -f OUT/progress.log` watches it."""
 METRICS = ("route_completion", "crash_rate", "out_of_road_rate", "success_rate")
 PAPER_TABLE2 = {
     "replay": {"log_replay": (72.91, 19.89), "safety_critical": (63.48, 43.33)},
@@ -85,6 +93,8 @@ class SweepConfig:
       eval_limit: evaluate on the first N scenes of `eval_split` only (None: all).
       workers: runs at once; executor: "local" (processes) or "ray".
       update: the TD3 update path; loop: the training-loop preset (`catbench.train.config.LOOP_PRESETS`).
+      dense_from, dense_every: past `dense_from` steps, evaluate every `dense_every` (None: every `eval_every`).
+      last_evals: how many of a run's last evaluations its figure averages.
     """
 
     pipelines: tuple[str, ...] = DEFAULT_PIPELINES
@@ -98,6 +108,22 @@ class SweepConfig:
     executor: str = "local"
     update: str = "lean"
     loop: str = "paper"
+    dense_from: int | None = None
+    dense_every: int | None = None
+    last_evals: int = LAST_EVALS
+
+    def eval_steps(self) -> tuple[int, ...]:
+        """The steps a run is evaluated at, the last one `steps` (the final policy)."""
+        every = range(self.eval_every, self.steps, self.eval_every)
+        if self.dense_from is None or self.dense_every is None:
+            return (*every, self.steps)
+        sparse = [s for s in every if s <= self.dense_from]
+        dense = range(self.dense_from + self.dense_every, self.steps, self.dense_every)
+        return tuple(sorted({*sparse, *dense, self.steps}))
+
+    def checkpoint_every(self) -> int:
+        """Steps between checkpoints: every evaluation step falls on one."""
+        return math.gcd(self.eval_every, self.dense_every) if self.dense_every else self.eval_every
 
     def validate(self) -> SweepConfig:
         from catbench.train.config import LOOP_PRESETS
@@ -122,11 +148,17 @@ class SweepConfig:
             raise ScenarioError(f"--eval-limit: must be >= 1, got {self.eval_limit}")
         if self.loop not in LOOP_PRESETS:
             raise ScenarioError(f"--loop: must be one of {', '.join(LOOP_PRESETS)}, got {self.loop!r}")
+        if (self.dense_from is None) != (self.dense_every is None) or (self.dense_every or 1) < 1:
+            raise ScenarioError("protocol: dense_from and dense_every go together, dense_every >= 1")
+        if self.last_evals < 1:
+            raise ScenarioError(f"protocol: last_evals must be >= 1, got {self.last_evals}")
         return self
 
     def manifest(self, bank: Bank) -> dict[str, Any]:
         """What must match for a rerun to resume (pipelines and seeds may change between reruns)."""
         keys = ("steps", "eval_every", "eval_split", "eval_limit", "update", "loop")
+        if self.dense_from is not None:  # sweeps of the older protocols keep their manifests
+            keys += ("dense_from", "dense_every", "last_evals")
         return {"format": SWEEP_FORMAT, "bank_sha256": bank.sha256, **{k: getattr(self, k) for k in keys}}
 
 
@@ -146,61 +178,96 @@ def _evals(path: Path) -> list[dict[str, Any]]:
     return load_records(path, repair=True)
 
 
-def _evaluate(bank: Bank, config: SweepConfig, seed: int, policy: Path):
-    """`evaluate` on the policy file, leaving the training's global RNG states as it found them: building networks
-    (the agent's, the prior's on first use) draws from torch's, so a run would otherwise depend on what its process
-    had loaded before (and differ between executors)."""
-    import torch
+def _evaluate(bank: Bank, config: SweepConfig, seed: int, policy: Path, out: Path) -> dict[str, Any]:
+    """`python -m catbench eval` of the policy file into `out` (episodes.csv, summary.json) in a child process with
+    the pinned kernels (`catbench.kernels`): the rows `eval` and `leaderboard verify` give on any CPU, while the
+    training keeps the CPU's own kernels. A child also leaves the training's RNG states and scene cache untouched."""
+    from catbench import kernels
 
-    from catbench.agents.rl import TD3Agent
-    from catbench.bench.evaluate import evaluate
+    command = [sys.executable, "-m", "catbench", "eval", "--policy", str(policy), "--bank", str(bank.path),
+               "--split", config.eval_split, "--seed", str(seed), "--out", str(out), "--quiet"]  # fmt: skip
+    if config.eval_limit is not None:
+        command += ["--limit", str(config.eval_limit)]
+    done = subprocess.run(command, env=kernels.pinned_environ(), capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        raise ScenarioError(f"{policy}: its evaluation failed (exit {done.returncode}): {last}")
+    return json.loads((out / "summary.json").read_text(encoding="utf-8"))
 
-    numpy_state = np.random.get_state()  # noqa: NPY002 (SB3 samples its replay buffer from numpy's global state)
-    with torch.random.fork_rng(devices=[]):
-        result = evaluate(TD3Agent(policy), bank, config.eval_split, seed=seed, limit=config.eval_limit)
-    np.random.set_state(numpy_state)  # noqa: NPY002
-    return result
 
-
-def _append_eval(evals: Path, step: int, result) -> None:
+def _append_eval(evals: Path, step: int, record: Mapping[str, Any], episodes: Path) -> None:
     """The evaluation's summary as one line of `evals.jsonl`, its episodes beside it (written first, so a summary
     line never lacks its rows)."""
     import gzip
 
-    from catbench.bench.evaluate import episodes_csv
-    from catbench.bench.generation import append_record, nan_to_none
+    from catbench.bench.generation import append_record
     from catbench.io import write_atomic
 
-    write_atomic(eval_episodes_path(evals.parent, step), gzip.compress(episodes_csv(result.episodes), mtime=0))
-    append_record(evals, nan_to_none({"step": int(step), "summary": result.summary, "skipped": list(result.skipped)}))
+    write_atomic(eval_episodes_path(evals.parent, step), gzip.compress(episodes.read_bytes(), mtime=0))
+    append_record(evals, {"step": int(step), "summary": record["settings"], "skipped": record["skipped"]})
 
 
 def _evaluate_checkpoint(bank: Bank, config: SweepConfig, seed: int, step: int, policy: Path, evals: Path) -> None:
-    if not any(r["step"] == step for r in _evals(evals)):
-        _append_eval(evals, step, _evaluate(bank, config, seed, policy))
+    import shutil
+
+    if any(r["step"] == step for r in _evals(evals)):
+        return
+    scratch = evals.parent / "eval_scratch"
+    shutil.rmtree(scratch, ignore_errors=True)
+    record = _evaluate(bank, config, seed, policy, scratch)
+    _append_eval(evals, step, record, scratch / "episodes.csv")
+    shutil.rmtree(scratch)
+    _progress(evals.parent, step, config.steps, record["settings"])
+
+
+def _progress(run_dir: Path, step: int, steps: int, settings: Mapping[str, Any]) -> None:
+    """A line per evaluation on stderr and in the sweep's `PROGRESS_LOG`: run, step, training speed, crash rates."""
+    import time
+
+    latest = sorted((run_dir / "checkpoints").glob("step_?????????.json"))
+    state = json.loads(latest[-1].read_text()) if latest else {}
+    rate = f"{state['step'] / state['wall_s']:.0f} steps/s" if state.get("wall_s") else "– steps/s"
+    crash = " ".join(f"{k.replace('_', ' ')} crash {100 * v['crash_rate']['value']:.1f} %"
+                     for k, v in settings.items())  # fmt: skip
+    line = f"{time.strftime('%Y-%m-%d %H:%M:%S')} {run_dir.name}: step {step}/{steps}, {rate}, {crash}"
+    print(line, file=sys.stderr, flush=True)
+    with open(run_dir.parent.parent / PROGRESS_LOG, "a", encoding="utf-8") as log:
+        log.write(line + "\n")
 
 
 def final_evaluation(bank: Bank, config: SweepConfig, seed: int, run_dir: Path) -> None:
     """The run's final policy evaluated once into `run_dir/eval/` (the files `eval --policy policy.zip --seed
     <seed> --out` writes: what `leaderboard submit` reads) and, when missing, as the last line of `evals.jsonl`."""
-    from catbench.bench.evaluate import eval_record, write_outputs
-    from catbench.bench.generation import nan_to_none
-    from catbench.scenario.default import resolve_bank
-
     evals, out, policy = run_dir / "evals.jsonl", run_dir / "eval", run_dir / "policy.zip"
     if (out / "summary.json").is_file():
         return
-    result = _evaluate(bank, config, seed, policy)
-    n_scenes = len(bank.ids(config.eval_split))
-    n_scenes = n_scenes if config.eval_limit is None else min(config.eval_limit, n_scenes)
-    record = eval_record(result, resolve_bank(bank.path, quiet=True), seed, config.eval_split, n_scenes,
-                         policy=str(policy))  # fmt: skip
-    write_outputs(result, out, record)
+    record = _evaluate(bank, config, seed, policy, out)
     earlier = [r["summary"] for r in _evals(evals) if r["step"] == config.steps]
     if not earlier:
-        _append_eval(evals, config.steps, result)
-    elif earlier[0] != json.loads(json.dumps(nan_to_none(result.summary))):
+        _append_eval(evals, config.steps, record, out / "episodes.csv")
+        _progress(run_dir, config.steps, config.steps, record["settings"])
+    elif earlier[0] != record["settings"]:
         print(f"{run_dir}: the final evaluation differs from the one in evals.jsonl", file=sys.stderr)
+
+
+def export_run_actor(run_dir: Path) -> None:
+    """`actor.zip` (the policy's actor alone, `leaderboard export-actor`: what `eval` and `verify` load, small enough
+    to commit) and `actor.json` (its sha256 and the evaluated policy's) beside a finished run's record."""
+    import hashlib
+
+    from catbench.agents.rl import export_actor
+    from catbench.io import write_atomic
+
+    def file_sha256(path: Path) -> str:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+
+    policy, actor = run_dir / "policy.zip", run_dir / "actor.zip"
+    if (run_dir / "actor.json").is_file() or not policy.is_file():
+        return
+    export_actor(policy, actor)
+    record = {"actor": actor.name, "actor_sha256": file_sha256(actor), "source_sha256": file_sha256(policy),
+              "command": f"python -m catbench leaderboard export-actor --policy {policy} --out {actor}"}  # fmt: skip
+    write_atomic(run_dir / "actor.json", (json.dumps(record, indent=1) + "\n").encode())
 
 
 def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, seed: int, out: str,
@@ -224,23 +291,25 @@ def run_one(bank_path: str, config_record: Mapping[str, Any], pipeline: str, see
         return json.loads(done.read_text())
     evals = run_dir / "evals.jsonl"
     run_dir.mkdir(parents=True, exist_ok=True)
+    scheduled = set(config.eval_steps()) - {config.steps}  # the final step is evaluated on policy.zip, below
     latest = sorted((run_dir / "checkpoints").glob("step_?????????.json"))
     if latest:  # an evaluation cut short by the interruption is done first
         step = int(latest[-1].stem.split("_")[1])
-        if step % config.eval_every == 0 and step < config.steps:
+        if step in scheduled:
             _evaluate_checkpoint(bank, config, seed, step, latest[-1].with_suffix(".zip"), evals)
 
-    def on_checkpoint(step: int, stem: Path) -> None:  # the final step is evaluated on policy.zip, below
-        if step % config.eval_every == 0 and step < config.steps:
+    def on_checkpoint(step: int, stem: Path) -> None:
+        if step in scheduled:
             _evaluate_checkpoint(bank, config, seed, step, stem.with_suffix(".zip"), evals)
 
     result = train(
         bank, config.steps, seed, run_dir, pipeline=pipeline, resume=bool(latest),
-        config=default_config().for_steps(config.steps), checkpoint_every=config.eval_every, threads=1,
+        config=default_config().for_steps(config.steps), checkpoint_every=config.checkpoint_every(), threads=1,
         command=["python", "-m", "catbench", "bench", "training", "(run)", pipeline, str(seed)],
         loop=LOOP_PRESETS[config.loop], update=config.update, on_checkpoint=on_checkpoint,
     )  # fmt: skip
     final_evaluation(bank, config, seed, run_dir)
+    export_run_actor(run_dir)
     record = {"pipeline": pipeline, "seed": seed, "metadata": result.metadata, "evals": _evals(evals)}
     write_atomic(done, (json.dumps(record, indent=1) + "\n").encode())
     return record
@@ -377,11 +446,11 @@ def write_report(runs: Sequence[Mapping[str, Any]], missing: Sequence[str], conf
 
 
 # ---------------------------------------------------------------------- aggregation
-def run_figures(run: Mapping[str, Any]) -> dict[str, dict[str, float]]:
-    """{setting: {metric: mean over the run's last `LAST_EVALS` evaluations}}."""
+def run_figures(run: Mapping[str, Any], last_evals: int = LAST_EVALS) -> dict[str, dict[str, float]]:
+    """{setting: {metric: mean over the run's last `last_evals` evaluations}}."""
     from catbench.bench.evaluate import SETTINGS
 
-    evals = sorted(run["evals"], key=lambda r: r["step"])[-LAST_EVALS:]
+    evals = sorted(run["evals"], key=lambda r: r["step"])[-last_evals:]
     out: dict[str, dict[str, float]] = {}
     for setting in SETTINGS:
         out[setting] = {}
@@ -409,7 +478,7 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
         mine = sorted((r for r in runs if r["pipeline"] == pipeline), key=lambda r: r["seed"])
         if not mine:
             continue
-        figures = {str(r["seed"]): run_figures(r) for r in mine}
+        figures = {str(r["seed"]): run_figures(r, config.last_evals) for r in mine}
         walls = [r["metadata"]["wall_s"] / r["metadata"]["steps"] for r in mine]
         rates = [r["metadata"]["steps_per_s"] for r in mine]
         settings = {
@@ -438,14 +507,15 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
             pipelines["closed_loop"]["wall_s_per_step"] / pipelines["replay"]["wall_s_per_step"]
         )
     if out is not None:
-        analysis = analyse(runs, Path(out), LAST_EVALS, config.steps)
+        analysis = analyse(runs, Path(out), config.last_evals, config.steps)
         for name, extra in analysis["pipelines"].items():
             pipelines[name].update(extra)
         summary["contrasts"] = analysis["contrasts"]
         summary["runs_without_episode_rows"] = analysis["without_rows"]
         if config.steps > GROWTH_EARLY_END:
-            summary["growth"] = gap_growth(runs, Path(out), LAST_EVALS, config.steps)
-    summary["eval"] = {"split": config.eval_split, "limit": config.eval_limit, "last_evals": LAST_EVALS}
+            summary["growth"] = gap_growth(runs, Path(out), config.last_evals, config.steps)
+    summary["eval"] = {"split": config.eval_split, "limit": config.eval_limit, "last_evals": config.last_evals,
+                       "steps": list(config.eval_steps())}  # fmt: skip
     summary["training"] = {"update": config.update, "loop": config.loop, "workers": config.workers,
                            "executor": config.executor}  # fmt: skip
     summary["provenance"] = dict(provenance)

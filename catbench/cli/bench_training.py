@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from catbench.cli.common import add_bank, add_workers, positive_int, print_json
 from catbench.scenario.types import ScenarioError
@@ -18,7 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Trains every (pipeline, seed) on the train split and evaluates each run every --eval-every "
         "steps and at the end on the test split, with logged and with CAT traffic (catbench.bench.training). "
         "Rerunning into the same --out resumes unfinished runs; finished runs are never redone. Presets: "
-        + "; ".join(f"{k}: {v['steps']} steps, eval every {v['eval_every']}" for k, v in PROTOCOLS.items()),
+        + "; ".join(f"{k}: {v['steps']} steps, eval every {v['eval_every']}"
+                   + (f" (every {v['dense_every']} after {v['dense_from']})" if "dense_every" in v else "")
+                   for k, v in PROTOCOLS.items()),
     )
     parser.add_argument("--pipelines", default=",".join(DEFAULT_PIPELINES), help="comma-separated pipelines")
     parser.add_argument(
@@ -63,7 +66,15 @@ def parse_list(text: str, name: str, cast=str) -> tuple:
 
 def run(args: argparse.Namespace) -> int:
     from catbench.bench.provenance import provenance
-    from catbench.bench.training import PROTOCOLS, SweepConfig, report_sweep, run_sweep, table_markdown
+    from catbench.bench.training import (
+        LAST_EVALS,
+        PROGRESS_LOG,
+        PROTOCOLS,
+        SweepConfig,
+        report_sweep,
+        run_sweep,
+        table_markdown,
+    )
     from catbench.scenario.default import resolve_bank
 
     preset = PROTOCOLS[args.protocol]
@@ -79,9 +90,14 @@ def run(args: argparse.Namespace) -> int:
         executor=args.executor,
         update=args.update,
         loop=args.loop,
+        dense_from=preset.get("dense_from"),
+        dense_every=preset.get("dense_every"),
+        last_evals=preset.get("last_evals", LAST_EVALS),
     ).validate()
     resolved = resolve_bank(args.bank, quiet=True)
     print(f"sweep on {resolved.describe()}: {len(config.pipelines) * len(config.seeds)} runs", file=sys.stderr)
+    if not args.report:
+        print(f"progress: a line per evaluation here and in {Path(args.out) / PROGRESS_LOG}", file=sys.stderr)
     sweep = report_sweep if args.report else run_sweep
     summary = sweep(resolved.bank, config, args.out, provenance(resolved), args.baseline)
     if args.json:

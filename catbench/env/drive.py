@@ -152,7 +152,7 @@ class CATDriveEnv(gym.Env):
     | `first_crash_frame` | frame of the first vehicle or VRU crash (-1: none) |
     | `first_object_crash_frame` | frame of the first object contact (-1: none) |
     | `out_of_road`, `out_of_road_cause`, `out_of_road_frame` | left the road; "curb", "lateral" or ""; its frame (-1) |
-    | `is_success` | arrived (completion >= 0.95) |
+    | `is_success` | arrived (completion >= 0.95) without a vehicle / VRU crash or leaving the road |
     | `scenario_id`, `adversarial`, `traffic_label` | the episode's scenario and traffic |
     | `frame`, `spawn_overlaps` | decision steps so far; agents born overlapping the ego (not crashes) |
     | `lateral`, `progress` | offset from the route (m, positive left); progress along it this step (m) |
@@ -178,6 +178,8 @@ class CATDriveEnv(gym.Env):
     episode's traffic (None: the log) instead of asking the provider.
 
     ## Version History
+    - v0: `is_success` is false in an episode with a vehicle / VRU crash or an out-of-road end (it had counted an
+      arrival on the crash frame as a success). Rewards, observations and episode ends are unchanged.
     - v0: the reward's terms in `info` (`reward_progress`, `reward_crash`, `reward_object_crash`,
       `reward_offroad`); registered on `import catbench`. Rewards, observations and episodes are unchanged by
       these additions.
@@ -330,7 +332,10 @@ class CATDriveEnv(gym.Env):
         else:
             self._completion = route.completion(proj.s, ego.x, ego.y)
         arrived = self._completion >= ARRIVAL_COMPLETION and (last or not route.is_short)
-        self._success = self._success or arrived
+        # A success is an arrival without a crash or leaving the road, ever: a crash on the arrival frame (or after
+        # it, with `terminate_on_arrival` off) is no success.
+        clean = not (self._crash_vehicle or self._crash_vru or self._out_of_road_cause)
+        self._success = (self._success or arrived) and clean
         self._progress = proj.s - s_prev
         self._reward_terms = {
             "reward_progress": cfg.progress_weight * self._progress,

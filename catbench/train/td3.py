@@ -43,6 +43,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.save_util import load_from_zip_file
 
 import catbench
+from catbench import kernels
 from catbench.env import ENV_ID, DriveConfig
 from catbench.io import atomic_path, git_sha, write_atomic
 from catbench.scenario.bank import Bank
@@ -454,6 +455,8 @@ class _Trainer:
             "pipeline_options": dict(self.context.options),
             "catbench_version": catbench.__version__,
             "git_sha": self.git_sha,
+            "kernels": kernels.active(),
+            "cpu": kernels.cpu_name(),
             "versions": {
                 "python": sys.version.split()[0],
                 "stable_baselines3": stable_baselines3.__version__,

@@ -103,7 +103,10 @@ def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(loc
     fields = {"description": "", "url": None, "authors": []}
     subs = {s.method.name: s for s in sweep_submissions(out, "tiny-{pipeline}", fields)}
     assert sorted(subs) == ["tiny-replay", "tiny-rule"] and subs["tiny-rule"].seeds == [0]
-    assert subs["tiny-rule"].method.parameters["policy_files"]["0"]["sha256"] == ours["policy_sha256"]
+    # The finished run ships its actor alone (actor.zip, named by actor.json): the entry's file for the seed.
+    actor = json.loads((run / "actor.json").read_text())
+    assert actor["source_sha256"] == ours["policy_sha256"] and (run / "actor.zip").is_file()
+    assert subs["tiny-rule"].method.parameters["policy_files"]["0"]["sha256"] == actor["actor_sha256"]
     argv = ["leaderboard", "submit", "--results", str(out), "--name", "tiny-{pipeline}", "--out", str(tmp_path / "s"),
             "--bank", str(synthetic_bank.path)]  # fmt: skip
     assert main(argv) == 2 and "policy_files.0.path" in capsys.readouterr().err
@@ -114,7 +117,7 @@ def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(loc
                  "--split", "test", "--seed", "1", "--limit", "1", "--out", str(tmp_path / "eval1"), "--quiet"]) == 0
     two = policy_submission([run / "eval", tmp_path / "eval1"], "two-seeds", fields)
     files = two.method.parameters["policy_files"]
-    assert files["0"]["sha256"] == ours["policy_sha256"] != files["1"]["sha256"]
+    assert files["0"]["sha256"] == actor["actor_sha256"] != files["1"]["sha256"]
 
 
 def test_report_summarises_the_finished_runs_only(local_sweep, synthetic_bank, tmp_path, capsys):
@@ -240,3 +243,30 @@ def test_baseline_must_be_a_finished_sweep_of_the_same_settings_but_the_loop(loc
     (base / "runs" / "rule-s0" / "done.json").write_text("[]")
     assert main([*args, "--baseline", str(base)]) == 2
     assert "rule-s0/done.json: not a run record" in capsys.readouterr().err
+
+
+def test_cpu_v2_evaluates_every_10k_then_every_5k_and_reads_the_last_five():
+    from catbench.bench.training import PROTOCOLS
+
+    preset = PROTOCOLS["cpu-v2"]
+    config = SweepConfig(steps=preset["steps"], eval_every=preset["eval_every"], dense_from=preset["dense_from"],
+                         dense_every=preset["dense_every"], last_evals=preset["last_evals"]).validate()  # fmt: skip
+    steps = config.eval_steps()
+    assert steps == (*range(10_000, 100_001, 10_000), *range(105_000, 150_001, 5_000)) and len(steps) == 20
+    assert steps[-config.last_evals :] == (130_000, 135_000, 140_000, 145_000, 150_000)
+    assert config.checkpoint_every() == 5_000
+    assert "dense_every" not in SweepConfig().manifest(type("B", (), {"sha256": "x"})())  # older sweeps resume
+
+
+def test_a_dense_schedule_evaluates_where_it_says_and_logs_progress(synthetic_bank, tmp_path):
+    dense = {**TINY, "pipelines": ("replay",), "dense_from": 60, "dense_every": 30, "last_evals": 2}
+    out = tmp_path / "dense"
+    summary = run_sweep(synthetic_bank, SweepConfig(**dense), out, {})
+    assert [e["step"] for e in _evals(out, "replay-s0")] == [60, 90, 120]
+    assert sorted(p.name for p in (out / "runs" / "replay-s0" / "evals").iterdir()) == [
+        f"step_{s:09d}.csv.gz" for s in (60, 90, 120)
+    ]
+    assert summary["eval"]["last_evals"] == 2 and summary["eval"]["steps"] == [60, 90, 120]
+    log = (out / "progress.log").read_text().splitlines()
+    assert [line.split(": step ")[1].split(",")[0] for line in log] == ["60/120", "90/120", "120/120"]
+    assert all("replay-s0" in line and "log replay crash" in line for line in log)

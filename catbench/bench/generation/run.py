@@ -102,12 +102,15 @@ def _provenance(
     bank: Bank, config: GenerationConfig, options: Mapping[str, Any], manifest: Mapping[str, Any],
     bank_kind: str, bank_origin: str, elapsed: float, n_tasks: int,
 ) -> dict[str, Any]:  # fmt: skip
+    from catbench import kernels
     from catbench.bench.reference_workload import matmul_reference_ms
     from catbench.io import git_sha
 
     return {
         "catbench_version": __version__,
         "git_sha": git_sha(),
+        "kernels": kernels.active(),
+        "cpu": kernels.cpu_name(),
         "bank": {"kind": bank_kind, "origin": bank_origin, "source": bank.source, "path": str(bank.path)},
         "agents": list(config.agents),
         "methods": options,
