@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_split, add_workers
+from catbench.cli.common import add_bank, add_limit, add_seed, add_split, add_workers, out_folder
 from catbench.scenario.default import cache_dir
 from catbench.scenario.types import ScenarioError
 
@@ -48,7 +48,7 @@ def add_generation_arguments(parser: argparse.ArgumentParser, agents: str, metho
     parser.add_argument(
         "--methods", type=_names, default=_names(methods), help=f"methods of {', '.join(METHODS)} (default {methods})"
     )
-    parser.add_argument("--out", type=Path, default=None, help="output folder (default: a folder in the cache)")
+    parser.add_argument("--out", type=out_folder, default=None, help="output folder (default: a folder in the cache)")
     add_limit(parser)
     add_workers(parser, 1, "processes over scenes (1: generation times need it)")
     parser.add_argument("--plots", action="store_true", help="write a bird's-eye PNG per scene to OUT/plots")

@@ -17,7 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from catbench.cli.common import add_bank, add_seed
+from catbench.cli.common import add_bank, add_seed, out_file
 
 CAMERAS = ("topdown", "chase", "overview")
 """`catbench.sim.frames.CAMERAS`, named here so that `--help` needs no MuJoCo."""
@@ -52,7 +52,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="topdown (follows ego and opponent; default), chase (turns to keep the opponent in view), overview",
     )  # fmt: skip
     parser.add_argument("--side-by-side", action="store_true", help="the logged episode left, the generated right")
-    parser.add_argument("--out", type=Path, required=True, help="the video file (.mp4, or .gif)")
+    parser.add_argument(
+        "--out", type=out_file, required=True, help="the video file (.mp4, or .gif); FILE.json is written beside it"
+    )
     parser.add_argument("--width", type=_pixels(64), default=640, help="pixels per panel (default 640)")
     parser.add_argument("--height", type=_pixels(160), default=480, help="pixels, captions included (default 480)")
     parser.add_argument(
@@ -70,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     from catbench.sim.frames import RenderConfig
     from catbench.sim.gl_backend import RenderBackendError
 
+    args.out = Path(args.out)
     if args.out.suffix.lower() not in VIDEO_SUFFIXES:
         print(f"error: --out must end in {' or '.join(VIDEO_SUFFIXES)}, got {args.out}", file=sys.stderr)
         return 2
@@ -90,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
     for label, row in zip(("logged", "generated"), result.rows, strict=False) if args.side_by_side else []:
         print(f"{label}: crash frame {row.first_crash_frame}, route {row.route_completion:.2f}")
     print(
-        f"wrote {result.path} ({result.video_frames} frames; {result.episode_frames} rendered in "
+        f"wrote {result.path} and {result.path.with_suffix('.json').name} beside it (outcome, framing, provenance; "
+        f"{result.video_frames} frames; {result.episode_frames} rendered in "
         f"{result.render_s:.1f} s = {result.render_fps:.0f} fps, encoded in {result.encode_s:.1f} s; "
         f"{result.backend}: {result.gl_renderer})"
     )

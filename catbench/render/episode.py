@@ -21,6 +21,7 @@ import numpy as np
 
 from catbench.bench.generation import METHODS, MethodSpec
 from catbench.bench.metrics import EpisodeRow
+from catbench.constants import N_FRAMES
 from catbench.render.camera import ChaseCamera, FollowCamera, OverviewCamera, Shot, travel_azimuth
 from catbench.render.marks import Marks, agent_box, agent_speed, contact_point, ego_box
 from catbench.render.overlay import Caption, FrameText, Layout, annotate, side_by_side
@@ -29,6 +30,9 @@ from catbench.scenario.types import AgentType, Scenario
 from catbench.sim.frames import RenderConfig, SceneRenderer, frame_view
 
 PROTOCOLS = ("generation", "eval")
+
+EPISODE_STEPS = N_FRAMES - 1
+"""Decision steps of an episode that runs to its end (the progress bar's frames per episode)."""
 
 
 @dataclass(frozen=True)
@@ -247,6 +251,8 @@ def record(env, agent, scenario: Scenario, traffic: Traffic, config: RenderConfi
         hook = _FrameHook(env, scenario, traffic, config, camera, layout, stack, bar)
         episode = run_episode(env, agent, scenario.scenario_id, traffic.seed, traffic.override, hook)
         backend, gl = hook.renderer.backend, hook.renderer.gl_renderer
+    if bar is not None:
+        _finish_bar(bar, episode.row)
     return Panel(traffic, hook.frames, hook.texts, hook.shots, episode.row, tuple(episode.info["crashed_agents"]),
                  backend, gl)  # fmt: skip
 
@@ -326,12 +332,23 @@ def render_episode(
     return _write(bank, spec, scenario, panels, config, layout, Path(out), render_s)
 
 
+def _finish_bar(bar, row) -> None:
+    """Advance the bar over the frames an episode that ended early did not run, saying why: a bar left at 37/90
+    reads as a failure."""
+    left = EPISODE_STEPS - row.frames
+    if left > 0:
+        why = "crash" if row.crashed else "off road" if row.out_of_road else "arrived" if row.is_success else "ended"
+        bar.set_postfix_str(f"episode ended at frame {row.frames} ({why})", refresh=False)
+        bar.update(left)
+
+
 def _bar(progress: bool, n_episodes: int):
+    """A frame counter on a terminal only (`disable=None`: none in a log file)."""
     if not progress:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=90 * n_episodes, desc="render", unit="frame", leave=False)
+    return tqdm(total=EPISODE_STEPS * n_episodes, desc="render", unit="frame", disable=None)
 
 
 def _titles(spec: EpisodeSpec, panels: list[Panel]) -> list[str]:
