@@ -13,8 +13,9 @@ one, loaded once per process; generators without one accept and ignore it.
 
 Entries are `catbench.registry` entries (one type for generators, agents and pipelines): factories are
 "module:attribute" strings resolved at first use, so looking up `raw` never imports torch. A new generator joins
-with one call, and becomes a benchmark method (`python -m catbench bench generation --methods NAME`) under its own
-name, one round, with its label; `weights=` declares the files it loads by default (digested in `run.json`):
+with one call in a module that the `catbench.generators` entry-point group names (an installed plug-in), and
+becomes a benchmark method (`python -m catbench bench generation --methods NAME`) under its own name, one round,
+with its label; `weights=` declares the files it loads by default (digested in `run.json`):
 
     register_generator("mine", "mypackage.mine:MineGenerator", label="Mine (adv)", weights=PRIOR)
 
@@ -102,13 +103,14 @@ def register_generator(
     """Add a generator: `factory(**options) -> Generator` or a "module:attribute" path to one; `options` are
     fixed by the name (e.g. `open_loop=True`); `methods` its benchmark methods (default: itself, one round);
     `weights` the files it loads unless given `prior=` (see `catbench.registry.Entry`)."""
-    if name in GENERATORS:
+    if name in GENERATORS.registered():
         raise ValueError(f"generator {name!r} is already registered")
     wrong = [m.name for m in methods if m.generator != name]
     if wrong:
         raise ValueError(f"generator {name!r}: methods {', '.join(wrong)} name another generator")
-    taken = [m for m in (m.name for m in methods) if m in benchmark_methods()]
-    if not methods and name in benchmark_methods():
+    existing = _methods_of(GENERATORS.registered())  # not loading plug-ins: this may be one registering itself
+    taken = [m for m in (m.name for m in methods) if m in existing]
+    if not methods and name in existing:
         taken = [name]
     if taken:
         raise ValueError(f"generator {name!r}: benchmark method(s) {', '.join(taken)} already exist")
@@ -127,13 +129,18 @@ def get_generator(name: str, **options: Any) -> Generator:
     return GENERATORS.entry(name).build(**options)
 
 
-def benchmark_methods() -> dict[str, MethodSpec]:
-    """Every benchmark method, in registration order: each generator's `methods`, else the generator itself."""
+def _methods_of(entries: Mapping[str, GeneratorEntry]) -> dict[str, MethodSpec]:
     out: dict[str, MethodSpec] = {}
-    for name, entry in GENERATORS.items():
+    for name, entry in entries.items():
         for spec in entry.methods or (MethodSpec(name, name, {}, 1, entry.label),):
             out[spec.name] = spec
     return out
+
+
+def benchmark_methods() -> dict[str, MethodSpec]:
+    """Every benchmark method, in registration order: each generator's `methods`, else the generator itself
+    (installed plug-ins included)."""
+    return _methods_of(GENERATORS)
 
 
 class MethodTable(Mapping[str, MethodSpec]):

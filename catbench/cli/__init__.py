@@ -109,9 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     from catbench.scenario.default import ALLOW_PARTIAL
 
     ALLOW_PARTIAL.set(bool(getattr(args, "allow_partial", False)))
+    from catbench.registry import PluginError
+
     try:
         return int(args.func(args) or 0)
-    except ScenarioError as err:
+    except (ScenarioError, PluginError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -60,8 +60,10 @@ def load_submissions(root: Path, banks: Sequence[Bank]) -> list[Submission]:
             unchecked += [] if on_named else [path.name]
             subs.append(sub)
         errors += [f"{path}: {line}" for line in capped(problems)]
+    if len(errors) == 1:
+        raise ScenarioError(f"refusing an invalid submission: {errors[0]}")
     if errors:
-        raise ScenarioError("refusing to render invalid submissions:\n" + "\n".join(errors))
+        raise ScenarioError(f"refusing invalid submissions ({len(errors)} problems):\n" + "\n".join(errors))
     if unchecked:
         print(f"note: {len(unchecked)} entries on banks not named (pass --bank), scene coverage not checked: "
               f"{', '.join(unchecked)}", file=sys.stderr)  # fmt: skip

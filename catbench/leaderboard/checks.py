@@ -2,6 +2,9 @@
 
 Beyond the schema (`catbench.leaderboard.schema`), a submission must be consistent with itself and with its bank:
 - the file is at most `MAX_BYTES` (else, or when it is missing or nested too deeply, `ScenarioError` naming it);
+- nothing in it is code: `method.parameters` holds only its track's keys, and every generator and agent it names
+  is a registered name (built in, or an installed plug-in's entry point), never a "module:attribute" path; nothing
+  it names is imported;
 - each (scenario, agent, seed) — policy: (scenario, seed, setting) — appears once, every agent / seed / setting covers
   the same scenarios, `n_scenarios` counts them, episode seeds are among `seeds`;
 - every episode row holds together (attack success iff an ego crash at frame >= 11, a crash partner iff a crash,
@@ -134,6 +137,52 @@ def _unit_problems(sub: Submission, keys: Sequence[str], groups: Sequence[str]) 
                 f"{sub.benchmark.n_scenarios}, but the episodes cover {len(scenes)} scenarios",
             )
         )
+    return problems
+
+
+GENERATOR_PARAMETERS = ("method", "agents", "generator", "options", "rounds")
+"""A generator entry's `method.parameters`: what `verify` re-runs (`bench generation`'s `run.json` method)."""
+POLICY_PARAMETERS = ("agent", "policy_files")
+"""A policy entry's `method.parameters`: a registered agent, or a policy file per seed (`catbench.leaderboard.trust`
+checks either)."""
+
+
+def _registered(kind: str, value: object, where: str) -> list[Problem]:
+    """A problem unless `value` is a registered name of `kind` ("generator", "agent")."""
+    from catbench.adversary.registry import GENERATORS
+    from catbench.agents.registry import AGENTS
+
+    registry = {"generator": GENERATORS, "agent": AGENTS}[kind]
+    if isinstance(value, str) and value in registry:
+        return []
+    return [Problem(where, f"{json.dumps(value)} is not a registered {kind} ({', '.join(registry)}); a plug-in is "
+                    f"installed code, named by its registry name (entry point group {registry.group}, "
+                    "docs/extending.md)")]  # fmt: skip
+
+
+def parameter_problems(sub: Submission) -> list[Problem]:
+    """`method.parameters` holds data and registered names only: its track's keys, a registered generator and
+    agents (generator track), the method a name and the rounds a count. Checked by name, importing nothing the
+    entry names (an installed plug-in is imported by the registry, as by any command)."""
+    params, where = sub.method.parameters, "$.method.parameters"
+    allowed = GENERATOR_PARAMETERS if isinstance(sub, GeneratorSubmission) else POLICY_PARAMETERS
+    problems = [Problem(f"{where}{json_path([k])[1:]}", f"unknown key; {sub.track} entries hold "
+                        f"{', '.join(allowed)}") for k in sorted(set(params) - set(allowed))]  # fmt: skip
+    if isinstance(sub, PolicySubmission):
+        return problems
+    problems += _registered("generator", params.get("generator"), f"{where}.generator")
+    agents = params.get("agents")
+    if not isinstance(agents, list) or not agents:
+        problems.append(Problem(f"{where}.agents", "needs the list of agent names the entry ran against"))
+    for i, agent in enumerate(agents if isinstance(agents, list) else []):
+        problems += _registered("agent", agent, f"{where}.agents[{i}]")
+    method, rounds = params.get("method"), params.get("rounds")
+    if not isinstance(method, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", method):
+        problems.append(Problem(f"{where}.method", f"{json.dumps(method)} is not a method name"))
+    if not isinstance(rounds, int) or isinstance(rounds, bool) or rounds < 1:
+        problems.append(Problem(f"{where}.rounds", f"{json.dumps(rounds)} is not a count of rounds (>= 1)"))
+    if not isinstance(params.get("options"), dict):
+        problems.append(Problem(f"{where}.options", "needs the generator's options as an object"))
     return problems
 
 
@@ -288,11 +337,12 @@ def check_submission(sub: Submission, banks: Sequence[Bank] | None, path: Path |
     bank checks (`render` of an entry whose bank is not here)."""
     from catbench.leaderboard.trust import path_problems, verification_problems
 
+    names = parameter_problems(sub)
     if isinstance(sub, GeneratorSubmission):
-        problems = _unit_problems(sub, ("scenario_id", "agent", "seed"), ("agent", "seed"))
+        problems = names + _unit_problems(sub, ("scenario_id", "agent", "seed"), ("agent", "seed"))
         problems += _realism_presence_problems(sub) + _reference_figure_problems(sub)
     else:
-        problems = _unit_problems(sub, ("scenario_id", "seed", "setting"), ("seed", "setting"))
+        problems = names + _unit_problems(sub, ("scenario_id", "seed", "setting"), ("seed", "setting"))
     problems += _episode_problems(sub) + _aggregate_problems(sub)
     problems += _bank_problems(sub, banks) if banks is not None else []
     problems += path_problems(sub) + verification_problems(sub)

@@ -21,7 +21,6 @@ digest of the entry's content (`catbench.leaderboard.digest`).
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import math
 import subprocess
 import tempfile
@@ -43,19 +42,17 @@ from catbench.scenario.types import ScenarioError
 
 def generator_spec(params: dict[str, Any]):
     """The submission's method as a `MethodSpec`: a benchmark method checked against this checkout's options, or
-    a registry / `module:attr` generator with the submitted options."""
-    from catbench.adversary.registry import GENERATORS, register_generator
+    a registered generator (built in or an installed plug-in) with the submitted options. Registered names only:
+    nothing the entry names is imported."""
+    from catbench.adversary.registry import GENERATORS
     from catbench.bench.generation import METHODS, MethodSpec
 
-    name, generator = str(params.get("method", "")), str(params.get("generator", ""))
-    if not name or not generator:
+    name, generator = params.get("method"), params.get("generator")
+    if not isinstance(name, str) or not name or not isinstance(generator, str) or not generator:
         raise ScenarioError("$.method.parameters: needs 'method' and 'generator' to re-run")
-    if ":" in generator and generator not in GENERATORS:
-        module, _, attr = generator.partition(":")
-        try:
-            register_generator(generator, getattr(importlib.import_module(module), attr))
-        except (ImportError, AttributeError) as err:
-            raise ScenarioError(f"$.method.parameters.generator: cannot load {generator!r} ({err})") from None
+    if generator not in GENERATORS:
+        raise ScenarioError(f"$.method.parameters.generator: {generator!r} is not a registered generator here "
+                            f"({', '.join(GENERATORS)}); install its plug-in (docs/extending.md)")  # fmt: skip
     options = dict(params.get("options") or {})
     rounds = int(params.get("rounds", 1))
     return METHODS.get(name) or MethodSpec(name, generator, options, rounds, name), name not in METHODS
@@ -66,7 +63,10 @@ def check_parameters(sub: GeneratorSubmission, config) -> None:
     from catbench.bench.generation import generator_options, weight_digests
 
     method = config.methods[0]
-    mine = generator_options(config)[method]
+    try:
+        mine = generator_options(config)[method]
+    except TypeError as err:  # an option the registered generator does not take
+        raise ScenarioError(f"$.method.parameters.options: {err}") from None
     theirs = {k: sub.method.parameters.get(k) for k in ("generator", "rounds", "options")}
     if mine != theirs:
         raise ScenarioError(f"$.method.parameters: this checkout runs {method!r} as {mine}, the submission {theirs}")

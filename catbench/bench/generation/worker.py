@@ -55,8 +55,21 @@ class Worker:
             self._generators[method] = get_generator(spec.generator, **spec.options)
         return self._generators[method]
 
+    def require_registered(self, agent_name: str, methods: Sequence[str]) -> None:
+        """Refuse, in one line, parts the starting process knew and this one does not: a spawned worker imports
+        only the installed plug-ins (entry points), not modules the command line imported by hand."""
+        from catbench.agents import agent_names
+        from catbench.bench.generation.config import METHODS
+
+        missing = [f"method {m!r}" for m in methods if m not in METHODS and m not in self.config.custom_methods]
+        missing += [] if agent_name in agent_names() else [f"agent {agent_name!r}"]
+        if missing:
+            raise ScenarioError(f"{', '.join(missing)} not registered in a worker process: install the plug-in "
+                                "through an entry point (docs/extending.md) or run with --workers 1")  # fmt: skip
+
     def run(self, scene_index: int, scenario_id: str, agent_name: str, methods: Sequence[str]) -> list[str]:
         """Run the methods of one (scene, agent) and append each result; returns the methods done."""
+        self.require_registered(agent_name, methods)
         agent = self.agent(agent_name)
         env = self.env(agent.ego_control)
         scenario = env.load_scenario(scenario_id)
