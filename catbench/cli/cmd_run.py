@@ -71,6 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def bank_summary(resolved) -> str:
     from catbench.bench.run_summary import bank_overview
+    from catbench.cli.cmd_scenarios import skipped_lines
 
     overview = bank_overview(resolved.bank)
     splits, agents = overview["splits"], overview["agents"]
@@ -82,7 +83,7 @@ def bank_summary(resolved) -> str:
         f"  map features: {overview['map_features']}",
         f"  skipped: {overview['skipped']}, duplicate scene ids: {overview['duplicates']}",
     ]
-    return "\n".join(lines)
+    return "\n".join(lines + skipped_lines(resolved.bank.info()))
 
 
 def rollout_summary(rows, agents, seed: int, split: str) -> str:

@@ -87,11 +87,17 @@ def _summary(bank: Bank) -> str:
     ]
     if info["derived"]:
         lines.append(_derived_line(info["derived"]))
-    lines += [f"    skipped {s['file']}: {s['reason']}" for s in info["skipped"][:SHOWN_SKIPPED]]
+    return "\n".join(lines + skipped_lines(info))
+
+
+def skipped_lines(info: dict) -> list[str]:
+    """Each skipped file with its reason (the first `SHOWN_SKIPPED`) and each duplicate scene id, indented: where
+    a count of skipped files is printed (`scenarios info`, `run`), so is what was skipped and why."""
+    lines = [f"    skipped {s['file']}: {s['reason']}" for s in info["skipped"][:SHOWN_SKIPPED]]
     if len(info["skipped"]) > SHOWN_SKIPPED:
         lines.append(f"    ... {len(info['skipped']) - SHOWN_SKIPPED} more (scenarios info --json lists all)")
-    lines += [f"    duplicate {d['scene_id']}: {', '.join(d['files'])} (kept {d['kept']})" for d in info["duplicates"]]
-    return "\n".join(lines)
+    return lines + [f"    duplicate {d['scene_id']}: {', '.join(d['files'])} (kept {d['kept']})"
+                    for d in info["duplicates"]]  # fmt: skip
 
 
 def _derived_line(derived: list[dict]) -> str:

@@ -121,3 +121,15 @@ def test_info_resolves_a_bank_like_every_command(tmp_path, source, monkeypatch, 
     assert json.loads(capsys.readouterr().out)["sha256"] == from_tarball["sha256"]
     assert main(["scenarios", "info", str(source), "--bank", str(source)]) == 2
     assert "not both" in capsys.readouterr().err
+
+
+def test_run_names_each_skipped_file_and_why(tmp_path, source, capsys):
+    out = tmp_path / "bank"
+    assert main(["scenarios", "import", "--src", str(source), "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    args = ["run", "--bank", str(out), "--split", "train", "--limit", "1", "--agents", "replay", "--methods", "raw",
+            "--quiet", "--out", str(tmp_path / "run")]  # fmt: skip
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "skipped: 1, duplicate scene ids: 1" in text
+    assert "    skipped set/3.pkl: truncated pickle" in text
