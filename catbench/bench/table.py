@@ -22,6 +22,10 @@ PAPER_TABLE1: dict[str, dict[str, Any]] = {
 """The paper's Table 1 (100 WOMD test scenes, MetaDrive): attack success per agent and time per scene (s).
 The paper's CAT (N=5) time is five generation rounds (5 x its N=1 time), i.e. our `gen_time_per_scene_s`."""
 
+WOMD_TEST_SCENES = 98
+"""Test scenes of the CAT 500 WOMD set here (the paper used 100): a WOMD run on fewer is a small sample."""
+
+
 def _pct(value: float | None, digits: int = 1) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "–"
@@ -72,7 +76,9 @@ def render_table(summary: Mapping[str, Any]) -> str:
         f"workers = {prov.get('workers', '?')}), and per scene (all rounds of the method). Feasible / off-road: the "
         "judged plans (for CAT (N=5) the fifth round's) against the thresholds calibrated on the logs; off-road over "
         "the whole horizon (frames 11..90) and over the played frames (to the episode's crash or arrival; the Logs "
-        "row's played figure is Raw's, whose plan is the log).",
+        "row's played figure is Raw's, whose plan is the log). The Logs row has no attack figures (the logs "
+        "generate nothing; Raw data is their attack) and no time; *Removed*: other vehicles a judged plan takes out "
+        "of the scene so that nothing blocks the opponent (mean per plan).",
         "",
     ]
     cols = ["Method"]
@@ -124,11 +130,38 @@ def render_table(summary: Mapping[str, Any]) -> str:
         "Paper: 100 WOMD test scenes in MetaDrive (Table 1); its times are per scene on the authors' machine, "
         "its CAT (N=5) time covering five rounds."
     )
+    note = small_sample_note(summary)
+    if note:
+        foot.append(note)
     return "\n".join(head + lines + foot + realism_table(summary)) + "\n"
+
+
+def small_sample_note(summary: Mapping[str, Any]) -> str | None:
+    """A note under the paper's figures for a WOMD test run on fewer than its 98 scenes: intervals that wide do
+    not compare with the paper's 100 scenes."""
+    kind = summary.get("provenance", {}).get("bank", {}).get("kind") or ""
+    n = summary["n_scenes"]
+    if not kind.startswith("womd") or summary["split"] != "test" or n >= WOMD_TEST_SCENES:
+        return None
+    return (f"Small sample: {n} of the {WOMD_TEST_SCENES} WOMD test scenes; see the intervals before comparing with "
+            "the paper's figures (a run without --limit covers them all).")  # fmt: skip
 
 
 def _num(value: float | None, digits: int = 2) -> str:
     return "–" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _realism_reading(summary: Mapping[str, Any], agents: list[str]) -> str:
+    """How to read the realism figures, and how many plans they rest on."""
+    text = ("Better: a higher realism score (at most 1; the Logs row is the logs themselves scored the same way), "
+            "lower W1 distances (closer to the logs) and lower crash, wrong-way and red-light rates.")  # fmt: skip
+    n = summary.get("n_scenes")
+    if n is None:
+        return text
+    n_logs = summary.get("logs", {}).get("n", n)
+    return (f"{text} Each method's row rests on {n * len(agents)} judged plans ({n} scenes x {len(agents)} agents), "
+            f"the Logs row on {n_logs} logged opponents: on few scenes the figures are noisy, and the logs can score "
+            "below a generator.")  # fmt: skip
 
 
 def realism_table(summary: Mapping[str, Any]) -> list[str]:
@@ -146,7 +179,7 @@ def realism_table(summary: Mapping[str, Any]) -> list[str]:
              "logs scored under the plans' histograms, 2025 weights, the ego collision left out), Wasserstein-1 "
              "distances, the adversary's crashes with other traffic, wrong-way and red-light rates (– without "
              "signal states); per agent, of the attacks that hit the opponent, the share with the ego at fault (not "
-             "hit from behind) and the share that braking at 6 m/s² avoids.", "",
+             "hit from behind) and the share that braking at 6 m/s² avoids.", "", _realism_reading(summary, agents), "",
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]  # fmt: skip
     logs = summary.get("logs", {}).get("realism")
     for label, r in ([("Logs (test)", logs)] if logs else []) + [

@@ -6,7 +6,16 @@ import argparse
 import sys
 import time
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_split, out_folder, positive_int, print_json
+from catbench.cli.common import (
+    add_bank,
+    add_limit,
+    add_seed,
+    add_split,
+    fit_width,
+    out_folder,
+    positive_int,
+    print_json,
+)
 from catbench.scenario.types import ScenarioError
 
 
@@ -99,20 +108,38 @@ def run(args: argparse.Namespace) -> int:
 
         print_json(nan_to_none({**record, "timing": timing}))
     else:
-        print(f"bank: {resolved.describe()}")
-        for setting, s in result.summary.items():
-            print(
-                f"{setting}: {s['n']} episodes, route completion {s['route_completion']['value']:.3f}, crash rate "
-                f"{s['crash_rate']['value']:.3f}, out of road {s['out_of_road_rate']['value']:.3f}, success "
-                f"{s['success_rate']['value']:.3f}, speed {s['mean_speed']:.1f} m/s "
-                f"(logged {s['logged_mean_speed']:.1f})"
-            )
-            if "attack_landed_rate" in s:
-                print(
-                    f"  attack landed on {s['attack_landed_rate']['value']:.3f} of scenes; crash rate where it "
-                    f"landed {s['crash_rate_landed']['value']:.3f}, where it fell back "
-                    f"{s['crash_rate_fallback']['value']:.3f}"
-                )
-        print(f"{n} scenes in {wall_s:.1f} s ({1e3 * timing['s_per_scene']:.0f} ms per scene; same-run reference "
-              f"matmul chain {timing['reference_matmul_ms']:.2f} ms)")  # fmt: skip
+        print(fit_width(summary_text(resolved, result.summary, n, wall_s, timing)))
     return 0
+
+
+def _figure(figure: dict) -> str:
+    """A rate or mean in per cent with its 95 % interval, as the tables print them: `17.3 % [11, 26]`."""
+    value, (low, high) = figure["value"], figure["ci95"]
+    if value is None or value != value:
+        return "–"
+    interval = f" [{100 * low:.0f}, {100 * high:.0f}]" if low == low and high == high else ""
+    return f"{100 * value:.1f} %{interval}"
+
+
+def summary_text(resolved, summary: dict, n: int, wall_s: float, timing: dict) -> str:
+    """The plain printout: per setting the figures with their 95 % intervals, then the wall time beside the
+    machine's reference workload (what docs/measured.md compares machines by)."""
+    lines = [f"bank: {resolved.describe()}"]
+    for setting, s in summary.items():
+        lines.append(
+            f"{setting}: {s['n']} episodes, route completion {_figure(s['route_completion'])}, crash rate "
+            f"{_figure(s['crash_rate'])}, out of road {_figure(s['out_of_road_rate'])}, success "
+            f"{_figure(s['success_rate'])}, speed {s['mean_speed']:.1f} m/s (logged {s['logged_mean_speed']:.1f})"
+        )
+        if "attack_landed_rate" in s:
+            lines.append(
+                f"  attack landed on {_figure(s['attack_landed_rate'])} of scenes; crash rate where it landed "
+                f"{_figure(s['crash_rate_landed'])}, where it fell back {_figure(s['crash_rate_fallback'])}"
+            )
+    lines.append("[low, high]: 95 % intervals (Wilson for rates, normal for route completion)")
+    lines.append(
+        f"{n} scenes in {wall_s:.1f} s ({1e3 * timing['s_per_scene']:.0f} ms per scene; this machine's speed in the "
+        f"same run: a fixed chain of ten 256 x 256 matrix products took {timing['reference_matmul_ms']:.2f} ms, the "
+        "reference docs/measured.md compares machines by)"
+    )
+    return "\n".join(lines)

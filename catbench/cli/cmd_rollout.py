@@ -27,12 +27,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _pct(value: float) -> str:
+    return f"{100 * value:.1f} %"
+
+
 def format_summary(agent: str, summary: dict) -> str:
+    """One line per agent, in per cent as the tables print rates (the JSON keeps the fractions)."""
     return (
-        f"{agent}: {summary['episodes']} episodes, route completion {summary['route_completion']:.3f}, "
-        f"crash rate {summary['crash_rate']:.3f} (vehicle {summary['crash_vehicle_rate']:.3f}, "
-        f"VRU {summary['crash_vru_rate']:.3f}; object contacts {summary['crash_object_rate']:.3f}, not counted), "
-        f"out of road {summary['out_of_road_rate']:.3f}, success {summary['success_rate']:.3f}"
+        f"{agent}: {summary['episodes']} episodes, route completion {_pct(summary['route_completion'])}, "
+        f"crash rate {_pct(summary['crash_rate'])} (vehicle {_pct(summary['crash_vehicle_rate'])}, "
+        f"VRU {_pct(summary['crash_vru_rate'])}; object contacts {_pct(summary['crash_object_rate'])}, not "
+        f"counted), out of road {_pct(summary['out_of_road_rate'])}, success {_pct(summary['success_rate'])}"
     )
 
 
