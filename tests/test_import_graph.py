@@ -148,3 +148,13 @@ def test_the_env_is_registered_whichever_of_catbench_and_gymnasium_comes_first()
         done = subprocess.run([sys.executable, "-c", probe.format(first=first, second=second)],
                               capture_output=True, text=True, timeout=120)  # fmt: skip
         assert done.returncode == 0 and done.stdout.strip() == "CATDriveEnv", done.stderr
+
+
+def test_the_env_id_with_the_module_prefix_needs_no_import_of_catbench():
+    # docs/api.md: `gym.make("catbench:catbench/CATDrive-v0")` imports the package itself.
+    import subprocess
+    import sys
+
+    probe = "import gymnasium as gym\nprint(type(gym.make('catbench:catbench/CATDrive-v0').unwrapped).__name__)\n"
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "CATDriveEnv", done.stderr
