@@ -18,7 +18,7 @@ and is tested against hand-worked cases.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -189,3 +189,75 @@ def paired_contrast(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
         "n_seeds": int(diff.shape[0]),
         "n_pairs": int(np.sum(~np.isnan(diff))),
     }
+
+
+def crossed_random_effects(diff: np.ndarray, level: float = 0.95) -> dict[str, Any]:
+    """The mean of a [seeds, scenes] matrix of paired differences under a crossed random-effects model,
+    d[i, j] = mu + seed_i + scene_j + e_ij, by the method of moments (two-way ANOVA without replication).
+
+    Why beside the two-way bootstrap: that bootstrap counts the residual's variance once for the seeds' and once for the
+    scenes' resampling (about three times in all), so its interval is conservative; this is the model's own standard
+    error, Var(mean) = (MS_seed + MS_scene - MS_res) / (seeds x scenes), with a Satterthwaite t interval (a factor
+    whose component is estimated at 0 is pooled, `_mean_variance`). Scenes missing on any seed are dropped (the
+    formulas need a full matrix); the variance components are clipped at 0.
+    """
+    d = np.asarray(diff, float)
+    d = d[:, ~np.isnan(d).any(axis=0)]
+    a, b = d.shape
+    nan_result = {"difference": math.nan, "se": math.nan, "ci95": [math.nan, math.nan], "df": math.nan,
+                  "components": {"seed": math.nan, "scene": math.nan, "residual": math.nan},
+                  "n_seeds": a, "n_scenes": b}  # fmt: skip
+    if a < 2 or b < 2:
+        return nan_result
+    from scipy import stats as scipy_stats
+
+    mu = float(d.mean())
+    seed_means, scene_means = d.mean(axis=1), d.mean(axis=0)
+    ms_seed = b * float(np.sum((seed_means - mu) ** 2)) / (a - 1)
+    ms_scene = a * float(np.sum((scene_means - mu) ** 2)) / (b - 1)
+    resid = d - seed_means[:, None] - scene_means[None, :] + mu
+    ms_res = float(np.sum(resid**2)) / ((a - 1) * (b - 1))
+    var_ab, df = _mean_variance(ms_seed, ms_scene, ms_res, a, b, float(np.var(d, ddof=1)))
+    se = math.sqrt(var_ab / (a * b))
+    half = float(scipy_stats.t.ppf(0.5 + level / 2, df)) * se
+    return {
+        "difference": mu,
+        "se": se,
+        "ci95": [mu - half, mu + half],
+        "df": float(df),
+        "components": {"seed": max(0.0, (ms_seed - ms_res) / b), "scene": max(0.0, (ms_scene - ms_res) / a),
+                       "residual": ms_res},  # fmt: skip
+        "n_seeds": a,
+        "n_scenes": b,
+    }
+
+
+def _mean_variance(ms_seed: float, ms_scene: float, ms_res: float, a: int, b: int,
+                   total: float) -> tuple[float, float]:  # fmt: skip
+    """(seeds x scenes x Var(mean), degrees of freedom). A factor whose mean square falls below the residual's has
+    a variance component estimated at 0 and is pooled into the residual (the reduced model), so that neither the
+    variance nor Satterthwaite's degrees of freedom rest on a negative estimate."""
+    seed, scene = ms_seed > ms_res, ms_scene > ms_res
+    if seed and scene:
+        combo = ms_seed + ms_scene - ms_res
+        terms = [(ms_seed, a - 1), (ms_scene, b - 1), (ms_res, (a - 1) * (b - 1))]
+        return combo, combo**2 / sum(ms**2 / k for ms, k in terms)
+    if seed:
+        return ms_seed, float(a - 1)
+    if scene:
+        return ms_scene, float(b - 1)
+    return total, float(a * b - 1)
+
+
+def seeds_needed(components: Mapping[str, float], n_scenes: int, effect: float, alpha: float = 0.05,
+                 power: float = 0.8) -> int:  # fmt: skip
+    """How many seeds (runs per pipeline) a paired contrast of size `effect` needs for `power` at two-sided `alpha`
+    under the crossed model's variance `components` of the paired (seed, scene) cell (normal approximation)."""
+    from scipy import stats as scipy_stats
+
+    z = float(scipy_stats.norm.ppf(1 - alpha / 2) + scipy_stats.norm.ppf(power))
+    seed, scene, residual = components["seed"], components["scene"], components["residual"]
+    room = (abs(effect) / z) ** 2 - scene / n_scenes
+    if room <= 0:
+        return -1  # more seeds cannot reach it: the scenes' share alone is too large
+    return max(2, math.ceil((seed + residual / n_scenes) / room))

@@ -22,6 +22,11 @@ from catbench.bench.stats import holm, paired_contrast, seed_spread, spread_text
 
 CONTRASTS = (("closed_loop", "replay"), ("closed_loop", "rule"), ("closed_loop", "open_loop"), ("rule", "replay"))
 """The pre-registered contrasts, A − B (README: fixed before seeds 3 and 4 were trained)."""
+FAMILIES_V2 = {
+    "primary": (("closed_loop", "replay"),),
+    "secondary": (("closed_loop", "rule"), ("closed_loop", "open_loop"), ("rule", "replay")),
+}
+"""Table 2 v2's pre-registered families (README, "Table 2 v2"): Holm within each, over both settings."""
 CONTRAST_METRICS = {"crash_rate": "crash", "route_completion": "route_completion"}
 """Summary metric -> episode column; only the crash rate is tested (route completion is reported beside it)."""
 ALPHA = 0.05
@@ -134,9 +139,10 @@ def _scenes(rows: Mapping[str, Mapping[int, Any]]) -> list[str]:
     return sorted({s for by_seed in rows.values() for f in by_seed.values() for s in f["scenario_id"]})
 
 
-def analyse(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final_step: int) -> dict[str, Any]:
-    """{"pipelines": {name: {"evals_with_rows", "attack", "bootstrap_ci95"}}, "contrasts": ...} from the runs' rows;
-    runs without rows are left out (and listed under `without_rows`)."""
+def analyse(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final_step: int,
+            families: Mapping[str, Sequence[tuple[str, str]]] | None = None) -> dict[str, Any]:  # fmt: skip
+    """{"pipelines": {name: {"evals_with_rows", "attack", "bootstrap_ci95"}}, "contrasts": ...} from the runs' rows
+    (`contrasts`, with `families` when given); runs without rows are left out (and listed under `without_rows`)."""
     rows, evals_with_rows, without = _window_rows(runs, out, lambda steps: steps[-last_evals:], final_step)
     scenes = _scenes(rows)
     pipelines = {}
@@ -153,7 +159,7 @@ def analyse(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final
                 for s in ("log_replay", "safety_critical")
             },  # fmt: skip
         }
-    return {"pipelines": pipelines, "contrasts": contrasts(rows, scenes), "without_rows": without}
+    return {"pipelines": pipelines, "contrasts": contrasts(rows, scenes, families), "without_rows": without}
 
 
 def gap_growth(runs: Sequence[Mapping[str, Any]], out: Path, last_evals: int, final_step: int,
@@ -265,30 +271,41 @@ def versus_markdown(versus: Mapping[str, Any], baseline: str) -> list[str]:
     return lines
 
 
-def contrasts(rows: Mapping[str, Mapping[int, Any]], scenes: Sequence[str]) -> dict[str, Any]:
-    """{setting: {"A-B": {metric: `paired_contrast`, "decision"}}} over the seeds both pipelines have."""
+def contrasts(rows: Mapping[str, Mapping[int, Any]], scenes: Sequence[str],
+              families: Mapping[str, Sequence[tuple[str, str]]] | None = None) -> dict[str, Any]:  # fmt: skip
+    """{setting: {"A-B": {metric: `paired_contrast`, "decision"}}} over the seeds both pipelines have. Without
+    `families`, the five-seed sweep's reading: `CONTRASTS`, Holm over all of them. With them (v2), Holm within each
+    family, every entry naming its `family`, and each metric's `random_effects` (`crossed_random_effects`) beside
+    the bootstrap."""
+    from catbench.bench.stats import crossed_random_effects
+
+    groups = families if families is not None else {"all": CONTRASTS}
     out: dict[str, dict[str, Any]] = {}
-    tested: list[tuple[str, str]] = []
+    tested: dict[str, list[tuple[str, str]]] = {f: [] for f in groups}
     for setting in ("log_replay", "safety_critical"):
         out[setting] = {}
-        for a, b in CONTRASTS:
-            if a not in rows or b not in rows:
-                continue
-            seeds = sorted(set(rows[a]) & set(rows[b]))
-            if not seeds:
-                continue
-            entry: dict[str, Any] = {"a": a, "b": b, "seeds": seeds}
-            for metric, column in CONTRAST_METRICS.items():
-                rng = np.random.default_rng(np.random.SeedSequence(ANALYSIS_SEED))
-                ma = scene_matrix({s: rows[a][s] for s in seeds}, setting, column, scenes)
-                mb = scene_matrix({s: rows[b][s] for s in seeds}, setting, column, scenes)
-                entry[metric] = paired_contrast(ma, mb, rng)
-            out[setting][f"{a}-{b}"] = entry
-            tested.append((setting, f"{a}-{b}"))
-    adjusted = holm([out[s][k]["crash_rate"]["p_value"] for s, k in tested])
-    for (setting, key), p in zip(tested, adjusted, strict=True):
-        out[setting][key]["crash_rate"]["p_holm"] = p
-        out[setting][key]["decision"] = "difference" if p < ALPHA else "not resolved"
+        for family, pairs in groups.items():
+            for a, b in pairs:
+                seeds = sorted(set(rows.get(a, {})) & set(rows.get(b, {})))
+                if not seeds:
+                    continue
+                entry: dict[str, Any] = {"a": a, "b": b, "seeds": seeds}
+                for metric, column in CONTRAST_METRICS.items():
+                    rng = np.random.default_rng(np.random.SeedSequence(ANALYSIS_SEED))
+                    ma = scene_matrix({s: rows[a][s] for s in seeds}, setting, column, scenes)
+                    mb = scene_matrix({s: rows[b][s] for s in seeds}, setting, column, scenes)
+                    entry[metric] = paired_contrast(ma, mb, rng)
+                    if families is not None:
+                        entry[metric]["random_effects"] = crossed_random_effects(ma - mb)
+                if families is not None:
+                    entry["family"] = family
+                out[setting][f"{a}-{b}"] = entry
+                tested[family].append((setting, f"{a}-{b}"))
+    for keys in tested.values():
+        adjusted = holm([out[s][k]["crash_rate"]["p_value"] for s, k in keys]) if keys else []
+        for (setting, key), p in zip(keys, adjusted, strict=True):
+            out[setting][key]["crash_rate"]["p_holm"] = p
+            out[setting][key]["decision"] = "difference" if p < ALPHA else "not resolved"
     return out
 
 
@@ -301,26 +318,59 @@ def _p(x: float) -> str:
 
 
 def contrasts_markdown(contrasts_: Mapping[str, Any]) -> list[str]:
-    """The contrasts as markdown lines (crash rate, points; the README's pre-registered analysis)."""
-    n_tests = sum(len(by_setting) for by_setting in contrasts_.values())
+    """The contrasts as markdown lines (crash rate, points; the README's pre-registered analysis); v2's families
+    add a family column, Holm within each, and the crossed random-effects estimate beside the bootstrap."""
+    entries = [(setting, e) for setting, by in contrasts_.items() for e in by.values()]
+    v2 = any("family" in e for _, e in entries)
+    if v2:
+        order = {"primary": 0, "secondary": 1}
+        entries.sort(key=lambda se: order.get(se[1]["family"], 2))
+        sizes = {f: sum(e["family"] == f for _, e in entries) for f in order}
+        holm_text = "Holm within each family (primary " + f"{sizes['primary']} tests, secondary {sizes['secondary']})"
+    else:
+        holm_text = f"Holm over the {len(entries)} tests"
     lines = [
         "Pre-registered contrasts (crash rate, A − B in points, paired by seed and scene; 95 % interval and p from a "
-        f"two-way seed × scene bootstrap; Holm over the {n_tests} tests; sign-flip tests over scenes and over seeds):",
+        f"two-way seed × scene bootstrap; {holm_text}; sign-flip tests over scenes and over seeds"
+        + ("; RE: crossed random-effects estimate [95 % CI], shown, not used to decide):" if v2 else "):"),
         "",
-        "| Setting | Contrast | Difference | 95 % CI | Relative | p | p (Holm) | p flip scenes | p flip seeds "
-        "| Per seed | Route completion | Reading |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        ("| Family " if v2 else "") + "| Setting | Contrast | Difference | 95 % CI | Relative | p | p (Holm) "
+        "| p flip scenes | p flip seeds | Per seed | Route completion | "
+        + ("RE [95 % CI] | " if v2 else "") + "Reading |",
+        "|---" * (12 + 2 * v2) + "|",
     ]
-    for setting, entries in contrasts_.items():
-        for e in entries.values():
-            c, rc = e["crash_rate"], e["route_completion"]
-            rel = "—" if not math.isfinite(c["relative_change"]) else f"{100 * c['relative_change']:+.0f} %"
-            lines.append(
-                f"| {setting.replace('_', ' ')} | {e['a']} − {e['b']} | {_points(c['difference'])} | "
-                f"[{_points(c['ci95'][0])}, {_points(c['ci95'][1])}] | {rel} | {_p(c['p_value'])} | "
-                f"{_p(c['p_holm'])} | {_p(c['p_sign_flip_scenes'])} | {_p(c['p_sign_flip_seeds'])} | "
-                f"{' / '.join(_points(x) for x in c['per_seed'])} | {_points(rc['difference'])} | {e['decision']} |"
-            )
+    for setting, e in entries:
+        c, rc = e["crash_rate"], e["route_completion"]
+        rel = "—" if not math.isfinite(c["relative_change"]) else f"{100 * c['relative_change']:+.0f} %"
+        re_cell = ""
+        if v2:
+            r = c["random_effects"]
+            re_cell = f"{_points(r['difference'])} [{_points(r['ci95'][0])}, {_points(r['ci95'][1])}] | "
+        per_seed = " / ".join(_points(x) for x in c["per_seed"]) if len(c["per_seed"]) <= 6 else (
+            f"{sum(x < 0 for x in c['per_seed'])} of {len(c['per_seed'])} below 0")  # fmt: skip
+        lines.append(
+            (f"| {e['family']} " if v2 else "")
+            + f"| {setting.replace('_', ' ')} | {e['a']} − {e['b']} | {_points(c['difference'])} | "
+            f"[{_points(c['ci95'][0])}, {_points(c['ci95'][1])}] | {rel} | {_p(c['p_value'])} | "
+            f"{_p(c['p_holm'])} | {_p(c['p_sign_flip_scenes'])} | {_p(c['p_sign_flip_seeds'])} | "
+            f"{per_seed} | {_points(rc['difference'])} | {re_cell}{e['decision']} |"
+        )
+    if v2:
+        lines += ["", *components_markdown(entries)]
+    return lines
+
+
+def components_markdown(entries: Sequence[tuple[str, Mapping[str, Any]]]) -> list[str]:
+    """Per contrast, the crossed model's variance components of the paired (seed, scene) cell (points²)."""
+    lines = ["Variance components of each paired crash-rate cell (crossed random effects, method of moments; SD in "
+             "points):", "", "| Setting | Contrast | Seed SD | Scene SD | Residual SD | Seeds × scenes |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for setting, e in entries:
+        r = e["crash_rate"]["random_effects"]
+        sd = [f"{100 * math.sqrt(r['components'][k]):.1f}" if math.isfinite(r["components"][k]) else "—"
+              for k in ("seed", "scene", "residual")]  # fmt: skip
+        lines.append(f"| {setting.replace('_', ' ')} | {e['a']} − {e['b']} | {' | '.join(sd)} | "
+                     f"{r['n_seeds']} × {r['n_scenes']} |")  # fmt: skip
     return lines
 
 

@@ -37,6 +37,7 @@ import numpy as np
 
 from catbench.bench.stats import seed_spread
 from catbench.bench.table2 import (
+    FAMILIES_V2,
     GROWTH_EARLY_END,
     analyse,
     attack_markdown,
@@ -507,7 +508,8 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
             pipelines["closed_loop"]["wall_s_per_step"] / pipelines["replay"]["wall_s_per_step"]
         )
     if out is not None:
-        analysis = analyse(runs, Path(out), config.last_evals, config.steps)
+        families = FAMILIES_V2 if config.protocol.split("+")[0] == "cpu-v2" else None
+        analysis = analyse(runs, Path(out), config.last_evals, config.steps, families)
         for name, extra in analysis["pipelines"].items():
             pipelines[name].update(extra)
         summary["contrasts"] = analysis["contrasts"]

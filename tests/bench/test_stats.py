@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats as scipy_stats
 
 from catbench.bench.stats import describe, rate, wilson_interval
 
@@ -142,3 +143,34 @@ def test_stratified_bootstrap_resamples_seeds_within_scenes():
     lo, hi = stratified_bootstrap_ci(two, np.random.default_rng(0), reps=500)
     assert 0.2 <= lo < 0.5 < hi <= 0.8
     assert all(math.isnan(x) for x in stratified_bootstrap_ci(two[:1], np.random.default_rng(0)))
+
+
+def test_crossed_random_effects_by_hand():
+    from catbench.bench.stats import crossed_random_effects
+
+    # mu 3.5; seed means 2, 5; scene means 2, 3, 5.5: MS_seed 13.5, MS_scene 6.5, residuals +-0.5, +-1: MS_res 1.5.
+    d = np.array([[1.0, 2.0, 3.0], [3.0, 4.0, 8.0]])
+    r = crossed_random_effects(d)
+    assert r["difference"] == pytest.approx(3.5)
+    assert r["components"] == pytest.approx({"seed": 4.0, "scene": 2.5, "residual": 1.5})
+    assert r["se"] == pytest.approx(math.sqrt(18.5 / 6))
+    assert r["df"] == pytest.approx(18.5**2 / (13.5**2 + 6.5**2 / 2 + 1.5**2 / 2))
+    half = scipy_stats.t.ppf(0.975, r["df"]) * r["se"]
+    assert r["ci95"] == pytest.approx([3.5 - half, 3.5 + half])
+    # A scene missing on one seed is dropped from the model (a full matrix), not imputed.
+    gap = np.column_stack([d, [np.nan, 9.0]])
+    assert crossed_random_effects(gap)["difference"] == pytest.approx(3.5)
+    assert crossed_random_effects(gap)["n_scenes"] == 3
+    # No seed and no scene effect (both mean squares 0 < MS_res 4): both pooled, the cells iid: var 4/3, df 3.
+    flat = crossed_random_effects(np.array([[1.0, 3.0], [3.0, 1.0]]))
+    assert flat["components"] == pytest.approx({"seed": 0.0, "scene": 0.0, "residual": 4.0})
+    assert flat["se"] == pytest.approx(math.sqrt(4 / 3 / 4)) and flat["df"] == 3
+
+
+def test_seeds_needed_by_hand():
+    from catbench.bench.stats import seeds_needed
+
+    # Cell SD 1, no seed or scene share, 100 scenes: SE = 1 / sqrt(100 n); 80 % power at 0.05 needs
+    # n >= (2.8016 / (0.1 * 10))^2 = 7.85, so 8 seeds; a scene share too large for any n gives -1.
+    assert seeds_needed({"seed": 0.0, "scene": 0.0, "residual": 1.0}, 100, 0.1) == 8
+    assert seeds_needed({"seed": 0.0, "scene": 1.0, "residual": 1.0}, 100, 0.1) == -1

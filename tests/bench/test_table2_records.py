@@ -16,7 +16,8 @@ from catbench.bench.table2 import eval_episodes_path
 from catbench.bench.training import LAST_EVALS, METRICS
 
 RESULTS = Path(__file__).resolve().parents[2] / "leaderboard" / "results"
-TABLES = [RESULTS / t for t in ("table2", "table2_long", "table2_release") if (RESULTS / t / "summary.json").is_file()]
+TABLES = [RESULTS / t for t in ("table2", "table2_long", "table2_release", "table2_v2")
+          if (RESULTS / t / "summary.json").is_file()]  # fmt: skip
 RUNS = sorted(run for table in TABLES for run in (table / "runs").iterdir() if (run / "done.json").is_file())
 
 
@@ -57,7 +58,7 @@ def test_summary_figures_recompute_from_the_run_records(table):
     for name, pipeline in summary["pipelines"].items():
         for seed in pipeline["seeds"]:
             done = json.loads((table / "runs" / f"{name}-s{seed}" / "done.json").read_text())
-            last = sorted(done["evals"], key=lambda e: e["step"])[-LAST_EVALS:]
+            last = sorted(done["evals"], key=lambda e: e["step"])[-summary["eval"].get("last_evals", LAST_EVALS):]
             for setting, figures in pipeline["settings"].items():
                 for metric in METRICS:
                     mean = sum(e["summary"][setting][metric]["value"] for e in last) / len(last)
@@ -95,3 +96,61 @@ def test_versus_baseline_gap_recomputes_from_both_sweeps_final_episodes(table):
             gaps += [here[0][s] - here[1][s] - (there[0][s] - there[1][s]) for s in scenes]
         assert versus[setting]["gap"]["difference"] == pytest.approx(sum(gaps) / len(gaps)), setting
         assert versus[setting]["gap"]["n_pairs"] == len(gaps)
+
+
+V2 = RESULTS / "table2_v2"
+V2_PLAN = {f"{p}-s{s}" for p in ("replay", "closed_loop") for s in range(12)} | {
+    f"{p}-s{s}" for p in ("rule", "open_loop") for s in range(6)
+}
+V2_LAST = (130_000, 135_000, 140_000, 145_000, 150_000)
+
+
+@pytest.mark.skipif(not (V2 / "summary.json").is_file(), reason="no v2 run finished yet")
+def test_v2_runs_come_from_one_commit_with_their_rows_and_policies():
+    """Issue 28's contract for every finished v2 run: one git sha for all, 5 evaluations in 130k-150k each with its
+    rows, the actor-only policy and actor.json, and no episode both a success and a crash."""
+    summary = json.loads((V2 / "summary.json").read_text())
+    runs = {p.name: p for p in (V2 / "runs").iterdir() if (p / "done.json").is_file()}
+    assert set(runs) | set(summary["missing_runs"]) == V2_PLAN and not set(runs) & set(summary["missing_runs"])
+    shas = set()
+    for name, run in runs.items():
+        done = json.loads((run / "done.json").read_text())
+        shas.add(done["metadata"]["git_sha"])
+        steps = sorted(e["step"] for e in done["evals"])
+        assert tuple(steps[-5:]) == V2_LAST and len(steps) == 20, name
+        assert all(eval_episodes_path(run, step).is_file() for step in steps), name
+        actor = json.loads((run / "actor.json").read_text())
+        assert (run / "actor.zip").is_file() and actor["source_sha256"] == json.loads(
+            (run / "eval" / "summary.json").read_text())["policy_sha256"], name  # fmt: skip
+        for step in steps:
+            rows = load_episodes(eval_episodes_path(run, step))
+            assert not (rows["is_success"].astype(bool) & rows["crash"].astype(bool)).any(), (name, step)
+            assert json.loads((run / "eval" / "summary.json").read_text())["kernels"] == "pinned-v1"
+    assert len(shas) == 1, shas
+
+
+@pytest.mark.skipif(not (V2 / "summary.json").is_file(), reason="no v2 run finished yet")
+def test_v2_primary_contrast_recomputes_from_the_rows_by_hand():
+    """closed-loop - replay: the mean over (seed, scene) cells of each run's crash rate over its last 5 evaluations."""
+    summary = json.loads((V2 / "summary.json").read_text())
+    for setting, by in summary.get("contrasts", {}).items():
+        entry = by.get("closed_loop-replay")
+        if entry is None:
+            continue
+        assert entry["family"] == "primary"
+        cells = []
+        for seed in entry["seeds"]:
+            means = {}
+            for pipeline in ("closed_loop", "replay"):
+                run = V2 / "runs" / f"{pipeline}-s{seed}"
+                frames = [load_episodes(eval_episodes_path(run, step)) for step in V2_LAST]
+                rows = [r[r["setting"] == setting] for r in frames]
+                per_scene: dict[str, list[float]] = {}
+                for r in rows:
+                    for scene, crash in zip(r["scenario_id"], r["crash"], strict=True):
+                        per_scene.setdefault(scene, []).append(float(crash))
+                means[pipeline] = {k: sum(v) / len(v) for k, v in per_scene.items()}
+            closed, replay = means["closed_loop"], means["replay"]
+            cells += [closed[k] - replay[k] for k in replay if k in closed]
+        assert entry["crash_rate"]["difference"] == pytest.approx(sum(cells) / len(cells))
+        assert "random_effects" in entry["crash_rate"]
