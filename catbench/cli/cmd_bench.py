@@ -28,13 +28,25 @@ class LazyTargets(argparse._SubParsersAction):
     the full parser (`register`) and argparse parses the rest of the command line with that one."""
 
     modules: dict[str, str]
+    """Targets still placeholders -> their modules."""
+
+    def load(self, name: str) -> argparse.ArgumentParser:
+        """The target's full parser, registered by its module in place of its placeholder."""
+        module = self.modules.pop(name, None)
+        if module is not None:
+            del self._name_parser_map[name]
+            self._choices_actions = [a for a in self._choices_actions if a.dest != name]
+            importlib.import_module(f"{cli_package.__name__}.{module}").register(self)
+        return self._name_parser_map[name]
+
+    def load_all(self) -> None:
+        """Every target's full parser (what a walk over all the options needs)."""
+        for name in list(self.modules):
+            self.load(name)
 
     def __call__(self, parser, namespace, values, option_string=None) -> None:
-        module = self.modules.pop(values[0], None)
-        if module is not None:
-            del self._name_parser_map[values[0]]
-            self._choices_actions = [a for a in self._choices_actions if a.dest != values[0]]
-            importlib.import_module(f"{cli_package.__name__}.{module}").register(self)
+        if values[0] in self.modules:
+            self.load(values[0])
         super().__call__(parser, namespace, values, option_string)
 
 

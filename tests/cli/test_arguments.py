@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from catbench.cli import build_parser, main
+from catbench.cli.cmd_bench import LazyTargets
 from catbench.cli.common import positive_int
 
 
@@ -18,6 +19,8 @@ def _leaves(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
     if not subs:
         yield path, parser
         return
+    if isinstance(subs[0], LazyTargets):
+        subs[0].load_all()
     for name, sub in subs[0].choices.items():
         yield from _leaves(sub, (*path, name))
 
@@ -25,14 +28,14 @@ def _leaves(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
 COMMANDS = {" ".join(path): parser for path, parser in _leaves(build_parser())}
 
 WITHOUT = {
-    "--limit": {"bench train-speed", "bench training", "calibrate", "leaderboard submit", "leaderboard validate",
-                "leaderboard render", "leaderboard export-actor", "render", "scenarios import", "scenarios info",
-                "scenarios synth", "train"},
-    "--split": {"bench train-speed", "bench training", "leaderboard submit", "leaderboard validate",
+    "--limit": {"bench cli-help", "bench train-speed", "bench training", "calibrate", "leaderboard submit",
+                "leaderboard validate", "leaderboard render", "leaderboard export-actor", "render", "scenarios import",
+                "scenarios info", "scenarios synth", "train"},
+    "--split": {"bench cli-help", "bench train-speed", "bench training", "leaderboard submit", "leaderboard validate",
                 "leaderboard verify", "leaderboard render", "leaderboard cross", "leaderboard export-actor",
                 "prior train", "render", "scenarios import", "scenarios info", "scenarios synth", "strive train",
                 "train"},
-    "--bank": {"leaderboard export-actor", "scenarios import", "scenarios synth"},
+    "--bank": {"bench cli-help", "leaderboard export-actor", "scenarios import", "scenarios synth"},
 }  # fmt: skip
 """Commands without the argument (`scenarios import` takes --src; `leaderboard export-actor` reads a policy file
 only)."""

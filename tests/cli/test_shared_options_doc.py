@@ -4,7 +4,6 @@ at it): `bench training --limit 5` was an unrecognised argument where the docs p
 from __future__ import annotations
 
 import argparse
-import importlib
 import re
 from pathlib import Path
 
@@ -21,11 +20,9 @@ def _leaves(parser: argparse.ArgumentParser, words: tuple[str, ...] = ()):
     if subs is None:
         yield words, parser
         return
+    if isinstance(subs, LazyTargets):
+        subs.load_all()
     for name, sub in subs.choices.items():
-        if isinstance(subs, LazyTargets):
-            loaded = argparse.ArgumentParser().add_subparsers()
-            importlib.import_module(f"catbench.cli.{subs.modules[name]}").register(loaded)
-            sub = loaded.choices[name]
         yield from _leaves(sub, (*words, name))
 
 
