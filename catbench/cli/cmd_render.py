@@ -35,6 +35,11 @@ def _pixels(low: int):
     return parse
 
 
+def _video_file(text: str) -> Path:
+    """A video path whose folder can be created and written, checked before any frame is rendered."""
+    return Path(out_file(text))
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     from catbench.cli.bench_generation import _env_change
 
@@ -53,7 +58,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--side-by-side", action="store_true", help="the logged episode left, the generated right")
     parser.add_argument(
-        "--out", type=out_file, required=True, help="the video file (.mp4, or .gif); FILE.json is written beside it"
+        "--out", type=_video_file, required=True, help="the video file (.mp4, or .gif); FILE.json is written beside it"
     )
     parser.add_argument("--width", type=_pixels(64), default=640, help="pixels per panel (default 640)")
     parser.add_argument("--height", type=_pixels(160), default=480, help="pixels, captions included (default 480)")
@@ -72,7 +77,6 @@ def run(args: argparse.Namespace) -> int:
     from catbench.sim.frames import RenderConfig
     from catbench.sim.gl_backend import RenderBackendError
 
-    args.out = Path(args.out)
     if args.out.suffix.lower() not in VIDEO_SUFFIXES:
         print(f"error: --out must end in {' or '.join(VIDEO_SUFFIXES)}, got {args.out}", file=sys.stderr)
         return 2
