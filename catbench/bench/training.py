@@ -227,7 +227,7 @@ def _progress(run_dir: Path, step: int, steps: int, settings: Mapping[str, Any])
 
     latest = sorted((run_dir / "checkpoints").glob("step_?????????.json"))
     state = json.loads(latest[-1].read_text()) if latest else {}
-    rate = f"{state['step'] / state['wall_s']:.0f} steps/s" if state.get("wall_s") else "– steps/s"
+    rate = f"{state['step'] / state['wall_s']:.0f} steps/s mean" if state.get("wall_s") else "– steps/s"
     crash = " ".join(f"{k.replace('_', ' ')} crash {100 * v['crash_rate']['value']:.1f} %"
                      for k, v in settings.items())  # fmt: skip
     line = f"{time.strftime('%Y-%m-%d %H:%M:%S')} {run_dir.name}: step {step}/{steps}, {rate}, {crash}"

@@ -109,6 +109,15 @@ def test_arrival_ends_the_episode_as_a_success(bank):
     assert not info["crash_vehicle"] and info["spawn_overlaps"] == 1
 
 
+def test_an_arrival_after_a_crash_is_no_success(bank):
+    # The replay ego drives through the head-on car (frame 38, crash termination off) and arrives at 0.95 x 90 m:
+    # an episode that crashed is never a success, whatever its route completion.
+    env = CATDriveEnv(bank, split="test", ego_control="replay", config={"terminate_on_crash": False})
+    _, _, terminated, _, info = rollout(env, options={"scenario_id": "head_on"})
+    assert terminated and info["route_completion"] >= 0.95 and info["first_crash_frame"] == 38
+    assert info["crash_vehicle"] and not info["is_success"]
+
+
 def test_traffic_override_and_provider(bank):
     scenario = Bank(bank.path).load("head_on")
     removed = TrafficOverride(remove=(1,), label="empty road")
