@@ -158,13 +158,16 @@ def _clip(bank, scenario_id: str, out, gl: str | None, *extra: str) -> tuple[lis
     env = {k: v for k, v in os.environ.items() if k not in (backend.GL_ENV, "PYOPENGL_PLATFORM")}
     if gl is not None:
         env[backend.GL_ENV] = gl
+    # Progress left on: stderr is a pipe here, so the bar must stay out of it.
     cmd = [
         sys.executable, "-m", "catbench", "render", "--bank", str(bank.path), "--scenario", scenario_id,
         "--agent", "replay", "--generator", "rule", "--out", str(out), "--width", str(SIZE[0]),
-        "--height", str(SIZE[1]), "--no-progress", *extra,
+        "--height", str(SIZE[1]), *extra,
     ]  # fmt: skip
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
+    assert f"wrote {out} and {out.with_suffix('.json').name} beside it" in done.stdout  # the sidecar is named
+    assert "render:" not in done.stderr and "frame/s" not in done.stderr  # no progress bar in a log file
     import imageio_ffmpeg
 
     reader = imageio_ffmpeg.read_frames(str(out))
