@@ -75,3 +75,15 @@ def test_the_generation_package_exports_what_it_lists():
     assert all(getattr(generation, name) is not None for name in generation.__all__)
     with pytest.raises(AttributeError):
         generation.no_such_name  # noqa: B018
+
+
+def test_bench_cli_help_reports_each_line_beside_the_reference(monkeypatch, capsys):
+    import json
+
+    import catbench.cli.bench_cli_help as bench_cli_help
+
+    monkeypatch.setattr(bench_cli_help, "help_command_lines", lambda: [["--help"], ["bench", "--help"]])
+    assert main(["bench", "cli-help", "--repeats", "1", "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert set(record["help_s"]) == {"--help", "bench --help"} and record["reference_python_c_pass_s"] > 0
+    assert record["budget_s"] == 0.5 and record["repeats"] == 1 and record["cores"] >= 1
