@@ -42,8 +42,7 @@ class DriveConfig:
       progress_weight: reward per metre of progress along the route.
       crash_penalty: subtracted on every step with a crash (vehicle or VRU), the paper's 1.
       object_crash_penalty: subtracted on every step the ego touches a static object (`AgentType.OTHER`: a cone,
-        a barrier), as MetaDrive's `crash_object_penalty`; 1 as for a crash, so rewards are those of before the
-        object crash was told apart.
+        a barrier), as MetaDrive's `crash_object_penalty`; 1, as for a crash.
       out_of_road_penalty: subtracted on the step the ego leaves the road, the paper's 10.
       terminate_on_crash: end the episode at the first crash (vehicle or VRU: what the crash rate counts).
       terminate_on_object_crash: end the episode at the first object contact. Off by default: nuScenes scenes
@@ -343,7 +342,7 @@ class CATDriveEnv(gym.Env):
             "reward_object_crash": -cfg.object_crash_penalty * float(touched),
             "reward_offroad": -cfg.out_of_road_penalty * float(off_road),
         }
-        # Summed in this order, as the reward always was (x + (-y) is x - y exactly).
+        # Summed in this fixed order: x + (-y) is x - y exactly.
         terms = self._reward_terms
         reward = (
             terms["reward_progress"] + terms["reward_crash"] + terms["reward_object_crash"] + terms["reward_offroad"]
