@@ -9,6 +9,7 @@ naming `--resume` (continue that run anyway, e.g. to more steps) and `--fresh` (
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -134,8 +135,6 @@ def _settings(args: argparse.Namespace, bank_sha256: str) -> dict:
 
 def _recorded_settings(out: Path) -> dict | None:
     """The settings of the run `out/metadata.json` records; None when there is none or it cannot be read."""
-    import json
-
     try:
         meta = json.loads((out / "metadata.json").read_text())
         return {**{k: meta.get(k) for k in ("pipeline", "seed", "steps_requested", "loop", "update")},
