@@ -28,6 +28,9 @@ The traffic prior's lane routing makes on-road candidates common (`catbench.prio
 Optional filters (`filter_offroad`, `filter_infeasible`, both off) reject candidates before
 the choice, falling back to the closest rejected-free candidate when none of the rest collides; when every candidate
 is rejected the filters are ignored.
+Realism-aware CAT (`realistic_only`, off; the `cat1_real` / `cat5_real` methods): a `realism` judge (the train
+logs' per-plan realism model, `catbench.bench.realism.model.RealismModel`, which `bench generation` passes) rejects
+the candidates whose plan would not be realistic, as the filters above do (the same fallbacks).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import functools
 import weakref
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -98,6 +101,12 @@ class CATConfig(PriorCandidateOptions):
         if self.tolerance < 0:
             raise ValueError("cat: tolerance must be >= 0")
         return self
+
+
+class CandidateJudge(Protocol):
+    """What realism-aware CAT asks of its `realism` judge (implemented by the benchmark's realism model)."""
+
+    def unrealistic(self, scenario: Scenario, agent: int, cand_xyyaw: np.ndarray) -> np.ndarray: ...
 
 
 def default_config() -> dict[str, Any]:
@@ -199,10 +208,16 @@ class CATGenerator:
     """
 
     def __init__(self, prior: TrafficPrior | None = None, name: str = "cat", memo_scenes: bool = True,
-                 **options: Any):  # fmt: skip
+                 realistic_only: bool = False, realism: CandidateJudge | None = None, **options: Any):  # fmt: skip
+        """`realistic_only` and its `realism` judge are not `CATConfig` options: the judge is data fitted on a
+        bank's train logs, passed like `prior`."""
+        if realistic_only and realism is None:
+            raise ValueError("cat: realistic_only needs realism=, the train logs' realism model "
+                             "(bench generation passes it)")  # fmt: skip
         self.config = CATConfig(**options).validate()
         self.prior = prior if prior is not None else default_prior()
         self.name = name
+        self.realism = realism if realistic_only else None
         self._memo: weakref.WeakKeyDictionary[Scenario, dict[tuple[str, int], Any]] | None = (
             weakref.WeakKeyDictionary() if memo_scenes else None
         )
@@ -226,6 +241,10 @@ class CATGenerator:
         w = ego_weights(ego.log_likelihood, cfg.ego_weighting)
         # Line 6: {(Y^Op_i, P^Op_i)}, i = 1..M ~ G(X), the traffic prior's candidates.
         cand, probs, p_op, rejected = self.scene_candidates(scenario, opp)
+        unrealistic = None
+        if self.realism is not None:
+            unrealistic = self.unrealistic_mask(scenario, opp, cand)
+            rejected = rejected | unrealistic
         # Lines 7-10: P^Coll_ij from the first overlapping check, and the posterior P^Op_i sum_j P^Ego_j P^Coll_ij.
         cand_size, ego_size = box_size(scenario, opp), box_size(scenario, sdc)
         scores, first = cat_scores(cand, p_op, ego, w, (cand_size, ego_size), cfg.alpha, cfg.check_every, scenario.dt)
@@ -260,6 +279,8 @@ class CATGenerator:
             else -1,
             "prior_prob": float(probs[sel.index]),
         }
+        if unrealistic is not None:
+            extra.update({"n_unrealistic": int(unrealistic.sum()), "realistic": not bool(unrealistic[sel.index])})
         return plan_from_positions(
             scenario, opp, cand[sel.index, :, :2], method=self.name, candidate=sel.index, score=sel.score,
             removed=sel.removed, extra=extra,
@@ -278,6 +299,12 @@ class CATGenerator:
             return cand, probs, p_op, candidate_filter(scenario, opp, cand, cfg.filter_offroad, cfg.filter_infeasible)
 
         return self._memoised(scenario, ("candidates", int(opp)), compute)
+
+    def unrealistic_mask(self, scenario: Scenario, opp: int, cand: np.ndarray) -> np.ndarray:
+        """[M] bool, the candidates the `realism` judge rejects (scene-only, memoised as the candidates)."""
+        assert self.realism is not None
+        judge = self.realism
+        return self._memoised(scenario, ("unrealistic", int(opp)), lambda: judge.unrealistic(scenario, opp, cand))
 
     def offroad_mask(self, scenario: Scenario, opp: int, cand: np.ndarray) -> np.ndarray:
         """[M] bool, the candidates whose box crosses a road edge (the on-road rule's; scene-only, as above)."""

@@ -177,6 +177,10 @@ register_generator(
         # Not run by default: only candidates whose box never crosses a road edge, what keeping on the road costs.
         MethodSpec("cat5_onroad", "cat", {"n_ego": 5, "filter_offroad": True}, 5,
                    "CAT (N=5), on-road candidates only"),
+        # Realism-aware CAT: only candidates the train logs' per-plan realism model calls realistic (the model is
+        # passed by `bench generation` as `realism=`; catbench.bench.realism.model).
+        MethodSpec("cat1_real", "cat", {"n_ego": 1, "realistic_only": True}, 1, "CAT (N=1), realistic candidates"),
+        MethodSpec("cat5_real", "cat", {"n_ego": 5, "realistic_only": True}, 5, "CAT (N=5), realistic candidates"),
     ),
 )  # fmt: skip
 register_generator("open_loop", _CAT, label="CAT (open loop)", options={"name": "open_loop", "open_loop": True},

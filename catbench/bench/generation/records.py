@@ -13,7 +13,7 @@ import numpy as np
 
 from catbench.bench.generation.config import FIRST_ATTACK_FRAME, TRAJECTORIES, GenerationConfig
 from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
-from catbench.bench.realism.episode import REALISM_COLUMNS
+from catbench.bench.realism.episode import REALISM_COLUMNS, VERDICT_COLUMNS
 from catbench.io import write_atomic
 
 
@@ -68,9 +68,9 @@ EPISODE_COLUMNS = (
     "scenario_id", "scene_index", "agent", "method", "round", "final", "episode_seed", "attack_success",
     "adversary_crash", "opponent", "candidate", "score", "fallback", "n_removed", "removed", "n_buffered",
     "gen_time_s", "gen_cpu_s", "feasible", "offroad", "offroad_played", "peak_accel", "peak_yaw_rate", "peak_curvature",
-) + tuple(c for c in ROW_COLUMNS if c != "scenario_id") + REALISM_COLUMNS  # fmt: skip
+) + tuple(c for c in ROW_COLUMNS if c != "scenario_id") + REALISM_COLUMNS + VERDICT_COLUMNS  # fmt: skip
 """Columns of `episodes.csv`, in order: the attack, the plan and its plausibility, the rollout's row, then the
-realism and fault columns (`catbench.bench.realism.REALISM_COLUMNS`)."""
+realism and fault columns (`catbench.bench.realism.REALISM_COLUMNS`) and the per-plan verdict (`VERDICT_COLUMNS`)."""
 
 
 WALL_TIME_COLUMNS = ("gen_time_s", "gen_cpu_s")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
 import json
 import multiprocessing
 import time
@@ -24,7 +25,7 @@ from catbench.bench.generation.config import (
 )
 from catbench.bench.generation.manifest import check_available, check_manifest, make_manifest
 from catbench.bench.generation.records import load_records, sorted_rows, write_episodes_csv
-from catbench.bench.generation.summary import logs_plausibility, summarize
+from catbench.bench.generation.summary import judge_plans, logs_plausibility, summarize
 from catbench.bench.generation.worker import Worker
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
@@ -128,15 +129,38 @@ def _provenance(
     }
 
 
-def _summary(bank: Bank, config: GenerationConfig, ids: Sequence[str],
-             records: Sequence[Mapping[str, Any]]) -> tuple[dict[str, Any], dict[str, float]]:  # fmt: skip
+def realism_model(bank: Bank, config: GenerationConfig):
+    """The train logs' per-plan realism model (`catbench.bench.realism.reference_model`), None when the bank's
+    train split is too small; realism-aware methods (`realistic_only`) cannot run without it."""
+    from catbench.bench.realism import reference_model
+
+    try:
+        return reference_model(bank)
+    except ValueError as err:
+        aware = [m for m in config.methods if config.spec(m).options.get("realistic_only")]
+        if aware:
+            raise ScenarioError(f"{', '.join(aware)}: no realism model of the bank's train split ({err})") from None
+        return None
+
+
+def with_realism(config: GenerationConfig, model) -> GenerationConfig:
+    """`config` with the realism model passed as `realism=` to every realism-aware method's generator."""
+    extra = {m: {**config.generator_options.get(m, {}), "realism": model} for m in config.methods
+             if config.spec(m).options.get("realistic_only")}  # fmt: skip
+    return dataclasses.replace(config, generator_options={**config.generator_options, **extra}) if extra else config
+
+
+def _summary(bank: Bank, config: GenerationConfig, ids: Sequence[str], records: Sequence[Mapping[str, Any]],
+             model) -> tuple[dict[str, Any], dict[str, float]]:  # fmt: skip
     """The summary, and the realism pass's seconds: in the workers (this run's records), for the reference, and
     for the split's figures."""
-    from catbench.bench.realism import realism_figures, reference_sample, sample_of
+    from catbench.bench.realism import logs_realism, realism_figures, reference_sample, sample_of
 
     started = time.perf_counter()
     reference = reference_sample(bank)
     logs = {**logs_plausibility(bank, ids), "realism": realism_figures(sample_of(bank.load(s) for s in ids), reference)}
+    if model is not None:
+        logs.update(logs_realism((bank.load(s) for s in ids), model))
     reference_s = time.perf_counter() - started
     summary = {"bank_sha256": bank.sha256, **summarize(records, config, len(ids), logs, reference)}
     figures_s = time.perf_counter() - started - reference_s
@@ -158,6 +182,8 @@ def run_generation(
     from catbench.bench.table import render_table
 
     config = config.validate()
+    model = realism_model(bank, config)
+    config = with_realism(config, model)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ids = bank.ids(config.split)
@@ -191,8 +217,9 @@ def run_generation(
 
     id_set = set(ids)
     records = [r for r in load_records(out / RESULTS) if r["scene_id"] in id_set]
+    judge_plans(records, model)
     rows = sorted_rows(records, config)
-    summary, realism_s = _summary(bank, config, ids, records)
+    summary, realism_s = _summary(bank, config, ids, records, model)
     summary["provenance"] = _provenance(bank, config, options, manifest, bank_kind, bank_origin, elapsed, len(tasks))
     summary["provenance"]["realism_s"] = realism_s
     table = render_table(summary)

@@ -1,6 +1,9 @@
 """Realism and fault of every generator's attacks (docs/benchmarks.md, "Realism and fault").
 
-How real: the adversary's per-frame features (`features`: speed, acceleration, jerk, yaw rate and acceleration,
+How real, per plan (the headline): `model` judges each plan alone, a physical gate on its raw positions (`gate`),
+and its kinematics' likelihood under the train logs' conditional on speed, as a percentile among held-out logs;
+flags (`flags`: wrong-way along the lane graph, red light with right on red permitted). How real, pooled
+(secondary): the adversary's per-frame features (`features`: speed, acceleration, jerk, yaw rate and acceleration,
 signed road-edge distance, lane misalignment, nearest-object distance, time-to-collision; flags for crashes with
 traffic other than the ego, off-road, wrong-way, red-light running) against the train split's logged opponents
 (`reference`, cached per bank): Wasserstein-1 distances and a WOSAC-style likelihood score (`score`). How fair:
@@ -10,31 +13,45 @@ a generator's figures over a split.
 Modules sit in the bench stage: they read plans, the ego's driven trajectory and the scenario, never the env.
 """
 
-from catbench.bench.realism.episode import REALISM_COLUMNS, episode_realism
+from catbench.bench.realism.episode import REALISM_COLUMNS, VERDICT_COLUMNS, episode_realism
 from catbench.bench.realism.fault import CONTACT_TYPES, avoidable_by_braking, classify_contact
 from catbench.bench.realism.features import FEATURES, TrackFeatures, logged_others, map_segments, track_features
-from catbench.bench.realism.reference import logged_features, reference_sample, sample_of
+from catbench.bench.realism.model import RealismModel, Verdict, fit_model
+from catbench.bench.realism.reference import logged_features, reference_model, reference_sample, sample_of
 from catbench.bench.realism.score import HISTOGRAMS, WEIGHTS, FeatureSample, realism_score, wasserstein
-from catbench.bench.realism.summary import fault_shares, plans_sample, realism_figures
+from catbench.bench.realism.summary import (
+    fault_shares,
+    logs_realism,
+    plans_sample,
+    realism_figures,
+    realistic_share,
+)
 
 __all__ = [
     "CONTACT_TYPES",
     "FEATURES",
     "HISTOGRAMS",
     "REALISM_COLUMNS",
+    "VERDICT_COLUMNS",
     "WEIGHTS",
     "FeatureSample",
+    "RealismModel",
     "TrackFeatures",
+    "Verdict",
     "avoidable_by_braking",
     "classify_contact",
     "episode_realism",
     "fault_shares",
+    "fit_model",
     "logged_features",
+    "logs_realism",
     "logged_others",
     "map_segments",
     "plans_sample",
     "realism_figures",
     "realism_score",
+    "realistic_share",
+    "reference_model",
     "reference_sample",
     "sample_of",
     "track_features",

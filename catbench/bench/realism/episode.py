@@ -29,6 +29,9 @@ from catbench.scenario.types import Scenario
 REALISM_COLUMNS = ("adv_other_crash", "adv_other_crash_played", "wrong_way", "red_light", "contact", "ego_at_fault",
                    "avoidable")  # fmt: skip
 """Episode columns this pass adds (after the existing ones); `red_light` is 1 / 0, or -1 without signal states."""
+VERDICT_COLUMNS = ("realistic", "realism_percentile")
+"""Columns of the judged (final) rows that the per-plan realism model sets when the run is summarised
+(`catbench.bench.realism.model`); empty on earlier rounds' rows."""
 
 
 def _valid_prefix(valid: np.ndarray) -> int:
@@ -70,7 +73,13 @@ def contact_columns(scenario: Scenario, plan, row: Mapping[str, Any], ego_trajec
 
 
 Stored = dict[str, Any]
-"""A plan's stored features: {"values": [len(FEATURES)][F] floats (None: not measured), "n_played": int}."""
+"""A plan's stored features: {"values": [len(FEATURES)][F] floats (None: not measured), "n_played": int,
+"gate": the physical gate's measures (`catbench.bench.realism.gate.GATE`)}."""
+
+
+def stored_values(feats: TrackFeatures) -> list[list[float | None]]:
+    """The features as stored (4 decimals, None where not measured): what the per-plan verdict reads."""
+    return [[_round(v) for v in feats.feature(f)] for f in FEATURES]
 
 
 def episode_realism(scenario: Scenario, plan, row: Mapping[str, Any], ego_trajectory: np.ndarray,
@@ -90,7 +99,7 @@ def episode_realism(scenario: Scenario, plan, row: Mapping[str, Any], ego_trajec
             "adv_other_crash": feats.collision_other, "adv_other_crash_played": played, "wrong_way": feats.wrong_way,
             "red_light": -1 if feats.red_light is None else int(feats.red_light),
         })  # fmt: skip
-        stored = {"values": [[_round(v) for v in feats.feature(f)] for f in FEATURES], "n_played": n_played}
+        stored = {"values": stored_values(feats), "n_played": n_played, "gate": dict(feats.gate)}
     columns.update(contact_columns(scenario, plan, row, ego_trajectory))
     return columns, stored
 

@@ -9,16 +9,19 @@ features use the other agents' boxes (`Others`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, overlap
 from catbench.adversary.kinematics import future_kinematics, logged_context
+from catbench.bench.realism.flags import red_light_run, wrong_way
+from catbench.bench.realism.gate import gate_measures
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.geometry import first_of_groups, near_pairs, point_segment_distance, wrap_angle
 from catbench.prior.metrics import beyond_edge
-from catbench.scenario.types import LANE_TYPES, LaneState, Scenario
+from catbench.scenario.types import LANE_TYPES, Scenario
 
 FEATURES = ("speed", "accel", "jerk", "yaw_rate", "yaw_accel", "edge_distance", "lane_misalignment",
             "nearest_distance", "ttc")  # fmt: skip
@@ -27,15 +30,6 @@ FEATURES = ("speed", "accel", "jerk", "yaw_rate", "yaw_accel", "edge_distance", 
 KINEMATIC = ("speed", "accel", "jerk", "yaw_rate", "yaw_accel")
 TTC_CAP = 5.0
 """Time-to-collision above this (s), or with nothing closing ahead, is reported as the cap (WOSAC's histogram top)."""
-WRONG_WAY_ANGLE = 0.5 * np.pi
-WRONG_WAY_FRAMES = 10
-"""Wrong-way: heading more than 90 deg against the nearest lane on at least this many frames (1 s) while moving,
-so that a frame at a junction whose nearest lane is a crossing one does not count."""
-MOVING_SPEED = 1.0
-"""Speed (m/s) above which a frame can be wrong-way or run a red light."""
-RED_STATES = (LaneState.ARROW_STOP, LaneState.STOP, LaneState.FLASHING_STOP)
-STOP_LINE_REACH = 3.0
-"""A red light is run when the centre passes within this distance (m) of its stop point, moving along its lane."""
 SEARCH_MARGIN = 60.0
 """Map segments farther than this (m) from the track's bounding box are never nearest to it (WOSAC caps at 40 m)."""
 
@@ -78,14 +72,16 @@ class TrackFeatures:
     Attributes:
       values: [len(FEATURES), F] float64, NaN where not measurable (no lane, no edge, nobody around).
       collision_other: the box overlaps (beyond label noise) an agent other than the ego at some frame.
-      wrong_way: heading against the nearest lane (see `WRONG_WAY_FRAMES`).
-      red_light: crossed a red stop line of its lane; None when the scene has no signal states.
+      wrong_way: drives against its lane for 1 s or more (`catbench.bench.realism.flags.wrong_way`).
+      red_light: ran a red light, right on red permitted (`flags.red_light_run`); None without signal states.
+      gate: the physical gate's measures (`catbench.bench.realism.gate.GATE`).
     """
 
     values: np.ndarray
     collision_other: bool
     wrong_way: bool
     red_light: bool | None
+    gate: Mapping[str, float | bool]
 
     def validate(self) -> TrackFeatures:
         assert self.values.ndim == 2 and self.values.shape[0] == len(FEATURES), "values must be [features, F]"
@@ -182,39 +178,6 @@ def collides_with_others(xyyaw: np.ndarray, size: np.ndarray, others: Others) ->
     return bool(np.any(hit & others.valid[keep]))
 
 
-def wrong_way(misalignment: np.ndarray, speed: np.ndarray) -> bool:
-    against = (misalignment > WRONG_WAY_ANGLE) & (speed > MOVING_SPEED)
-    return int(np.count_nonzero(against)) >= WRONG_WAY_FRAMES
-
-
-def red_light_run(scenario: Scenario, xy: np.ndarray, yaw: np.ndarray, speed: np.ndarray) -> bool | None:
-    """Whether the track crosses the stop line of a signal showing red (moving along that signal's lane, the
-    centre passing from before to beyond its stop point within `STOP_LINE_REACH`); None without signal states."""
-    lights = scenario.traffic_lights
-    known = lights.state[:, CURRENT_INDEX + 1 : CURRENT_INDEX + 1 + len(xy)] != LaneState.UNKNOWN
-    if lights.lane.shape[0] == 0 or not known.any():
-        return None
-    for s in range(lights.lane.shape[0]):
-        lane = int(lights.lane[s])
-        if lane < 0:
-            continue
-        line = scenario.road_map.polyline(lane).astype(np.float64)
-        if len(line) < 2:
-            continue
-        _, i = nearest_segment(lights.stop_point[s : s + 1].astype(np.float64), np.stack([line[:-1], line[1:]], 1))
-        d = line[i[0] + 1] - line[i[0]]
-        direction = d / max(float(np.linalg.norm(d)), 1e-9)
-        rel = xy - lights.stop_point[s].astype(np.float64)
-        along = rel @ direction
-        across = np.abs(rel[:, 0] * direction[1] - rel[:, 1] * direction[0])
-        aligned = np.abs(wrap_angle(yaw - np.arctan2(direction[1], direction[0]))) < 0.25 * np.pi
-        crossed = (along[:-1] < 0) & (along[1:] >= 0) & (across[1:] < STOP_LINE_REACH) & aligned[1:]
-        red = np.isin(lights.state[s, CURRENT_INDEX + 2 : CURRENT_INDEX + 1 + len(xy)], RED_STATES)
-        if np.any(crossed & red & (speed[1:] > MOVING_SPEED)):
-            return True
-    return False
-
-
 def track_features(scenario: Scenario, agent: int, future_xyyaw: np.ndarray, others: Others,
                    edges: np.ndarray, lanes: np.ndarray) -> TrackFeatures:  # fmt: skip
     """The features of agent `agent`'s future poses [F, 3] (frames 11..10+F, F >= 2, F <= 80) among `others`
@@ -226,18 +189,25 @@ def track_features(scenario: Scenario, agent: int, future_xyyaw: np.ndarray, oth
     kin, heading = kinematic_features(scenario, agent, xy)
     size = np.array([scenario.length[agent], scenario.width[agent]], np.float64)
     misalign = lane_misalignment(xy, heading, lanes)
+    edge = signed_edge_distance(xy, edges)
     values = np.concatenate([
         kin,
-        signed_edge_distance(xy, edges)[None],
+        edge[None],
         misalign[None],
         nearest_distance(xy, near)[None],
         time_to_collision(xy, heading, kin[0], size, near)[None],
     ])  # fmt: skip
+    now = np.array([[scenario.x[agent, CURRENT_INDEX], scenario.y[agent, CURRENT_INDEX]]], np.float64)
+    red = red_light_run(scenario, np.concatenate([now, xy]), np.concatenate([[scenario.yaw[agent, CURRENT_INDEX]],
+                        xyyaw[:, 2]]), float(size[0]))  # fmt: skip
+    against = wrong_way(scenario, xy)
+    spawn = collides_with_others(xyyaw[:1], size, near.first(1))
     return TrackFeatures(
         values=values,
         collision_other=collides_with_others(xyyaw, size, near),
-        wrong_way=wrong_way(misalign, kin[0]),
-        red_light=red_light_run(scenario, xy, heading, kin[0]),
+        wrong_way=against,
+        red_light=red,
+        gate=gate_measures(scenario, agent, xyyaw, edge, spawn, against),
     )
 
 
