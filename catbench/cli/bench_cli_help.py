@@ -1,13 +1,15 @@
 """`python -m catbench bench cli-help`: wall time of every command's `--help`, beside `python -c pass` in the same run.
 
 Each command line runs in a fresh interpreter (as a user types it), `--repeats` times, alternating with the
-reference; the median of each is printed with the budget (0.5 s), so a busy machine shows as a slow reference
-rather than as slow commands.
+reference; the median wall time of each is printed with the budget (0.5 s), and the median CPU time (user + system)
+of the child: on a busy machine the wall time grows with the load while the CPU time stays near what a quiet machine
+takes, and the reference shows how busy it was.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import subprocess
 import sys
@@ -40,25 +42,33 @@ def help_command_lines() -> list[list[str]]:
     return lines + [["bench", target, "--help"] for target in target_modules()]
 
 
-def _wall_s(argv: list[str]) -> float:
+def _timed(argv: list[str]) -> tuple[float, float]:
+    """(wall seconds, the child's user + system CPU seconds) of one run."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def measure(repeats: int) -> dict[str, object]:
-    """Median seconds per command line and of the reference, the runs interleaved."""
+    """Median wall and CPU seconds per command line and of the reference, the runs interleaved."""
     lines = help_command_lines()
     reference: list[float] = []
-    times: dict[str, list[float]] = {" ".join(line): [] for line in lines}
+    wall: dict[str, list[float]] = {" ".join(line): [] for line in lines}
+    cpu: dict[str, list[float]] = {name: [] for name in wall}
     for _ in range(repeats):
         for line in lines:
-            reference.append(_wall_s([sys.executable, "-c", "pass"]))
-            times[" ".join(line)].append(_wall_s([sys.executable, "-m", "catbench", *line]))
-    medians = {name: statistics.median(values) for name, values in times.items()}
+            reference.append(_timed([sys.executable, "-c", "pass"])[0])
+            w, c = _timed([sys.executable, "-m", "catbench", *line])
+            wall[" ".join(line)].append(w)
+            cpu[" ".join(line)].append(c)
+    medians = {name: statistics.median(values) for name, values in wall.items()}
     return {
         "reference_python_c_pass_s": statistics.median(reference),
         "help_s": medians,
+        "help_cpu_s": {name: statistics.median(values) for name, values in cpu.items()},
         "budget_s": BUDGET_S,
         "over_budget": sorted(name for name, value in medians.items() if value > BUDGET_S),
         "repeats": repeats,
@@ -75,9 +85,10 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(record)
         return 0
-    print(f"| python -m catbench ... | median s (of {args.repeats}) |\n|---|---|")
+    print(f"| python -m catbench ... | wall s (median of {args.repeats}) | CPU s |\n|---|---|---|")
     for name, value in record["help_s"].items():
-        print(f"| {name} | {value:.2f}{' (over budget)' if value > BUDGET_S else ''} |")
+        over = " (over budget)" if value > BUDGET_S else ""
+        print(f"| {name} | {value:.2f}{over} | {record['help_cpu_s'][name]:.2f} |")
     over = ", ".join(record["over_budget"]) or "none"
     print(f"\nreference `python -c pass`: {record['reference_python_c_pass_s']:.2f} s; budget {BUDGET_S} s; over "
           f"budget: {over}; {record['cpu']}, {record['cores']} cores")  # fmt: skip

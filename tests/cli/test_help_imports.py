@@ -85,5 +85,6 @@ def test_bench_cli_help_reports_each_line_beside_the_reference(monkeypatch, caps
     monkeypatch.setattr(bench_cli_help, "help_command_lines", lambda: [["--help"], ["bench", "--help"]])
     assert main(["bench", "cli-help", "--repeats", "1", "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
-    assert set(record["help_s"]) == {"--help", "bench --help"} and record["reference_python_c_pass_s"] > 0
+    assert set(record["help_s"]) == set(record["help_cpu_s"]) == {"--help", "bench --help"}
+    assert record["reference_python_c_pass_s"] > 0 and all(v > 0 for v in record["help_cpu_s"].values())
     assert record["budget_s"] == 0.5 and record["repeats"] == 1 and record["cores"] >= 1
