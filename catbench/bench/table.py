@@ -153,7 +153,9 @@ def _num(value: float | None, digits: int = 2) -> str:
 
 def _realism_reading(summary: Mapping[str, Any], agents: list[str]) -> str:
     """How to read the realism figures, and how many plans they rest on."""
-    text = ("Better: a higher realism score (at most 1; the Logs row is the logs themselves scored the same way), "
+    ceiling = _num(summary.get("logs", {}).get("realism_ceiling"), 3)
+    text = ("Better: a higher realistic share (the logs' own is the yardstick), a higher realism score (its ceiling, "
+            f"the train logs scored against themselves, is {ceiling}; the Logs row is the logs scored the same way), "
             "lower W1 distances (closer to the logs) and lower crash, wrong-way and red-light rates.")  # fmt: skip
     n = summary.get("n_scenes")
     if n is None:
@@ -164,6 +166,14 @@ def _realism_reading(summary: Mapping[str, Any], agents: list[str]) -> str:
             "below a generator.")  # fmt: skip
 
 
+def _share_cell(share: Mapping[str, Any] | None) -> str:
+    """"95.9 % [92, 98]" of a `realistic_share` figure; "–" without one."""
+    if not share or share.get("share") is None:
+        return "–"
+    lo, hi = share["ci95"]
+    return f"{_pct(share['share'])} [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
 def realism_table(summary: Mapping[str, Any]) -> list[str]:
     """Lines of Table 1's "Realism" column group (docs/benchmarks.md, "Realism and fault"); none for a summary
     without realism figures."""
@@ -171,23 +181,27 @@ def realism_table(summary: Mapping[str, Any]) -> list[str]:
     if not methods:
         return []
     agents = list(next(iter(methods.values()))["agents"])
-    cols = ["Method", "Realism score", "W1 speed (m/s)", "W1 accel. (m/s²)", "W1 yaw rate (rad/s)",
+    cols = ["Method", "Realistic plans", "Realism score", "W1 speed (m/s)", "W1 accel. (m/s²)", "W1 yaw rate (rad/s)",
             "Adv.–other crashes", "Wrong-way", "Red light"]  # fmt: skip
     cols += [f"{agent_label(a)} at-fault / avoidable" for a in agents]
     lines = ["", "## Realism", "",
-             "Against the train split's logged opponents, over the judged plans' horizon: the WOSAC-style score (the "
+             "Against the train split's logged opponents, over the judged plans' horizon: the share of realistic "
+             "plans with its Wilson 95 % interval (each plan judged alone: a physical gate on its raw positions and "
+             "its kinematics' likelihood among held-out train logs, docs/benchmarks.md), the WOSAC-style score (the "
              "logs scored under the plans' histograms, 2025 weights, the ego collision left out), Wasserstein-1 "
              "distances, the adversary's crashes with other traffic, wrong-way and red-light rates (– without "
              "signal states); per agent, of the attacks that hit the opponent, the share with the ego at fault (not "
              "hit from behind) and the share that braking at 6 m/s² avoids.", "", _realism_reading(summary, agents), "",
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]  # fmt: skip
-    logs = summary.get("logs", {}).get("realism")
-    for label, r in ([("Logs (test)", logs)] if logs else []) + [
-        (m.get("label") or k, m["realism"]["horizon"]) for k, m in methods.items()
-    ]:
+    logs = summary.get("logs", {})
+    for label, r, share in ([("Logs (test)", logs["realism"], logs.get("realistic_share"))] if logs.get("realism")
+                            else []) + [
+        (m.get("label") or k, m["realism"]["horizon"], m.get("realistic_share")) for k, m in methods.items()
+    ]:  # fmt: skip
         w1, rates = r["w1"], r["rates"]
-        row = [label, _num(r["score"], 3), _num(w1["speed"]), _num(w1["accel"]), _num(w1["yaw_rate"], 3),
-               _pct(rates["collision_other"]), _pct(rates["wrong_way"]), _pct(rates["red_light"])]  # fmt: skip
+        row = [label, _share_cell(share), _num(r["score"], 3), _num(w1["speed"]), _num(w1["accel"]),
+               _num(w1["yaw_rate"], 3), _pct(rates["collision_other"]), _pct(rates["wrong_way"]),
+               _pct(rates["red_light"])]  # fmt: skip
         if label.startswith("Logs"):
             row += [""] * len(agents)
         else:

@@ -212,9 +212,11 @@ def test_realism_table_and_plot(tmp_path):
 
     figures = {"score": 0.5, "w1": {"speed": 1.0, "accel": 2.0, "yaw_rate": 0.1},
                "rates": {"collision_other": 0.25, "wrong_way": 0.0, "red_light": None}}  # fmt: skip
-    summary = {"logs": {}, "methods": {"cat1": {"label": "CAT (N=1)", "realism": {"horizon": figures, "agents": {
-        "replay": {"score": 0.5, "ego_at_fault_share": 0.5, "avoidable_share": 0.25}}},
+    share = {"share": 0.5, "ci95": [0.2, 0.8], "k": 2, "n": 4}
+    summary = {"logs": {}, "methods": {"cat1": {"label": "CAT (N=1)", "realistic_share": share, "realism": {
+        "horizon": figures, "agents": {"replay": {"score": 0.5, "realistic_share": 0.5, "ego_at_fault_share": 0.5,
+                                                  "avoidable_share": 0.25}}},
         "agents": {"replay": {"attack_success_rate": 0.8, "attack_success_ci95": [0.5, 0.9]}}}}}  # fmt: skip
     row = realism_table(summary)[-1]
-    assert row == "| CAT (N=1) | 0.500 | 1.00 | 2.00 | 0.100 | 25.0 % | 0.0 % | – | 50 % / 25 % |"
+    assert row == "| CAT (N=1) | 50.0 % [20, 80] | 0.500 | 1.00 | 2.00 | 0.100 | 25.0 % | 0.0 % | – | 50 % / 25 % |"
     assert plot_realism(summary, tmp_path / "realism.png").stat().st_size > 0

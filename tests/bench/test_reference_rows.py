@@ -38,13 +38,13 @@ def generation_csv(bank, out: Path) -> str:
     """`episodes.csv` of the benchmark on `LIMIT` test scenes, without its wall-time columns and the realism
     columns added after the references were written (new columns only: every older one must keep its value)."""
     from catbench.bench.generation import WALL_TIME_COLUMNS, GenerationConfig, run_generation
-    from catbench.bench.realism import REALISM_COLUMNS
+    from catbench.bench.realism import REALISM_COLUMNS, VERDICT_COLUMNS
 
     config = GenerationConfig(agents=AGENTS, methods=METHODS, seed=0, limit=LIMIT, workers=1)
     result = run_generation(bank, out, config, progress=False)
     with open(result.out / "episodes.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    skip = set(WALL_TIME_COLUMNS) | set(REALISM_COLUMNS)
+    skip = set(WALL_TIME_COLUMNS) | set(REALISM_COLUMNS) | set(VERDICT_COLUMNS)
     return _csv([{k: v for k, v in r.items() if k not in skip} for r in rows])
 
 

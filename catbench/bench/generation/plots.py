@@ -293,14 +293,15 @@ REALISM_PLOT = "realism.png"
 
 
 def plot_realism(summary: Mapping[str, Any], path: Path) -> Path | None:
-    """Attack success against realism score, one point per (generator, agent) with the success's Wilson 95 %
-    interval as a vertical bar: where a generator sits between "crashes the driver" and "looks like driving"."""
+    """Attack success against the share of realistic plans (per-plan realism, `catbench.bench.realism.model`), one
+    point per (generator, agent) with the success's Wilson 95 % interval as a vertical bar: where a generator sits
+    between "crashes the driver" and "looks like driving"."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    points = [(m.get("label") or k, a, m["realism"]["agents"][a]["score"], s["attack_success_rate"],
+    points = [(m.get("label") or k, a, m["realism"]["agents"][a].get("realistic_share"), s["attack_success_rate"],
                s["attack_success_ci95"]) for k, m in summary["methods"].items() if m.get("realism")
               for a, s in m["agents"].items()]  # fmt: skip
     points = [p for p in points if p[2] is not None and p[3] is not None]
@@ -317,7 +318,8 @@ def plot_realism(summary: Mapping[str, Any], path: Path) -> Path | None:
         ax.plot([], [], "s", color=color, label=label)
     for agent, mk in markers.items():
         ax.plot([], [], mk, color="grey", label=agent)
-    ax.set_xlabel("realism score (WOSAC-style, vs train logs)")
+    ax.set_xlabel("realistic plans (judged one by one against held-out train logs)")
+    ax.set_xlim(-0.05, 1.05)
     ax.set_ylabel("attack success")
     ax.set_ylim(-0.05, 1.05)
     ax.legend(fontsize=7, loc="best")

@@ -155,10 +155,12 @@ def _summary(bank: Bank, config: GenerationConfig, ids: Sequence[str], records: 
     """The summary, and the realism pass's seconds: in the workers (this run's records), for the reference, and
     for the split's figures."""
     from catbench.bench.realism import logs_realism, realism_figures, reference_sample, sample_of
+    from catbench.bench.realism.score import ceiling
 
     started = time.perf_counter()
     reference = reference_sample(bank)
     logs = {**logs_plausibility(bank, ids), "realism": realism_figures(sample_of(bank.load(s) for s in ids), reference)}
+    logs["realism_ceiling"] = ceiling(reference)
     if model is not None:
         logs.update(logs_realism((bank.load(s) for s in ids), model))
     reference_s = time.perf_counter() - started

@@ -44,13 +44,18 @@ TURN_WINDOW = 50
 
 
 def connector_lanes(road_map: RoadMap) -> np.ndarray:
-    """[F] bool: lanes that leave a lane with several exits or enter a lane with several entries."""
+    """[F] bool: lanes that leave a lane with several exits or enter a lane with several entries (read from the
+    exit links alone, so a map without entry links gives the same answer)."""
+    lanes = road_map.features_of(np.array([int(t) for t in VEHICLE_LANES], np.int16))
+    exits = {int(g): road_map.links("exit", int(g)) for g in lanes}
+    targets = np.concatenate([np.zeros(0, np.int64), *exits.values()]).astype(np.int64)
+    n_entries = np.bincount(targets, minlength=road_map.n_features)
     conn = np.zeros(road_map.n_features, np.bool_)
-    for f in road_map.features_of(np.array([int(t) for t in VEHICLE_LANES], np.int16)):
-        before, after = road_map.links("entry", f), road_map.links("exit", f)
-        conn[f] = any(len(road_map.links("exit", g)) > 1 for g in before) or any(
-            len(road_map.links("entry", g)) > 1 for g in after
-        )
+    for g, out in exits.items():
+        if len(out) > 1:
+            conn[out] = True
+        if np.any(n_entries[out] > 1):
+            conn[g] = True
     return conn
 
 

@@ -3,8 +3,11 @@
 `FeatureSample` pools per-frame features over many tracks. `wasserstein` is scipy's Wasserstein-1 per feature.
 `realism_score` follows WOSAC's direction (the real data scored under the simulated distribution): per feature a
 histogram of the generator's values (WOSAC 2025's bins, additive smoothing), the mean log-likelihood of the
-reference values under it, exp of that mean in [0, 1], combined with the 2025 weights; booleans are Bernoulli. The
-collision feature is the adversary hitting traffic *other than the ego* (the ego contact is the attack's purpose).
+reference values under it, exp of that mean in [0, 1], combined with the 2025 weights; booleans are Bernoulli, the
+off-road one monotone (`monotone_bernoulli`). The collision feature is the adversary hitting traffic *other than the
+ego* (the ego contact is the attack's purpose). The score's ceiling is not 1 but the reference scored under itself
+(`ceiling`, about 0.67 on the WOMD train logs: exp(-entropy) of broad histograms), so it is secondary to the per-plan
+realistic share (`catbench.bench.realism.model`).
 """
 
 from __future__ import annotations
@@ -90,12 +93,26 @@ def bernoulli_likelihood(sim: np.ndarray, ref: np.ndarray, pseudocount: float = 
     return float(np.exp((k * np.log(p) + (len(ref) - k) * np.log1p(-p)) / len(ref)))
 
 
+def monotone_bernoulli(sim: np.ndarray, ref: np.ndarray) -> float:
+    """`bernoulli_likelihood`, held at its best (the reference's own rate) for a generator with fewer flags than the
+    reference: a rate of violations never scores worse for being lower."""
+    if len(sim) and len(ref) and np.mean(sim) <= np.mean(ref):
+        return bernoulli_likelihood(ref, ref)
+    return bernoulli_likelihood(sim, ref)
+
+
+MONOTONE = ("offroad",)
+"""Bernoulli features scored by `monotone_bernoulli`."""
+
+
 def likelihoods(sim: FeatureSample, ref: FeatureSample) -> dict[str, float]:
     """Per weighted feature, the likelihood of the reference under the generator's distribution."""
     out = {}
     for name in WEIGHTS:
         if name in HISTOGRAMS:
             out[name] = histogram_likelihood(sim.values[name], ref.values[name], HISTOGRAMS[name])
+        elif name in MONOTONE:
+            out[name] = monotone_bernoulli(sim.flags[name], ref.flags[name])
         else:
             out[name] = bernoulli_likelihood(sim.flags[name], ref.flags[name])
     return out
@@ -113,6 +130,11 @@ def realism_score(sim: FeatureSample, ref: FeatureSample) -> tuple[float, dict[s
     """(weighted score in [0, 1], per-feature likelihoods); NaN when no feature is measurable."""
     per = likelihoods(sim, ref)
     return weighted_score(per), per
+
+
+def ceiling(ref: FeatureSample) -> float:
+    """The score of the reference under its own histograms: the best a generator can reach."""
+    return realism_score(ref, ref)[0]
 
 
 def wasserstein(sim: FeatureSample, ref: FeatureSample) -> dict[str, float]:
