@@ -25,7 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "train",
         help="train a TD3 policy on the bank's train split (writes OUT/policy.zip and OUT/metadata.json)",
         description="TD3 with the paper's hyper-parameters (catbench.train.config). Checkpoints go to "
-        "OUT/checkpoints; --resume continues from the latest one.",
+        "OUT/checkpoints; the same command again resumes the run in OUT from the latest one, other settings are "
+        "refused (--resume continues anyway, --fresh starts over).",
     )
     parser.add_argument(
         "--pipeline",
