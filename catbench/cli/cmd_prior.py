@@ -1,4 +1,5 @@
-"""`python -m catbench prior {train,eval}`: train the traffic prior on a bank's train split; evaluate it."""
+"""`python -m catbench prior {train,eval,envelope}`: train the traffic prior (or, with `--prior vru`, the VRU prior) on
+a bank's train split; evaluate it; the VRU kinematic envelopes (`catbench.cli.prior_vru`)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import time
 from pathlib import Path
 
 from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
+from catbench.cli.prior_vru import add_prior_choice, register_envelope, run_vru_eval, run_vru_train
 from catbench.scenario.default import resolve_bank
 
 
@@ -31,6 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_limit(train, "train scenes")
     train.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
     train.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_prior_choice(train, train=True)
     train.set_defaults(func=run_train)
 
     ev = sub.add_parser("eval", help="figures against the reference predictors, conditional head, attack coverage")
@@ -41,10 +44,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     ev.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     ev.add_argument("--json", action="store_true", help="print the record as JSON")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_prior_choice(ev, train=False)
     ev.set_defaults(func=run_eval)
+    register_envelope(sub)
 
 
 def run_train(args: argparse.Namespace) -> int:
+    if args.prior == "vru":
+        return run_vru_train(args)
     import torch  # here, not at the top: `prior --help` stays quick
 
     from catbench.prior.config import default_config, default_train_config
@@ -79,6 +86,8 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_eval(args: argparse.Namespace) -> int:
+    if args.prior == "vru":
+        return run_vru_eval(args)
     import torch
 
     from catbench.prior.evaluate import evaluate

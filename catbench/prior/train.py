@@ -106,14 +106,16 @@ def build_targets(
     interact_distance: float,
     progress: bool = False,
     total: int | None = None,
+    target: Callable[[Scenario, int], bool] = is_target,
 ) -> TargetSet:
-    """Features of every target of `scenarios` (`total` only sizes the progress bar)."""
+    """Features of every `target` agent of `scenarios` (`total` only sizes the progress bar; the VRU prior passes
+    its own predicate, `catbench.prior.vru.is_vru_target`)."""
     records, partners, n_partners, ids = [], [], [], []
     n_samples = N_FUTURE // config.influencer_stride
     for scenario in tqdm(scenarios, desc="targets", unit="scene", total=total, disable=not progress):
         chunks = map_chunks(scenario.road_map, config)
         for agent in range(scenario.n_agents):
-            if not is_target(scenario, agent):
+            if not target(scenario, agent):
                 continue
             records.append(target_features(scenario, agent, chunks, config))
             origin, heading = target_frame(scenario, agent)
@@ -125,7 +127,7 @@ def build_targets(
             n_partners.append(len(found))
             ids.append(scenario.scenario_id)
     if not records:
-        raise ValueError("no training targets: no vehicle is valid at frames 10 and 90")
+        raise ValueError("no training targets: no target agent is valid at frames 10 and 90")
     return TargetSet(stack(records), np.stack(partners), np.array(n_partners, np.int64), ids)
 
 
