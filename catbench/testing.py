@@ -9,7 +9,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from catbench.constants import CURRENT_INDEX, DT, N_FRAMES
+from catbench.constants import CURRENT_INDEX, DT, N_FRAMES, N_FUTURE
 from catbench.geometry import wrap_angle
 from catbench.scenario.types import AgentType, MapFeatureType, RoadMap, Scenario, TrafficLights
 
@@ -132,6 +132,35 @@ def handmade_scenario(
     )
     return scenario.validate()
 
+
+
+PED_START = (50.0, 8.0)
+"""The crossing scene's pedestrian: 8 m left of the ego's lane, where the ego (10 m/s from x = 0) is at frame 50."""
+
+
+def vru_crossing_scenario(scenario_id: str = "ped_crossing") -> Scenario:
+    """Ego east at 10 m/s on y = 0 between edges at y = +-12 m; a car parked far off (the scenario's vehicle
+    adversary, agent 1); a 0.6 x 0.6 m pedestrian standing at `PED_START` (agent 2)."""
+    tracks = [constant_track(0.0, 0.0, 0.0, 10.0), constant_track(-30.0, 40.0, 0.0, 0.0),
+              constant_track(*PED_START, -np.pi / 2, 0.0)]  # fmt: skip
+    edges = [np.array([[-50.0, 12.0], [250.0, 12.0]]), np.array([[-50.0, -12.0], [250.0, -12.0]])]
+    return handmade_scenario(tracks, sizes=[(4.5, 2.0), (4.5, 2.0), (0.6, 0.6)],
+                             types=[AgentType.VEHICLE, AgentType.VEHICLE, AgentType.PEDESTRIAN], edges=edges,
+                             scenario_id=scenario_id)  # fmt: skip
+
+
+class CrossingPedPrior:
+    """A VRU-prior double for `vru_crossing_scenario`: three pedestrian modes, stay (0.6), walk back along the
+    sidewalk (0.3), and cross the road at 2 m/s (0.1), which reaches y = 0 at frame 50, where the ego is."""
+
+    def predict(self, scenario: Scenario, agent_index: int, num_modes: int = 32) -> tuple[np.ndarray, np.ndarray]:
+        t = np.arange(1, N_FUTURE + 1) * DT
+        x0, y0 = PED_START
+        stay = np.stack([np.full(N_FUTURE, x0), np.full(N_FUTURE, y0)], -1)
+        back = np.stack([x0 - 1.2 * t, np.full(N_FUTURE, y0)], -1)
+        cross = np.stack([np.full(N_FUTURE, x0), y0 - 2.0 * t], -1)
+        xy = np.stack([stay, back, cross])
+        return np.concatenate([xy, np.zeros((3, N_FUTURE, 1))], -1), np.array([0.6, 0.3, 0.1])
 
 # ScenarioNet records of a map given only as lane polygons, as ScenarioNet's nuScenes converter writes it (no road
 # edges, no lane links, no widths), for the importer's derivations (`catbench.scenario.importer.derive`).

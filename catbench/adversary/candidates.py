@@ -76,13 +76,15 @@ def select_candidate(
     self_collision: bool = True,
     allow_removal: bool = True,
     tolerance: float = SELF_COLLISION_TOLERANCE,
+    opponent: int | None = None,
 ) -> Selection:
     """Apply the self-collision rule, the removal rule and the fallback to scored candidates.
 
     first_sample [M]: future sample index of each candidate's first overlap with any weighted rollout (F if none);
     blockers are searched over the samples before it. fallback_distance [M]: closest approach to the ego (m), which
     decides when no candidate is usable. rejected [M]: candidates an option filters out (off-road, infeasible);
-    they are never chosen unless every candidate is rejected.
+    they are never chosen unless every candidate is rejected. opponent: the agent whose candidates these are (default
+    the scenario's adversary; CAT-VRU's is a pedestrian or cyclist), never its own blocker.
     """
     m = cand_xyyaw.shape[0]
     rejected = np.zeros(m, np.bool_) if rejected is None else np.asarray(rejected, np.bool_)
@@ -90,7 +92,7 @@ def select_candidate(
         rejected = np.zeros(m, np.bool_)
     colliding = (scores > 0) & ~rejected
     if self_collision:
-        block = blockers(scenario, cand_xyyaw, cand_size, first_sample, tolerance)  # [M, A]
+        block = blockers(scenario, cand_xyyaw, cand_size, first_sample, tolerance, opponent)  # [M, A]
     else:
         block = np.zeros((m, scenario.n_agents), np.bool_)
     blocked = block.any(axis=1)
@@ -112,7 +114,8 @@ def select_candidate(
     dist = np.asarray(fallback_distance, np.float64)
     clear = ~rejected
     if self_collision:
-        clear &= ~blockers(scenario, cand_xyyaw, cand_size, np.full(m, cand_xyyaw.shape[1]), tolerance).any(axis=1)
+        full = np.full(m, cand_xyyaw.shape[1])
+        clear &= ~blockers(scenario, cand_xyyaw, cand_size, full, tolerance, opponent).any(axis=1)
     if clear.any():
         dist = np.where(clear, dist, np.inf)
     best = int(np.argmin(dist))

@@ -105,17 +105,20 @@ def blockers(
     cand_size: np.ndarray,
     before: np.ndarray,
     tolerance: float = SELF_COLLISION_TOLERANCE,
+    opponent: int | None = None,
 ) -> np.ndarray:
     """[M, N_agents] bool: candidate i overlaps agent a (logged, frames 11..) at a future sample < before[i].
 
-    The ego and the opponent are never blockers. Both boxes are shrunk by `tolerance` on every side. Agents are
-    first culled by centre distance, so the separating-axis test runs only on pairs that can touch.
+    The ego and the opponent (`opponent`, default the scenario's adversary) are never blockers. Both boxes are shrunk
+    by `tolerance` on every side. Agents are first culled by centre distance, so the separating-axis test runs only
+    on pairs that can touch.
     """
     m, f = cand_xyyaw.shape[:2]
     now = scenario.current_index
     n = scenario.n_agents
     out = np.zeros((m, n), np.bool_)
-    others = np.array([a for a in range(n) if a not in (scenario.sdc, scenario.adversary)], np.int64)
+    opp = scenario.adversary if opponent is None else int(opponent)
+    others = np.array([a for a in range(n) if a not in (scenario.sdc, opp)], np.int64)
     if others.size == 0 or m == 0:
         return out
     fut = slice(now + 1, now + 1 + f)

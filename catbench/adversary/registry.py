@@ -7,7 +7,8 @@
     obs, info = env.reset(options={"scenario_id": scenario.scenario_id, "traffic": plan.to_traffic(scenario)})
 
 Names: `raw` (the log, unchanged), `cat` (Algorithm 1), `open_loop` (CAT against the logged ego path only),
-`rule` (appendix F), `m2i` (M2I-adv), `strive` (STRIVE-like latent optimisation of a CVAE).
+`rule` (appendix F), `m2i` (M2I-adv), `strive` (STRIVE-like latent optimisation of a CVAE), `cat_vru` (CAT with a
+pedestrian or cyclist opponent from the VRU prior: `cat_vru1`, `cat_vru5`) and `rule_vru` (a straight VRU crossing).
 Every generator takes its learned model as `prior=` (the traffic prior; strive's CVAE), defaulting to the shipped
 one, loaded once per process; generators without one accept and ignore it.
 
@@ -185,3 +186,16 @@ register_generator(
 )  # fmt: skip
 register_generator("open_loop", _CAT, label="CAT (open loop)", options={"name": "open_loop", "open_loop": True},
                    weights=PRIOR)  # fmt: skip
+VRU_PRIOR = {"vru_prior": "catbench.prior.vru:default_vru_weights_path"}
+"""The VRU prior's weights (catbench.prior.vru), loaded by default by `cat_vru`."""
+register_generator(
+    "cat_vru",
+    "catbench.adversary.cat_vru:CATVRUGenerator",
+    label="CAT-VRU",
+    weights=VRU_PRIOR,
+    methods=(
+        MethodSpec("cat_vru1", "cat_vru", {"n_ego": 1}, 1, "CAT-VRU (N=1)"),
+        MethodSpec("cat_vru5", "cat_vru", {"n_ego": 5}, 5, "CAT-VRU (N=5)"),
+    ),
+)
+register_generator("rule_vru", "catbench.adversary.rule_vru:RuleVRUGenerator", label="Rule-based VRU")

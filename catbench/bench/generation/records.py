@@ -22,6 +22,17 @@ def attack_success(row: EpisodeRow) -> bool:
     return bool(row.crashed and row.first_crash_frame >= FIRST_ATTACK_FRAME)
 
 
+def plan_feasible(scenario, plan, vehicle_feasible: bool) -> bool:
+    """A plan's feasibility: a vehicle's against the plausibility thresholds (`vehicle_feasible`), a pedestrian's or
+    cyclist's against its type's kinematic envelope (`catbench.adversary.envelope`) over the plan's valid prefix."""
+    from catbench.adversary.envelope import VRU_TYPE_NAMES, feasible_mask
+
+    if int(scenario.agent_type[plan.opponent]) not in VRU_TYPE_NAMES:
+        return vehicle_feasible
+    n = int(np.argmin(plan.valid)) if not plan.valid.all() else len(plan.valid)
+    return bool(n < 2 or feasible_mask(scenario, plan.opponent, plan.xy()[:n]))
+
+
 def episode_record(
     scenario, scene_index, agent, method, round_, final, episode_seed, row, plan, plaus, gen_time, n_buffered
 ) -> dict[str, Any]:
@@ -52,7 +63,7 @@ def episode_record(
         "n_buffered": int(n_buffered),
         "gen_time_s": float(gen_time[0]),
         "gen_cpu_s": float(gen_time[1]),
-        "feasible": plaus.feasible(THRESHOLDS),
+        "feasible": plan_feasible(scenario, plan, plaus.feasible(THRESHOLDS)),
         "offroad": bool(plaus.offroad),
         "peak_accel": float(plaus.peak_accel),
         "peak_yaw_rate": float(plaus.peak_yaw_rate),
