@@ -25,18 +25,22 @@ _BOOL = ("final", "attack_success", "adversary_crash", "fallback", "feasible", "
 _INT = ("scene_index", "round", "episode_seed", "seed", "candidate", "n_removed", "n_buffered", "first_crash_frame",
         "first_object_crash_frame", "out_of_road_frame", "frames", "spawn_overlaps", "step", "steps", "attacked_frames",
         "sc_round", "red_light")  # fmt: skip
+_OPTIONAL_BOOL = ("realistic",)
+"""Booleans that are empty on some rows (`realistic`: set on the judged rows only)."""
 _FLOAT = ("score", "gen_time_s", "gen_cpu_s", "peak_accel", "peak_yaw_rate", "peak_curvature", "route_completion",
-          "speed_ratio", "mean_speed", "logged_mean_speed")  # fmt: skip
+          "speed_ratio", "mean_speed", "logged_mean_speed", "realism_percentile")  # fmt: skip
 _STR = ("scenario_id", "agent", "method", "opponent", "removed", "crashed_with", "out_of_road_cause", "setting",
         "pipeline", "policy", "attacked_trajectory", "contact")  # fmt: skip
 
 COLUMN_TYPES: dict[str, str] = {
     **{c: "bool" for c in _BOOL},
+    **{c: "boolean" for c in _OPTIONAL_BOOL},
     **{c: "int64" for c in _INT},
     **{c: "float64" for c in _FLOAT},
     **{c: "string" for c in _STR},
 }
-"""pandas dtype of every column a catbench benchmark writes (booleans as bool, ids and lists as strings)."""
+"""pandas dtype of every column a catbench benchmark writes (booleans as bool, or nullable "boolean" where a row may
+leave them empty; ids and lists as strings)."""
 
 _BOOL_TEXT = {"True": True, "False": False, "true": True, "false": False, "1": True, "0": False}
 
@@ -56,9 +60,9 @@ def _typed(frame: pd.DataFrame, column: str, dtype: str, path: Path) -> pd.Serie
     raw = frame[column]
     if dtype == "string":
         return raw.astype("string")
-    if dtype == "bool":
+    if dtype in ("bool", "boolean"):
         mapped = raw.map(_BOOL_TEXT)
-        bad = raw[mapped.isna()]
+        bad = raw[mapped.isna() & ((raw != "") if dtype == "boolean" else True)]
     else:
         mapped = pd.to_numeric(raw, errors="coerce")
         missing = raw.isin(("", "nan", "NaN")) if dtype == "float64" else False

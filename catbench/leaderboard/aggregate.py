@@ -6,7 +6,8 @@ one definition: attack success and adversary-crash rates over a generator's judg
 (`catbench.bench.metrics`' definitions), with Wilson 95 % intervals of the pooled episodes; the speed ratio is
 the ratio of the mean speeds over a seed's episodes, as in `catbench.bench.evaluate`'s summary. A generator's
 realism figures that need the train split's reference (score, likelihoods, W1) are carried over as given
-(`realism_metrics`); everything else in `metrics.realism` is recomputed from the episodes' realism fields.
+(`realism_metrics`); everything else in `metrics.realism`, and the realistic share, is recomputed from the
+episodes' realism fields and per-plan verdicts.
 """
 
 from __future__ import annotations
@@ -65,6 +66,10 @@ def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str],
         "gen_time_per_call_s": float(episodes["gen_time_s"].sum() / episodes["rounds"].sum()),
         "gen_time_per_scene_s": float(episodes["gen_time_s"].mean()),
     }
+    if "realistic" in episodes and len(episodes) and episodes["realistic"].notna().all():
+        flags = episodes["realistic"].astype(bool)
+        out["realistic_share"] = {"share": float(flags.mean()), "ci95": _ci(flags), "k": int(flags.sum()),
+                                  "n": int(len(flags))}  # fmt: skip
     figures = realism_metrics(episodes, agents, realism)
     return out if figures is None else {**out, "realism": figures}
 

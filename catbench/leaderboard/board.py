@@ -135,7 +135,9 @@ def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
         row["Paper (Replay / IDM / Pretrained)"] = _paper_table1(s)
         idm = m.agents.get("idm")
         row["Adv. crash vs IDM"] = _pct(idm.adversary_crash_rate, idm.adversary_crash_ci95) if idm else "–"
-        row.update({"Feasible": _pct(m.feasible_rate), "Off-road": _pct(m.offroad_rate), **_realism_cells(m),
+        real = m.realistic_share
+        row.update({"Feasible": _pct(m.feasible_rate), "Off-road": _pct(m.offroad_rate),
+                    "Realistic plans": _pct(real.share, real.ci95) if real else "–", **_realism_cells(m),
                     "Time / call": _seconds(m.gen_time_per_call_s), "Scenes": str(s.benchmark.n_scenarios),
                     "_key": -(idm.attack_success_rate if idm else -1.0), "_bank": s.benchmark.bank_sha256,
                     "_lo": -idm.attack_success_ci95[1] if idm else 1.0,

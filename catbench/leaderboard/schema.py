@@ -196,8 +196,18 @@ class GeneratorRealism(_Strict):
     agents: Annotated[dict[Name, AgentRealism], Field(min_length=1)]
 
 
+class RealisticShare(_Strict):
+    """The share of judged plans that the per-plan realism model calls realistic (`catbench.bench.realism.model`),
+    `k` of `n`, with its Wilson 95 % interval: recomputed from the episodes' `realistic`."""
+
+    share: Rate
+    ci95: Interval
+    k: Annotated[int, Field(ge=0)]
+    n: Annotated[int, Field(ge=1)]
+
+
 class GeneratorMetrics(_Additions):
-    _ADDED: ClassVar[frozenset[str]] = frozenset({"realism"})
+    _ADDED: ClassVar[frozenset[str]] = frozenset({"realism", "realistic_share"})
 
     agents: Annotated[dict[Name, AgentAttack], Field(min_length=1)]
     feasible_rate: Rate
@@ -207,6 +217,8 @@ class GeneratorMetrics(_Additions):
     gen_time_per_scene_s: NonNegative
     realism: GeneratorRealism | None = None
     """None (absent): an entry made before `bench generation` measured realism."""
+    realistic_share: RealisticShare | None = None
+    """None (absent): an entry made before plans were judged one by one."""
 
 
 class GeneratorEpisode(_Additions):
@@ -214,7 +226,7 @@ class GeneratorEpisode(_Additions):
     realism fields (`REALISM_FIELDS`, `bench generation`'s episode columns) are all set or, in an entry made before
     them, all absent."""
 
-    _ADDED: ClassVar[frozenset[str]] = frozenset(REALISM_FIELDS)
+    _ADDED: ClassVar[frozenset[str]] = frozenset(REALISM_FIELDS) | {"realistic"}
 
     scenario_id: str
     agent: Name
@@ -238,6 +250,9 @@ class GeneratorEpisode(_Additions):
     contact: Contact | None = None
     ego_at_fault: bool | None = None
     avoidable: bool | None = None
+    realistic: bool | None = None
+    """The per-plan realism verdict of the judged plan (`bench generation`'s `realistic` column); None (absent): an
+    entry made before it."""
 
 
 # ---------------------------------------------------------------------- policy track

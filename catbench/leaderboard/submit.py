@@ -60,7 +60,8 @@ def generator_episodes(table: pd.DataFrame, method: str, agents: Sequence[str], 
     rank = {a: i for i, a in enumerate(agents)}
     final = final.assign(_rank=final["agent"].map(rank)).sort_values(["scene_index", "_rank"], kind="stable")
     measured = set(REALISM_FIELDS) <= set(final.columns)
-    fields = [f for f in GeneratorEpisode.model_fields if measured or f not in REALISM_FIELDS]
+    fields = [f for f in GeneratorEpisode.model_fields if (measured or f not in REALISM_FIELDS)
+              and (f != "realistic" or f in final.columns)]  # fmt: skip
     return final[fields].reset_index(drop=True)
 
 
