@@ -29,6 +29,12 @@ generation` runs cat5; the last round's episode is the safety-critical row.
 Seeds: scene k's two episode seeds and the generator's rng come from `SeedSequence(seed, spawn_key=(crc32(id),))`,
 so a figure does not depend on the scene order or `limit`; rounds 2..N spawn theirs with the round number
 (`catbench.bench.protocol.EvalSeeds`, whose `attack_rounds` runs the rounds).
+VRU setting (`vru=True`, `eval --vru`; off by default, and the two settings' rows are the same with it): a third
+episode per scene, `vru_critical`, against CAT-VRU (N = 1: `cat_vru1`, a pedestrian or cyclist from the VRU prior,
+`catbench.adversary.cat_vru`) generated against the same logged-traffic rollout, with the same episode seeds as the
+safety-critical one, so the two attacks pair by scene. Scenes where no VRU can reach the rollout are listed in
+`skipped` with the setting's name.
+
 `bench training` calls `evaluate` on every checkpoint.
 """
 
@@ -53,6 +59,9 @@ from catbench.scenario.types import Scenario, ScenarioError
 SETTINGS = ("log_replay", "safety_critical")
 EVAL_GENERATOR = ("cat", {"n_ego": 1})
 """The safety-critical setting's generator: CAT (N = 1) with its default options."""
+VRU_SETTING = "vru_critical"
+VRU_GENERATOR = ("cat_vru", {"n_ego": 1})
+"""The VRU setting's generator: CAT-VRU (N = 1) with its default options."""
 RATES = {"crash_rate": "crash", "out_of_road_rate": "out_of_road", "success_rate": "is_success"}
 EPISODE_COLUMNS = (
     "setting", "scenario_id", "seed", "episode_seed", "crash", "mean_speed", "logged_mean_speed", "speed_ratio",
@@ -119,11 +128,12 @@ def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: in
 
 
 def _attack(env: CATDriveEnv, agent: Agent, scenario: Scenario, seed: int, generator: Any, rounds: int,
-            log: Episode) -> dict[str, Any]:  # fmt: skip
-    """The safety-critical episode of one scene: `rounds` CAT rounds against the policy, the last one recorded."""
+            log: Episode, setting: str = "safety_critical") -> dict[str, Any]:  # fmt: skip
+    """The attacked episode of one scene: `rounds` rounds of `generator` against the policy, the last one
+    recorded under `setting`."""
     record: dict[str, Any] = {}
     for r in attack_rounds(env, agent, scenario, generator, eval_attack(seed, scenario.scenario_id, rounds), log):
-        record = episode_record("safety_critical", scenario, seed, r.seed, r.episode.row, r.episode.speeds, r.plan,
+        record = episode_record(setting, scenario, seed, r.seed, r.episode.row, r.episode.speeds, r.plan,
                                 r.attacked_frames, r.index)  # fmt: skip
     return record
 
@@ -139,11 +149,14 @@ def evaluate(
     drive: DriveConfig | Mapping[str, Any] | None = None,
     progress: Callable[[int], None] | None = None,
     sc_rounds: int = 1,
+    vru: bool = False,
+    vru_generator: Any | None = None,
 ) -> EvalResult:
-    """Run `agent` on every scene of `split` (or `scenario_ids`, at most `limit`) in both settings.
+    """Run `agent` on every scene of `split` (or `scenario_ids`, at most `limit`) in both settings, and with `vru`
+    in the VRU setting too (module docstring).
 
-    `generator` defaults to CAT (N = `sc_rounds`) with the shipped prior; `progress` is called with 1 after each
-    scene."""
+    `generator` defaults to CAT (N = `sc_rounds`) with the shipped prior, `vru_generator` to CAT-VRU (N = 1) with
+    the shipped VRU prior; `progress` is called with 1 after each scene."""
     from catbench.adversary import get_generator
 
     if sc_rounds < 1:
@@ -154,6 +167,10 @@ def evaluate(
         raise ScenarioError(f"{bank.path}: no scenarios to evaluate in split {split!r}")
     if generator is None:
         generator = get_generator(EVAL_GENERATOR[0], **eval_generator_options(sc_rounds))
+    if not vru:
+        vru_generator = None
+    elif vru_generator is None:
+        vru_generator = get_generator(VRU_GENERATOR[0], **VRU_GENERATOR[1])
     env = CATDriveEnv(bank, split=None, config=drive, ego_control=agent.ego_control, scenario_ids=ids)
     episodes: list[dict[str, Any]] = []
     skipped: list[str] = []
@@ -167,6 +184,11 @@ def evaluate(
                 episodes.append(_attack(env, agent, scenario, seed, generator, sc_rounds, log))
             except ScenarioError as err:
                 skipped.append(f"{scenario_id}: {err}")
+            if vru_generator is not None:
+                try:
+                    episodes.append(_attack(env, agent, scenario, seed, vru_generator, 1, log, VRU_SETTING))
+                except ScenarioError as err:
+                    skipped.append(f"{scenario_id} ({VRU_SETTING}): {err}")
             if progress is not None:
                 progress(1)
     env.close()
@@ -233,9 +255,13 @@ def attack_summary(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """{setting: `summarize_setting`} for both settings; the safety-critical one adds `attack_summary`."""
+    """{setting: `summarize_setting`} for both settings (and the VRU setting where it ran); the attacked ones add
+    `attack_summary`."""
     out = {s: summarize_setting([e for e in episodes if e["setting"] == s]) for s in SETTINGS}
     out["safety_critical"].update(attack_summary([e for e in episodes if e["setting"] == "safety_critical"]))
+    vru = [e for e in episodes if e["setting"] == VRU_SETTING]
+    if vru:
+        out[VRU_SETTING] = summarize_setting(vru) | attack_summary(vru)
     return out
 
 
@@ -264,6 +290,8 @@ def eval_record(result: EvalResult, resolved: ResolvedBank, seed: int, split: st
         "skipped": list(result.skipped),
         "generator": {"name": EVAL_GENERATOR[0], "options": eval_generator_options(sc_rounds), "rounds": sc_rounds,
                       "short_rollouts": "held"},
+        **({"vru_generator": {"name": VRU_GENERATOR[0], "options": dict(VRU_GENERATOR[1]), "rounds": 1}}
+           if VRU_SETTING in result.summary else {}),
         **provenance(resolved, seed),
     }
 

@@ -41,6 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--sc-rounds", type=positive_int, default=1, metavar="N",
         help="safety-critical: CAT with N rounds against the policy (default 1, the paper's protocol)",
     )  # fmt: skip
+    parser.add_argument("--vru", action="store_true",
+                        help="also the VRU setting: CAT-VRU (N=1) against the same rollout")  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -86,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
         bar = tqdm(total=n, desc="eval", unit="scene", leave=False)
     started = time.perf_counter()
     result = evaluate(agent, resolved.bank, args.split, seed=args.seed, limit=args.limit,
-                      progress=bar.update if bar is not None else None, sc_rounds=args.sc_rounds)  # fmt: skip
+                      progress=bar.update if bar is not None else None, sc_rounds=args.sc_rounds,
+                      vru=args.vru)  # fmt: skip
     wall_s = time.perf_counter() - started
     if bar is not None:
         bar.close()
