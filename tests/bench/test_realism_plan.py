@@ -211,17 +211,13 @@ def test_logged_plans_of_each_kind_are_realistic(womd_bank, model, kind):
     assert model.judge(feats.values, feats.gate).realistic
 
 
-def test_logged_flags(womd_bank, monkeypatch):
-    """Three logged right turns on red are not red-light runs (they are with right on red forbidden), a logged left
-    turn is not wrong-way, and the one logged opponent in the opposing lane is."""
-    from catbench.bench.realism import flags
-
+def test_logged_flags(womd_bank):
+    """Three logged right turns on red (creeping into the turn with the front already over the line) are not
+    red-light runs, a logged left turn is not wrong-way, and the one logged opponent in the opposing lane is."""
     right_on_red = ("82b1ab062e7abaf3", "cec70b4f834af3f6", "f3fe300ab556ee9d")
-    assert not any(logged_features(womd_bank.load(sid))[0].red_light for sid in right_on_red)
+    assert [logged_features(womd_bank.load(sid))[0].red_light for sid in right_on_red] == [False] * 3
     assert not logged_features(womd_bank.load("e48750b5053c8b0f"))[0].wrong_way
     assert logged_features(womd_bank.load("69837d1d065963c7"))[0].wrong_way
-    monkeypatch.setattr(flags, "RIGHT_TURN", 10.0)  # no turn is ever that sharp
-    assert all(logged_features(womd_bank.load(sid))[0].red_light for sid in right_on_red)
 
 
 @pytest.fixture

@@ -2,17 +2,23 @@
 
 Wrong-way (`wrong_way`): at each frame the track moves (raw displacement faster than `MOVING_SPEED`) in some
 direction; the lanes it can be following are the vehicle lanes (bike lanes excluded) whose centre line passes
-within `LANE_REACH` of its centre. The frame is *against* its lane when there is such a lane, none of them runs
-within 90 deg of the direction of motion, and none is a junction connector (`connector_lanes`: a lane that
-branches from, or merges into, another one along the lane graph, as every turn and straight-on path through an
-intersection does). Lane-less areas (parking lots, driveways, an intersection's middle) never count. The track is
-wrong-way after `WRONG_WAY_FRAMES` consecutive against frames (1 s). The direction of motion comes from positions,
-not the heading, so a car driving nose-first the wrong way and one reversing down its lane are both against it.
+within `LANE_REACH` of its centre. The frame is *against* its lane when there is such a lane, every one of them
+runs against the motion (more than `AGAINST_ANGLE` from it: a car crossing a lane at a turn does not count), none
+is a junction connector (`connector_lanes`: a lane that branches from, or merges into, another one along the lane
+graph, as every path through an intersection does) and no lane of its own direction lies within `ALIGNED_REACH`
+(a car over the centre line of a narrow two-way street, or on two coinciding opposite centre lines, is still
+following its own lane). Lane-less areas (parking lots, driveways, an intersection's middle) never count. The track
+is wrong-way after `WRONG_WAY_FRAMES` consecutive against frames (1 s). The direction of motion comes from
+positions, not the heading, so a car driving nose-first the wrong way and one reversing down its lane both count.
 
 Red light (`red_light_run`): the track's front bumper crosses the stop line of a signal showing red (stop, arrow
 stop or flashing stop) while it moves along that signal's lane. Right on red is permitted, as in most of the US:
 a crossing followed by a right turn (the heading turns clockwise by `RIGHT_TURN` or more within `TURN_WINDOW`)
-does not count. A vehicle whose front is already past the line when the light turns red is not counted either.
+does not count. A vehicle whose front is already over the line at frame 10 (or within `STOP_LINE_SLACK` of it) is
+not counted: it entered before the red, or stopped over the line.
+
+The constants were chosen on the WOMD train split's logged opponents (9 of 396 wrong-way flags with the nearest
+lane's direction alone, 0 with `AGAINST_ANGLE` and `ALIGNED_REACH`; red light: 2, both straight on).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ MOVING_SPEED = 2.0
 WRONG_WAY_FRAMES = 10
 AGAINST_ANGLE = np.deg2rad(150.0)
 ALIGNED_REACH = 3.0
+"""m: a lane of the track's own direction this close means the track is still following it."""
 RED_STATES = (LaneState.ARROW_STOP, LaneState.STOP, LaneState.FLASHING_STOP)
 STOP_LINE_REACH = 3.0
 """m: a stop line is crossed when the front passes within this distance of its stop point, along its lane."""
