@@ -2,6 +2,9 @@
 
     python scripts/vru_bank.py list --bank BANK --split test --out docs/vru_test_scenes.txt
     python scripts/vru_bank.py bank --bank BANK --scenes docs/vru_test_scenes.txt --out ~/.cache/catbench/banks/vru-test
+
+The written bank holds the listed scenes as its test split and the source bank's train split (the realism figures
+are measured against it).
 """
 
 from __future__ import annotations

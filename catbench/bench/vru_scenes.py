@@ -1,9 +1,9 @@
 """The VRU block's scenes: a split's scenes with a pedestrian or cyclist that can reach the logged ego's path.
 
 `vru_scene_ids` picks them (`catbench.adversary.cat_vru.reachable_vrus` against the logged ego rollout: a VRU valid
-at frame 10 that its type's envelope speed brings to the ego's box); `subset_bank` writes those scenes as a bank of
-their own, in the cache (WOMD scenes are never committed, only their list: docs/vru_test_scenes.txt), so that
-`bench generation --bank SUBSET` runs the VRU block on them.
+at frame 10 that its type's envelope speed brings to the ego's box); `subset_bank` writes those scenes, beside the
+train split, as a bank of their own, in the cache (WOMD scenes are never committed, only their list:
+docs/vru_test_scenes.txt), so that `bench generation --bank SUBSET` runs the VRU block on them.
 """
 
 from __future__ import annotations
@@ -38,11 +38,14 @@ def read_scene_list(path: str | Path) -> list[str]:
     return [line for line in lines if line]
 
 
-def subset_bank(bank: Bank, ids: Sequence[str], out: str | Path, split: str) -> Path:
-    """Write the scenes `ids` of `bank` as a bank at `out`, all in `split`; an id not in the bank is an error."""
-    known = set(bank.ids())
-    missing = [sid for sid in ids if sid not in known]
+def subset_bank(bank: Bank, ids: Sequence[str], out: str | Path, split: str = "test") -> Path:
+    """Write the scenes `ids` of `bank` as the `split` of a bank at `out`, beside the source's whole train split
+    (what the realism figures are measured against); an id not in the bank, or in its train split, is an error."""
+    known, train = set(bank.ids()), bank.ids("train")
+    missing = [sid for sid in ids if sid not in known or sid in set(train)]
     if missing:
-        raise ScenarioError(f"{bank.path}: scene list names {len(missing)} scenes not in the bank, e.g. {missing[0]}")
-    items = ((bank.load(sid), split, bank.entry(sid).source_file) for sid in ids)
+        raise ScenarioError(f"{bank.path}: the scene list names {len(missing)} scenes not in the bank or in its "
+                            f"train split, e.g. {missing[0]}")  # fmt: skip
+    chosen = [(sid, "train") for sid in train] + [(sid, split) for sid in ids]
+    items = ((bank.load(sid), s, bank.entry(sid).source_file) for sid, s in chosen)
     return write_bank(items, out, source=bank.source, extra={"subset_of": bank.sha256})

@@ -98,3 +98,25 @@ def test_shipped_vru_prior_is_small_and_loads():
     prior = load_default_vru_prior()
     traj, probs = prior.predict(scene(), 2, 32)
     assert traj.shape == (32, N_FUTURE, 3) and probs.sum() == pytest.approx(1.0)
+
+
+@pytest.mark.skipif(not default_vru_weights_path().exists(), reason="no shipped VRU prior")
+def test_cli_eval_and_envelope(tmp_path, capsys):
+    import json
+
+    from catbench.cli import main
+    from catbench.scenario.bank import write_bank
+
+    bank = str(write_bank([(scene(), "test", "h")], tmp_path / "bank", source="hand"))
+    assert main(["prior", "eval", "--prior", "vru", "--bank", bank, "--split", "test", "--json", "--quiet"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    for t in ("pedestrian", "cyclist"):
+        assert record[t]["n"] == 1 and {"min_ade_6", "min_fde_6", "cv_min_fde_6", "coverage_32"} <= set(record[t])
+        # A walker at constant velocity: constant velocity is exact.
+        assert record[t]["cv_min_fde_6"] == pytest.approx(0.0, abs=1e-3)
+        assert {"model", "constant_velocity", "vehicle_prior"} <= set(record[t])
+    assert main(["prior", "envelope", "--bank", bank, "--split", "test", "--json", "--quiet"]) == 0
+    env = json.loads(capsys.readouterr().out)
+    assert env["pedestrian"]["envelope"]["speed"] == pytest.approx(1.2, abs=0.01)
+    assert main(["prior", "eval", "--prior", "vru", "--bank", bank, "--holdout", "--quiet"]) == 2
+    assert "--holdout" in capsys.readouterr().err
