@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]
 MAX_README_LINES = 250
-PREREGISTRATION = "### Pre-registered contrasts (written 2026-12-18, before seeds 3 and 4 were trained or read)"
+PREREGISTRATION = "### Table 2 v2: protocol and reading (written 2026-12-25, before any v2 run was trained)"
 
 FENCE = re.compile(r"^\s*(```|~~~)")
 INLINE_CODE = re.compile(r"(`+)(.+?)\1")

@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from catbench.bench.evaluate import attack_summary
 from catbench.bench.stats import holm, paired_contrast, seed_spread, spread_text, stratified_bootstrap_ci
 
 CONTRASTS = (("closed_loop", "replay"), ("closed_loop", "rule"), ("closed_loop", "open_loop"), ("rule", "replay"))
@@ -101,6 +100,8 @@ def scene_matrix(rows_by_seed: Mapping[int, Any], setting: str, column: str, sce
 def attack_figures(rows_by_seed: Mapping[int, Any]) -> dict[str, Any]:
     """Per seed `catbench.bench.evaluate.attack_summary` of the safety-critical rows of the run's last evaluations
     (attack landed, crash where it landed and where CAT fell back), then `seed_spread` over seeds."""
+    from catbench.bench.evaluate import attack_summary  # here: the env behind it is not needed by `--help`
+
     per_seed: dict[str, dict[str, float]] = {k: {} for k in ATTACK_RATES}
     logged = 0
     for seed, rows in rows_by_seed.items():

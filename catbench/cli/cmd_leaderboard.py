@@ -3,6 +3,7 @@
     leaderboard submit --results DIR --name NAME [--track T]   # a submission per method from benchmark output
     leaderboard validate FILE...                               # every problem with its JSON path; exit 1 if any
     leaderboard verify FILE [--limit N] [--write]              # re-run the entry, compare episode by episode
+    leaderboard reverify [--full] [--write]                    # the project's re-run of every entry: the status
     leaderboard export-actor --policy ZIP --out ZIP            # a TD3 policy's actor alone (what eval loads)
     leaderboard render                                         # leaderboard/README.md and index.html
     leaderboard cross --limit N                                # every generator vs every policy submission
@@ -62,6 +63,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--name", required=True, help="submission name; {method} / {pipeline} is replaced by each method's "
                    "/ pipeline's name")
     p.add_argument("--track", choices=("generator", "policy"), default=None, help="default: from the folder")
+    p.add_argument("--method", default=None, metavar="NAME", help="submit only this method of a bench generation "
+                   "folder (a pipeline of a bench training one); default: each")  # fmt: skip
     p.add_argument("--description", default=None, help="default: the method's label")
     p.add_argument("--authors", default="", help="comma-separated")
     p.add_argument("--url", default=None)
@@ -90,6 +93,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=_positive, default=1, help="processes (default 1)")
     _add_banks(p)
     p.set_defaults(func=_verify)
+
+    p = actions.add_parser("reverify", help="re-run every entry (generators in full, policy seeds on a fresh audit "
+                           "sample): the status the board shows; exit 1 naming each entry that disagrees")
+    _add_root(p)
+    _add_banks(p)
+    p.add_argument("--audit-fraction", type=float, default=None, metavar="F",
+                   help="share of scenes each policy seed re-runs (default 0.25)")  # fmt: skip
+    p.add_argument("--audit-seed", type=int, default=None, metavar="S",
+                   help="reproduce an earlier run's audit draw (default: fresh randomness, printed)")  # fmt: skip
+    p.add_argument("--full", action="store_true", help="re-run every scene of every policy seed")
+    p.add_argument("--workers", type=_positive, default=1, help="processes for the generator re-runs (default 1)")
+    p.add_argument("--write", action="store_true", help="write ROOT/status.json (the board's statuses)")
+    p.set_defaults(func=_reverify)
 
     p = actions.add_parser("render", help="rebuild ROOT/README.md and ROOT/index.html from the submissions")
     _add_root(p)
@@ -123,6 +139,9 @@ def resolve_banks(paths: list[str]):
 
 
 def _submit(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from catbench.leaderboard.checks import schema_problems
     from catbench.leaderboard.policy import is_sweep_output, policy_submission, sweep_submissions
     from catbench.leaderboard.submit import detect_track, generator_submissions
 
@@ -136,13 +155,19 @@ def _submit(args: argparse.Namespace) -> int:
         if track == "generator":
             if len(args.results) > 1:
                 raise ValueError("--results: give one bench generation folder")
-            subs = generator_submissions(args.results[0], args.name, fields)
+            subs = generator_submissions(args.results[0], args.name, fields, args.method)
         elif any(is_sweep_output(r) for r in args.results):
             if len(args.results) > 1:
                 raise ValueError("--results: give one bench training folder")
-            subs = sweep_submissions(args.results[0], args.name, fields)
+            subs = sweep_submissions(args.results[0], args.name, fields, args.method)
+        elif args.method is not None:
+            raise ValueError("--method: an eval folder holds one policy (give --method with bench generation or "
+                             "bench training output)")  # fmt: skip
         else:
             subs = [policy_submission(args.results, args.name, fields)]
+    except ValidationError as err:  # a --description or --authors that is not plain text
+        print(f"error: {'; '.join(str(p) for p in schema_problems(err))}", file=sys.stderr)
+        return 2
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -162,6 +187,8 @@ def _write_checked(sub, folder: Path, banks, force: bool) -> Path:
     if path.exists() and not force:
         raise ScenarioError(f"{path} exists (status {_status(path)}); pass --force to overwrite it")
     problems = check_submission(sub, banks, path)
+    if len(problems) == 1:
+        raise ScenarioError(f"{path}: not written: {problems[0]}")
     if problems:
         raise ScenarioError(f"{path}: not written, it would not validate:\n" + "\n".join(capped(problems)))
     return write_submission(sub, folder)
@@ -208,6 +235,40 @@ def _export_actor(args: argparse.Namespace) -> int:
         raise ScenarioError(f"--policy: {err}") from None
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, sha256 {file_sha256(path)})")
     return 0
+
+
+def _reverify(args: argparse.Namespace) -> int:
+    from catbench.leaderboard.reverify import (
+        AUDIT_FRACTION,
+        catch_probability,
+        draw_seed,
+        reverify,
+        status_record,
+        write_status,
+    )
+
+    fraction = None if args.full else (AUDIT_FRACTION if args.audit_fraction is None else args.audit_fraction)
+    if fraction is not None and not 0 < fraction <= 1:
+        raise ScenarioError(f"--audit-fraction: must be in (0, 1], got {fraction}")
+    seed = draw_seed(args.audit_seed)
+    banks = resolve_banks(args.bank)
+    if fraction is None:
+        print("reverify: generator entries and every policy seed in full")
+    else:
+        n = max(len(b.ids("test")) for b in banks)
+        m = max(1, round(fraction * n))
+        odds = ", ".join(f"{f} forged scenes {100 * catch_probability(n, m, f):.0f} %" for f in (1, 3, 5, 10))
+        print(f"reverify: generator entries in full; each policy seed on {m} of {n} test scenes drawn with audit seed "
+              f"{seed} (rerun with --audit-seed {seed}); a forged seed is caught per run with: {odds}")  # fmt: skip
+    results = reverify(args.root, banks, fraction, seed, args.workers)
+    bad = [r for r in results if r.status in ("DISAGREES", "INVALID")]
+    episodes, identical = sum(r.n_episodes for r in results), sum(r.n_identical for r in results)
+    seeds = sum(len(r.seeds_rerun) for r in results)
+    print(f"reverify: {len(results)} entries, {seeds} seeds re-run, {identical} of {episodes} episodes identical; "
+          f"{len(bad)} disagree{': ' + ', '.join(r.name for r in bad) if bad else ''}")  # fmt: skip
+    if args.write:
+        print(f"wrote {write_status(args.root, status_record(results, seed, fraction))}")
+    return 1 if bad else 0
 
 
 def _verify(args: argparse.Namespace) -> int:

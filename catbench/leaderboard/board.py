@@ -13,7 +13,6 @@ rerun on the same files is byte-identical, which a test checks against the commi
 
 from __future__ import annotations
 
-import html
 import re
 import sys
 from collections.abc import Sequence
@@ -25,6 +24,7 @@ from pydantic import ValidationError
 from catbench.bench.stats import spread_text
 from catbench.io import write_atomic
 from catbench.leaderboard.checks import capped, check_submission, parse, schema_problems
+from catbench.leaderboard.page import render_page
 from catbench.leaderboard.schema import CrossMatrix, GeneratorMetrics, GeneratorSubmission, PolicySubmission, dump
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -117,10 +117,9 @@ def _name(s: Submission) -> str:
 
 
 def _about(s: Submission) -> str:
-    """Description, authors and the method's link."""
-    text = s.method.description
-    text += f" — {', '.join(s.method.authors)}" if s.method.authors else ""
-    return text + (f" [link]({s.method.url})" if s.method.url else "")
+    """Description and authors: the submitter's words, plain text (the writers escape it and link nothing in it;
+    the method's url goes beside it, from `_url`)."""
+    return s.method.description + (f" — {', '.join(s.method.authors)}" if s.method.authors else "")
 
 
 def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
@@ -128,7 +127,7 @@ def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
     rows = []
     for s in subs:
         m = s.metrics
-        row = {"Generator": _name(s), "Description": _about(s), "Status": _status(s)}
+        row = {"Generator": _name(s), "Description": _about(s), "Status": _status(s), "_url": s.method.url or ""}
         for agent, label in AGENT_COLUMNS:
             a = m.agents.get(agent)
             row[label] = _pct(a.attack_success_rate, a.attack_success_ci95) if a else "–"
@@ -138,7 +137,8 @@ def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
         real = m.realistic_share
         row.update({"Feasible": _pct(m.feasible_rate), "Off-road": _pct(m.offroad_rate),
                     "Realistic plans": _pct(real.share, real.ci95) if real else "–", **_realism_cells(m),
-                    "Time / call": _seconds(m.gen_time_per_call_s), "Scenes": str(s.benchmark.n_scenarios),
+                    "Time / call": _seconds(m.gen_time_per_call_s),
+                    "_scenes": f"{s.benchmark.n_scenarios} {s.benchmark.split} scenes",
                     "_key": -(idm.attack_success_rate if idm else -1.0), "_bank": s.benchmark.bank_sha256,
                     "_lo": -idm.attack_success_ci95[1] if idm else 1.0,
                     "_hi": -idm.attack_success_ci95[0] if idm else 1.0})  # fmt: skip
@@ -209,13 +209,14 @@ def policy_frame(subs: Sequence[PolicySubmission]) -> pd.DataFrame:
     for s in subs:
         sc, lr = s.metrics.safety_critical, s.metrics.log_replay
 
-        def spread(stat) -> str:
-            return f"{spread_text(stat.mean, stat.std, len(stat.per_seed))} %"
+        def spread(stat) -> str:  # no "± 0.0" where every seed gave the same figure (the same episodes)
+            n_seeds = len(set(stat.per_seed.values()))
+            return f"{spread_text(stat.mean, stat.std, n_seeds)} %"
 
         n = s.benchmark.n_scenarios
         crash_sc = _over_scenes(sc.crash_rate.mean, n)
         rows.append({
-            "Policy": _name(s), "Description": _about(s), "Status": _status(s),
+            "Policy": _name(s), "Description": _about(s), "Status": _status(s), "_url": s.method.url or "",
             "Crash (safety-critical)": _pct(sc.crash_rate.mean, crash_sc),
             "Route completion (safety-critical)": spread(sc.route_completion),
             "Crash (log replay)": _pct(lr.crash_rate.mean, _over_scenes(lr.crash_rate.mean, n)),
@@ -278,50 +279,39 @@ def _md_cell(text: str) -> str:
     return " ".join(text.split()).replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
 
 
+MARKDOWN_SPECIALS = re.compile(r"([\\`*_\[\]()#~!&])")
+"""What Markdown would read as markup in the submitter's words (a pipe is `_md_cell`'s), backslash-escaped."""
+
+
+def _md_text(text: str) -> str:
+    """The submitter's words as Markdown that renders as the same plain text: no emphasis, no link, no HTML."""
+    return _md_cell(MARKDOWN_SPECIALS.sub(r"\\\1", text))
+
+
 def _markdown(frame: pd.DataFrame) -> str:
+    """A board table; the submitter's words escaped, the entry's url (validated, `Url`) linked beside them."""
+    urls = list(frame["_url"]) if "_url" in frame else [""] * len(frame)
     frame = _visible(frame)
     lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
-    lines += ["| " + " | ".join(_md_cell(str(v)) for v in row) + " |" for row in frame.itertuples(index=False)]
+    for url, (_, row) in zip(urls, frame.iterrows(), strict=True):
+        cells = []
+        for column, value in row.items():
+            if column == "Description":
+                cells.append(_md_text(str(value)) + (f" [link](<{url}>)" if url else ""))
+            else:
+                cells.append(_md_cell(str(value)))
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-CELL_CLASSES = {"Generator": ' class="name"', "Policy": ' class="name"', "Description": ' class="desc"'}
-"""Columns that read as text (left-aligned; the description wraps) rather than as figures."""
-
-
-LINK = re.compile(r"\[([^\]]+)\]\(((?:submissions/|results/|https?://)[^)\s\"']+)\)")
-"""The board's Markdown links (entry files, results, a method's url): the HTML page makes them anchors."""
-
-
-def _links(escaped: str) -> str:
-    return LINK.sub(lambda m: f'<a href="{m[2]}">{m[1]}</a>', escaped)
-
-
-def _html_cell(text: str) -> str:
-    """A figure's interval ("93.9 % [87, 97]") goes on a second, smaller line: the tables then fit a page's width."""
-    value, sep, interval = text.partition(" [")
-    if not sep or not interval.endswith("]") or not interval[0].isdigit():
-        return _links(html.escape(text, quote=False))
-    return f'{html.escape(value)}<br><span class="ci">[{html.escape(interval)}</span>'
-
-
-def _html_table(frame: pd.DataFrame) -> str:
-    frame = _visible(frame)
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in frame.columns)
-    kinds = [CELL_CLASSES.get(c, "") for c in frame.columns]
-    body = "\n".join(
-        "<tr>" + "".join(f"<td{k}>{_html_cell(str(v))}</td>" for k, v in zip(kinds, row, strict=True)) + "</tr>"
-        for row in frame.itertuples(index=False)
-    )
-    return f'<div class="scroll"><table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table></div>\n'
-
-
+LEAD = ("Rates in per cent with Wilson 95 % intervals in brackets; each name links to its entry's JSON file; "
+        "click a column header to sort.")  # fmt: skip
 INTRO = (
     "Generated by `python -m catbench leaderboard render` from `submissions/` (do not edit by hand). Submissions follow"
     " `schema.json`; `leaderboard validate` recomputes every figure from the submission's episodes, and entries marked "
     f"{VERIFIED} were re-run episode by episode with `leaderboard verify --write` (the record says what was re-run; "
-    "validate refuses one that no longer matches the entry). Rates in per cent with Wilson 95 % intervals in "
-    "brackets. Each name links to its entry's JSON file; click a column header to sort."
+    "validate refuses one that no longer matches the entry). Descriptions and authors are the submitters' words, "
+    "shown as plain text."
 )
 SECTIONS = (
     ("Generator track", "attack success against the reference agents on the test split, sorted by attack success "
@@ -331,12 +321,14 @@ SECTIONS = (
                         "against IDM the adversary's crashes with other traffic and, of its attacks that hit the "
                         "opponent, the share with the ego at fault (not hit from behind) and the share braking at "
                         "6 m/s² avoids (– for entries made before realism was measured, or without such a hit); "
-                        "time: wall time of one generate call on the submitter's machine; paper: the CAT paper's "
-                        "Table 1 (100 WOMD scenes, MetaDrive) for the same method."),
+                        "time: wall time of one generate call on the submitter's machine (verify checks it within "
+                        "10× of its re-run's); paper: the CAT paper's Table 1 (100 WOMD scenes, MetaDrive) for the "
+                        "same method."),
     ("Policy track", "driving on the test split with logged traffic and on CAT (N = 1) scenes generated against the "
                      "policy's own rollout, sorted by crash rate on the safety-critical scenes (lowest first); route "
-                     "completion as mean ± std over seeds; rate intervals over the scenes (the seeds replay the same "
-                     "scenes); paper: the CAT paper's Table 2 (safety-critical crash rate and route completion). "
+                     "completion as mean ± std over seeds (the mean alone where every seed gave the same figure); "
+                     "rate intervals over the scenes (the seeds replay the same scenes); paper: the CAT paper's "
+                     "Table 2 (safety-critical crash rate and route completion). "
                      "The Table-2 runs: [training curves](results/table2/curves.png), "
                      "[table with contrasts](results/table2/table.md)."),
     ("Cross-evaluation", "every generator submission (rows) against every policy submission's agent (columns): attack "
@@ -345,13 +337,19 @@ SECTIONS = (
 )  # fmt: skip
 
 
+def _group_label(sha: str, frame: pd.DataFrame, banks: Sequence[Bank]) -> str:
+    """A table's bank, and the scenes its generator entries ran on (a column less: the board takes whole splits)."""
+    scenes = sorted(set(frame["_scenes"])) if "_scenes" in frame else []
+    return ", ".join([_bank_label(sha, banks), *scenes])
+
+
 def _sections(subs: Sequence[Submission], cross: CrossMatrix | None, banks: Sequence[Bank]):
     """(title, text, [(bank label, frame)]) per section of the board."""
     gens = generator_frame([s for s in subs if isinstance(s, GeneratorSubmission)])
     pols = policy_frame([s for s in subs if isinstance(s, PolicySubmission)])
     out = []
     for (title, text), frame in zip(SECTIONS[:2], (gens, pols), strict=True):
-        groups = [] if frame.empty else [(_bank_label(b, banks), g) for b, g in frame.groupby("_bank", sort=True)]
+        groups = [] if frame.empty else [(_group_label(b, g, banks), g) for b, g in frame.groupby("_bank", sort=True)]
         out.append((title, text, groups))
     cells = cross_frame(cross)
     if cross is not None and not cells.empty:
@@ -365,7 +363,7 @@ def _sections(subs: Sequence[Submission], cross: CrossMatrix | None, banks: Sequ
 
 
 def render_markdown(sections) -> str:
-    parts = ["# catbench leaderboard\n", INTRO + "\n"]
+    parts = ["# catbench leaderboard\n", f"{INTRO} {LEAD}\n"]
     for title, text, groups in sections:
         parts.append(f"## {title}\n")
         parts.append(text[0].upper() + text[1:] + "\n")
@@ -376,54 +374,11 @@ def render_markdown(sections) -> str:
     return "\n".join(parts)
 
 
-STYLE = """body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em;color:#1b1f24;}
-h1{font-size:1.6em;}h2{margin-top:1.6em;border-bottom:1px solid #d0d7de;padding-bottom:.2em;}
-table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.9em;}
-div.scroll{overflow-x:auto;max-width:100%;}
-th,td{border:1px solid #d0d7de;padding:.25em .4em;text-align:right;white-space:nowrap;}
-th{background:#f6f8fa;white-space:normal;vertical-align:bottom;min-width:3.5em;max-width:7em;cursor:pointer;}
-td.name,td.desc{text-align:left;}td.desc{white-space:normal;min-width:7em;max-width:12em;}
-@media (max-width:1400px){body{margin:1em;}table{font-size:.8em;}}
-span.ci{font-size:.85em;color:#57606a;}
-tbody tr:nth-child(even){background:#fafbfc;}p.bank{font-weight:600;margin-bottom:0;}"""
-
-
-SORT_SCRIPT = """document.querySelectorAll("th").forEach(function (th) {
-  th.addEventListener("click", function () {
-    var body = th.closest("table").tBodies[0], i = Array.prototype.indexOf.call(th.parentNode.children, th);
-    var up = th.dataset.dir !== "up"; th.dataset.dir = up ? "up" : "down";
-    var key = function (row) { var t = row.children[i].textContent, v = parseFloat(t.replace(/^[^0-9.-]+/, ""));
-      return isNaN(v) ? t : v; };
-    Array.prototype.slice.call(body.rows).sort(function (a, b) { var x = key(a), y = key(b);
-      return (x > y ? 1 : x < y ? -1 : 0) * (up ? 1 : -1); }).forEach(function (r) { body.appendChild(r); });
-  });
-});"""
-"""Click a header to sort its table (inline: the page loads nothing from elsewhere)."""
-
-
-def render_html(sections) -> str:
-    intro = html.escape(INTRO).replace("`", "")
-    parts = ["<!DOCTYPE html>", '<html lang="en">', "<head>", '<meta charset="utf-8">',
-             '<meta name="viewport" content="width=device-width, initial-scale=1">',
-             "<title>catbench leaderboard</title>", f"<style>\n{STYLE}\n</style>", "</head>", "<body>",
-             "<h1>catbench leaderboard</h1>", f"<p>{intro}</p>"]  # fmt: skip
-    for title, text, groups in sections:
-        parts.append(f"<h2>{html.escape(title)}</h2>")
-        parts.append(f"<p>{_links(html.escape(text[0].upper() + text[1:], quote=False)).replace('`', '')}</p>")
-        if not groups:
-            parts.append("<p>No submissions yet.</p>")
-        for label, frame in groups:
-            parts.append(f'<p class="bank">{html.escape(label)}</p>')
-            parts.append(_html_table(frame))
-    parts += [f"<script>\n{SORT_SCRIPT}\n</script>", "</body>", "</html>", ""]
-    return "\n".join(parts)
-
-
 def render_board(root: Path, banks: Sequence[Bank], check: bool = False) -> list[Path]:
     """Write (or with `check`, only compare) `root/README.md` and `root/index.html`; returns the files that
     changed (were out of date)."""
     sections = _sections(load_submissions(root, banks), load_cross(root), banks)
-    outputs = {root / "README.md": render_markdown(sections), root / "index.html": render_html(sections)}
+    outputs = {root / "README.md": render_markdown(sections), root / "index.html": render_page(LEAD, INTRO, sections)}
     changed = []
     for path, text in outputs.items():
         if not path.exists() or path.read_text() != text:

@@ -16,7 +16,8 @@ Beyond the schema (`catbench.leaderboard.schema`), a submission must be consiste
   realism figures that need the train split's reference (score, likelihoods, W1) cannot be, so their features are
   the benchmark's and each score is the weighted mean of its likelihoods (`verify` re-runs the rest);
 - `benchmark.bank_sha256` is the sha256 of one of the banks named (`--bank` / `$CATBENCH_SCENARIOS`, whose
-  manifest must hash to it) and the episodes cover exactly that bank's split;
+  manifest must hash to it) and the episodes cover exactly that bank's split (a partial run is one problem: how
+  many of the split's scenes it covers);
 - every file it names is inside the repository with its sha256, and a `verified` record matches the entry as it
   is now (`catbench.leaderboard.trust`);
 - inside `leaderboard/submissions/<track>/`, the file is `<method.name>.json` in its track's folder.
@@ -316,10 +317,12 @@ def _bank_problems(sub: Submission, banks: Sequence[Bank]) -> list[Problem]:
         ]
     expected = set(bank.ids(sub.benchmark.split))
     got = {e.scenario_id for e in sub.episodes}
-    problems = [Problem("$.episodes", f"scenario {s!r} of the bank's {sub.benchmark.split} split is missing")
-                for s in sorted(expected - got)]  # fmt: skip
-    problems += [Problem("$.episodes", f"scenario {s!r} is not in the bank's {sub.benchmark.split} split")
-                 for s in sorted(got - expected)]  # fmt: skip
+    split = sub.benchmark.split
+    problems = [Problem("$.episodes", f"scenario {s!r} is not in the bank's {split} split")
+                for s in sorted(got - expected)]  # fmt: skip
+    if expected - got:  # one line for a partial run (`--limit`), not one per scene it left out
+        problems.append(Problem("$.episodes", f"covers {len(got & expected)} of {len(expected)} {split} scenes; the "
+                                "board takes whole splits"))  # fmt: skip
     return problems
 
 

@@ -78,6 +78,16 @@ def read_json(path: Path) -> dict[str, Any]:
     return data
 
 
+def pick(held: Sequence[str], only: str | None, what: str, results: Path) -> list[str]:
+    """What `submit` turns into entries: everything a results folder holds (methods, pipelines), or the one
+    `--method` names."""
+    if only is None:
+        return list(held)
+    if only not in held:
+        raise ValueError(f"--method: {results} holds no {what} {only!r} (it holds {', '.join(held)})")
+    return [only]
+
+
 @dataclass(frozen=True)
 class Problem:
     """One thing wrong with a file: where (a JSON path, "$" the whole document) and what."""

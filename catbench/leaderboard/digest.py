@@ -1,14 +1,15 @@
 """What a verification record vouches for, as one sha256 (`Verification.digest`).
 
-The record is only worth something if it cannot be moved to other content: its digest covers the entry's canonical
-content — `benchmark`, `seeds`, `method.parameters` (what re-runs it), `metrics`, `episodes`, `artifacts` — as
-sorted-key compact JSON, plus the record's own scope: the commit it was re-run on (`git_sha`, `dirty`), the weight
-files it loaded (`weights_sha256`), and the scenes and seeds it re-ran. Editing an episode, figure, option or weight
-after verification changes the digest, and `validate` refuses the stale record. Fields the schema gained later
-(a generator's realism and fault) are in the content where an entry has them and absent where it does not
-(`schema._Additions`), so an older entry keeps its digest. It is a checksum, not a signature: what
-stops a forged record is `validate` asking that its commit exist in the repository and CI re-running every entry
-whose file changed since the commit it was verified on (`tests/leaderboard/test_reverify.py`).
+The record is only worth something if it cannot be moved to other content: its digest covers everything a reader
+of the entry or the board sees — the whole entry as sorted-key compact JSON (results, `method` with its
+description, authors and url, `benchmark`, `seeds`, `artifacts`, `environment`, `code`, `created_utc`) — and the
+whole record but the digest itself: the commit it was re-run on (`git_sha`, `dirty`), the weight files it loaded,
+the scenes and seeds it re-ran, what it found (`n_episodes`, `n_identical`), where and when (`machine`,
+`date_utc`). Editing any of them after verification changes the digest, and `validate` refuses the stale record.
+Fields the schema gained later (a generator's realism and fault) are in the content where an entry has them and
+absent where it does not (`schema._Additions`), so an older entry keeps its digest. It is a checksum, not a
+signature: anyone can recompute it, so what makes "verified" mean anything is the project re-running the entry
+(`leaderboard verify`).
 """
 
 from __future__ import annotations
@@ -20,21 +21,20 @@ from typing import Any
 from catbench.leaderboard.schema import POLICY_FILES, GeneratorSubmission, PolicySubmission
 
 Submission = GeneratorSubmission | PolicySubmission
-SCOPE = ("git_sha", "dirty", "weights_sha256", "scenes", "seeds")
-"""The verification record's fields the digest covers besides the content."""
+SCOPE = ("date_utc", "machine", "git_sha", "dirty", "weights_sha256", "scenes", "seeds", "n_episodes", "n_identical")
+"""The verification record's fields the digest covers besides the content: all but the digest."""
 
 
 def canonical_content(sub: Submission) -> str:
-    """The part of an entry a verification vouches for, as canonical JSON (the environment, creation time and
-    description are the submitter's notes, not results)."""
-    data = sub.model_dump(mode="json", by_alias=True)
-    content = {key: data[key] for key in ("benchmark", "seeds", "metrics", "episodes", "artifacts")}
-    content["parameters"] = data["method"]["parameters"]
-    return json.dumps(content, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    """The entry as canonical JSON, less its status and record (the digest covers the record through its scope)."""
+    data = sub.model_dump(mode="json", by_alias=True, exclude={"status", "verification"})
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def digest(sub: Submission, scope: dict[str, Any]) -> str:
-    """sha256 of the canonical content and a re-run's `scope` (`SCOPE` of a verification record)."""
+    """sha256 of the canonical content and a record's `scope` (its `SCOPE` fields)."""
+    if set(scope) != set(SCOPE):
+        raise ValueError(f"a digest's scope is {', '.join(SCOPE)}, not {', '.join(sorted(scope))}")
     text = canonical_content(sub) + "\n" + json.dumps(scope, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 

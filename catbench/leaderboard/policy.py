@@ -24,7 +24,15 @@ import pandas as pd
 from catbench import __version__
 from catbench.bench.episodes import load_episodes
 from catbench.leaderboard import aggregate
-from catbench.leaderboard.common import VerifyReport, compare, environment, rate_check, read_json, utc_now
+from catbench.leaderboard.common import (
+    VerifyReport,
+    compare,
+    environment,
+    pick,
+    rate_check,
+    read_json,
+    utc_now,
+)
 from catbench.leaderboard.schema import (
     POLICY_FILES,
     SCHEMA_VERSION,
@@ -128,9 +136,12 @@ def is_sweep_output(results: Path) -> bool:
     return (results / "sweep.json").is_file() and (results / "runs").is_dir()
 
 
-def sweep_submissions(results: Path, name: str, fields: Mapping[str, Any]) -> list[PolicySubmission]:
-    """One policy submission per pipeline of a `bench training` folder, from its finished runs' final evaluations
-    (`runs/<pipeline>-s<seed>/eval/`); `name` may hold "{pipeline}". Unfinished runs are left out and listed."""
+def sweep_submissions(
+    results: Path, name: str, fields: Mapping[str, Any], only: str | None = None
+) -> list[PolicySubmission]:
+    """One policy submission per pipeline of a `bench training` folder (or for the pipeline `only`), from its
+    finished runs' final evaluations (`runs/<pipeline>-s<seed>/eval/`); `name` may hold "{pipeline}". Unfinished
+    runs are left out and listed."""
     finished: dict[str, list[Path]] = {}
     for run in sorted((results / "runs").iterdir()):
         pipeline, _, seed = run.name.rpartition("-s")
@@ -140,9 +151,10 @@ def sweep_submissions(results: Path, name: str, fields: Mapping[str, Any]) -> li
             print(f"{run}: not finished (no done.json and eval/ yet), left out", file=sys.stderr)
     if not finished:
         raise ScenarioError(f"{results}: no finished run (runs/*/done.json with runs/*/eval/)")
+    finished = {p: finished[p] for p in pick(list(finished), only, "finished pipeline", results)}
     if len(finished) > 1 and "{pipeline}" not in name:
         raise ValueError(f"--name: {results} holds {len(finished)} pipelines ({', '.join(finished)}); "
-                         "put {pipeline} in it")  # fmt: skip
+                         "put {pipeline} in it, or pick one with --method")  # fmt: skip
     steps = json.loads((results / "sweep.json").read_text()).get("steps")
     out = []
     for pipeline, folders in finished.items():
@@ -178,8 +190,10 @@ def _agents(sub: PolicySubmission) -> tuple[dict[int, Any], list[str]]:
     return agents, skipped
 
 
-def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Path):
-    """Re-evaluate every seed that can be re-run (the first `limit` scenes) and compare episode by episode."""
+def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Path,
+                  scenario_ids: Sequence[str] | None = None):  # fmt: skip
+    """Re-evaluate every seed that can be re-run (the first `limit` scenes, or `scenario_ids`: an episode's seeds
+    do not depend on which scenes run beside it) and compare episode by episode."""
     from catbench.bench.evaluate import evaluate, write_outputs
 
     agents, skipped = _agents(sub)
@@ -188,13 +202,13 @@ def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Pa
     started = time.perf_counter()
     frames = []
     for seed, agent in agents.items():
-        result = evaluate(agent, bank, sub.benchmark.split, seed=seed, limit=limit)
+        result = evaluate(agent, bank, sub.benchmark.split, seed=seed, limit=limit, scenario_ids=scenario_ids)
         with tempfile.TemporaryDirectory(prefix="catbench-verify-") as tmp:
             write_outputs(result, tmp, {})  # the same CSV rounding as the submitted episodes
             frames.append(_episodes(Path(tmp), seed))
     rerun = pd.concat(frames, ignore_index=True)
     claimed = aggregate.frame(sub.episodes)
-    scenes = set(bank.ids(sub.benchmark.split)[: limit or None])
+    scenes = set(scenario_ids) if scenario_ids is not None else set(bank.ids(sub.benchmark.split)[: limit or None])
     claimed = claimed[claimed["scenario_id"].isin(scenes) & claimed["seed"].isin(set(agents))]
     differing, drifted = compare(claimed, rerun, ("scenario_id", "seed", "setting"), aggregate.POLICY_OUTCOMES)
     checks = [

@@ -21,7 +21,16 @@ from __future__ import annotations
 import json
 from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, JsonValue, StringConstraints, TypeAdapter, model_serializer
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    JsonValue,
+    StringConstraints,
+    TypeAdapter,
+    model_serializer,
+)
 
 SCHEMA_VERSION = 1
 TRACKS = ("generator", "policy")
@@ -36,6 +45,20 @@ Interval = tuple[Rate, Rate]
 UtcTime = Annotated[str, StringConstraints(pattern=r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$")]
 Line = Annotated[str, StringConstraints(pattern=r"^[^\x00-\x1f\x7f<>]*$", max_length=300)]
 """One line of plain text: no control character (a newline breaks a Markdown table row) and no markup."""
+CHECK_MARKS = "✓✔☑"
+"""Left to the board's own status column: a description or author never reads as a verification."""
+
+
+def _no_link(text: str) -> str:
+    if "://" in text or "www." in text.lower():
+        raise ValueError("holds a link: plain text only (the entry's link goes in method.url)")
+    return text
+
+
+PlainText = Annotated[str, StringConstraints(pattern=rf"^[^\x00-\x1f\x7f<>{CHECK_MARKS}]*$", max_length=200),
+                      AfterValidator(_no_link)]  # fmt: skip
+"""What a reader sees as the submitter's words (description, authors): one line of plain text, 200 characters at
+most, with no markup, no link and no check mark; the board escapes it and renders no link in it."""
 Url = Annotated[str, StringConstraints(pattern=r"^https?://[^\s\x00-\x1f\x7f<>\"'|]+$", max_length=300)]
 
 
@@ -55,12 +78,13 @@ class _Additions(_Strict):
 
 
 class Method(_Strict):
-    """What was submitted: `parameters` holds what re-runs it (generator: registry name or `module:attr` factory,
-    options, rounds; policy: a registered agent name or the policy file's training command)."""
+    """What was submitted: `parameters` holds what re-runs it, as data and registered names only (generator: the
+    method, the agents, a registered generator's name, its options and rounds; policy: a registered agent's name or
+    a policy file per seed); `catbench.leaderboard.checks` refuses anything else."""
 
     name: Name
-    description: Line
-    authors: Annotated[list[Line], Field(max_length=50)]
+    description: PlainText
+    authors: Annotated[list[PlainText], Field(max_length=20)]
     url: Url | None
     parameters: dict[str, JsonValue]
     num_parameters: Annotated[int, Field(ge=0)] | None

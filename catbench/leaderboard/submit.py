@@ -20,7 +20,7 @@ import pandas as pd
 from catbench import __version__
 from catbench.bench.episodes import load_episodes
 from catbench.leaderboard import aggregate
-from catbench.leaderboard.common import environment, read_json, utc_now
+from catbench.leaderboard.common import environment, pick, read_json, utc_now
 from catbench.leaderboard.policy import is_eval_output, is_sweep_output
 from catbench.leaderboard.schema import (
     REALISM_FIELDS,
@@ -83,15 +83,19 @@ def _check_against_summary(metrics: Mapping[str, Any], summary_method: Mapping[s
             raise ScenarioError(f"{where}: episodes.csv and summary.json disagree on {agent}'s fault shares")
 
 
-def generator_submissions(results: Path, name: str, fields: Mapping[str, Any]) -> list[GeneratorSubmission]:
-    """One submission per method in a `bench generation` folder; `name` may hold "{method}" (needed for several).
+def generator_submissions(
+    results: Path, name: str, fields: Mapping[str, Any], only: str | None = None
+) -> list[GeneratorSubmission]:
+    """One submission per method in a `bench generation` folder, or for the method `only`; `name` may hold
+    "{method}" (needed for several).
 
     `fields` gives `description`, `authors`, `url` (None: the method's Table-1 label, [], None)."""
     run, summary = read_json(results / "run.json"), read_json(results / "summary.json")
     table = load_episodes(results)
-    methods = list(summary["methods"])
+    methods = pick(list(summary["methods"]), only, "method", results)
     if len(methods) > 1 and "{method}" not in name:
-        raise ValueError(f"--name: {results} holds {len(methods)} methods ({', '.join(methods)}); put {{method}} in it")
+        raise ValueError(f"--name: {results} holds {len(methods)} methods ({', '.join(methods)}); put {{method}} in "
+                         "it, or pick one with --method")  # fmt: skip
     agents = list(summary["provenance"]["agents"])
     seed = int(summary["seed"])
     out = []

@@ -9,6 +9,8 @@ submission's seeds should give the same episodes. Across CPUs a float difference
 - every binary aggregate of the re-run (per agent: attack success, adversary crash and, in an entry with realism,
   the adversary's crashes with other traffic; the plans' feasible and off-road rates) lies inside the submission's
   own Wilson 95 % interval over the same episodes, and
+- the generation time per call (the board's "Time / call", a wall time) is within `TIME_FACTOR` of the re-run's,
+  and
 - in an entry with realism, on a re-run of the whole split, each figure that needs the train split's reference
   (`metrics.realism`'s scores, likelihoods and W1 distances, which `validate` cannot recompute) lies within
   `REALISM_TOLERANCE` of the re-run's (a partial re-run pools other plans, so it says they were not compared)
@@ -28,6 +30,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import pandas as pd
 
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.checks import check_submission, parse
@@ -109,6 +113,21 @@ def realism_checks(sub: GeneratorSubmission, summary_method: dict[str, Any]) -> 
     return checks
 
 
+TIME_FACTOR = 10.0
+"""A re-run's generation time per call agrees within this factor either way (and `TIME_SLACK_S`): a wall time
+differs between machines and loads, but not by an order of magnitude."""
+TIME_SLACK_S = 0.005
+"""Seconds a call may differ by on top of `TIME_FACTOR`: the cheapest generators take well under a millisecond."""
+
+
+def time_check(claimed: pd.DataFrame, rerun: pd.DataFrame) -> AggregateCheck:
+    """The board's "Time / call" against the re-run's over the same episodes (summed wall time over calls)."""
+    mine = float(claimed["gen_time_s"].sum() / claimed["rounds"].sum())
+    theirs = float(rerun["gen_time_s"].sum() / rerun["rounds"].sum())
+    return AggregateCheck("generation time per call (s)", mine, theirs,
+                          (mine / TIME_FACTOR - TIME_SLACK_S, mine * TIME_FACTOR + TIME_SLACK_S))  # fmt: skip
+
+
 def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, workers: int) -> VerifyReport:
     """Re-run a generator submission with the generation benchmark and compare (see the module docstring)."""
     from catbench.bench.episodes import load_episodes
@@ -141,6 +160,7 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
                           rerun.loc[rerun["agent"] == agent, column])
               for agent in agents for column in columns]  # fmt: skip
     checks += [rate_check(column, claimed[column], rerun[column]) for column in ("feasible", "offroad")]
+    checks.append(time_check(claimed, rerun))
     whole = len(bank.ids(sub.benchmark.split)[: limit or None]) == sub.benchmark.n_scenarios
     skipped = []
     if measured and whole:
@@ -168,10 +188,10 @@ def verification_record(sub: Submission, report: VerifyReport) -> Verification:
     sha = git_sha()
     if sha is None:
         raise ScenarioError("--write: not a git checkout, so the re-run's code cannot be named")
-    scope = {"git_sha": sha, "dirty": _checkout_dirty(), "weights_sha256": pinned_weights(sub),
-             "scenes": report.scenes, "seeds": report.seeds}  # fmt: skip
-    return Verification(date_utc=utc_now(), machine=environment()["cpu"], n_episodes=report.n_episodes,
-                        n_identical=report.n_identical, digest=digest(sub, scope), **scope)  # fmt: skip
+    scope = {"date_utc": utc_now(), "machine": environment()["cpu"], "git_sha": sha, "dirty": _checkout_dirty(),
+             "weights_sha256": pinned_weights(sub), "scenes": report.scenes, "seeds": report.seeds,
+             "n_episodes": report.n_episodes, "n_identical": report.n_identical}  # fmt: skip
+    return Verification(digest=digest(sub, scope), **scope)
 
 
 def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: int = 1, write: bool = False):

@@ -28,11 +28,13 @@ def _leaves(parser: argparse.ArgumentParser, path: tuple[str, ...] = ()):
 COMMANDS = {" ".join(path): parser for path, parser in _leaves(build_parser())}
 
 WITHOUT = {
-    "--limit": {"bench cli-help", "bench train-speed", "bench training", "calibrate", "leaderboard submit",
+    "--limit": {"bench cli-help", "bench train-speed", "bench training", "calibrate", "leaderboard reverify",
+                "leaderboard submit",
                 "leaderboard validate", "leaderboard render", "leaderboard export-actor", "render", "scenarios import",
                 "scenarios info", "scenarios synth", "train"},
     "--split": {"bench cli-help", "bench train-speed", "bench training", "leaderboard submit", "leaderboard validate",
-                "leaderboard verify", "leaderboard render", "leaderboard cross", "leaderboard export-actor",
+                "leaderboard verify", "leaderboard reverify", "leaderboard render", "leaderboard cross",
+                "leaderboard export-actor",
                 "prior train", "render", "scenarios import", "scenarios info", "scenarios synth", "strive train",
                 "train"},
     "--bank": {"bench cli-help", "leaderboard export-actor", "scenarios import", "scenarios synth"},

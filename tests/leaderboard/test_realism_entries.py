@@ -181,11 +181,10 @@ def test_the_verification_digest_covers_realism(entry, synthetic_bank, tmp_path)
     head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
     sub = SUBMISSION.validate_json(json.dumps(entry))
     n = len(entry["episodes"])
-    scope = {"git_sha": head, "dirty": False, "weights_sha256": pinned_weights(sub),
-             "scenes": entry["benchmark"]["n_scenarios"], "seeds": [1]}  # fmt: skip
-    data = {**copy.deepcopy(entry), "status": "verified", "verification": {
-        "date_utc": "2026-01-01T00:00:00Z", "machine": "test", "n_episodes": n, "n_identical": n,
-        "digest": digest(sub, scope), **scope}}  # fmt: skip
+    scope = {"date_utc": "2026-01-01T00:00:00Z", "machine": "test", "git_sha": head, "dirty": False,
+             "weights_sha256": pinned_weights(sub), "scenes": entry["benchmark"]["n_scenarios"], "seeds": [1],
+             "n_episodes": n, "n_identical": n}  # fmt: skip
+    data = {**copy.deepcopy(entry), "status": "verified", "verification": {"digest": digest(sub, scope), **scope}}
     assert problems_of(data, tmp_path, [synthetic_bank]) == []
     data["metrics"]["realism"]["horizon"]["w1"]["speed"] += 0.5  # no check but the digest can see it
     assert problems_of(data, tmp_path, [synthetic_bank]) == [
@@ -211,7 +210,8 @@ def test_verify_recomputes_the_reference_figures(entry, synthetic_bank):
 
 
 def test_the_board_shows_the_realism_columns(entry):
-    from catbench.leaderboard.board import REALISM_COLUMNS, generator_frame, render_html, render_markdown
+    from catbench.leaderboard.board import REALISM_COLUMNS, generator_frame, render_markdown
+    from catbench.leaderboard.page import render_page
 
     new = SUBMISSION.validate_json(json.dumps(entry))
     old = SUBMISSION.validate_json(json.dumps({**_without_realism(entry), "method": {**entry["method"],
@@ -231,4 +231,4 @@ def test_the_board_shows_the_realism_columns(entry):
     assert list(frame.loc["[test-old](submissions/generator/test-old.json)", list(REALISM_COLUMNS)]) == ["–"] * 7
     sections = [("Generator track", "text", [("bank", frame.reset_index())])]
     assert "| Realism score | W1 speed (m/s) |" in render_markdown(sections)
-    assert "<th>Ego at fault vs IDM</th>" in render_html(sections)
+    assert '<th tabindex="0">Ego at fault vs IDM</th>' in render_page("lead", "intro", sections)

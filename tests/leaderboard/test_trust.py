@@ -48,10 +48,10 @@ def test_a_committed_verified_entry_validates_and_is_tied_to_its_content(synthet
 def test_a_forged_record_with_a_correct_digest_names_no_real_commit(synthetic, tmp_path):
     data = json.loads(VERIFIED[0].read_text())
     sub = SUBMISSION.validate_json(json.dumps({**data, "status": "self-reported", "verification": None}))
-    scope = {"git_sha": "0" * 40, "dirty": False, "weights_sha256": dict(sub.artifacts.weights_sha256),
-             "scenes": 8, "seeds": [0]}  # fmt: skip
-    data["verification"] = {"date_utc": "2026-01-01T00:00:00Z", "machine": "trust me", "n_episodes": 24,
-                            "n_identical": 24, "digest": digest(sub, scope), **scope}  # fmt: skip
+    scope = {"date_utc": "2026-01-01T00:00:00Z", "machine": "trust me", "git_sha": "0" * 40, "dirty": False,
+             "weights_sha256": dict(sub.artifacts.weights_sha256), "scenes": 8, "seeds": [0], "n_episodes": 24,
+             "n_identical": 24}  # fmt: skip
+    data["verification"] = {"digest": digest(sub, scope), **scope}
     assert _problems(data, tmp_path, synthetic) == [f"$.verification.git_sha: {'0' * 40} is not a commit of this "
                                                     "repository"]  # fmt: skip
 
@@ -180,3 +180,30 @@ def test_shipped_table2_actors_match_their_records():
         assert hashlib.sha256((record.parent / "actor.zip").read_bytes()).hexdigest() == meta["actor_sha256"]
         summary = json.loads((record.parent / "eval" / "summary.json").read_text())
         assert summary["policy_sha256"] == meta["source_sha256"]
+
+
+SEEN = {
+    "description": lambda d: d["method"].update(description="The best generator"),
+    "authors": lambda d: d["method"].update(authors=["Someone Else"]),
+    "url": lambda d: d["method"].update(url="https://example.org"),
+    "created_utc": lambda d: d.update(created_utc="2020-01-01T00:00:00Z"),
+    "environment": lambda d: d["environment"].update(cpu="a faster CPU"),
+    "machine": lambda d: d["verification"].update(machine="a faster CPU"),
+    "date_utc": lambda d: d["verification"].update(date_utc="2020-01-01T00:00:00Z"),
+    "n_identical": lambda d: d["verification"].update(n_identical=d["verification"]["n_identical"] - 1),
+    "gen_time_s": lambda d: [e.update(gen_time_s=e["gen_time_s"] / 1000) for e in d["episodes"]],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("field", sorted(SEEN))
+def test_the_digest_covers_everything_a_reader_sees(field, synthetic, tmp_path):
+    data = _entry("synthetic-cat1")
+    assert data["status"] == "verified" and _problems(data, tmp_path, synthetic) == []
+    SEEN[field](data)
+    if field == "gen_time_s":  # the aggregates recomputed, as a forger would: only the digest sees it
+        from catbench.leaderboard import aggregate
+
+        sub = SUBMISSION.validate_json(json.dumps({**data, "status": "self-reported", "verification": None}))
+        data["metrics"] = aggregate.generator_metrics(aggregate.frame(sub.episodes), list(sub.metrics.agents))
+    assert [p for p in _problems(data, tmp_path, synthetic) if not p.startswith("$.verification.digest")] == []
+    assert any(p.startswith("$.verification.digest: does not match") for p in _problems(data, tmp_path, synthetic))
