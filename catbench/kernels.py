@@ -97,11 +97,3 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
-
-
-def console_main() -> int:
-    """The `catbench` script: pin, then run the command line (as `python -m catbench` does)."""
-    pin_for_command(sys.argv[1:])
-    from catbench.cli import main
-
-    return main()

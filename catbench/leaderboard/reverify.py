@@ -15,7 +15,8 @@ The re-run agrees only when every compared episode is identical in its outcomes 
 `DRIFT_TOLERANCE` is listed and counted identical; the pinned kernels make the rows the same on any x86-64-v3 CPU)
 and every aggregate lies in the entry's interval. Status: `verified` (every seed re-run and agreeing), `partly
 verified (k of n seeds)` (a seed without a policy file can only be self-reported), `self-reported` (nothing can be
-re-run), `DISAGREES`. `--write` stores the statuses in `leaderboard/status.json`, which the board reads.
+re-run), `DISAGREES`. `--write` stores the statuses in `leaderboard/status.json` with each file's sha256; the board
+shows an entry's status from there only while its file is unchanged (`shown_status`).
 """
 
 from __future__ import annotations
@@ -166,11 +167,30 @@ def status_record(results: Sequence[EntryResult], seed: int, fraction: float | N
         "git_sha": git_sha(),
         "date_utc": utc_now(),
         "audit": {"seed": seed, "fraction": fraction},
-        "entries": {r.name: {"file": r.path.name, "status": r.status, "seeds_rerun": r.seeds_rerun,
+        "entries": {r.name: {"file": r.path.name, "file_sha256": _sha256(r.path), "status": r.status,
+                             "seeds_rerun": r.seeds_rerun,
                              "seeds_total": r.seeds_total, "scenes": r.scenes, "n_episodes": r.n_episodes,
                              "n_identical": r.n_identical, "time_per_call_s": r.time_per_call_s}
                     for r in results},  # fmt: skip
     }
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def shown_status(root: Path, name: str, path: Path) -> str:
+    """The status the board shows for an entry: `status.json`'s, while the file is the one re-verified (its sha256
+    recorded there); else `self-reported` — an entry edited or added after the project's re-run is not verified."""
+    try:
+        record = json.loads((root / STATUS_FILE).read_text(encoding="utf-8"))["entries"][name]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "self-reported"
+    if not isinstance(record, dict) or record.get("file_sha256") != _sha256(path):
+        return "self-reported"
+    return str(record.get("status", "self-reported"))
 
 
 def write_status(root: Path, record: dict[str, Any]) -> Path:

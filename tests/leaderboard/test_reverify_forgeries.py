@@ -28,10 +28,12 @@ def synthetic():
 
 
 def _root(tmp_path: Path, entries: dict[str, dict]) -> Path:
+    """A leaderboard folder holding each entry renamed `name` (a file is named after its method)."""
     for name, data in entries.items():
         track = data["track"]
         (tmp_path / "submissions" / track).mkdir(parents=True, exist_ok=True)
-        (tmp_path / "submissions" / track / f"{name}.json").write_text(json.dumps(data))
+        renamed = {**data, "method": {**data["method"], "name": name}}
+        (tmp_path / "submissions" / track / f"{name}.json").write_text(json.dumps(renamed))
     return tmp_path
 
 
@@ -45,10 +47,11 @@ def _self_reported(data: dict) -> dict:
 
 
 def _flip_policy_crash(data: dict) -> dict:
-    """Flip the crash of the last scene's log-replay row (a non-success) and recompute every aggregate."""
+    """Flip the crash of the last scene's log-replay row (a crash is no success) and recompute every aggregate."""
     episodes = [dict(e) for e in data["episodes"]]
-    i = max(k for k, e in enumerate(episodes) if e["setting"] == "log_replay" and not e["is_success"])
+    i = max(k for k, e in enumerate(episodes) if e["setting"] == "log_replay")
     episodes[i]["crash"] = not episodes[i]["crash"]
+    episodes[i]["is_success"] = bool(episodes[i]["is_success"] and not episodes[i]["crash"])
     return {**data, "episodes": episodes, "metrics": aggregate.policy_metrics(aggregate.frame(episodes))}
 
 
@@ -87,10 +90,10 @@ def test_forged_rows_are_caught_whatever_the_file_claims(synthetic, tmp_path):
 def test_forged_generator_rows_outside_the_first_scenes_are_caught(synthetic, tmp_path):
     data = _entry("synthetic-raw")
     episodes = [dict(e) for e in data["episodes"]]
-    last = max(range(len(episodes)), key=lambda k: (episodes[k]["scenario_id"], episodes[k]["agent"] == "idm"))
-    episodes[last]["route_completion"] = round(float(episodes[last]["route_completion"]) * 0.5, 6)
-    forged = _self_reported({**data, "episodes": episodes})
-    root = _root(tmp_path, {"forged": forged})
+    last = max(k for k, e in enumerate(episodes) if e["agent"] == "idm" and e["attack_success"])
+    episodes[last].update(attack_success=False, adversary_crash=False, first_crash_frame=-1, crashed_with="")
+    metrics = aggregate.generator_metrics(aggregate.frame(episodes), list(data["metrics"]["agents"]))
+    root = _root(tmp_path, {"forged": _self_reported({**data, "episodes": episodes, "metrics": metrics})})
     (result,) = reverify(root, synthetic, None, 0, progress=lambda _: None)
     assert result.status == "DISAGREES" and result.n_identical == result.n_episodes - 1
 
@@ -103,3 +106,17 @@ def test_an_edited_description_or_unknown_generator_is_invalid(synthetic, tmp_pa
     (result,) = reverify(root, synthetic, None, 0, progress=lambda _: None)
     assert result.status == "INVALID" and result.problems
     shutil.rmtree(root / "submissions")
+
+
+def test_the_board_shows_the_projects_status_only_for_the_file_it_re_ran(tmp_path):
+    from catbench.leaderboard.reverify import EntryResult, shown_status, status_record, write_status
+
+    entry = tmp_path / "submissions" / "policy" / "a.json"
+    entry.parent.mkdir(parents=True)
+    entry.write_text('{"x": 1}')
+    assert shown_status(tmp_path, "a", entry) == "self-reported"  # no status.json: nothing re-ran it
+    write_status(tmp_path, status_record([EntryResult(entry, "a", "verified", [0], 1, 8, 16, 16)], 0, None))
+    assert shown_status(tmp_path, "a", entry) == "verified"
+    entry.write_text('{"x": 2}')  # edited after the re-run (a new description, a promoted status, ...)
+    assert shown_status(tmp_path, "a", entry) == "self-reported"
+    assert shown_status(tmp_path, "b", entry) == "self-reported"
