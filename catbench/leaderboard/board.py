@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import pandas as pd
@@ -100,15 +100,19 @@ def _bank_label(sha: str, banks: Sequence[Bank]) -> str:
     return f"{kind} bank {sha[:12]}".strip()
 
 
-def _status(s: Submission) -> str:
-    """"✓ verified", with what the re-run left out (seeds, scenes) or that its checkout was modified."""
-    v = s.verification
-    if v is None:
-        return "self-reported"
-    notes = [f"seeds {', '.join(map(str, v.seeds))} of {len(s.seeds)}"] if len(v.seeds) < len(s.seeds) else []
-    notes += [f"first {v.scenes} of {s.benchmark.n_scenarios} scenes"] if v.scenes < s.benchmark.n_scenarios else []
-    notes += ["modified checkout"] if v.dirty else []
-    return VERIFIED + (f" ({'; '.join(notes)})" if notes else "")
+def _status(s: Submission, statuses: Mapping[str, str]) -> str:
+    """The project's status of the entry (`catbench.leaderboard.reverify.shown_status`: its last full re-run, for
+    this very file), never what the file claims: "✓ verified" only where every seed re-ran and agreed."""
+    status = statuses.get(s.method.name, "self-reported")
+    return VERIFIED if status == "verified" else status
+
+
+def entry_statuses(root: Path, subs: Sequence[Submission]) -> dict[str, str]:
+    """{entry name: the status the board shows} from `root/status.json` (`leaderboard reverify --write`)."""
+    from catbench.leaderboard.reverify import shown_status
+
+    return {s.method.name: shown_status(root, s.method.name, root / "submissions" / s.track / f"{s.method.name}.json")
+            for s in subs}  # fmt: skip
 
 
 def _name(s: Submission) -> str:
@@ -122,12 +126,13 @@ def _about(s: Submission) -> str:
     return s.method.description + (f" — {', '.join(s.method.authors)}" if s.method.authors else "")
 
 
-def generator_frame(subs: Sequence[GeneratorSubmission]) -> pd.DataFrame:
+def generator_frame(subs: Sequence[GeneratorSubmission], statuses: Mapping[str, str]) -> pd.DataFrame:
     """One row per generator submission: display columns plus the sort key `_key` (attack success vs IDM)."""
     rows = []
     for s in subs:
         m = s.metrics
-        row = {"Generator": _name(s), "Description": _about(s), "Status": _status(s), "_url": s.method.url or ""}
+        row = {"Generator": _name(s), "Description": _about(s), "Status": _status(s, statuses),
+               "_url": s.method.url or ""}  # fmt: skip
         for agent, label in AGENT_COLUMNS:
             a = m.agents.get(agent)
             row[label] = _pct(a.attack_success_rate, a.attack_success_ci95) if a else "–"
@@ -203,7 +208,7 @@ def _over_scenes(mean: float, n_scenes: int) -> tuple[float, float]:
     return wilson_interval(round(mean * n_scenes), n_scenes)
 
 
-def policy_frame(subs: Sequence[PolicySubmission]) -> pd.DataFrame:
+def policy_frame(subs: Sequence[PolicySubmission], statuses: Mapping[str, str]) -> pd.DataFrame:
     """One row per policy submission, sorted by crash rate on the safety-critical scenes (`_key`)."""
     rows = []
     for s in subs:
@@ -216,7 +221,7 @@ def policy_frame(subs: Sequence[PolicySubmission]) -> pd.DataFrame:
         n = s.benchmark.n_scenarios
         crash_sc = _over_scenes(sc.crash_rate.mean, n)
         rows.append({
-            "Policy": _name(s), "Description": _about(s), "Status": _status(s), "_url": s.method.url or "",
+            "Policy": _name(s), "Description": _about(s), "Status": _status(s, statuses), "_url": s.method.url or "",
             "Crash (safety-critical)": _pct(sc.crash_rate.mean, crash_sc),
             "Route completion (safety-critical)": spread(sc.route_completion),
             "Crash (log replay)": _pct(lr.crash_rate.mean, _over_scenes(lr.crash_rate.mean, n)),
@@ -343,10 +348,11 @@ def _group_label(sha: str, frame: pd.DataFrame, banks: Sequence[Bank]) -> str:
     return ", ".join([_bank_label(sha, banks), *scenes])
 
 
-def _sections(subs: Sequence[Submission], cross: CrossMatrix | None, banks: Sequence[Bank]):
+def _sections(subs: Sequence[Submission], cross: CrossMatrix | None, banks: Sequence[Bank],
+              statuses: Mapping[str, str]):  # fmt: skip
     """(title, text, [(bank label, frame)]) per section of the board."""
-    gens = generator_frame([s for s in subs if isinstance(s, GeneratorSubmission)])
-    pols = policy_frame([s for s in subs if isinstance(s, PolicySubmission)])
+    gens = generator_frame([s for s in subs if isinstance(s, GeneratorSubmission)], statuses)
+    pols = policy_frame([s for s in subs if isinstance(s, PolicySubmission)], statuses)
     out = []
     for (title, text), frame in zip(SECTIONS[:2], (gens, pols), strict=True):
         groups = [] if frame.empty else [(_group_label(b, g, banks), g) for b, g in frame.groupby("_bank", sort=True)]
@@ -377,7 +383,8 @@ def render_markdown(sections) -> str:
 def render_board(root: Path, banks: Sequence[Bank], check: bool = False) -> list[Path]:
     """Write (or with `check`, only compare) `root/README.md` and `root/index.html`; returns the files that
     changed (were out of date)."""
-    sections = _sections(load_submissions(root, banks), load_cross(root), banks)
+    subs = load_submissions(root, banks)
+    sections = _sections(subs, load_cross(root), banks, entry_statuses(root, subs))
     outputs = {root / "README.md": render_markdown(sections), root / "index.html": render_page(LEAD, INTRO, sections)}
     changed = []
     for path, text in outputs.items():
