@@ -20,20 +20,20 @@ lb() { python -m catbench leaderboard "$@"; }
 evals() {  # evals NAME AGENT_OR_POLICY_ARGS... : eval seeds 0 and 1 into $runs/NAME-s0, -s1 and submit them
     local name="$1"; shift
     for seed in 0 1; do python -m catbench eval "$@" --split test --seed "$seed" --out "$runs/$name-s$seed" --quiet; done
-    lb submit --results "$runs/$name-s0" --results "$runs/$name-s1" --name "$name" --force "${banks[@]}"
+    lb submit --results "$runs/$name-s0" --results "$runs/$name-s1" --name "$name" --force --no-rerun "${banks[@]}"
 }
 
 banks=()
 # Synthetic bank (the default bank): generators, and the reference agents as policies.
 python -m catbench bench generation --split test --agents replay,idm,pretrained --methods "$methods" --seed 0 \
     --workers 2 --out "$runs/synthetic-gen"
-lb submit --results "$runs/synthetic-gen" --name 'synthetic-{method}' --force
+lb submit --results "$runs/synthetic-gen" --name 'synthetic-{method}' --force --no-rerun
 for agent in replay idm pretrained closed_loop; do evals "synthetic-$agent" --agent "$agent"; done
 if [[ $# -ge 1 ]]; then
     banks=(--bank "$1")  # the synthetic (default) bank is always checked too
     python -m catbench bench generation --bank "$1" --split test --agents replay,idm,pretrained --methods "$methods" \
         --seed 0 --workers 2 --out "$runs/womd-gen"
-    lb submit --results "$runs/womd-gen" --name 'womd-{method}' --force "${banks[@]}"
+    lb submit --results "$runs/womd-gen" --name 'womd-{method}' --force --no-rerun "${banks[@]}"
     for agent in pretrained closed_loop; do evals "womd-$agent" --agent "$agent" --bank "$1"; done
     # Table 2 (five seeds): a folder per run as the sweep lays it out, re-evaluated where its actor is committed.
     table="leaderboard/results/table2"
@@ -48,7 +48,7 @@ if [[ $# -ge 1 ]]; then
             cp -r "$run/eval" "$mine/eval"
         fi
     done
-    lb submit --results "$runs/table2" --name 'table2-{pipeline}' --force "${banks[@]}"
+    lb submit --results "$runs/table2" --name 'table2-{pipeline}' --force --no-rerun "${banks[@]}"
 fi
 # The project's re-run of every entry (generators and every policy seed in full): the statuses the board shows.
 lb reverify --full --workers 2 --write "${banks[@]}"

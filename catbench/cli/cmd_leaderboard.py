@@ -71,6 +71,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _add_root(p)
     p.add_argument("--out", type=Path, default=None, help="folder for the files (default ROOT/submissions/TRACK)")
     p.add_argument("--force", action="store_true", help="overwrite an existing entry of the same name")
+    p.add_argument("--no-rerun", action="store_true", help="write without re-running the entry in full first (only "
+                   "when `leaderboard reverify --full` follows, as in scripts/refresh_leaderboard.sh)")
+    p.add_argument("--workers", type=_positive, default=1, help="processes for the re-run (default 1)")
     _add_banks(p)
     p.set_defaults(func=_submit)
 
@@ -174,8 +177,28 @@ def _submit(args: argparse.Namespace) -> int:
     out = args.out or args.root / "submissions" / track
     banks = resolve_banks(args.bank)
     for sub in subs:
+        if not args.no_rerun:
+            _rerun_before_writing(sub, banks, args.workers)
         print(f"wrote {_write_checked(sub, out, banks, args.force)}")
     return 0
+
+
+def _rerun_before_writing(sub, banks, workers: int) -> None:
+    """Re-run a new entry in full (`leaderboard reverify`'s code) in a scratch folder; refuse it unless it agrees."""
+    import tempfile
+
+    import numpy as np
+
+    from catbench.leaderboard.board import write_submission
+    from catbench.leaderboard.reverify import reverify_entry
+
+    with tempfile.TemporaryDirectory(prefix="catbench-submit-") as tmp:
+        path = write_submission(sub, Path(tmp))
+        result = reverify_entry(path, banks, None, np.random.default_rng(0), workers)
+    print(result.line())
+    if result.status in ("DISAGREES", "INVALID"):
+        raise ScenarioError(f"{sub.method.name}: not written: its re-run {result.status.lower()} "
+                            f"({'; '.join(result.problems[:3]) or 'no episode'})")  # fmt: skip
 
 
 def _write_checked(sub, folder: Path, banks, force: bool) -> Path:
