@@ -52,9 +52,12 @@ if [[ $# -ge 1 ]]; then
 fi
 # The project's re-run of every entry (generators and every policy seed in full): the statuses the board shows.
 lb reverify --full --workers 2 --write "${banks[@]}"
-# The cross matrix: with WOMD_BANK on its first 20 test scenes (6 generators x 6 policies, about 15 min on two
-# cores), else on the synthetic bank's first 2 (named first, the other banks named so that their entries validate).
-if [[ $# -ge 1 ]]; then
+# The cross matrix (CROSS=0 keeps the committed one): with WOMD_BANK on its first 20 test scenes (6 generators x 6
+# policies, about 15 min on two cores), else on the synthetic bank's first 2 (named first, the other banks named so
+# that their entries validate).
+if [[ "${CROSS:-1}" == 0 ]]; then
+    :
+elif [[ $# -ge 1 ]]; then
     lb cross --limit 20 --bank "$1"
 else
     synthetic="$(python -c 'from catbench.scenario.default import synthetic_bank; print(synthetic_bank(True).bank.path)')"

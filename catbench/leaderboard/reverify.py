@@ -101,42 +101,88 @@ def _status(report: VerifyReport, seeds_total: int) -> str:
     return "verified" if k == seeds_total else f"partly verified ({k} of {seeds_total} seeds)"
 
 
-def reverify_entry(path: Path, banks: Sequence[Bank], fraction: float | None, rng: np.random.Generator,
-                   workers: int) -> EntryResult:  # fmt: skip
-    """Validate, then re-run one entry (generators in full; policies on an audit sample, or in full without
-    `fraction`)."""
-    from catbench.leaderboard.policy import verify_policy
-    from catbench.leaderboard.verify import verify_generator
-
+def _validated(path: Path, banks: Sequence[Bank]) -> tuple[Any, Bank | None, EntryResult | None]:
+    """(the entry, its bank, None), or an INVALID result naming the first problems."""
     sub, problems = parse(path)
     if sub is not None and not problems:
         problems = check_submission(sub, banks, path)
     if sub is None or problems:
-        return EntryResult(path, path.stem, "INVALID", problems=[str(p) for p in problems])
-    name, n_seeds = sub.method.name, len(sub.seeds)
+        return None, None, EntryResult(path, path.stem, "INVALID", problems=[str(p) for p in problems])
     bank = next((b for b in banks if b.sha256 == sub.benchmark.bank_sha256), None)
     if bank is None:
-        return EntryResult(path, name, "INVALID", seeds_total=n_seeds,
-                           problems=[f"bank {sub.benchmark.bank_sha256[:12]}… not given (--bank)"])  # fmt: skip
-    try:
-        if isinstance(sub, GeneratorSubmission):
-            report = verify_generator(sub, bank, None, workers)
-            report = dataclasses.replace(report, seeds=list(sub.seeds))
-            scenes = sub.benchmark.n_scenarios
-        else:
-            ids = bank.ids(sub.benchmark.split)
-            sample = ids if fraction is None else audit_sample(ids, fraction, rng)
-            report = verify_policy(sub, bank, None, path, scenario_ids=sample)
-            scenes = len(sample)
-    except ScenarioError as err:
-        if "no seed can be re-run" in str(err):
-            return EntryResult(path, name, "self-reported", seeds_total=n_seeds, problems=[str(err)])
-        return EntryResult(path, name, "DISAGREES", seeds_total=n_seeds, problems=[str(err)])
+        return sub, None, EntryResult(path, sub.method.name, "INVALID", seeds_total=len(sub.seeds),
+                                      problems=[f"bank {sub.benchmark.bank_sha256[:12]}… not given (--bank)"])
+    return sub, bank, None
+
+
+def _result(path: Path, sub: Any, report: VerifyReport, scenes: int) -> EntryResult:
     outside = [f"{a.name} outside" for a in _outcome_checks(report) if not a.inside]
     timing = next((a.rerun for a in report.aggregates if a.name.startswith(TIMING)), None)
-    return EntryResult(path, name, _status(report, n_seeds), seeds_rerun=list(report.seeds), seeds_total=n_seeds,
-                       scenes=scenes, n_episodes=report.n_episodes, n_identical=report.n_identical,
-                       problems=report.differing + outside, time_per_call_s=timing)  # fmt: skip
+    return EntryResult(path, sub.method.name, _status(report, len(sub.seeds)), seeds_rerun=list(report.seeds),
+                       seeds_total=len(sub.seeds), scenes=scenes, n_episodes=report.n_episodes,
+                       n_identical=report.n_identical, problems=report.differing + outside,
+                       time_per_call_s=timing)  # fmt: skip
+
+
+def _failed(path: Path, sub: Any, err: ScenarioError) -> EntryResult:
+    status = "self-reported" if "no seed can be re-run" in str(err) else "DISAGREES"
+    return EntryResult(path, sub.method.name, status, seeds_total=len(sub.seeds), problems=[str(err)])
+
+
+def reverify_policy(path: Path, sub: Any, bank: Bank, fraction: float | None,
+                    rng: np.random.Generator) -> EntryResult:  # fmt: skip
+    """A policy entry re-run on an audit sample of its split (every scene without `fraction`)."""
+    from catbench.leaderboard.policy import verify_policy
+
+    ids = bank.ids(sub.benchmark.split)
+    sample = ids if fraction is None else audit_sample(ids, fraction, rng)
+    try:
+        return _result(path, sub, verify_policy(sub, bank, None, path, scenario_ids=sample), len(sample))
+    except ScenarioError as err:
+        return _failed(path, sub, err)
+
+
+def reverify_generators(entries: Sequence[tuple[Path, Any, Bank]], workers: int) -> list[EntryResult]:
+    """Generator entries re-run in full, one generation run for all the built-in methods of entries that share a
+    bank, split, seed and agents (each Table-1 scene rolls the agents out once), a plug-in's entry on its own."""
+    import time
+
+    from catbench.leaderboard.verify import compare_generator, generation_config, run_methods
+
+    configs, results = {}, {}
+    for path, sub, _ in entries:
+        try:
+            configs[path] = generation_config(sub, None, workers)
+        except ScenarioError as err:
+            results[path] = _failed(path, sub, err)
+    groups: dict[tuple, list[tuple[Path, Any, Bank]]] = {}
+    for path, sub, bank in entries:
+        if path in configs:
+            c = configs[path]
+            key = (bank.sha256, c.split, c.seed, c.agents) if not c.custom_methods else (path,)
+            groups.setdefault(key, []).append((path, sub, bank))
+    for members in groups.values():
+        first = configs[members[0][0]]
+        joint = dataclasses.replace(first, methods=tuple(m for p, _, _ in members for m in configs[p].methods))
+        started = time.perf_counter()
+        table, summary = run_methods(members[0][2], joint.validate())
+        elapsed = time.perf_counter() - started
+        for path, sub, bank in members:
+            report = compare_generator(sub, bank, None, table, summary, elapsed)
+            report = dataclasses.replace(report, seeds=list(sub.seeds))
+            results[path] = _result(path, sub, report, sub.benchmark.n_scenarios)
+    return [results[path] for path, _, _ in entries]
+
+
+def reverify_entry(path: Path, banks: Sequence[Bank], fraction: float | None, rng: np.random.Generator,
+                   workers: int) -> EntryResult:  # fmt: skip
+    """One entry, validated and re-run (`submit` runs it on a new entry before writing it)."""
+    sub, bank, invalid = _validated(path, banks)
+    if invalid is not None:
+        return invalid
+    if isinstance(sub, GeneratorSubmission):
+        return reverify_generators([(path, sub, bank)], workers)[0]
+    return reverify_policy(path, sub, bank, fraction, rng)
 
 
 def draw_seed(given: int | None) -> int:
@@ -146,16 +192,27 @@ def draw_seed(given: int | None) -> int:
 
 def reverify(root: Path, banks: Sequence[Bank], fraction: float | None, seed: int, workers: int = 1,
              progress=print) -> list[EntryResult]:  # fmt: skip
-    """Every entry under `root/submissions`, in file order, with one audit generator seeded by `seed`."""
+    """Every entry under `root/submissions`: generators first (joint runs), then policies with one audit generator
+    seeded by `seed`; results in file order."""
     rng = np.random.default_rng(np.random.SeedSequence(seed))
-    results = []
+    results: dict[Path, EntryResult] = {}
+    generators, policies = [], []
     for path in sorted((root / "submissions").glob("*/*.json")):
-        result = reverify_entry(path, banks, fraction, rng, workers)
+        sub, bank, invalid = _validated(path, banks)
+        if invalid is not None:
+            results[path] = invalid
+        else:
+            (generators if isinstance(sub, GeneratorSubmission) else policies).append((path, sub, bank))
+    for result in reverify_generators(generators, workers):
+        results[result.path] = result
+    for path, sub, bank in policies:
+        results[path] = reverify_policy(path, sub, bank, fraction, rng)
+    ordered = [results[p] for p in sorted(results)]
+    for result in ordered:
         progress(result.line())
         for problem in result.problems[:5]:
             progress(f"  {problem}")
-        results.append(result)
-    return results
+    return ordered
 
 
 def status_record(results: Sequence[EntryResult], seed: int, fraction: float | None) -> dict[str, Any]:

@@ -128,28 +128,40 @@ def time_check(claimed: pd.DataFrame, rerun: pd.DataFrame) -> AggregateCheck:
                           (mine / TIME_FACTOR - TIME_SLACK_S, mine * TIME_FACTOR + TIME_SLACK_S))  # fmt: skip
 
 
-def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, workers: int) -> VerifyReport:
-    """Re-run a generator submission with the generation benchmark and compare (see the module docstring)."""
-    from catbench.bench.episodes import load_episodes
-    from catbench.bench.generation import GenerationConfig, run_generation
+def generation_config(sub: GeneratorSubmission, limit: int | None, workers: int):
+    """The generation benchmark's config that re-runs the entry (its method alone), checked against what it names."""
+    from catbench.bench.generation import GenerationConfig
 
     spec, custom = generator_spec(dict(sub.method.parameters))
-    agents = tuple(sub.method.parameters.get("agents") or sub.metrics.agents)
     config = GenerationConfig(
         split=sub.benchmark.split,
-        agents=agents,
+        agents=tuple(sub.method.parameters.get("agents") or sub.metrics.agents),
         methods=(spec.name,),
         seed=sub.seeds[0],
         limit=limit,
-        workers=workers,
+        workers=1 if custom else workers,
         custom_methods={spec.name: spec} if custom else {},
-    )
-    check_parameters(sub, config.validate())
-    started = time.perf_counter()
+    ).validate()
+    check_parameters(sub, config)
+    return config
+
+
+def run_methods(bank: Bank, config) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """(every episode row, summary.json) of one generation run: what `compare_generator` reads per entry."""
+    from catbench.bench.episodes import load_episodes
+    from catbench.bench.generation import run_generation
+
     with tempfile.TemporaryDirectory(prefix="catbench-verify-") as tmp:
         result = run_generation(bank, tmp, config, progress=True)
-        rerun = generator_episodes(load_episodes(tmp), spec.name, agents, sub.seeds[0])
-    elapsed = time.perf_counter() - started
+        return load_episodes(tmp), result.summary
+
+
+def compare_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, table: pd.DataFrame,
+                      summary: dict[str, Any], elapsed: float) -> VerifyReport:  # fmt: skip
+    """The entry against a generation run that included its method (see the module docstring)."""
+    name = sub.method.parameters["method"]
+    agents = tuple(sub.method.parameters.get("agents") or sub.metrics.agents)
+    rerun = generator_episodes(table, name, agents, sub.seeds[0])
     claimed = aggregate.frame(sub.episodes)
     claimed = claimed[claimed["scenario_id"].isin(set(bank.ids(sub.benchmark.split)[: limit or None]))]
     measured = sub.metrics.realism is not None
@@ -164,12 +176,19 @@ def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, wo
     whole = len(bank.ids(sub.benchmark.split)[: limit or None]) == sub.benchmark.n_scenarios
     skipped = []
     if measured and whole:
-        checks += realism_checks(sub, result.summary["methods"][spec.name])
+        checks += realism_checks(sub, summary["methods"][name])
     elif measured:
         skipped.append(f"realism scores, likelihoods and W1: pooled over the split, compared only by a re-run of all "
                        f"{sub.benchmark.n_scenarios} scenes")  # fmt: skip
     n = max(len(claimed), len(rerun))
     return VerifyReport(Path(), n, n - len(differing), differing, checks, elapsed, skipped=skipped, drifted=drifted)
+
+
+def verify_generator(sub: GeneratorSubmission, bank: Bank, limit: int | None, workers: int) -> VerifyReport:
+    """Re-run a generator submission with the generation benchmark and compare (see the module docstring)."""
+    started = time.perf_counter()
+    table, summary = run_methods(bank, generation_config(sub, limit, workers))
+    return compare_generator(sub, bank, limit, table, summary, time.perf_counter() - started)
 
 
 def _checkout_dirty() -> bool:
