@@ -107,7 +107,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="reproduce an earlier run's audit draw (default: fresh randomness, printed)")  # fmt: skip
     p.add_argument("--full", action="store_true", help="re-run every scene of every policy seed")
     p.add_argument("--workers", type=_positive, default=1, help="processes for the generator re-runs (default 1)")
-    p.add_argument("--write", action="store_true", help="write ROOT/status.json (the board's statuses)")
+    p.add_argument("--write", action="store_true", help="mark agreeing entries verified in their files and write "
+                   "ROOT/status.json (the board's statuses); from a clean checkout")
     p.set_defaults(func=_reverify)
 
     p = actions.add_parser("render", help="rebuild ROOT/README.md and ROOT/index.html from the submissions")
@@ -267,6 +268,7 @@ def _reverify(args: argparse.Namespace) -> int:
         draw_seed,
         reverify,
         status_record,
+        write_records,
         write_status,
     )
 
@@ -290,6 +292,7 @@ def _reverify(args: argparse.Namespace) -> int:
     print(f"reverify: {len(results)} entries, {seeds} seeds re-run, {identical} of {episodes} episodes identical; "
           f"{len(bad)} disagree{': ' + ', '.join(r.name for r in bad) if bad else ''}")  # fmt: skip
     if args.write:
+        print(f"marked {write_records(results)} entries verified in their files")
         print(f"wrote {write_status(args.root, status_record(results, seed, fraction))}")
     return 1 if bad else 0
 

@@ -59,6 +59,8 @@ class EntryResult:
     problems: list[str] = field(default_factory=list)
     time_per_call_s: float | None = None
     """A generator's generation time per call in this re-run (what the board shows)."""
+    sub: Any = None
+    report: VerifyReport | None = None
 
     def line(self) -> str:
         seeds = f"{len(self.seeds_rerun)} of {self.seeds_total} seeds"
@@ -118,10 +120,11 @@ def _validated(path: Path, banks: Sequence[Bank]) -> tuple[Any, Bank | None, Ent
 def _result(path: Path, sub: Any, report: VerifyReport, scenes: int) -> EntryResult:
     outside = [f"{a.name} outside" for a in _outcome_checks(report) if not a.inside]
     timing = next((a.rerun for a in report.aggregates if a.name.startswith(TIMING)), None)
+    report = dataclasses.replace(report, file=path, scenes=scenes, seeds=list(report.seeds or sub.seeds))
     return EntryResult(path, sub.method.name, _status(report, len(sub.seeds)), seeds_rerun=list(report.seeds),
                        seeds_total=len(sub.seeds), scenes=scenes, n_episodes=report.n_episodes,
                        n_identical=report.n_identical, problems=report.differing + outside,
-                       time_per_call_s=timing)  # fmt: skip
+                       time_per_call_s=timing, sub=sub, report=report)  # fmt: skip
 
 
 def _failed(path: Path, sub: Any, err: ScenarioError) -> EntryResult:
@@ -248,6 +251,24 @@ def shown_status(root: Path, name: str, path: Path) -> str:
     if not isinstance(record, dict) or record.get("file_sha256") != _sha256(path):
         return "self-reported"
     return str(record.get("status", "self-reported"))
+
+
+def write_records(results: Sequence[EntryResult]) -> int:
+    """Mark each entry the re-run agreed with `verified` in its own file, with the record of what was re-run
+    (`verify.verification_record`): the file then says what the project checked. Returns how many were written;
+    `status.json` is written after them, so its sha256s are of these files."""
+    from catbench.io import write_atomic
+    from catbench.leaderboard.schema import dump
+    from catbench.leaderboard.verify import verification_record
+
+    written = 0
+    for r in results:
+        if r.report is None or not r.status.startswith(("verified", "partly verified")):
+            continue
+        record = verification_record(r.sub, r.report)
+        write_atomic(r.path, dump(r.sub.model_copy(update={"status": "verified", "verification": record})).encode())
+        written += 1
+    return written
 
 
 def write_status(root: Path, record: dict[str, Any]) -> Path:
