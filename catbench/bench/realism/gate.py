@@ -8,7 +8,8 @@ joined to the logged frames before frame 10 (`logged_context`), and the heading 
 - `lateral`: peak raw speed across the shown heading (m/s): sliding sideways;
 - `reverse`: peak raw speed against the shown heading (m/s): heading inconsistent with the motion;
 - `accel`, `yaw_rate`: peaks of the smoothed |acceleration| and |yaw rate| over frames 10.. (`kinematic_peaks`);
-- `offroad`: the deepest the centre goes beyond a road edge (m; negative: always on the road);
+- `offroad`: the deepest the centre goes beyond a road edge (m; negative: always on the road; -100 without an edge
+  near);
 - `spawn_overlap`: the box overlaps non-ego traffic at frame 11; `wrong_way`: `catbench.bench.realism.flags`.
 The continuous measures' limits are calibrated on the train logs (`catbench.bench.realism.model`).
 """
@@ -28,6 +29,8 @@ GATE = CONTINUOUS + BOOLEAN
 """A track's gate measures, as stored per plan (`catbench.bench.realism.episode`)."""
 
 Gate = Mapping[str, float | bool]
+NO_EDGE = -100.0
+"""`offroad` of a track with no road edge near (finite, so that it is stored as JSON)."""
 
 
 def raw_velocity(context_xy: np.ndarray, future_xy: np.ndarray, dt: float) -> np.ndarray:
@@ -43,9 +46,7 @@ def raw_measures(context_xy: np.ndarray, future_xy: np.ndarray, future_yaw: np.n
     """{"jump", "lateral", "reverse"} [...] of futures [..., F, 2] with their shown headings [..., F]."""
     vel = raw_velocity(context_xy, future_xy, dt)
     f = future_xy.shape[-2]
-    jump = np.linalg.norm(np.diff(vel, axis=-2), axis=-1).max(axis=-1) / dt if vel.shape[-2] > 1 else np.zeros(
-        vel.shape[:-2]
-    )
+    jump = np.linalg.norm(np.diff(vel, axis=-2), axis=-1).max(axis=-1, initial=0.0) / dt
     v = vel[..., -f:, :]
     c, s = np.cos(future_yaw), np.sin(future_yaw)
     along, across = v[..., 0] * c + v[..., 1] * s, -v[..., 0] * s + v[..., 1] * c
@@ -60,9 +61,9 @@ def gate_measures(scenario, agent: int, future_xyyaw: np.ndarray, edge_distance:
     context_xy, context_yaw = logged_context(scenario, agent)
     raw = raw_measures(context_xy, xyyaw[:, :2], xyyaw[:, 2], scenario.dt)
     accel, yaw_rate, _ = kinematic_peaks(context_xy, context_yaw, xyyaw[:, :2], scenario.dt)
-    depth = np.nan_to_num(np.asarray(edge_distance, np.float64), nan=-np.inf).max(initial=-np.inf)
+    depth = np.nan_to_num(np.asarray(edge_distance, np.float64), nan=NO_EDGE).max(initial=NO_EDGE)
     return {**{k: float(v) for k, v in raw.items()}, "accel": float(accel), "yaw_rate": float(yaw_rate),
-            "offroad": float(max(depth, -100.0)), "spawn_overlap": bool(spawn_overlap),
+            "offroad": float(max(depth, NO_EDGE)), "spawn_overlap": bool(spawn_overlap),
             "wrong_way": bool(wrong_way)}  # fmt: skip
 
 
