@@ -69,6 +69,6 @@ def test_board_shows_the_share(entry):
     from catbench.leaderboard.board import generator_frame
     from catbench.leaderboard.schema import GeneratorSubmission
 
-    frame = generator_frame([GeneratorSubmission.model_validate_json(json.dumps(entry))])
+    frame = generator_frame([GeneratorSubmission.model_validate_json(json.dumps(entry))], {})
     share = entry["metrics"]["realistic_share"]
     assert frame["Realistic plans"].iloc[0].startswith(f"{100 * share['share']:.1f}")
