@@ -160,7 +160,7 @@ def _subs(*names: str):
 def test_no_spread_where_every_seed_gave_the_same_figure():
     from catbench.leaderboard.board import policy_frame
 
-    frame = policy_frame(_subs("synthetic-idm", "table2-rule")).set_index("Description")
+    frame = policy_frame(_subs("synthetic-idm", "table2-rule"), {}).set_index("Description")
     same = frame.loc["idm", "Route completion (safety-critical)"]
     assert "±" not in same and same.endswith(" %")
     assert " ± " in frame.loc["TD3 trained by the rule pipeline, 150000 env steps (bench training)",

@@ -216,7 +216,7 @@ def test_the_board_shows_the_realism_columns(entry):
     new = SUBMISSION.validate_json(json.dumps(entry))
     old = SUBMISSION.validate_json(json.dumps({**_without_realism(entry), "method": {**entry["method"],
                                                                                     "name": "test-old"}}))  # fmt: skip
-    frame = generator_frame([new, old]).set_index("Generator")
+    frame = generator_frame([new, old], {}).set_index("Generator")
     realism, idm = new.metrics.realism, new.metrics.realism.agents["idm"]
     row = frame.loc["[test-rule](submissions/generator/test-rule.json)"]
     assert row["Realism score"] == f"{realism.horizon.score:.3f}"
