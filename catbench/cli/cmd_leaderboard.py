@@ -178,9 +178,7 @@ def _submit(args: argparse.Namespace) -> int:
     out = args.out or args.root / "submissions" / track
     banks = resolve_banks(args.bank)
     for sub in subs:
-        if not args.no_rerun:
-            _rerun_before_writing(sub, banks, args.workers)
-        print(f"wrote {_write_checked(sub, out, banks, args.force)}")
+        print(f"wrote {_write_checked(sub, out, banks, args.force, None if args.no_rerun else args.workers)}")
     return 0
 
 
@@ -196,14 +194,15 @@ def _rerun_before_writing(sub, banks, workers: int) -> None:
     with tempfile.TemporaryDirectory(prefix="catbench-submit-") as tmp:
         path = write_submission(sub, Path(tmp))
         result = reverify_entry(path, banks, None, np.random.default_rng(0), workers)
-    print(result.line())
+    print(result.line(), file=sys.stderr)
     if result.status in ("DISAGREES", "INVALID"):
         raise ScenarioError(f"{sub.method.name}: not written: its re-run {result.status.lower()} "
                             f"({'; '.join(result.problems[:3]) or 'no episode'})")  # fmt: skip
 
 
-def _write_checked(sub, folder: Path, banks, force: bool) -> Path:
-    """Write a submission only when it validates and would not replace an entry unasked (`--force`)."""
+def _write_checked(sub, folder: Path, banks, force: bool, rerun_workers: int | None = None) -> Path:
+    """Write a submission only when it validates, would not replace an entry unasked (`--force`) and, unless
+    `rerun_workers` is None, agrees with its re-run in full."""
     from catbench.leaderboard.board import write_submission
     from catbench.leaderboard.checks import capped, check_submission
 
@@ -215,6 +214,8 @@ def _write_checked(sub, folder: Path, banks, force: bool) -> Path:
         raise ScenarioError(f"{path}: not written: {problems[0]}")
     if problems:
         raise ScenarioError(f"{path}: not written, it would not validate:\n" + "\n".join(capped(problems)))
+    if rerun_workers is not None:
+        _rerun_before_writing(sub, banks, rerun_workers)
     return write_submission(sub, folder)
 
 

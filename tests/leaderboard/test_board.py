@@ -145,7 +145,9 @@ def test_sort_keys_understand_units_ranks_counts_and_no_value():
 
 def test_the_page_carries_sort_keys_an_arrow_and_a_sticky_name_column():
     page = (ROOT / "index.html").read_text()
-    assert '<td data-sort="0.0018">1.8 ms</td>' in page  # synthetic-rule's time per call, in seconds
+    seconds = json.loads((ROOT / "submissions" / "generator" / "synthetic-rule.json").read_text())["metrics"][
+        "gen_time_per_call_s"]  # fmt: skip
+    assert f'<td data-sort="{seconds:.4f}">{1000 * seconds:.1f} ms</td>' in page  # its time per call, in seconds
     assert '<td data-sort="">–</td>' in page and 'aria-sort' in page and "\\25B2" in page
     assert '<th class="name" tabindex="0">Generator</th>' in page and "position:sticky" in page
     assert page.index("<table>") < page.index("How to read it</summary>") + 4000  # the first table comes early
@@ -218,7 +220,8 @@ def test_verify_checks_the_time_per_call(banks, tmp_path):
     for e in data["episodes"]:
         e["gen_time_s"] /= 1000
     sub = SUBMISSION.validate_json(json.dumps(data))
-    data["metrics"] = aggregate.generator_metrics(aggregate.frame(sub.episodes), list(sub.metrics.agents))
+    data["metrics"] = aggregate.generator_metrics(aggregate.frame(sub.episodes), list(sub.metrics.agents),
+                                                  data["metrics"].get("realism"))
     path = tmp_path / "synthetic-cat1.json"
     path.write_text(json.dumps(data))
     assert check_file(path, banks)[1] == []

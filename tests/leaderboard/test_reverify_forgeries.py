@@ -92,7 +92,8 @@ def test_forged_generator_rows_outside_the_first_scenes_are_caught(synthetic, tm
     episodes = [dict(e) for e in data["episodes"]]
     last = max(k for k, e in enumerate(episodes) if e["agent"] == "idm" and e["attack_success"])
     episodes[last].update(attack_success=False, adversary_crash=False, first_crash_frame=-1, crashed_with="")
-    metrics = aggregate.generator_metrics(aggregate.frame(episodes), list(data["metrics"]["agents"]))
+    metrics = aggregate.generator_metrics(aggregate.frame(episodes), list(data["metrics"]["agents"]),
+                                          data["metrics"].get("realism"))
     root = _root(tmp_path, {"forged": _self_reported({**data, "episodes": episodes, "metrics": metrics})})
     (result,) = reverify(root, synthetic, None, 0, progress=lambda _: None)
     assert result.status == "DISAGREES" and result.n_identical == result.n_episodes - 1

@@ -64,7 +64,8 @@ def test_episode_rows_must_agree_with_each_other(synthetic, tmp_path):
     sub = SUBMISSION.validate_json(json.dumps(data))  # aggregates recomputed, so only the row check can see it
     from catbench.leaderboard import aggregate
 
-    data["metrics"] = aggregate.generator_metrics(aggregate.frame(sub.episodes), list(sub.metrics.agents))
+    data["metrics"] = aggregate.generator_metrics(aggregate.frame(sub.episodes), list(sub.metrics.agents),
+                                                      data["metrics"].get("realism"))
     problems = _problems(data, tmp_path, synthetic)
     assert problems == [f"$.episodes[{row}].attack_success: True, but first_crash_frame is -1 (success: an ego crash "
                         "at frame >= 11)"]  # fmt: skip
@@ -204,6 +205,7 @@ def test_the_digest_covers_everything_a_reader_sees(field, synthetic, tmp_path):
         from catbench.leaderboard import aggregate
 
         sub = SUBMISSION.validate_json(json.dumps({**data, "status": "self-reported", "verification": None}))
-        data["metrics"] = aggregate.generator_metrics(aggregate.frame(sub.episodes), list(sub.metrics.agents))
+        data["metrics"] = aggregate.generator_metrics(aggregate.frame(sub.episodes), list(sub.metrics.agents),
+                                                      data["metrics"].get("realism"))
     assert [p for p in _problems(data, tmp_path, synthetic) if not p.startswith("$.verification.digest")] == []
     assert any(p.startswith("$.verification.digest: does not match") for p in _problems(data, tmp_path, synthetic))

@@ -36,7 +36,8 @@ def test_train_refuses_an_unusable_device_before_any_work(monkeypatch, tmp_path,
     args = ["train", "--steps", "10", "--out", str(tmp_path / "run"), "--device", "cuda"]
     assert main(args) == 2
     err = capsys.readouterr().err
-    assert "device: cuda requested" in err and "Traceback" not in err and not (tmp_path / "run").exists()
+    assert "device: cuda requested" in err and "Traceback" not in err
+    assert not any((tmp_path / "run").glob("*"))  # --out may be checked writable, nothing is written in it
 
 
 def test_lean_batches_live_on_the_model_device_and_the_run_records_it(synthetic_bank, tmp_path):
