@@ -111,7 +111,8 @@ def test_v2_runs_come_from_one_commit_with_their_rows_and_policies():
     rows, the actor-only policy and actor.json, and no episode both a success and a crash."""
     summary = json.loads((V2 / "summary.json").read_text())
     runs = {p.name: p for p in (V2 / "runs").iterdir() if (p / "done.json").is_file()}
-    assert set(runs) | set(summary["missing_runs"]) == V2_PLAN and not set(runs) & set(summary["missing_runs"])
+    missing = set(summary["missing_runs"])  # a partial sweep's report lists every unfinished run it was asked for
+    assert set(runs) <= V2_PLAN and V2_PLAN - set(runs) <= missing and not set(runs) & missing
     shas = set()
     for name, run in runs.items():
         done = json.loads((run / "done.json").read_text())
