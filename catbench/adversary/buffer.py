@@ -120,6 +120,15 @@ def logged_ego_rollout(scenario: Scenario) -> EgoRollout | None:
     return make_rollout(xyyaw[:length])
 
 
+def latest_or_logged(scenario: Scenario, ego_buffer: EgoRolloutBuffer | None) -> tuple[EgoRollout | None, str]:
+    """(the rollout a one-shot generator attacks, its source): the buffer's latest for the scene ("buffer"), else the
+    logged SDC path ("log"; None where it has no valid future)."""
+    latest = ego_buffer.latest(scenario.scenario_id) if ego_buffer is not None else None
+    if latest is not None:
+        return latest, "buffer"
+    return logged_ego_rollout(scenario), "log"
+
+
 class EgoRolloutBuffer:
     """Per scenario id, a deque of the last `maxlen` ego rollouts."""
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from catbench.adversary.buffer import EgoRolloutBuffer, logged_ego_rollout
+from catbench.adversary.buffer import EgoRolloutBuffer, latest_or_logged
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.kinematics import track_kinematics
@@ -89,10 +89,7 @@ class RuleGenerator:
     def generate(
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
     ) -> AdversarialPlan:
-        latest = ego_buffer.latest(scenario.scenario_id) if ego_buffer is not None else None
-        source = "buffer"
-        if latest is None:
-            latest, source = logged_ego_rollout(scenario), "log"
+        latest, source = latest_or_logged(scenario, ego_buffer)
         if latest is None:
             raise ScenarioError(f"{scenario.scenario_id}: the logged ego path has under 1 s of valid future")
         xy = latest.xyyaw[:, :2].astype(np.float64)

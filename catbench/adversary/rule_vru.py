@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from catbench.adversary.buffer import EgoRollout, EgoRolloutBuffer, EgoRollouts, logged_ego_rollout
+from catbench.adversary.buffer import EgoRollout, EgoRolloutBuffer, EgoRollouts, latest_or_logged
 from catbench.adversary.cat_vru import reachable_vrus
 from catbench.adversary.envelope import VRU_TYPE_NAMES, feasible_mask
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
@@ -71,10 +71,7 @@ class RuleVRUGenerator:
     def generate(
         self, scenario: Scenario, ego_buffer: EgoRolloutBuffer | None, rng: np.random.Generator
     ) -> AdversarialPlan:
-        latest = ego_buffer.latest(scenario.scenario_id) if ego_buffer is not None else None
-        source = "buffer"
-        if latest is None:
-            latest, source = logged_ego_rollout(scenario), "log"
+        latest, source = latest_or_logged(scenario, ego_buffer)
         if latest is None or latest.length < MIN_MEET:
             raise ScenarioError(f"{scenario.scenario_id}: the ego rollout has under {MIN_MEET} valid frames")
         one = EgoRollouts(latest.xyyaw[None], latest.valid[None], np.array([np.nan]))
