@@ -9,6 +9,7 @@ of the temporary it was written to: a results folder stays readable by whoever m
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import subprocess
@@ -84,6 +85,11 @@ def _git(*args: str) -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip()
+
+
+def file_sha256(path: str | Path) -> str:
+    """The sha256 of a file's bytes: what names a policy, weight or entry file in records."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def git_sha(mark_dirty: bool = False) -> str | None:

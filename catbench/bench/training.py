@@ -254,13 +254,8 @@ def final_evaluation(bank: Bank, config: SweepConfig, seed: int, run_dir: Path) 
 def export_run_actor(run_dir: Path) -> None:
     """`actor.zip` (the policy's actor alone, `leaderboard export-actor`: what `eval` and `verify` load, small enough
     to commit) and `actor.json` (its sha256 and the evaluated policy's) beside a finished run's record."""
-    import hashlib
-
     from catbench.agents.rl import export_actor
-    from catbench.io import write_atomic
-
-    def file_sha256(path: Path) -> str:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+    from catbench.io import file_sha256, write_atomic
 
     policy, actor = run_dir / "policy.zip", run_dir / "actor.zip"
     if (run_dir / "actor.json").is_file() or not policy.is_file():

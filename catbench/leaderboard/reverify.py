@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from catbench.io import file_sha256
 from catbench.leaderboard.checks import check_submission, parse
 from catbench.leaderboard.common import VerifyReport, utc_now
 from catbench.leaderboard.schema import GeneratorSubmission
@@ -227,18 +228,12 @@ def status_record(results: Sequence[EntryResult], seed: int, fraction: float | N
         "git_sha": git_sha(),
         "date_utc": utc_now(),
         "audit": {"seed": seed, "fraction": fraction},
-        "entries": {r.name: {"file": r.path.name, "file_sha256": _sha256(r.path), "status": r.status,
+        "entries": {r.name: {"file": r.path.name, "file_sha256": file_sha256(r.path), "status": r.status,
                              "seeds_rerun": r.seeds_rerun,
                              "seeds_total": r.seeds_total, "scenes": r.scenes, "n_episodes": r.n_episodes,
                              "n_identical": r.n_identical, "time_per_call_s": r.time_per_call_s}
                     for r in results},  # fmt: skip
     }
-
-
-def _sha256(path: Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def shown_status(root: Path, name: str, path: Path) -> str:
@@ -248,7 +243,7 @@ def shown_status(root: Path, name: str, path: Path) -> str:
         record = json.loads((root / STATUS_FILE).read_text(encoding="utf-8"))["entries"][name]
     except (OSError, ValueError, KeyError, TypeError):
         return "self-reported"
-    if not isinstance(record, dict) or record.get("file_sha256") != _sha256(path):
+    if not isinstance(record, dict) or record.get("file_sha256") != file_sha256(path):
         return "self-reported"
     return str(record.get("status", "self-reported"))
 

@@ -11,10 +11,10 @@ entry's seeds and scenes, and name a commit this repository has.
 
 from __future__ import annotations
 
-import hashlib
 import subprocess
 from pathlib import Path
 
+from catbench.io import file_sha256
 from catbench.leaderboard.common import Problem
 from catbench.leaderboard.digest import Submission, pinned_weights, record_digest
 from catbench.leaderboard.schema import POLICY_FILES, PolicySubmission
@@ -22,10 +22,6 @@ from catbench.scenario.types import ScenarioError
 
 REPO = Path(__file__).resolve().parents[2]
 """The repository root: entry paths are relative to it."""
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def repo_path(text: str, where: str) -> Path:

@@ -32,6 +32,7 @@ import numpy as np
 from catbench.adversary.cat import CATGenerator
 from catbench.adversary.seeds import seed_sequence
 from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.io import file_sha256
 from catbench.registry import Entry, Registry
 from catbench.scenario.bank import Bank
 from catbench.scenario.traffic import AgentFuture, TrafficOverride
@@ -218,10 +219,6 @@ def _closed_loop_provider(context: PipelineContext) -> TrafficProvider:
 
 
 # ---------------------------------------------------------------------- open loop: plans computed once, cached
-def _file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def open_loop_cache_path(bank: Bank, prior_sha256: str, options: Mapping[str, Any]) -> Path:
     """Where the open-loop plans of `bank`'s train split live: keyed by the bank, the prior weights and the
     generator options, so a change of any of them computes them anew."""
@@ -309,7 +306,7 @@ def _open_loop_provider(context: PipelineContext) -> TrafficProvider:
 
     generator = get_generator("open_loop")
     options = dataclasses.asdict(generator.config)
-    plans = open_loop_plans(context.bank, generator, _file_sha256(default_weights_path()), options)
+    plans = open_loop_plans(context.bank, generator, file_sha256(default_weights_path()), options)
 
     def attack(scenario: Scenario, rng: np.random.Generator) -> TrafficOverride | None:
         return plans.get(scenario.scenario_id)
