@@ -16,9 +16,6 @@ from catbench.cli.cmd_bench import target_modules
 
 HEAVY = ("torch", "mujoco")
 
-IMPORTS_THE_ENV = {"bench training --help"}
-"""Its parser's defaults come from `catbench.bench.training`, which imports the evaluation and so the env."""
-
 PROBE = """
 import sys
 from catbench.cli import main
@@ -30,7 +27,7 @@ print("imported:" + ",".join(m for m in {modules!r} if m in sys.modules))
 """
 
 
-@pytest.mark.parametrize("argv", [line for line in help_command_lines() if " ".join(line) not in IMPORTS_THE_ENV],
+@pytest.mark.parametrize("argv", list(help_command_lines()),
                          ids=" ".join)  # fmt: skip
 def test_help_imports_neither_torch_nor_mujoco(argv):
     done = subprocess.run([sys.executable, "-c", PROBE.format(argv=argv, modules=HEAVY)], capture_output=True,
