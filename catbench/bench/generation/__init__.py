@@ -11,8 +11,8 @@ For every scene of a split, every agent and every method:
    with a static object (cone, barrier) is `crash_object` (episodes.csv column, `crash_object_rate` per agent in the
    summary): neither a success nor the episode's end.
 Generation time is the wall time of one `generate` call, measured once, by `catbench.bench.protocol` (prior
-inference included; generators cache nothing across calls); it is meaningful with `workers=1` only, where no other
-worker shares the CPU.
+inference included; CAT memoises a scene's candidates, so its first round pays for them and later rounds reuse them);
+it is meaningful with `workers=1` only, where no other worker shares the CPU.
 
 Determinism: every random draw comes from `numpy.random.SeedSequence(seed, spawn_key=(scene, agent, method,
 round))` with CRC-32 keys of the names (`catbench.bench.protocol`, which also runs the rounds), so a result does not
