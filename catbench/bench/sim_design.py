@@ -22,8 +22,9 @@ import numpy as np
 from catbench.bench.sim_speed import measure_sim_speed
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import Scenario
-from catbench.sim.compiler import GROUP_AGENT, PARK_Z, SceneCache
+from catbench.sim.compiler import GROUP_AGENT, PARK_Z
 from catbench.sim.route import logged_ego_poses
+from catbench.sim.scene_cache import SceneCache
 from catbench.sim.simulation import SimConfig, Simulation
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from catbench.env.drive import CATDriveEnv
 from catbench.scenario.bank import Bank
-from catbench.sim.compiler import SceneCache
+from catbench.sim.scene_cache import SceneCache
 from catbench.sim.simulation import Simulation
 
 TARGET_ENV_STEPS_PER_S = 10_000

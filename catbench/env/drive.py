@@ -18,8 +18,8 @@ from catbench.scenario.bank import Bank
 from catbench.scenario.default import resolve_bank
 from catbench.scenario.traffic import TrafficOverride
 from catbench.scenario.types import Scenario, ScenarioError
-from catbench.sim.compiler import SceneCache
 from catbench.sim.route import ARRIVAL_COMPLETION
+from catbench.sim.scene_cache import SceneCache
 from catbench.sim.simulation import EGO_CONTROLS, SimConfig, Simulation
 
 TrafficProvider = Callable[[Scenario, np.random.Generator], "TrafficOverride | None"]

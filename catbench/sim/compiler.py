@@ -38,11 +38,8 @@ penetrates are dropped; the rest of the edge stays. Counted in `stats["curb_piec
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
-import weakref
-from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import mujoco
@@ -58,12 +55,11 @@ from catbench.geometry import (
 )
 from catbench.scenario.types import ROAD_EDGE_TYPES, MapFeatureType, Scenario
 from catbench.sim.route import Route, logged_ego_poses
-from catbench.sim.store import SceneStore, default_store, store_key
+from catbench.sim.visuals import WHITE_LINES, YELLOW_LINES, add_road_paint
 
 GROUP_CURB = 0
 GROUP_AGENT = 1
-GROUP_VISUAL = 2
-GROUP_EGO = 3
+GROUP_EGO = 3  # group 2 is the road's paint (`catbench.sim.visuals.GROUP_VISUAL`)
 GROUP_SLOT = 4
 """The agents and egos of the slots before the last (substeps that the renderer does not draw)."""
 
@@ -82,21 +78,6 @@ CULL_SPACING = 2.0
 """Spacing (m) of the route and curb samples used by the reach test; 2 x spacing is added as slack."""
 
 EGO_VARIANTS = ("free", "mocap_pairs")
-
-_WHITE_LINES = {
-    MapFeatureType.ROAD_LINE_BROKEN_SINGLE_WHITE,
-    MapFeatureType.ROAD_LINE_SOLID_SINGLE_WHITE,
-    MapFeatureType.ROAD_LINE_SOLID_DOUBLE_WHITE,
-    MapFeatureType.ROAD_LINE_UNKNOWN,
-}
-_YELLOW_LINES = {
-    MapFeatureType.ROAD_LINE_BROKEN_SINGLE_YELLOW,
-    MapFeatureType.ROAD_LINE_BROKEN_DOUBLE_YELLOW,
-    MapFeatureType.ROAD_LINE_SOLID_SINGLE_YELLOW,
-    MapFeatureType.ROAD_LINE_SOLID_DOUBLE_YELLOW,
-    MapFeatureType.ROAD_LINE_PASSING_DOUBLE_YELLOW,
-}
-
 
 @dataclass(frozen=True)
 class CompilerConfig:
@@ -230,78 +211,23 @@ def reachable_mask(
     return hit
 
 
-def _quad_mesh(spec: mujoco.MjSpec, name: str, segments: np.ndarray, width: float, z: float) -> bool:
-    """A flat mesh of one quad per segment; False (nothing added) when there are none."""
-    seg = segments.astype(np.float64)
-    d = seg[:, 1] - seg[:, 0]
-    length = np.linalg.norm(d, axis=1)
-    seg, d, length = seg[length > 1e-6], d[length > 1e-6], length[length > 1e-6]
-    if len(seg) == 0:
-        return False
-    n = np.stack([-d[:, 1], d[:, 0]], axis=1) / length[:, None] * (0.5 * width)
-    quad = np.stack([seg[:, 0] - n, seg[:, 1] - n, seg[:, 1] + n, seg[:, 0] + n], axis=1)
-    return _add_mesh(spec, name, quad, np.array([[0, 1, 2], [0, 2, 3]]), z)
-
-
-def _polygon_mesh(spec: mujoco.MjSpec, name: str, polygons: list[np.ndarray], z: float) -> bool:
-    verts, faces, base = [], [], 0
-    for poly in polygons:
-        if len(poly) < 3:
-            continue
-        k = len(poly)
-        verts.append(poly.astype(np.float64))
-        faces.append(base + np.stack([np.zeros(k - 2, int), np.arange(1, k - 1), np.arange(2, k)], axis=1))
-        base += k
-    if not verts:
-        return False
-    xy = np.concatenate(verts)
-    vert = np.concatenate([xy, np.full((len(xy), 1), z)], axis=1)
-    mesh = spec.add_mesh(name=name, uservert=vert.ravel().tolist(), userface=np.concatenate(faces).ravel().tolist())
-    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-    return True
-
-
-def _add_mesh(spec: mujoco.MjSpec, name: str, quads: np.ndarray, quad_faces: np.ndarray, z: float) -> bool:
-    n = len(quads)
-    vert = np.concatenate([quads.reshape(-1, 2), np.full((n * 4, 1), z)], axis=1)
-    faces = (np.arange(n)[:, None, None] * 4 + quad_faces[None]).reshape(-1)
-    mesh = spec.add_mesh(name=name, uservert=vert.ravel().tolist(), userface=faces.tolist())
-    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-    return True
-
-
 def _near(segments: np.ndarray, route_pts: np.ndarray, radius: float) -> np.ndarray:
     return segments[_segment_distances(segments, route_pts, radius) <= radius]
 
 
 def _add_visuals(spec: mujoco.MjSpec, scenario: Scenario, route_pts: np.ndarray, config: CompilerConfig) -> None:
-    world = spec.worldbody
-    world.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], contype=0, conaffinity=0, group=GROUP_VISUAL,
-        rgba=[0.25, 0.25, 0.27, 1],
-    )  # fmt: skip
-    world.add_light(pos=[0, 0, 200], dir=[0, 0, -1], castshadow=False)
-    radius = config.visual_radius
-    for name, types, rgba in (
-        ("lines_white", _WHITE_LINES, [0.9, 0.9, 0.9, 1]),
-        ("lines_yellow", _YELLOW_LINES, [0.95, 0.8, 0.1, 1]),
-    ):
-        segments = _near(scenario.road_map.segments(types, config.edge_tolerance), route_pts, radius)
-        if _quad_mesh(spec, name, segments, config.line_width, 0.01):
-            world.add_geom(
-                type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, contype=0, conaffinity=0, group=GROUP_VISUAL,
-                rgba=rgba,
-            )  # fmt: skip
+    """The painted lines and crosswalks within `visual_radius` of the route (`catbench.sim.visuals`)."""
+    radius, road_map = config.visual_radius, scenario.road_map
+    white, yellow = (
+        _near(road_map.segments(types, config.edge_tolerance), route_pts, radius)
+        for types in (WHITE_LINES, YELLOW_LINES)
+    )
     crosswalks = [
         p
-        for p in scenario.road_map.polylines([MapFeatureType.CROSSWALK])
+        for p in road_map.polylines([MapFeatureType.CROSSWALK])
         if min_distance_to_points(p, route_pts, radius).min() <= radius
     ]
-    if _polygon_mesh(spec, "crosswalks", crosswalks, 0.005):
-        world.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_MESH, meshname="crosswalks", contype=0, conaffinity=0, group=GROUP_VISUAL,
-            rgba=[0.6, 0.6, 0.6, 1],
-        )  # fmt: skip
+    add_road_paint(spec, white, yellow, crosswalks, config.line_width)
 
 
 def drop_logged_crossings(
@@ -511,100 +437,3 @@ def scene_from_model(
         geom_slot=geom_slot,
         stats=stats,
     )
-
-
-_CONTENT_HASH: weakref.WeakKeyDictionary[Scenario, str] = weakref.WeakKeyDictionary()
-
-
-def content_hash(scenario: Scenario) -> str:
-    """sha256 of the scenario's arrays (map, tracks, sizes, types, SDC): the cache's content key, so that two
-    different scenes under one id never share a model. Memoised per scenario object."""
-    cached = _CONTENT_HASH.get(scenario)
-    if cached is not None:
-        return cached
-    h = hashlib.sha256()
-    road_map = scenario.road_map
-    for arr in (
-        road_map.points, road_map.feature_start, road_map.feature_type, scenario.length, scenario.width,
-        scenario.height, scenario.agent_type, scenario.x, scenario.y, scenario.yaw, scenario.valid,
-        np.array([scenario.sdc, scenario.adversary]),
-    ):  # fmt: skip
-        a = np.ascontiguousarray(arr)
-        h.update(str((a.dtype.str, a.shape)).encode())
-        h.update(a.tobytes())
-    digest = h.hexdigest()
-    _CONTENT_HASH[scenario] = digest
-    return digest
-
-
-class SceneCache:
-    """LRU cache of compiled scenes keyed by scenario id, content hash, route and compiler configs, reach and the
-    set of agents in the model, optionally in front of a `SceneStore` on disk ("default": the one in the catbench
-    cache), which serves the scenes other processes compiled. `DEFAULT_CACHE` has the default store; a cache made
-    without one compiles every scene it has not seen.
-
-    Compiled models are immutable in use, so one cache can serve every env in a process.
-    """
-
-    def __init__(self, maxsize: int = 512, store: SceneStore | str | None = None):
-        self.maxsize = maxsize
-        self.store = store
-        self._items: OrderedDict[tuple, CompiledScene] = OrderedDict()
-        self.hits = 0
-        self.misses = 0
-        self.store_hits = 0
-
-    def __len__(self) -> int:
-        return len(self._items)
-
-    def get(
-        self,
-        scenario: Scenario,
-        route: Route,
-        reach: float,
-        agents: np.ndarray,
-        config: CompilerConfig,
-        substeps: int,
-        timestep: float,
-    ) -> CompiledScene:
-        key = (
-            scenario.scenario_id, content_hash(scenario), route.config, config, round(reach, 6), substeps, timestep,
-            tuple(int(a) for a in agents),
-        )  # fmt: skip
-        scene = self._items.get(key)
-        if scene is not None:
-            self.hits += 1
-            self._items.move_to_end(key)
-            return scene
-        self.misses += 1
-        scene = self._stored(key, agents, config, reach, substeps)
-        if scene is None:
-            scene = compile_scene(scenario, route, reach, agents, config, substeps, timestep, key)
-            scene.stats["stored"] = 0.0
-            if self.store is not None:
-                self._store().save(store_key(key[1:]), scene.model, scene.curb_segments, scene.stats)
-        self._items[key] = scene
-        while len(self._items) > self.maxsize:
-            self._items.popitem(last=False)
-        return scene
-
-    def _store(self) -> SceneStore:
-        # The default store is looked up at each use, so that it follows $CATBENCH_CACHE.
-        return default_store() if self.store == "default" else self.store
-
-    def _stored(
-        self, key: tuple, agents: np.ndarray, config: CompilerConfig, reach: float, substeps: int
-    ) -> CompiledScene | None:
-        if self.store is None:
-            return None
-        hit = self._store().load(store_key(key[1:]))
-        if hit is None:
-            return None
-        self.store_hits += 1
-        model, curbs, stats = hit
-        slots = substeps if config.batch_substeps else 1
-        return scene_from_model(model, key, agents, curbs, reach, config, slots, {**stats, "stored": 1.0})
-
-
-DEFAULT_CACHE = SceneCache(store="default")
-"""The process-wide cache every env uses unless given its own (with the scene store of the catbench cache)."""

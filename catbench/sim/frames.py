@@ -24,9 +24,10 @@ import numpy as np
 
 from catbench.scenario.types import AgentType, Scenario
 from catbench.sim.colors import CRASH, EGO, OPPONENT, OUTSIDE, VEHICLE, VRU
-from catbench.sim.compiler import GEOM_EGO, GROUP_AGENT, GROUP_CURB, GROUP_EGO, GROUP_VISUAL, CompiledScene
+from catbench.sim.compiler import GEOM_EGO, GROUP_AGENT, GROUP_CURB, GROUP_EGO, CompiledScene
 from catbench.sim.gl_backend import RenderBackendError, active, is_software
 from catbench.sim.simulation import Simulation
+from catbench.sim.visuals import GROUP_VISUAL
 
 CAMERAS = ("topdown", "chase", "overview")
 FOVY = 45.0

@@ -33,20 +33,11 @@ import numpy as np
 from catbench.constants import DT
 from catbench.scenario.traffic import AgentTracks
 from catbench.scenario.types import AgentType, Scenario, ScenarioError, wrap_angle
-from catbench.sim.compiler import (
-    DEFAULT_CACHE,
-    GEOM_CURB,
-    GEOM_EGO,
-    PARK_Z,
-    CompiledScene,
-    CompilerConfig,
-    SceneCache,
-    content_hash,
-    reachable_mask,
-)
+from catbench.sim.compiler import GEOM_CURB, GEOM_EGO, PARK_Z, CompiledScene, CompilerConfig, reachable_mask
 from catbench.sim.dynamics import BicycleConfig, BicycleState, advance_substeps, command
 from catbench.sim.lidar import EdgeSensor, Lidar, LidarFrames
 from catbench.sim.route import Projection, Route, RouteConfig, build_route, logged_ego_poses
+from catbench.sim.scene_cache import DEFAULT_CACHE, SceneCache, content_hash
 
 EGO_CONTROLS = ("policy", "replay")
 

@@ -33,7 +33,13 @@ from catbench.io import write_atomic
 FORMAT = 1
 """The entry layout; bump it when an entry's contents change."""
 
-_SOURCES = ("catbench/sim/compiler.py", "catbench/sim/route.py", "catbench/geometry.py", "catbench/scenario/types.py")
+_SOURCES = (
+    "catbench/sim/compiler.py",
+    "catbench/sim/visuals.py",
+    "catbench/sim/route.py",
+    "catbench/geometry.py",
+    "catbench/scenario/types.py",
+)
 """The modules whose code decides a compiled scene (read for the key's code digest)."""
 
 

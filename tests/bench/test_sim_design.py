@@ -13,7 +13,7 @@ def test_numpy_lidar_agrees_with_mj_multiray_on_a_synthetic_scene(synthetic_bank
 
 
 def test_contact_variants_time_the_scene_the_simulator_compiles(synthetic_bank):
-    from catbench.sim.compiler import SceneCache
+    from catbench.sim.scene_cache import SceneCache
     from catbench.sim.simulation import Simulation
 
     scenario = synthetic_bank.load(synthetic_bank.ids("test")[0])

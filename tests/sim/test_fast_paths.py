@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from catbench.scenario.types import AgentType
-from catbench.sim.compiler import GEOM_EGO, GEOM_OTHER, GROUP_SLOT, CompilerConfig, SceneCache
+from catbench.sim.compiler import GEOM_EGO, GEOM_OTHER, GROUP_SLOT, CompilerConfig
 from catbench.sim.dynamics import BicycleConfig, advance, advance_substeps
 from catbench.sim.lidar import EdgeSensor, Lidar
+from catbench.sim.scene_cache import SceneCache
 from catbench.sim.simulation import SimConfig, Simulation
 from catbench.testing import constant_track, handmade_scenario
 

@@ -7,7 +7,8 @@ import pytest
 
 from catbench.geometry import boxes_overlap, make_boxes
 from catbench.scenario.types import AgentType
-from catbench.sim.compiler import CompilerConfig, SceneCache
+from catbench.sim.compiler import CompilerConfig
+from catbench.sim.scene_cache import SceneCache
 from catbench.sim.simulation import AgentTracks, SimConfig, Simulation, interpolate_tracks
 from catbench.testing import constant_track, handmade_scenario
 

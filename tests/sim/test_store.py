@@ -7,7 +7,8 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from catbench.sim.compiler import CompilerConfig, SceneCache
+from catbench.sim.compiler import CompilerConfig
+from catbench.sim.scene_cache import SceneCache
 from catbench.sim.simulation import SimConfig, Simulation
 from catbench.sim.store import SceneStore, store_key
 from catbench.testing import constant_track, handmade_scenario
