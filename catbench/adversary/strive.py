@@ -55,7 +55,7 @@ from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.adversary.plausibility import crosses_edges
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.geometry import polylines_to_segments
-from catbench.kinematics import last_moving_index
+from catbench.kinematics import held_heading
 from catbench.prior.cvae import AgentContext, CVAEModel, load_default_cvae
 from catbench.scenario.types import LANE_TYPES, ROAD_EDGE_TYPES, Scenario
 
@@ -211,12 +211,12 @@ def nearest(dist: torch.Tensor, k: int) -> torch.Tensor:
     return torch.topk(dist.detach(), min(k, dist.shape[-1]), dim=-1, largest=False).indices
 
 
-def held_heading(vel: torch.Tensor, heading0: float) -> torch.Tensor:
-    """[R, T] headings of velocities [R, T, 2] (scene frame), held below SLOW_SPEED from `heading0`; no gradient."""
+def velocity_headings(vel: torch.Tensor, heading0: float) -> torch.Tensor:
+    """[R, T] float32 headings of velocities [R, T, 2] (scene frame) by `catbench.kinematics.held_heading`'s rule
+    (held below SLOW_SPEED, `heading0` before any motion); no gradient flows through them."""
     vel = vel.detach()
-    last = torch.from_numpy(last_moving_index(vel.norm(dim=-1).numpy()))  # the rule of `catbench.kinematics`
-    ang = torch.atan2(vel[..., 1], vel[..., 0]).gather(1, last.clamp(min=0))
-    return torch.where(last >= 0, ang, torch.tensor(heading0, dtype=ang.dtype))
+    ang = torch.atan2(vel[..., 1], vel[..., 0]).numpy()
+    return torch.from_numpy(held_heading(ang, vel.norm(dim=-1).numpy(), heading0)).to(torch.float32)
 
 
 def disc_centres(xy: torch.Tensor, heading: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
@@ -314,7 +314,7 @@ class StriveObjective:
         zero = torch.zeros(r)
         attack = soft_min_distance(pos, self.ego_xy, self.ego_valid, cfg.temperature)
         prior = 0.5 * (eps * eps).sum(-1)
-        discs = disc_centres(pos, held_heading(vel, self.heading0), self.length)  # [R, T, 3, 2]
+        discs = disc_centres(pos, velocity_headings(vel, self.heading0), self.length)  # [R, T, 3, 2]
         radius = disc_radius(self.length, self.width)
         agents = zero
         if self._agent_idx is not None:

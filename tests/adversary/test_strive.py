@@ -14,8 +14,8 @@ from catbench.adversary.strive import (
     StriveObjective,
     disc_centres,
     disc_radius,
-    held_heading,
     segment_distance,
+    velocity_headings,
 )
 from catbench.prior.cvae import CVAEConfig, CVAEModel, TrajectoryCVAE, load_default_cvae
 
@@ -80,9 +80,9 @@ def test_discs_cover_the_box_exactly():
 
 def test_heading_is_held_at_walking_pace():
     vel = torch.tensor([[[1.0, 1.0], [0.2, -0.1], [0.0, 0.0], [0.0, 3.0]]])
-    h = held_heading(vel, heading0=0.3)
+    h = velocity_headings(vel, heading0=0.3)
     torch.testing.assert_close(h[0], torch.tensor([np.pi / 4, np.pi / 4, np.pi / 4, np.pi / 2]))
-    assert held_heading(torch.zeros(1, 2, 2), heading0=0.3)[0].tolist() == pytest.approx([0.3, 0.3])
+    assert velocity_headings(torch.zeros(1, 2, 2), heading0=0.3)[0].tolist() == pytest.approx([0.3, 0.3])
 
 
 def test_penalties_see_other_agents_and_road_edges(scene, tiny_cvae_config):
