@@ -38,7 +38,7 @@ from __future__ import annotations
 import functools
 import weakref
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -109,8 +109,9 @@ class CandidateJudge(Protocol):
     def unrealistic(self, scenario: Scenario, agent: int, cand_xyyaw: np.ndarray) -> np.ndarray: ...
 
 
-def default_config() -> dict[str, Any]:
-    return asdict(CATConfig())
+def default_config() -> CATConfig:
+    """The published configuration (MuJoCo-Playground style: change it with `dataclasses.replace`)."""
+    return CATConfig()
 
 
 def ego_weights(log_likelihood: np.ndarray, weighting: str = "uniform") -> np.ndarray:

@@ -10,7 +10,7 @@ CAT's (`catbench.adversary.candidates.select_candidate`), and the candidates are
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -44,8 +44,9 @@ class M2IConfig(PriorCandidateOptions):
     ego_modes: int = 6
 
 
-def default_config() -> dict[str, Any]:
-    return asdict(M2IConfig())
+def default_config() -> M2IConfig:
+    """The published configuration (MuJoCo-Playground style: change it with `dataclasses.replace`)."""
+    return M2IConfig()
 
 
 class M2IGenerator:

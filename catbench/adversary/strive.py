@@ -41,7 +41,7 @@ latest rollout, or the logged SDC path when the buffer has none for the scene. S
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -151,8 +151,9 @@ class StriveConfig(SelectionOptions):
         return self
 
 
-def default_config() -> dict[str, Any]:
-    return asdict(StriveConfig())
+def default_config() -> StriveConfig:
+    """The published configuration (MuJoCo-Playground style: change it with `dataclasses.replace`)."""
+    return StriveConfig()
 
 
 def _simplified_segments(scenario: Scenario, types: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
