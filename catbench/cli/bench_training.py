@@ -11,13 +11,13 @@ from catbench.scenario.types import ScenarioError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from catbench.bench.training import DEFAULT_PIPELINES, PROTOCOLS
+    from catbench.bench.table2.config import DEFAULT_PIPELINES, PROTOCOLS
 
     parser = subparsers.add_parser(
         "training",
         help="the Table-2 sweep: train each pipeline x seed, evaluate every K steps in both settings (resumable)",
         description="Trains every (pipeline, seed) on the train split and evaluates each run every --eval-every "
-        "steps and at the end on the test split, with logged and with CAT traffic (catbench.bench.training). "
+        "steps and at the end on the test split, with logged and with CAT traffic (catbench.bench.table2). "
         "Rerunning into the same --out resumes unfinished runs; finished runs are never redone. Presets: "
         + "; ".join(f"{k}: {v['steps']} steps, eval every {v['eval_every']}"
                    + (f" (every {v['dense_every']} after {v['dense_from']})" if "dense_every" in v else "")
@@ -66,15 +66,9 @@ def parse_list(text: str, name: str, cast=str) -> tuple:
 
 def run(args: argparse.Namespace) -> int:
     from catbench.bench.provenance import provenance
-    from catbench.bench.training import (
-        LAST_EVALS,
-        PROGRESS_LOG,
-        PROTOCOLS,
-        SweepConfig,
-        report_sweep,
-        run_sweep,
-        table_markdown,
-    )
+    from catbench.bench.table2.config import LAST_EVALS, PROGRESS_LOG, PROTOCOLS, SweepConfig
+    from catbench.bench.table2.report import table_markdown
+    from catbench.bench.table2.sweep import report_sweep, run_sweep
     from catbench.scenario.default import resolve_bank
 
     preset = PROTOCOLS[args.protocol]

@@ -181,7 +181,7 @@ def _realism_cells(m: GeneratorMetrics) -> dict[str, str]:
 
 def _paper_table1(s: GeneratorSubmission) -> str:
     """The paper's Table-1 attack success of the same method, for an entry on the paper's WOMD scenes."""
-    from catbench.bench.table import PAPER_TABLE1
+    from catbench.bench.generation.table import PAPER_TABLE1
 
     ref = PAPER_TABLE1.get(str(s.method.parameters.get("method")))
     if ref is None or s.benchmark.bank_sha256 != WOMD_BANK_SHA256:
@@ -192,7 +192,7 @@ def _paper_table1(s: GeneratorSubmission) -> str:
 def _paper_table2(s: PolicySubmission) -> str:
     """The paper's Table-2 (route completion, crash rate) of the same training pipeline, for an entry on the
     paper's WOMD scenes ("table2-<pipeline>")."""
-    from catbench.bench.training import PAPER_TABLE2
+    from catbench.bench.table2.config import PAPER_TABLE2
 
     ref = PAPER_TABLE2.get(s.method.name.removeprefix("table2-"))
     if ref is None or s.benchmark.bank_sha256 != WOMD_BANK_SHA256:

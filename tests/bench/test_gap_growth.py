@@ -6,7 +6,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-import catbench.bench.table2 as table2
+import catbench.bench.table2.analysis as table2
 
 
 def _rows(crash_by_step: dict[int, list[int]]) -> pd.DataFrame:

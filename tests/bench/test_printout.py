@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 
-from catbench.bench.table import WOMD_TEST_SCENES, realism_table, render_table, small_sample_note
+from catbench.bench.generation.table import WOMD_TEST_SCENES, realism_table, render_table, small_sample_note
 from catbench.cli import main
 from catbench.cli.cmd_rollout import format_summary
 

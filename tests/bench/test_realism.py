@@ -208,7 +208,7 @@ def test_head_on_and_side_contacts():
 
 def test_realism_table_and_plot(tmp_path):
     from catbench.bench.generation.plots import plot_realism
-    from catbench.bench.table import realism_table
+    from catbench.bench.generation.table import realism_table
 
     figures = {"score": 0.5, "w1": {"speed": 1.0, "accel": 2.0, "yaw_rate": 0.1},
                "rates": {"collision_other": 0.25, "wrong_way": 0.0, "red_light": None}}  # fmt: skip

@@ -12,8 +12,8 @@ import pytest
 from catbench.bench.episodes import load_episodes
 from catbench.bench.evaluate import summarize
 from catbench.bench.generation import nan_to_none
-from catbench.bench.table2 import eval_episodes_path
-from catbench.bench.training import LAST_EVALS, METRICS
+from catbench.bench.table2.analysis import eval_episodes_path
+from catbench.bench.table2.config import LAST_EVALS, METRICS
 
 RESULTS = Path(__file__).resolve().parents[2] / "leaderboard" / "results"
 TABLES = [RESULTS / t for t in ("table2", "table2_long", "table2_release", "table2_v2")

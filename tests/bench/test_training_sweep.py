@@ -9,7 +9,8 @@ import shutil
 
 import pytest
 
-from catbench.bench.training import SweepConfig, run_sweep
+from catbench.bench.table2.config import SweepConfig
+from catbench.bench.table2.sweep import run_sweep
 from catbench.cli import main
 
 TINY = dict(pipelines=("replay", "rule"), seeds=(0,), steps=120, eval_every=60, eval_limit=1, workers=1)
@@ -198,7 +199,7 @@ def test_every_evaluation_keeps_its_episodes_and_they_recompute_its_summary(loca
     from catbench.bench.episodes import load_episodes
     from catbench.bench.evaluate import summarize
     from catbench.bench.generation import nan_to_none
-    from catbench.bench.table2 import eval_episodes_path
+    from catbench.bench.table2.analysis import eval_episodes_path
 
     out, summary = local_sweep
     for name in ("replay-s0", "rule-s0"):
@@ -246,7 +247,7 @@ def test_baseline_must_be_a_finished_sweep_of_the_same_settings_but_the_loop(loc
 
 
 def test_cpu_v2_evaluates_every_10k_then_every_5k_and_reads_the_last_five():
-    from catbench.bench.training import PROTOCOLS
+    from catbench.bench.table2.config import PROTOCOLS
 
     preset = PROTOCOLS["cpu-v2"]
     config = SweepConfig(steps=preset["steps"], eval_every=preset["eval_every"], dense_from=preset["dense_from"],

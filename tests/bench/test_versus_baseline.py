@@ -6,7 +6,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-import catbench.bench.table2 as table2
+import catbench.bench.table2.analysis as table2
 
 # Crash of scenes a and b on the final (150k) evaluation, per side and pipeline (same for both seeds).
 CRASH = {

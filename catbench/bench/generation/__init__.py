@@ -29,7 +29,7 @@ Modules: `config` (methods, `GenerationConfig`, file names), `worker` (one scene
 (`run_generation`).
 
 Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (`summarize`'s figures plus
-provenance), `table.md` (`catbench.bench.table`), and with `plots` one bird's-eye PNG per scene in `plots/`.
+provenance), `table.md` (`catbench.bench.generation.table`), and with `plots` one bird's-eye PNG per scene in `plots/`.
 
 The names below load their module on first use (PEP 562): reading a constant such as `DEFAULT_AGENTS` (what a
 command's `--help` shows) does not import the workers, the traffic prior and torch.

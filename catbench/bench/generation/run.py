@@ -181,7 +181,7 @@ def run_generation(
     on_task: Callable[[tuple[int, str, str, list[str]]], None] | None = None,
 ) -> GenerationResult:
     """Run (or resume) the benchmark into `out` and write its episodes, summary, table and plots."""
-    from catbench.bench.table import render_table
+    from catbench.bench.generation.table import render_table
 
     config = config.validate()
     model = realism_model(bank, config)
