@@ -150,21 +150,45 @@ def with_realism(config: GenerationConfig, model) -> GenerationConfig:
     return dataclasses.replace(config, generator_options={**config.generator_options, **extra}) if extra else config
 
 
+def plan_models(bank: Bank, records: Sequence[Mapping[str, Any]], model) -> dict[str, Any]:
+    """The realism model of every reference type the records' plans have (`catbench.bench.realism.reference_type`):
+    the vehicles' `model`, and a pedestrian's or cyclist's of the train split's tracks of that type (left out when
+    they are too few: those plans get no verdict)."""
+    from catbench.bench.realism import VEHICLE, reference_model
+
+    models = {VEHICLE: model} if model is not None else {}
+    for kind in sorted({r["realism"].get("type", VEHICLE) for r in records if r.get("realism")} - {VEHICLE}):
+        try:
+            models[kind] = reference_model(bank, kind=kind)
+        except ValueError:
+            continue
+    return models
+
+
 def _summary(bank: Bank, config: GenerationConfig, ids: Sequence[str], records: Sequence[Mapping[str, Any]],
-             model) -> tuple[dict[str, Any], dict[str, float]]:  # fmt: skip
-    """The summary, and the realism pass's seconds: in the workers (this run's records), for the reference, and
-    for the split's figures."""
-    from catbench.bench.realism import logs_realism, realism_figures, reference_sample, sample_of
+             models: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, float]]:  # fmt: skip
+    """The summary, and the realism pass's seconds: in the workers (this run's records), for the references, and
+    for the split's figures. The logs' figures are the opponents' (`logs.realism`) and, for each VRU type the plans
+    have, the split's logged tracks of that type (`logs.vru.<type>`)."""
+    from catbench.bench.realism import VEHICLE, logs_realism, realism_figures, reference_sample, sample_of
     from catbench.bench.realism.score import ceiling
 
     started = time.perf_counter()
-    reference = reference_sample(bank)
+    kinds = sorted({r["realism"].get("type", VEHICLE) for r in records if r.get("realism")} - {VEHICLE})
+    references = {kind: reference_sample(bank, kind=kind) for kind in (VEHICLE, *kinds)}
+    reference = references[VEHICLE]
     logs = {**logs_plausibility(bank, ids), "realism": realism_figures(sample_of(bank.load(s) for s in ids), reference)}
     logs["realism_ceiling"] = ceiling(reference)
-    if model is not None:
-        logs.update(logs_realism((bank.load(s) for s in ids), model))
+    if VEHICLE in models:
+        logs.update(logs_realism((bank.load(s) for s in ids), models[VEHICLE]))
+    for kind in kinds:
+        scenes = [bank.load(s) for s in ids]
+        vru = {"realism": realism_figures(sample_of(scenes, kind), references[kind])}
+        if kind in models:
+            vru.update(logs_realism(scenes, models[kind], kind))
+        logs.setdefault("vru", {})[kind] = vru
     reference_s = time.perf_counter() - started
-    summary = {"bank_sha256": bank.sha256, **summarize(records, config, len(ids), logs, reference)}
+    summary = {"bank_sha256": bank.sha256, **summarize(records, config, len(ids), logs, references)}
     figures_s = time.perf_counter() - started - reference_s
     episodes_s = float(sum(r.get("realism_s", 0.0) for r in records))
     return summary, {"episodes": episodes_s, "reference_and_logs": reference_s, "figures": figures_s}
@@ -219,9 +243,10 @@ def run_generation(
 
     id_set = set(ids)
     records = [r for r in load_records(out / RESULTS) if r["scene_id"] in id_set]
-    judge_plans(records, model)
+    models = plan_models(bank, records, model)
+    judge_plans(records, models)
     rows = sorted_rows(records, config)
-    summary, realism_s = _summary(bank, config, ids, records, model)
+    summary, realism_s = _summary(bank, config, ids, records, models)
     summary["provenance"] = _provenance(bank, config, options, manifest, bank_kind, bank_origin, elapsed, len(tasks))
     summary["provenance"]["realism_s"] = realism_s
     table = render_table(summary)

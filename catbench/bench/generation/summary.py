@@ -41,33 +41,36 @@ def logs_plausibility(bank: Bank, scenario_ids: Iterable[str]) -> dict[str, Any]
     return rates(records)
 
 
-def judge_plans(records: Sequence[dict[str, Any]], model) -> None:
+def judge_plans(records: Sequence[dict[str, Any]], models: Mapping[str, Any]) -> None:
     """Set `catbench.bench.realism.VERDICT_COLUMNS` on every final row from its unit's stored plan features and the
-    realism `model` (in place; None without a model or stored features, as on earlier rounds' rows)."""
+    realism model of the plan's reference type (`models`; in place; None without that model or stored features, as
+    on earlier rounds' rows)."""
     for record in records:
         stored = record.get("realism")
-        verdict = model.judge_stored(stored) if model is not None and stored and "gate" in stored else None
+        model = models.get(stored.get("type", "vehicle")) if stored else None
+        verdict = model.judge_stored(stored) if model is not None and "gate" in stored else None
         for row in record["rows"]:
             final = row["final"] and verdict is not None
             row["realistic"] = bool(verdict.realistic) if final else None
             row["realism_percentile"] = round(verdict.percentile, 4) if final else None
 
 
-def method_realism(mine: Sequence[Mapping[str, Any]], agents: Sequence[str], reference) -> dict[str, Any]:
-    """A method's realism over its judged plans (whole horizon, and the played frames) against the `reference`
-    sample, pooled over the agents and per agent, with each agent's fault shares (`catbench.bench.realism`)."""
-    from catbench.bench.realism import fault_shares, plans_sample, realism_figures, realistic_share
+def method_realism(mine: Sequence[Mapping[str, Any]], agents: Sequence[str], references) -> dict[str, Any]:
+    """A method's realism over its judged plans (whole horizon, and the played frames), each against the reference
+    sample of its type (`references`), pooled over the agents and per agent, with each agent's fault shares
+    (`catbench.bench.realism`)."""
+    from catbench.bench.realism import fault_shares, realistic_share, typed_figures
 
     def judged(units):
         pairs = [(row, r.get("realism")) for r in units for row in r["rows"] if row["final"]]
         return [p[0] for p in pairs], [p[1] for p in pairs]
 
     rows, stored = judged(mine)
-    out = {"realistic_share": realistic_share(rows), "horizon": realism_figures(plans_sample(rows, stored), reference),
-           "played": realism_figures(plans_sample(rows, stored, played=True), reference), "agents": {}}  # fmt: skip
+    out = {"realistic_share": realistic_share(rows), "horizon": typed_figures(rows, stored, references),
+           "played": typed_figures(rows, stored, references, played=True), "agents": {}}  # fmt: skip
     for agent in agents:
         a_rows, a_stored = judged([r for r in mine if r["agent"] == agent])
-        score = realism_figures(plans_sample(a_rows, a_stored), reference)["score"]
+        score = typed_figures(a_rows, a_stored, references)["score"]
         out["agents"][agent] = {"score": score, "realistic_share": realistic_share(a_rows)["share"],
                                 **fault_shares(a_rows)}  # fmt: skip
     return out
@@ -78,10 +81,10 @@ def summarize(
     config: GenerationConfig,
     n_scenes: int,
     logs: Mapping[str, Any],
-    reference=None,
+    references: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The `summary.json` contract: per method its plans' figures and per agent its attack success; with a
-    `reference` sample (`catbench.bench.realism.reference_sample`) also each method's `realism`."""
+    """The `summary.json` contract: per method its plans' figures and per agent its attack success; with the
+    reference samples per type (`catbench.bench.realism.reference_sample`) also each method's `realism`."""
     from catbench.bench.stats import describe, rate, wilson_interval
 
     methods: dict[str, Any] = {}
@@ -116,8 +119,8 @@ def summarize(
             "skipped": sorted({f"{r['scene_id']}/{r['agent']}: {r['error']}" for r in mine if r["error"]}),
             "agents": agents,
         }
-        if reference is not None:
-            methods[method]["realism"] = method_realism(mine, config.agents, reference)
+        if references is not None:
+            methods[method]["realism"] = method_realism(mine, config.agents, references)
             methods[method]["realistic_share"] = methods[method]["realism"]["realistic_share"]
     return nan_to_none(
         {

@@ -5,10 +5,10 @@ and its kinematics' likelihood under the train logs' conditional on speed, as a 
 flags (`flags`: wrong-way along the lane graph, red light with right on red permitted). How real, pooled
 (secondary): the adversary's per-frame features (`features`: speed, acceleration, jerk, yaw rate and acceleration,
 signed road-edge distance, lane misalignment, nearest-object distance, time-to-collision; flags for crashes with
-traffic other than the ego, off-road, wrong-way, red-light running) against the train split's logged opponents
-(`reference`, cached per bank): Wasserstein-1 distances and a WOSAC-style likelihood score (`score`). How fair:
-the geometry of the first contact and a braking test (`fault`). `episode` computes one episode's share, `summary`
-a generator's figures over a split.
+traffic other than the ego, off-road, wrong-way, red-light running) against the train split's logged opponents, or
+for a pedestrian's or cyclist's plan the logged tracks of its type (`reference`, cached per bank): Wasserstein-1
+distances and a WOSAC-style likelihood score (`score`). How fair: the geometry of the first contact and a braking
+test (`fault`). `episode` computes one episode's share, `summary` a generator's figures over a split.
 
 Modules sit in the bench stage: they read plans, the ego's driven trajectory and the scenario, never the env.
 """
@@ -17,7 +17,15 @@ from catbench.bench.realism.episode import REALISM_COLUMNS, VERDICT_COLUMNS, epi
 from catbench.bench.realism.fault import CONTACT_TYPES, avoidable_by_braking, classify_contact
 from catbench.bench.realism.features import FEATURES, TrackFeatures, logged_others, map_segments, track_features
 from catbench.bench.realism.model import RealismModel, Verdict, fit_model
-from catbench.bench.realism.reference import logged_features, reference_model, reference_sample, sample_of
+from catbench.bench.realism.reference import (
+    REFERENCE_TYPES,
+    VEHICLE,
+    logged_features,
+    reference_model,
+    reference_sample,
+    reference_type,
+    sample_of,
+)
 from catbench.bench.realism.score import HISTOGRAMS, WEIGHTS, FeatureSample, realism_score, wasserstein
 from catbench.bench.realism.summary import (
     fault_shares,
@@ -25,10 +33,13 @@ from catbench.bench.realism.summary import (
     plans_sample,
     realism_figures,
     realistic_share,
+    typed_figures,
 )
 
 __all__ = [
     "CONTACT_TYPES",
+    "REFERENCE_TYPES",
+    "VEHICLE",
     "FEATURES",
     "HISTOGRAMS",
     "REALISM_COLUMNS",
@@ -53,7 +64,9 @@ __all__ = [
     "realistic_share",
     "reference_model",
     "reference_sample",
+    "reference_type",
     "sample_of",
     "track_features",
+    "typed_figures",
     "wasserstein",
 ]

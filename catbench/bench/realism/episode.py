@@ -23,6 +23,7 @@ from catbench.bench.realism.features import (
     logged_others,
     track_features,
 )
+from catbench.bench.realism.reference import reference_type
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.scenario.types import Scenario
 
@@ -74,7 +75,8 @@ def contact_columns(scenario: Scenario, plan, row: Mapping[str, Any], ego_trajec
 
 Stored = dict[str, Any]
 """A plan's stored features: {"values": [len(FEATURES)][F] floats (None: not measured), "n_played": int,
-"gate": the physical gate's measures (`catbench.bench.realism.gate.GATE`)}."""
+"gate": the physical gate's measures (`catbench.bench.realism.gate.GATE`), "type": the reference it is judged
+against (`catbench.bench.realism.reference.reference_type`; absent: `vehicle`)}."""
 
 
 def stored_values(feats: TrackFeatures) -> list[list[float | None]]:
@@ -99,7 +101,8 @@ def episode_realism(scenario: Scenario, plan, row: Mapping[str, Any], ego_trajec
             "adv_other_crash": feats.collision_other, "adv_other_crash_played": played, "wrong_way": feats.wrong_way,
             "red_light": -1 if feats.red_light is None else int(feats.red_light),
         })  # fmt: skip
-        stored = {"values": stored_values(feats), "n_played": n_played, "gate": dict(feats.gate)}
+        stored = {"values": stored_values(feats), "n_played": n_played, "gate": dict(feats.gate),
+                  "type": reference_type(scenario, plan.opponent)}  # fmt: skip
     columns.update(contact_columns(scenario, plan, row, ego_trajectory))
     return columns, stored
 

@@ -11,7 +11,8 @@ joined to the logged frames before frame 10 (`logged_context`), and the heading 
 - `offroad`: the deepest the centre goes beyond a road edge (m; negative: always on the road; -100 without an edge
   near);
 - `spawn_overlap`: the box overlaps non-ego traffic at frame 11; `wrong_way`: `catbench.bench.realism.flags`.
-The continuous measures' limits are calibrated on the train logs (`catbench.bench.realism.model`).
+The continuous measures' limits are calibrated on the train logs (`catbench.bench.realism.model`), and so is which
+boolean counts: one the logs of the track's type raise themselves (pedestrians overlap in groups) does not.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def gate_measures(scenario, agent: int, future_xyyaw: np.ndarray, edge_distance:
             "wrong_way": bool(wrong_way)}  # fmt: skip
 
 
-def gate_failures(gate: Gate, limits: Mapping[str, float]) -> tuple[str, ...]:
-    """The measures of `gate` over their `limits` (continuous) or set (boolean), in `GATE` order."""
+def gate_failures(gate: Gate, limits: Mapping[str, float], booleans: tuple[str, ...] = BOOLEAN) -> tuple[str, ...]:
+    """The measures of `gate` over their `limits` (continuous) or set (those of `booleans`), in `GATE` order."""
     over = [k for k in CONTINUOUS if float(gate[k]) > limits[k]]
-    return tuple(over + [k for k in BOOLEAN if gate[k]])
+    return tuple(over + [k for k in BOOLEAN if k in booleans and gate[k]])

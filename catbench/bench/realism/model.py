@@ -3,15 +3,18 @@
 A pooled score hides a defect in a few frames of one plan among thousands of frames; this judges each plan alone.
 A plan is *realistic* when
 1. it passes the physical gate (`catbench.bench.realism.gate`): no continuous measure above the limit the train
-   logs set (their `GATE_QUANTILE` quantile of per-track peaks), no overlap with traffic at frame 11, not wrong-way;
+   logs set (their `GATE_QUANTILE` quantile of per-track peaks), no overlap with traffic at frame 11, not wrong-way
+   (a boolean the train logs raise on more than 1 - `GATE_QUANTILE` of their tracks is not counted: a pedestrian's
+   logs overlap other pedestrians at frame 11 in 7 % of the tracks);
 2. its kinematics are likely under the train logs': each frame's log-likelihood is the sum over `KIN_FEATURES` of
    log densities conditional on the frame's speed band (`SPEED_BANDS`; smoothed histograms `BINS`), and the plan is
    summarised by the mean over its frames and its worst 0.5 s (the lowest mean over `WINDOW` consecutive frames);
 3. neither summary lies in the train logs' lowest `LOWEST` (the `percentile` of a plan is the smaller of the two
    summaries' percentiles among the train logs'). The logs' summaries are cross-fitted (`FOLDS` folds: each fold
    scored under densities fitted on the others), so the percentile is that of an unseen log.
-Everything is fitted on the train split only (`catbench.bench.realism.reference.reference_model`); a method's figure
-is the share of its judged plans that are realistic, with a Wilson interval.
+Everything is fitted on the train split only, one model per reference type (`catbench.bench.realism.reference`:
+vehicles, pedestrians, cyclists); a method's figure is the share of its judged plans that are realistic, with a
+Wilson interval.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from catbench.bench.realism.features import FEATURES
-from catbench.bench.realism.gate import CONTINUOUS, Gate, gate_failures
+from catbench.bench.realism.gate import BOOLEAN, CONTINUOUS, Gate, gate_failures
 from catbench.constants import DT
 from catbench.scenario.types import Scenario
 
@@ -122,11 +125,13 @@ class RealismModel:
       log_density: see `fit_density` (all train tracks).
       calibration: [K, 2] the train tracks' cross-fitted (mean, worst) summaries.
       limits: per `CONTINUOUS` gate measure, its limit.
+      booleans: the `BOOLEAN` gate measures that fail a plan (those the train tracks rarely raise).
     """
 
     log_density: np.ndarray
     calibration: np.ndarray
     limits: Mapping[str, float]
+    booleans: tuple[str, ...] = BOOLEAN
 
     def percentile(self, values: np.ndarray) -> float:
         """The smaller of the plan's two summaries' percentiles (share of train logs at or below it)."""
@@ -135,7 +140,7 @@ class RealismModel:
 
     def judge(self, values: np.ndarray, gate: Gate) -> Verdict:
         """The `Verdict` of a plan's stored kinematic values [len(FEATURES), F] and gate measures."""
-        failures = gate_failures(gate, self.limits)
+        failures = gate_failures(gate, self.limits, self.booleans)
         pct = self.percentile(values)
         return Verdict(not failures and pct >= LOWEST, pct, failures)
 
@@ -165,4 +170,5 @@ def fit_model(tracks: Sequence[tuple[np.ndarray, Gate]]) -> RealismModel:
         raise ValueError(f"realism model: need at least {FOLDS} logged tracks, got {len(tracks)}")
     values = [np.asarray(v, np.float64) for v, _ in tracks]
     limits = {k: float(np.quantile([g[k] for _, g in tracks], GATE_QUANTILE, method="higher")) for k in CONTINUOUS}
-    return RealismModel(fit_density(values), cross_fitted(values), limits)
+    booleans = tuple(k for k in BOOLEAN if np.mean([bool(g[k]) for _, g in tracks]) <= 1.0 - GATE_QUANTILE)
+    return RealismModel(fit_density(values), cross_fitted(values), limits, booleans)

@@ -12,7 +12,7 @@ import numpy as np
 from catbench.bench.realism.episode import stored_values
 from catbench.bench.realism.features import FEATURES
 from catbench.bench.realism.model import RealismModel
-from catbench.bench.realism.reference import logged_features
+from catbench.bench.realism.reference import VEHICLE, measured_tracks
 from catbench.bench.realism.score import FeatureSample, flag_rates, realism_score, wasserstein
 from catbench.scenario.types import Scenario
 
@@ -47,16 +47,13 @@ def realistic_share(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return {"share": k / n if n else math.nan, "ci95": list(wilson_interval(k, n)), "k": k, "n": n}
 
 
-def logs_realism(scenarios: Iterable[Scenario], model: RealismModel) -> dict[str, Any]:
-    """The logged opponents' per-plan realism and flags: {"realistic_share", "unrealistic", "wrong_way",
-    "red_light"}, the last three listing "scene_id/track_id" (with the reasons for "unrealistic")."""
+def logs_realism(scenarios: Iterable[Scenario], model: RealismModel, kind: str = VEHICLE) -> dict[str, Any]:
+    """The per-plan realism and flags of the logged tracks of reference `kind` (default: the opponents):
+    {"realistic_share", "unrealistic", "wrong_way", "red_light"}, the last three listing "scene_id/track_id" (with
+    the reasons for "unrealistic")."""
     rows, unrealistic, flags = [], [], {"wrong_way": [], "red_light": []}
-    for scenario in scenarios:
-        measured = logged_features(scenario)
-        if measured is None:
-            continue
-        feats = measured[0]
-        name = f"{scenario.scenario_id}/{scenario.track_id[scenario.adversary]}"
+    for scenario, agent, feats, _ in measured_tracks(scenarios, kind):
+        name = f"{scenario.scenario_id}/{scenario.track_id[agent]}"
         verdict = model.judge_stored({"values": stored_values(feats), "gate": feats.gate})
         rows.append({"realistic": verdict.realistic})
         if not verdict.realistic:
@@ -72,6 +69,38 @@ def realism_figures(sample: FeatureSample, reference: FeatureSample) -> dict[str
     """{"score", "likelihood": per feature, "w1": per feature, "rates": per flag} of a sample."""
     score, per = realism_score(sample, reference)
     return {"score": score, "likelihood": per, "w1": wasserstein(sample, reference), "rates": flag_rates(sample)}
+
+
+def typed_figures(rows: Sequence[Mapping[str, Any]], stored: Sequence[Mapping[str, Any] | None],
+                  references: Mapping[str, FeatureSample], played: bool = False) -> dict[str, Any]:  # fmt: skip
+    """`realism_figures` of episodes' plans (as `plans_sample`), each plan against the reference of its type
+    (`Stored["type"]`): with one type that type's figures; with several their means weighted by plans (each number
+    over the types where it is measured), and under "by_type" each type's {"n_plans", "realistic_share", figures}."""
+    groups: dict[str, list[int]] = {}
+    for i, s in enumerate(stored):
+        if s is not None:
+            groups.setdefault(s.get("type", VEHICLE), []).append(i)
+    if len(groups) <= 1:
+        kind = next(iter(groups), VEHICLE)
+        return realism_figures(plans_sample(rows, stored, played), references[kind])
+    by_type = {}
+    for kind, index in sorted(groups.items()):
+        mine = [rows[i] for i in index]
+        figures = realism_figures(plans_sample(mine, [stored[i] for i in index], played), references[kind])
+        by_type[kind] = {"n_plans": len(index), "realistic_share": realistic_share(mine), **figures}
+    parts = [(t["n_plans"], {k: t[k] for k in ("score", "likelihood", "w1", "rates")}) for t in by_type.values()]
+    return {**_weighted(parts), "by_type": by_type}
+
+
+def _weighted(parts: Sequence[tuple[int, Any]]) -> Any:
+    """The weighted mean of same-shaped figures (nested dicts of numbers), each number over the parts where it is
+    finite (NaN where none is)."""
+    if isinstance(parts[0][1], Mapping):
+        keys = dict.fromkeys(k for _, f in parts for k in f)
+        return {k: _weighted([(n, f.get(k)) for n, f in parts]) for k in keys}
+    finite = [(n, float(v)) for n, v in parts if v is not None and math.isfinite(float(v))]
+    total = sum(n for n, _ in finite)
+    return sum(n * v for n, v in finite) / total if total else math.nan
 
 
 def fault_shares(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
