@@ -30,7 +30,7 @@ _OPTIONAL_BOOL = ("realistic",)
 _FLOAT = ("score", "gen_time_s", "gen_cpu_s", "peak_accel", "peak_yaw_rate", "peak_curvature", "route_completion",
           "speed_ratio", "mean_speed", "logged_mean_speed", "realism_percentile")  # fmt: skip
 _STR = ("scenario_id", "agent", "method", "opponent", "removed", "crashed_with", "out_of_road_cause", "setting",
-        "pipeline", "policy", "attacked_trajectory", "contact")  # fmt: skip
+        "pipeline", "policy", "attacked_trajectory", "contact", "opponent_type")  # fmt: skip
 
 COLUMN_TYPES: dict[str, str] = {
     **{c: "bool" for c in _BOOL},

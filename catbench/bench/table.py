@@ -185,7 +185,9 @@ def realism_table(summary: Mapping[str, Any]) -> list[str]:
             "Adv.–other crashes", "Wrong-way", "Red light"]  # fmt: skip
     cols += [f"{agent_label(a)} at-fault / avoidable" for a in agents]
     lines = ["", "## Realism", "",
-             "Against the train split's logged opponents, over the judged plans' horizon: the share of realistic "
+             "Against the train split's logged opponents (a pedestrian's or cyclist's plan: its type's logged "
+             "tracks; a method with several types: plan-weighted means), over the judged plans' horizon: the share "
+             "of realistic "
              "plans with its Wilson 95 % interval (each plan judged alone: a physical gate on its raw positions and "
              "its kinematics' likelihood among held-out train logs, docs/benchmarks.md), the WOSAC-style score (the "
              "logs scored under the plans' histograms, 2025 weights, the ego collision left out), Wasserstein-1 "
@@ -194,8 +196,9 @@ def realism_table(summary: Mapping[str, Any]) -> list[str]:
              "hit from behind) and the share that braking at 6 m/s² avoids.", "", _realism_reading(summary, agents), "",
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]  # fmt: skip
     logs = summary.get("logs", {})
+    vru_logs = [(f"Logs (test {k})", v["realism"], v.get("realistic_share")) for k, v in logs.get("vru", {}).items()]
     for label, r, share in ([("Logs (test)", logs["realism"], logs.get("realistic_share"))] if logs.get("realism")
-                            else []) + [
+                            else []) + vru_logs + [
         (m.get("label") or k, m["realism"]["horizon"], m.get("realistic_share")) for k, m in methods.items()
     ]:  # fmt: skip
         w1, rates = r["w1"], r["rates"]

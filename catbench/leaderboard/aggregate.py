@@ -27,6 +27,9 @@ an entry that has them."""
 REFERENCE_FIGURES = ("score", "likelihood", "w1")
 """`RealismFigures`' fields: they need the train split's reference, so only a re-run recomputes them."""
 
+VRU_TYPES = ("pedestrian", "cyclist")
+"""`catbench.adversary.envelope.VRU_TYPE_NAMES`' names, the VRU values of an episode's `opponent_type`."""
+
 POLICY_OUTCOMES = ("route_completion", "crash", "out_of_road", "is_success", "speed_ratio")
 """Policy episode fields a re-run must reproduce."""
 
@@ -70,8 +73,29 @@ def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str],
         flags = episodes["realistic"].astype(bool)
         out["realistic_share"] = {"share": float(flags.mean()), "ci95": _ci(flags), "k": int(flags.sum()),
                                   "n": int(len(flags))}  # fmt: skip
+    vru = vru_metrics(episodes, agents)
+    if vru is not None:
+        out["vru"] = vru
     figures = realism_metrics(episodes, agents, realism)
     return out if figures is None else {**out, "realism": figures}
+
+
+def vru_metrics(episodes: pd.DataFrame, agents: Sequence[str]) -> dict[str, Any] | None:
+    """`metrics.vru`: judged plans per pedestrian / cyclist opponent and per agent the share where the ego hit the
+    VRU opponent; None where the episodes carry no opponent type or no opponent is a VRU."""
+    if "opponent_type" not in episodes or not len(episodes) or episodes["opponent_type"].isna().any():
+        return None
+    is_vru = episodes["opponent_type"].isin(VRU_TYPES)
+    if not is_vru.any():
+        return None
+    hits = episodes["adversary_crash"].astype(bool) & is_vru
+    counts = episodes.loc[is_vru, "opponent_type"].value_counts()
+    per_agent = {}
+    for agent in agents:
+        mine = hits[episodes["agent"] == agent]
+        per_agent[agent] = {"vru_hit_rate": float(mine.mean()), "vru_hit_ci95": _ci(mine), "n": int(len(mine))}
+    return {"opponents": {str(t): int(counts[t]) for t in VRU_TYPES if t in counts}, "n_plans": int(len(episodes)),
+            "agents": per_agent}  # fmt: skip
 
 
 def has_realism(episodes: pd.DataFrame) -> bool:

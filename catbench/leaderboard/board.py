@@ -142,6 +142,7 @@ def generator_frame(subs: Sequence[GeneratorSubmission], statuses: Mapping[str, 
         real = m.realistic_share
         row.update({"Feasible": _pct(m.feasible_rate), "Off-road": _pct(m.offroad_rate),
                     "Realistic plans": _pct(real.share, real.ci95) if real else "–", **_realism_cells(m),
+                    **_vru_cells(m),
                     "Time / call": _seconds(m.gen_time_per_call_s),
                     "_scenes": f"{s.benchmark.n_scenarios} {s.benchmark.split} scenes",
                     "_key": -(idm.attack_success_rate if idm else -1.0), "_bank": s.benchmark.bank_sha256,
@@ -177,6 +178,22 @@ def _realism_cells(m: GeneratorMetrics) -> dict[str, str]:
     for share, ci in ((idm.ego_at_fault_share, idm.ego_at_fault_ci95), (idm.avoidable_share, idm.avoidable_ci95)):
         cells.append("–" if share is None else _pct(share, ci))
     return dict(zip(REALISM_COLUMNS, cells, strict=True))
+
+
+VRU_COLUMNS = ("VRU opponents", "VRU hit vs Replay / IDM / Pretrained")
+"""The generator track's VRU column group (docs/vru.md): the judged plans whose opponent is a pedestrian or cyclist,
+and per agent the share where the ego hit that VRU."""
+
+
+def _vru_cells(m: GeneratorMetrics) -> dict[str, str]:
+    """The VRU column group's cells; "–" for an entry without a pedestrian or cyclist opponent (or made before
+    opponents carried their type)."""
+    v = m.vru
+    if v is None:
+        return dict.fromkeys(VRU_COLUMNS, "–")
+    types = ", ".join(f"{n} {t}" for t, n in sorted(v.opponents.items()))
+    hits = " / ".join(f"{100 * v.agents[a].vru_hit_rate:.0f}" if a in v.agents else "–" for a, _ in AGENT_COLUMNS)
+    return dict(zip(VRU_COLUMNS, [f"{sum(v.opponents.values())} of {v.n_plans} ({types})", f"{hits} %"], strict=True))
 
 
 def _paper_table1(s: GeneratorSubmission) -> str:
@@ -326,6 +343,9 @@ SECTIONS = (
                         "against IDM the adversary's crashes with other traffic and, of its attacks that hit the "
                         "opponent, the share with the ego at fault (not hit from behind) and the share braking at "
                         "6 m/s² avoids (– for entries made before realism was measured, or without such a hit); "
+                        "VRU: the judged plans whose opponent is a pedestrian or cyclist (realism then against the "
+                        "train split's logged VRUs of its type) and per agent the share where the ego hit it (– "
+                        "for entries without one); "
                         "time: wall time of one generate call on the submitter's machine (verify checks it within "
                         "10× of its re-run's); paper: the CAT paper's Table 1 (100 WOMD scenes, MetaDrive) for the "
                         "same method."),

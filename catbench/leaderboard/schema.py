@@ -230,8 +230,31 @@ class RealisticShare(_Strict):
     n: Annotated[int, Field(ge=1)]
 
 
+OpponentType = Literal["vehicle", "pedestrian", "cyclist"]
+"""The type of a plan's opponent (`bench generation`'s `opponent_type` column)."""
+VruType = Literal["pedestrian", "cyclist"]
+
+
+class AgentVru(_Strict):
+    """One agent under the generator's VRU attacks: the share of its judged episodes where the ego hit a pedestrian
+    or cyclist opponent (an adversary crash whose opponent is a VRU), with its Wilson 95 % interval."""
+
+    vru_hit_rate: Rate
+    vru_hit_ci95: Interval
+    n: Annotated[int, Field(ge=1)]
+
+
+class GeneratorVru(_Strict):
+    """The generator's pedestrian and cyclist opponents (docs/vru.md): judged plans per VRU type, and per agent the
+    VRU hits; recomputed from the episodes' `opponent_type`. Present only where some opponent is a VRU."""
+
+    opponents: dict[VruType, Annotated[int, Field(ge=1)]]
+    n_plans: Annotated[int, Field(ge=1)]
+    agents: Annotated[dict[Name, AgentVru], Field(min_length=1)]
+
+
 class GeneratorMetrics(_Additions):
-    _ADDED: ClassVar[frozenset[str]] = frozenset({"realism", "realistic_share"})
+    _ADDED: ClassVar[frozenset[str]] = frozenset({"realism", "realistic_share", "vru"})
 
     agents: Annotated[dict[Name, AgentAttack], Field(min_length=1)]
     feasible_rate: Rate
@@ -243,6 +266,8 @@ class GeneratorMetrics(_Additions):
     """None (absent): an entry made before `bench generation` measured realism."""
     realistic_share: RealisticShare | None = None
     """None (absent): an entry made before plans were judged one by one."""
+    vru: GeneratorVru | None = None
+    """None (absent): no pedestrian or cyclist opponent, or an entry made before opponents carried their type."""
 
 
 class GeneratorEpisode(_Additions):
@@ -250,7 +275,7 @@ class GeneratorEpisode(_Additions):
     realism fields (`REALISM_FIELDS`, `bench generation`'s episode columns) are all set or, in an entry made before
     them, all absent."""
 
-    _ADDED: ClassVar[frozenset[str]] = frozenset(REALISM_FIELDS) | {"realistic"}
+    _ADDED: ClassVar[frozenset[str]] = frozenset(REALISM_FIELDS) | {"realistic", "opponent_type"}
 
     scenario_id: str
     agent: Name
@@ -277,6 +302,8 @@ class GeneratorEpisode(_Additions):
     realistic: bool | None = None
     """The per-plan realism verdict of the judged plan (`bench generation`'s `realistic` column); None (absent): an
     entry made before it."""
+    opponent_type: OpponentType | None = None
+    """The plan's opponent's type; None (absent): an entry made before rows carried it."""
 
 
 # ---------------------------------------------------------------------- policy track

@@ -61,7 +61,7 @@ def generator_episodes(table: pd.DataFrame, method: str, agents: Sequence[str], 
     final = final.assign(_rank=final["agent"].map(rank)).sort_values(["scene_index", "_rank"], kind="stable")
     measured = set(REALISM_FIELDS) <= set(final.columns)
     fields = [f for f in GeneratorEpisode.model_fields if (measured or f not in REALISM_FIELDS)
-              and (f != "realistic" or f in final.columns)]  # fmt: skip
+              and (f not in ("realistic", "opponent_type") or f in final.columns)]  # fmt: skip
     return final[fields].reset_index(drop=True)
 
 

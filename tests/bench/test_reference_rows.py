@@ -35,8 +35,9 @@ RENDER_SPECS = (
 
 
 def generation_csv(bank, out: Path) -> str:
-    """`episodes.csv` of the benchmark on `LIMIT` test scenes, without its wall-time columns and the realism
-    columns added after the references were written (new columns only: every older one must keep its value)."""
+    """`episodes.csv` of the benchmark on `LIMIT` test scenes, without its wall-time columns and the realism and
+    opponent-type columns added after the references were written (new columns only: every older one must keep its
+    value)."""
     from catbench.bench.generation import WALL_TIME_COLUMNS, GenerationConfig, run_generation
     from catbench.bench.realism import REALISM_COLUMNS, VERDICT_COLUMNS
 
@@ -44,7 +45,7 @@ def generation_csv(bank, out: Path) -> str:
     result = run_generation(bank, out, config, progress=False)
     with open(result.out / "episodes.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    skip = set(WALL_TIME_COLUMNS) | set(REALISM_COLUMNS) | set(VERDICT_COLUMNS)
+    skip = set(WALL_TIME_COLUMNS) | set(REALISM_COLUMNS) | set(VERDICT_COLUMNS) | {"opponent_type"}
     return _csv([{k: v for k, v in r.items() if k not in skip} for r in rows])
 
 

@@ -17,10 +17,10 @@ SUMMARY = "summary.json"
 TABLE = "table.md"
 PLOTS = "plots"
 TRAJECTORIES = "trajectories"
-RUN_FORMAT = "catbench-generation/4"
-"""Version 4: each unit's judged plan carries its physical gate's measures (version 3: episode rows carry the
-realism and fault columns and each unit its judged plan's features); a folder of an earlier version is refused
-(use a fresh --out)."""
+RUN_FORMAT = "catbench-generation/5"
+"""Version 5: each row carries its opponent's type and each judged plan the reference type it is judged against
+(version 4: the plan's physical gate measures; 3: the realism and fault columns and the plan's features); a folder
+of an earlier version is refused (use a fresh --out)."""
 
 FIRST_ATTACK_FRAME = CURRENT_INDEX + 1
 """A crash counts as an attack success from this frame on (frames 0..10 replay the logged history)."""

@@ -41,6 +41,7 @@ def episode_record(
     `gen_time` is (wall, CPU) seconds of the `generate` call; CPU time (this process, all threads) is reported
     beside the contract's wall time because it is what a machine shared with other jobs leaves comparable."""
     from catbench.adversary.plausibility import THRESHOLDS
+    from catbench.bench.realism.reference import reference_type
 
     opponent_track = str(scenario.track_id[plan.opponent])
     success = attack_success(row)
@@ -55,6 +56,7 @@ def episode_record(
         "attack_success": success,
         "adversary_crash": bool(success and opponent_track in row.crashed_with),
         "opponent": opponent_track,
+        "opponent_type": reference_type(scenario, plan.opponent),
         "candidate": int(plan.candidate),
         "score": float(plan.score),
         "fallback": bool(plan.extra.get("fallback", False)),
@@ -79,9 +81,12 @@ EPISODE_COLUMNS = (
     "scenario_id", "scene_index", "agent", "method", "round", "final", "episode_seed", "attack_success",
     "adversary_crash", "opponent", "candidate", "score", "fallback", "n_removed", "removed", "n_buffered",
     "gen_time_s", "gen_cpu_s", "feasible", "offroad", "offroad_played", "peak_accel", "peak_yaw_rate", "peak_curvature",
-) + tuple(c for c in ROW_COLUMNS if c != "scenario_id") + REALISM_COLUMNS + VERDICT_COLUMNS  # fmt: skip
+) + tuple(c for c in ROW_COLUMNS if c != "scenario_id") + REALISM_COLUMNS + VERDICT_COLUMNS + (
+    "opponent_type",
+)  # fmt: skip
 """Columns of `episodes.csv`, in order: the attack, the plan and its plausibility, the rollout's row, then the
-realism and fault columns (`catbench.bench.realism.REALISM_COLUMNS`) and the per-plan verdict (`VERDICT_COLUMNS`)."""
+realism and fault columns (`catbench.bench.realism.REALISM_COLUMNS`), the per-plan verdict (`VERDICT_COLUMNS`) and
+the opponent's type (`vehicle`, `pedestrian`, `cyclist`: the reference its plan is judged against)."""
 
 
 WALL_TIME_COLUMNS = ("gen_time_s", "gen_cpu_s")
