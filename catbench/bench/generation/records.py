@@ -41,7 +41,7 @@ def episode_record(
     `gen_time` is (wall, CPU) seconds of the `generate` call; CPU time (this process, all threads) is reported
     beside the contract's wall time because it is what a machine shared with other jobs leaves comparable."""
     from catbench.adversary.plausibility import THRESHOLDS
-    from catbench.bench.realism.reference import reference_type
+    from catbench.bench.realism.features import reference_type
 
     opponent_track = str(scenario.track_id[plan.opponent])
     success = attack_success(row)

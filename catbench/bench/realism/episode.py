@@ -21,9 +21,9 @@ from catbench.bench.realism.features import (
     TrackFeatures,
     collides_with_others,
     logged_others,
+    reference_type,
     track_features,
 )
-from catbench.bench.realism.reference import reference_type
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.scenario.types import Scenario
 
@@ -76,7 +76,7 @@ def contact_columns(scenario: Scenario, plan, row: Mapping[str, Any], ego_trajec
 Stored = dict[str, Any]
 """A plan's stored features: {"values": [len(FEATURES)][F] floats (None: not measured), "n_played": int,
 "gate": the physical gate's measures (`catbench.bench.realism.gate.GATE`), "type": the reference it is judged
-against (`catbench.bench.realism.reference.reference_type`; absent: `vehicle`)}."""
+against (`catbench.bench.realism.features.reference_type`; absent: `vehicle`)}."""
 
 
 def stored_values(feats: TrackFeatures) -> list[list[float | None]]:

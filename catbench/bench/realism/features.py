@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from catbench.adversary.collision import SELF_COLLISION_TOLERANCE, overlap
+from catbench.adversary.envelope import VRU_TYPE_NAMES
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.bench.realism.flags import red_light_run, wrong_way
 from catbench.bench.realism.gate import gate_measures
@@ -32,6 +33,15 @@ TTC_CAP = 5.0
 """Time-to-collision above this (s), or with nothing closing ahead, is reported as the cap (WOSAC's histogram top)."""
 SEARCH_MARGIN = 60.0
 """Map segments farther than this (m) from the track's bounding box are never nearest to it (WOSAC caps at 40 m)."""
+
+
+VEHICLE = "vehicle"
+
+
+def reference_type(scenario: Scenario, agent: int) -> str:
+    """The logged tracks an agent's plan is judged against (`catbench.bench.realism.reference`): its VRU type's
+    name, else `VEHICLE`."""
+    return VRU_TYPE_NAMES.get(int(scenario.agent_type[agent]), VEHICLE)
 
 
 @dataclass(frozen=True, eq=False)

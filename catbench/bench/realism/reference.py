@@ -16,7 +16,15 @@ import numpy as np
 
 from catbench.adversary.envelope import VRU_TYPE_NAMES
 from catbench.adversary.plausibility import logged_plausibility
-from catbench.bench.realism.features import FEATURES, TrackFeatures, logged_others, map_segments, track_features
+from catbench.bench.realism.features import (
+    FEATURES,
+    VEHICLE,
+    TrackFeatures,
+    logged_others,
+    map_segments,
+    reference_type,
+    track_features,
+)
 from catbench.bench.realism.gate import BOOLEAN, CONTINUOUS
 from catbench.bench.realism.model import FOLDS, RealismModel, fit_model
 from catbench.bench.realism.score import FLAGS, FeatureSample
@@ -29,13 +37,7 @@ from catbench.scenario.types import Scenario
 REFERENCE_SPLIT = "train"
 FORMAT = 3
 """Bump when a feature's definition changes, so stale caches are not read."""
-VEHICLE = "vehicle"
 REFERENCE_TYPES = (VEHICLE, *VRU_TYPE_NAMES.values())
-
-
-def reference_type(scenario: Scenario, agent: int) -> str:
-    """The reference an agent's plan is judged against: its VRU type's name, else `VEHICLE`."""
-    return VRU_TYPE_NAMES.get(int(scenario.agent_type[agent]), VEHICLE)
 
 
 def reference_agents(scenario: Scenario, kind: str = VEHICLE) -> list[int]:
