@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -37,7 +37,10 @@ from catbench.registry import Entry, Ref, Registry
 from catbench.scenario.types import Scenario
 
 
+@runtime_checkable
 class Generator(Protocol):
+    """What every generator is: a `name` and `generate` (`isinstance` tells one from a plain traffic provider)."""
+
     name: str
 
     def generate(

@@ -13,8 +13,11 @@ flat), drawn from the rng the env passes at reset, so the schedule is seeded wit
   action log-likelihood under the exploration noise (`info["action_log_likelihood"]`, clip-aware; NaN for warm-up
   episodes of uniformly random actions). Rollouts under 10 steps are dropped by the buffer. Option
   `ego_weighting`: "uniform" (default, the release) or "policy" (the paper).
-A pipeline with state (the ego buffers) registers it in `context.state`, which the trainer saves with every
-checkpoint and restores on resume.
+`rule` and `closed_loop` run CAT's loop (`catbench.adversary.loop.AttackLoop`, the benchmark's code): the env asks
+it for traffic at reset, and a Stable-Baselines3 callback the pipeline adds to `context.callbacks`
+(`catbench.train.callbacks.EgoBufferCallback`) feeds it every finished training episode. A pipeline with state
+(the ego buffers) registers it in `context.state`, which the trainer saves with every checkpoint and restores on
+resume.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from catbench.adversary.cat import CATGenerator
-from catbench.adversary.seeds import seed_sequence
+from catbench.adversary.loop import open_loop_rng
+from catbench.adversary.registry import Generator
 from catbench.constants import CURRENT_INDEX, N_FUTURE
 from catbench.io import file_sha256
 from catbench.registry import Entry, Registry
@@ -38,7 +42,9 @@ from catbench.scenario.bank import Bank
 from catbench.scenario.traffic import AgentFuture, TrafficOverride
 from catbench.scenario.types import Scenario, ScenarioError
 
-if TYPE_CHECKING:  # the env (MuJoCo) is imported where an episode runs, not by `train --help`
+if TYPE_CHECKING:  # the env (MuJoCo) and SB3 (torch) are imported where training runs, not by `train --help`
+    from stable_baselines3.common.callbacks import BaseCallback
+
     from catbench.env.drive import TrafficProvider
 
 ADVERSARIAL_RAMP = 1.8
@@ -56,10 +62,6 @@ class TrainProgress:
     num_timesteps: int = 0
 
 
-EpisodeListener = Callable[[int, dict], None]
-"""(env step at the episode's end, the episode's final info) -> None."""
-
-
 class PipelineState(Protocol):
     """State a pipeline keeps across episodes, saved with every checkpoint and restored on resume."""
 
@@ -71,13 +73,14 @@ class PipelineState(Protocol):
 @dataclass(frozen=True)
 class PipelineContext:
     """What a pipeline may read: the bank, the run's seed and length, its live progress, its options, the
-    listeners the trainer calls at every episode end, and the state the trainer checkpoints (name -> state)."""
+    Stable-Baselines3 callbacks the trainer adds to every `model.learn` (a pipeline hears its episodes there), and
+    the state the trainer checkpoints (name -> state)."""
 
     bank: Bank
     seed: int
     total_steps: int
     progress: TrainProgress = field(default_factory=TrainProgress)
-    episode_listeners: list[EpisodeListener] = field(default_factory=list)
+    callbacks: list[BaseCallback] = field(default_factory=list)
     options: Mapping[str, Any] = field(default_factory=dict)
     state: dict[str, PipelineState] = field(default_factory=dict)
 
@@ -86,13 +89,7 @@ class PipelineContext:
 class Pipeline(Entry):
     """A named way to train: a `catbench.registry.Entry` whose factory is context -> the env's traffic provider
     (None: logged traffic), whose options are those the pipeline accepts with their defaults, and whose label
-    names it in the sweep's tables.
-
-    Attributes:
-      needs_log_likelihood: the trainer must put each episode's summed action log-likelihood in its info.
-    """
-
-    needs_log_likelihood: bool = False
+    names it in the sweep's tables."""
 
     @property
     def make_traffic_provider(self) -> Callable[[PipelineContext], TrafficProvider | None]:
@@ -154,54 +151,17 @@ class AdversarialProvider:
         return traffic
 
 
-class BufferState:
-    """An `EgoRolloutBuffer` as pipeline state: per-scene rollouts, added from finished training episodes."""
+def _buffer_attack_provider(context: PipelineContext, generator: Generator, maxlen: int, copies: int,
+                            likelihood: bool = False) -> TrafficProvider:  # fmt: skip
+    """The adversarial pipelines' loop (`catbench.adversary.loop.AttackLoop`): the env asks it for traffic at reset
+    (through p(t)); an SB3 callback feeds it every finished training episode; its buffer is checkpointed."""
+    from catbench.adversary.loop import AttackLoop
+    from catbench.train.callbacks import EgoBufferCallback
 
-    def __init__(self, bank: Bank, maxlen: int, seed_copies: int):
-        from catbench.adversary import EgoRolloutBuffer
-
-        self.bank = bank
-        self.buffer = EgoRolloutBuffer(maxlen)
-        self.seed_copies = seed_copies
-        self._seeded: set[str] = set()
-
-    def ensure_seeded(self, scenario: Scenario) -> None:
-        """Seed a scene's deque with the logged ego path the first time the scene is met (the release seeds every
-        scene before training), so driven rollouts always follow the log copies."""
-        if scenario.scenario_id not in self._seeded:
-            self._seeded.add(scenario.scenario_id)
-            if scenario.scenario_id not in self.buffer:
-                self.buffer.seed_with_log(scenario, copies=self.seed_copies)
-
-    def on_episode(self, step: int, info: dict) -> None:
-        trajectory = info.get("ego_trajectory")
-        if trajectory is None:
-            return
-        scenario_id = str(info["scenario_id"])
-        if scenario_id not in self._seeded:
-            self.ensure_seeded(self.bank.load(scenario_id))
-        self.buffer.add_episode(scenario_id, trajectory, info.get("action_log_likelihood"))
-
-    def save(self, path: Path) -> None:
-        self.buffer.save(path)
-
-    def load(self, path: Path) -> None:
-        from catbench.adversary import EgoRolloutBuffer
-
-        self.buffer = EgoRolloutBuffer.load(path)
-        self._seeded = set(self.buffer.scenario_ids())
-
-
-def _buffer_attack_provider(context: PipelineContext, generator: Any, maxlen: int, copies: int) -> TrafficProvider:
-    state = BufferState(context.bank, maxlen, copies)
-    context.state["ego_buffer"] = state
-    context.episode_listeners.append(state.on_episode)
-
-    def attack(scenario: Scenario, rng: np.random.Generator) -> TrafficOverride:
-        state.ensure_seeded(scenario)
-        return generator.generate(scenario, state.buffer, rng).to_traffic(scenario)
-
-    return AdversarialProvider(context, attack)
+    loop = AttackLoop(generator, maxlen, log_copies=copies, scenes=context.bank.load)
+    context.state["ego_buffer"] = loop
+    context.callbacks.append(EgoBufferCallback(loop, likelihood))
+    return AdversarialProvider(context, loop)
 
 
 def _rule_provider(context: PipelineContext) -> TrafficProvider:
@@ -215,7 +175,7 @@ def _closed_loop_provider(context: PipelineContext) -> TrafficProvider:
         generator = CATGenerator(n_ego=CLOSED_LOOP_N, ego_weighting=context.options["ego_weighting"])
     except ValueError as err:
         raise ScenarioError(f"pipeline 'closed_loop': {err}") from None
-    return _buffer_attack_provider(context, generator, maxlen=CLOSED_LOOP_N, copies=CLOSED_LOOP_N)
+    return _buffer_attack_provider(context, generator, maxlen=CLOSED_LOOP_N, copies=CLOSED_LOOP_N, likelihood=True)
 
 
 # ---------------------------------------------------------------------- open loop: plans computed once, cached
@@ -229,12 +189,6 @@ def open_loop_cache_path(bank: Bank, prior_sha256: str, options: Mapping[str, An
     return cache_dir() / "open_loop" / f"{digest}.npz"
 
 
-def _plan_rng(scenario_id: str) -> np.random.Generator:
-    """A fixed rng per scene: the open-loop set does not depend on the run's seed (it is computed once); keys
-    (crc32(scene),) under root 0 (`catbench.adversary.seeds`)."""
-    return np.random.default_rng(seed_sequence(0, scenario_id))
-
-
 def compute_open_loop_plans(bank: Bank, generator: Any) -> dict[str, np.ndarray]:
     """CAT against the logged ego path for every train scene, as arrays (scenes it cannot attack are skipped and
     listed in `skipped`)."""
@@ -242,7 +196,7 @@ def compute_open_loop_plans(bank: Bank, generator: Any) -> dict[str, np.ndarray]
     for scenario_id in bank.ids("train"):
         scenario = bank.load(scenario_id)
         try:
-            plan = generator.generate(scenario, None, _plan_rng(scenario_id))
+            plan = generator.generate(scenario, None, open_loop_rng(scenario_id))
         except ScenarioError as err:
             skipped.append(f"{scenario_id}: {err}")
             continue
@@ -345,6 +299,5 @@ register_pipeline(
         label="Closed-loop",
         description="CAT (N=5) against the scene's latest training rollouts (the paper's CAT), p(t) of episodes",
         options={"ego_weighting": "uniform"},
-        needs_log_likelihood=True,
     )
 )

@@ -37,7 +37,7 @@ import numpy as np
 import stable_baselines3
 import torch
 from stable_baselines3 import TD3
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.save_util import load_from_zip_file
@@ -166,7 +166,8 @@ def make_model(
 
 
 class _RunCallback(BaseCallback):
-    """Per env step: the pipeline's live step counter, the episode log, the progress bar."""
+    """Per env step: the pipeline's live step counter, the episode log, the progress bar (the pipeline's own
+    callbacks, e.g. the ego-buffer update, run after it)."""
 
     def __init__(self, trainer: _Trainer, bar):
         super().__init__()
@@ -176,12 +177,8 @@ class _RunCallback(BaseCallback):
     def _on_step(self) -> bool:
         trainer = self.trainer
         trainer.context.progress.num_timesteps = self.num_timesteps
-        if trainer.pipeline.needs_log_likelihood:
-            trainer.accumulate_log_likelihood(self.model, self.locals["actions"][0])
         for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
             if done:
-                if trainer.pipeline.needs_log_likelihood:
-                    info["action_log_likelihood"] = trainer.take_log_likelihood()
                 trainer.record_episode(self.num_timesteps, info)
         if self.bar is not None:
             self.bar.update(1)
@@ -224,9 +221,6 @@ class _Trainer:
         self.state = _RunState()
         self._t0 = time.perf_counter()
         self._wall_before = 0.0
-        self._warmup_in_episode = False
-        self._episode_actions: list[np.ndarray] = []
-        self._episode_means: list[np.ndarray] = []
         self.model: TD3 | None = None
 
     # --- environment and model -------------------------------------------------------------------------------
@@ -245,38 +239,7 @@ class _Trainer:
         return self._wall_before + time.perf_counter() - self._t0
 
     # --- episode log ---------------------------------------------------------------------------------------------
-    def accumulate_log_likelihood(self, model: TD3, action: np.ndarray) -> None:
-        """Keep the executed action and the actor's action at the observation it was taken at (SB3 has not stepped
-        `_last_obs` yet); `take_log_likelihood` sums their log-densities once per episode (one vectorised call
-        instead of one per step: the per-step call was most of the closed-loop loop's own cost, see
-        docs/measured.md, "Training speed"). Warm-up steps (uniform random actions, no Gaussian) make the
-        episode's likelihood unknown (NaN)."""
-        if model.num_timesteps - 1 < model.learning_starts:
-            self._warmup_in_episode = True
-            return
-        with torch.no_grad():
-            obs = torch.as_tensor(model._last_obs, dtype=torch.float32, device=model.device)
-            mean = model.actor(obs).cpu().numpy()
-        self._episode_actions.append(np.asarray(action, np.float64).reshape(-1))
-        self._episode_means.append(mean.astype(np.float64).reshape(-1))
-
-    def take_log_likelihood(self) -> float:
-        """The episode's summed action log-likelihood under the exploration noise (clip-aware), and a fresh start."""
-        from catbench.agents.rl import action_log_likelihood
-
-        if self._warmup_in_episode:
-            value = float("nan")
-        elif not self._episode_actions:
-            value = 0.0
-        else:
-            actions, means = np.stack(self._episode_actions), np.stack(self._episode_means)
-            value = action_log_likelihood(actions, means, std=self.config.exploration_noise)
-        self._warmup_in_episode, self._episode_actions, self._episode_means = False, [], []
-        return value
-
     def record_episode(self, step: int, info: dict) -> None:
-        for listener in self.context.episode_listeners:
-            listener(step, info)
         episode = info.get("episode", {})
         self.episodes.append(
             {
@@ -415,7 +378,7 @@ class _Trainer:
             from tqdm import tqdm
 
             bar = tqdm(total=self.stop_at, initial=model.num_timesteps, unit="step", dynamic_ncols=True)
-        callback = _RunCallback(self, bar)
+        callback = CallbackList([_RunCallback(self, bar), *self.context.callbacks])
         while model.num_timesteps < self.stop_at:
             if self.time_limit_s is not None and time.perf_counter() - self._t0 > self.time_limit_s:
                 self.stopped_early = True

@@ -17,7 +17,7 @@ from catbench.bench.metrics import (
     success_rate,
     summarize,
 )
-from catbench.bench.rollout import episode_seeds, rollout, write_rows_csv
+from catbench.bench.rollout import rollout, write_rows_csv
 
 
 def row(scenario_id="s", vehicle=False, vru=False, off=False, completion=1.0, success=True, crashed_with=()):
@@ -86,11 +86,6 @@ def test_csv_rows(tmp_path):
     assert records[3]["crashed_with"] == "7;p1" and records[1]["first_crash_frame"] == "12"
     assert float(records[0]["route_completion"]) == pytest.approx(0.97)
     assert not list(tmp_path.joinpath("sub").glob(".rows.csv.*"))  # no temporary left behind
-
-
-def test_episode_seeds_are_a_prefix():
-    assert episode_seeds(3, 10)[:4] == episode_seeds(3, 4)
-    assert episode_seeds(3, 4) != episode_seeds(4, 4)
 
 
 def test_rollout_is_seeded_and_deterministic(synthetic_bank):

@@ -15,12 +15,13 @@ import torch
 from stable_baselines3.common.utils import set_random_seed
 
 from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES
+from catbench.adversary.loop import AttackLoop
 from catbench.constants import CURRENT_INDEX
 from catbench.env import CATDriveEnv
+from catbench.train.callbacks import EgoBufferCallback
 from catbench.train.config import LOOP_PRESETS, default_config
 from catbench.train.pipelines import (
     AdversarialProvider,
-    BufferState,
     PipelineContext,
     adversarial_probability,
     get_pipeline,
@@ -61,49 +62,50 @@ def test_provider_draws_adversarial_episodes_from_the_env_rng(synthetic_bank):
     assert [provider(None, rng_a) for _ in range(30)] == [again(None, rng_b) for _ in range(30)]
 
 
-def test_buffer_state_seeds_with_the_log_then_keeps_driven_rollouts(synthetic_bank, tmp_path):
+def test_the_training_loop_seeds_with_the_log_then_keeps_driven_rollouts(synthetic_bank, tmp_path):
     scenario = synthetic_bank.load(synthetic_bank.ids("train")[0])
-    state = BufferState(synthetic_bank, maxlen=5, seed_copies=5)
+    closed_loop = get_pipeline("closed_loop")
+    context = PipelineContext(bank=synthetic_bank, seed=0, total_steps=100, options=closed_loop.resolve_options(None))
+    closed_loop.make_traffic_provider(context)
+    loop, (callback,) = context.state["ego_buffer"], context.callbacks
+    assert isinstance(loop, AttackLoop) and isinstance(callback, EgoBufferCallback) and callback.loop is loop
     traj = np.zeros((CURRENT_INDEX + 1 + MIN_ROLLOUT_FRAMES, 3), np.float32)
-    info = {"scenario_id": scenario.scenario_id, "ego_trajectory": traj, "action_log_likelihood": -3.5}
-    state.on_episode(100, info)
-    rollouts = state.buffer.rollouts(scenario.scenario_id)
+    loop.observe(scenario.scenario_id, traj, -3.5)  # a scene first met at an episode end is seeded first
+    rollouts = loop.buffer.rollouts(scenario.scenario_id)
     assert len(rollouts) == 5  # four log copies left, the driven rollout last
     assert np.isnan(rollouts.log_likelihood[:4]).all() and rollouts.log_likelihood[4] == -3.5
-    state.on_episode(200, {**info, "ego_trajectory": traj[:-1]})  # 9 future frames: dropped
-    assert state.buffer.count(scenario.scenario_id) == 5
-    assert state.buffer.rollouts(scenario.scenario_id).log_likelihood[-1] == -3.5
-    state.save(tmp_path / "b.npz")
-    other = BufferState(synthetic_bank, maxlen=5, seed_copies=5)
+    loop.observe(scenario.scenario_id, traj[:-1], -1.0)  # 9 future frames: dropped
+    assert loop.buffer.count(scenario.scenario_id) == 5
+    assert loop.buffer.rollouts(scenario.scenario_id).log_likelihood[-1] == -3.5
+    loop.save(tmp_path / "b.npz")
+    other = AttackLoop(loop.generator, 5, log_copies=5)
     other.load(tmp_path / "b.npz")
     np.testing.assert_array_equal(other.buffer.rollouts(scenario.scenario_id).log_likelihood[-1], -3.5)
-    other.ensure_seeded(scenario)  # a restored scene is not seeded again
+    other.start(scenario)  # a restored scene is not seeded again
     assert other.buffer.count(scenario.scenario_id) == 5
 
 
-def test_episode_log_likelihood_is_the_clip_aware_gaussian(synthetic_bank, tmp_path):
-    from catbench.train.td3 import _RunOptions, _Trainer
-
+def test_episode_log_likelihood_is_the_clip_aware_gaussian(synthetic_bank):
     config = replace(default_config().for_steps(100, learning_starts=10), **TINY)
-    trainer = _Trainer("closed_loop", synthetic_bank, 100, 0, tmp_path, config, None, 0, 1, False, [], None,
-                       _RunOptions())  # fmt: skip
     model = make_model(CATDriveEnv(synthetic_bank), config, seed=0)
+    callback = EgoBufferCallback(AttackLoop(None), likelihood=True)
+    callback.init_callback(model)
     model.num_timesteps = 50
     model._last_obs = np.zeros((1, 83), np.float32)
     with torch.no_grad():
         mean = model.actor(torch.zeros(1, 83)).numpy()[0]
-    trainer.accumulate_log_likelihood(model, mean)  # at the mean: 2 x (-log(0.1 sqrt(2 pi)))
-    assert trainer.take_log_likelihood() == pytest.approx(2 * (-math.log(0.1 * math.sqrt(2 * math.pi))), rel=1e-5)
+    callback.accumulate(mean)  # at the mean: 2 x (-log(0.1 sqrt(2 pi)))
+    assert callback.take_log_likelihood() == pytest.approx(2 * (-math.log(0.1 * math.sqrt(2 * math.pi))), rel=1e-5)
     for _ in range(3):  # an episode's steps add up, and the next episode starts from zero
-        trainer.accumulate_log_likelihood(model, mean)
-    assert trainer.take_log_likelihood() == pytest.approx(6 * (-math.log(0.1 * math.sqrt(2 * math.pi))), rel=1e-5)
-    assert trainer.take_log_likelihood() == 0.0
+        callback.accumulate(mean)
+    assert callback.take_log_likelihood() == pytest.approx(6 * (-math.log(0.1 * math.sqrt(2 * math.pi))), rel=1e-5)
+    assert callback.take_log_likelihood() == 0.0
     model.actor.mu[-2].bias.data[:] = 50.0  # the mean saturates at +1: a clipped action has mass 1/2 per entry
-    trainer.accumulate_log_likelihood(model, np.ones(2, np.float32))
-    assert trainer.take_log_likelihood() == pytest.approx(2 * math.log(0.5), rel=1e-4)
+    callback.accumulate(np.ones(2, np.float32))
+    assert callback.take_log_likelihood() == pytest.approx(2 * math.log(0.5), rel=1e-4)
     model.num_timesteps = 5  # a warm-up step (uniform random action): unknown
-    trainer.accumulate_log_likelihood(model, np.zeros(2, np.float32))
-    assert math.isnan(trainer.take_log_likelihood())
+    callback.accumulate(np.zeros(2, np.float32))
+    assert math.isnan(callback.take_log_likelihood())
 
 
 def test_closed_loop_run_checkpoints_and_restores_its_buffers(synthetic_bank, tmp_path):

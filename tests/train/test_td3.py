@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from catbench.cli import main
@@ -121,8 +122,15 @@ def test_resume_continues_from_the_checkpoint(synthetic_bank, tmp_path):
 def test_a_pipeline_supplies_the_traffic_and_hears_every_episode(synthetic_bank, tmp_path):
     calls: dict[str, list] = {"provider": [], "episodes": []}
 
+    class Hear(BaseCallback):  # a pipeline hears its episodes through an SB3 callback
+        def _on_step(self) -> bool:
+            for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True):
+                if done:
+                    calls["episodes"].append((self.num_timesteps, info["scenario_id"]))
+            return True
+
     def make_provider(context: PipelineContext):
-        context.episode_listeners.append(lambda step, info: calls["episodes"].append((step, info["scenario_id"])))
+        context.callbacks.append(Hear())
 
         def provider(scenario, rng):
             calls["provider"].append((context.progress.num_timesteps, scenario.scenario_id))
