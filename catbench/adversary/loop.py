@@ -1,4 +1,4 @@
-"""CAT's loop, written once (Algorithm 1, lines 3-13): the seeds, the ego buffer and its update, and the rounds.
+"""CAT's loop, written once (Algorithm 1): the seeds, the per-scene ego buffer and its update, and the rounds.
 
 Every user of the loop runs this module: `bench generation` (each method of each scene and agent), `eval` (the
 safety-critical setting), `render` (the episode either of them judged), `strive attack` and `rollout` through

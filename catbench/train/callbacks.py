@@ -3,9 +3,10 @@
 At every env step it keeps the executed action and the actor's action at the observation it was taken at (SB3 has
 not stepped `_last_obs` yet when callbacks run); at every episode end it sums their log-densities under the
 exploration noise once (one vectorised call instead of one per step, see docs/measured.md, "Training speed"),
-puts the sum in the episode's `info["action_log_likelihood"]` and adds the driven trajectory with it to the loop's
-ego buffer (Algorithm 1's update of the rollouts of pi). Warm-up steps (uniform random actions, no Gaussian) make
-the episode's likelihood unknown (NaN).
+puts the sum (Algorithm 1's log P^Ego) in the episode's `info["action_log_likelihood"]` and adds the driven
+trajectory with it to the loop's ego buffer (Algorithm 1's last line). The noise is the model's own `action_noise`,
+the one the actions were drawn with. Warm-up steps (uniform random actions, no Gaussian) make the episode's
+likelihood unknown (NaN).
 """
 
 from __future__ import annotations
