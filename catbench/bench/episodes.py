@@ -1,9 +1,18 @@
-"""Any benchmark's per-episode table as a pandas DataFrame with typed columns (`load_episodes`).
+"""The on-disk episode rows: their schema (`COLUMN_TYPES`, `EVAL_COLUMNS`, `SCHEMA_VERSION`), the one converter of
+older files (`upgrade`) and the typed reader every benchmark table goes through (`load_episodes`).
 
-The benchmarks write their episodes as CSV (`bench generation`: `DIR/episodes.csv`; `rollout --out`: a CSV file);
-CSV has no types, so a reader that guesses them turns an empty `crashed_with` into NaN and a column of "True"/"False"
-into objects. `COLUMN_TYPES` fixes the type of every column the benchmarks write; a column it does not name keeps
-pandas' own inference, so a new benchmark's extra columns still load.
+Every row carries the episode record's fields (`catbench.episode.ROW_COLUMNS`) after its benchmark's own columns:
+`bench generation`'s attack and plan (`catbench.bench.generation.records.GENERATION_COLUMNS`), `eval`'s setting,
+speeds and attack (`EVAL_COLUMNS`); `rollout --out` writes the record's fields alone. CSV has no types, so a reader
+that guesses them turns an empty `crashed_with` into NaN and a column of "True"/"False" into objects.
+`COLUMN_TYPES` fixes the type of every column the benchmarks write; a column it does not name keeps pandas' own
+inference, so a new benchmark's extra columns still load.
+
+Versions of `eval`'s table (a file holds no version field; its header tells them apart, `schema_version`):
+1. without the attack accounting (`attack_landed`, `attacked_trajectory`, `attacked_frames`, `sc_round`);
+2. (`SCHEMA_VERSION`) `EVAL_COLUMNS`.
+`load_episodes` hands every table over at the current version: `upgrade` fills a version-1 table's attack columns
+from what it holds.
 """
 
 from __future__ import annotations
@@ -11,12 +20,23 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from catbench.episode import ROW_COLUMNS
 from catbench.scenario.types import ScenarioError
 
 if TYPE_CHECKING:
     import pandas as pd
 
 EPISODES_FILE = "episodes.csv"
+SCHEMA_VERSION = 2
+"""The current version of `eval`'s episode table (module docstring)."""
+ATTACK_COLUMNS = ("attack_landed", "attacked_trajectory", "attacked_frames", "sc_round")
+"""`eval`'s attack accounting (`catbench.bench.evaluate`), absent from a version-1 table."""
+EVAL_COLUMNS = (
+    "setting", "scenario_id", "seed", "episode_seed", "crash", "mean_speed", "logged_mean_speed", "speed_ratio",
+    "opponent", "fallback", *ATTACK_COLUMNS,
+) + tuple(c for c in ROW_COLUMNS if c != "scenario_id")  # fmt: skip
+"""Columns of `eval`'s `episodes.csv`, in order (those `catbench.leaderboard` reads among them: setting, seed, crash,
+speed_ratio)."""
 
 _BOOL = ("final", "attack_success", "adversary_crash", "fallback", "feasible", "offroad", "offroad_played",
          "crash_vehicle", "crash_vru", "crash_object", "out_of_road", "is_success", "crashed", "crash",
@@ -83,9 +103,38 @@ def _inferred(raw: pd.Series) -> pd.Series:
         return raw.astype("string")
 
 
+def schema_version(frame: pd.DataFrame) -> int:
+    """The version of an `eval` table by its columns (module docstring); `SCHEMA_VERSION` for other tables."""
+    return 1 if "setting" in frame and "attack_landed" not in frame else SCHEMA_VERSION
+
+
+def upgrade(frame: pd.DataFrame) -> pd.DataFrame:
+    """A typed table at `SCHEMA_VERSION`: a version-1 `eval` table gets `attack_landed` (= not fallback),
+    `sc_round` (1 on safety-critical rows, as N = 1 wrote them) and `attacked_trajectory` / `attacked_frames`
+    inferred from the scene's log-replay row (that code dropped a rollout of under `MIN_ROLLOUT_FRAMES` driven
+    frames, and CAT then attacked the logged path); a current table is returned as it is."""
+    from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES
+    from catbench.constants import CURRENT_INDEX
+
+    if schema_version(frame) == SCHEMA_VERSION:
+        return frame
+    rows = frame.copy()
+    sc = rows["setting"] == "safety_critical"
+    driven = (rows[~sc].set_index("scenario_id")["frames"] - CURRENT_INDEX).clip(lower=0)
+    frames = rows["scenario_id"].map(driven).fillna(-1).astype("int64")
+    rows["attack_landed"] = sc & ~rows["fallback"]
+    rows["attacked_trajectory"] = (sc & (frames < MIN_ROLLOUT_FRAMES)).map({True: "logged", False: "policy"})
+    rows.loc[~sc, "attacked_trajectory"] = ""
+    rows["attacked_trajectory"] = rows["attacked_trajectory"].astype("string")
+    rows["attacked_frames"] = frames.where(sc, -1)
+    rows["sc_round"] = sc.astype("int64")
+    return rows
+
+
 def load_episodes(path: str | Path) -> pd.DataFrame:
     """The episodes of a benchmark output folder (or of one episode CSV), one row per episode, typed by
-    `COLUMN_TYPES`; a value that does not parse raises `ScenarioError` naming the file, row and column."""
+    `COLUMN_TYPES` and at `SCHEMA_VERSION` (`upgrade`); a value that does not parse raises `ScenarioError` naming
+    the file, row and column."""
     import pandas as pd
 
     path = _episodes_path(path)
@@ -97,4 +146,4 @@ def load_episodes(path: str | Path) -> pd.DataFrame:
     for column in frame.columns:
         dtype = COLUMN_TYPES.get(column)
         typed[column] = _typed(frame, column, dtype, path) if dtype else _inferred(frame[column])
-    return pd.DataFrame(typed, index=frame.index)
+    return upgrade(pd.DataFrame(typed, index=frame.index))

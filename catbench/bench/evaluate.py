@@ -48,10 +48,12 @@ from typing import Any
 import numpy as np
 
 from catbench.agents import Agent
-from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
+from catbench.bench.episodes import EVAL_COLUMNS
+from catbench.bench.metrics import RATES, EpisodeRow, flags, rate_ci, route_completion, summarize
 from catbench.bench.protocol import Episode, EvalSeeds, attack_rounds, eval_attack, one_torch_thread, run_episode
-from catbench.bench.stats import Z95, rate, wilson_interval
+from catbench.bench.stats import Z95
 from catbench.env.drive import CATDriveEnv, DriveConfig
+from catbench.episode import from_records
 from catbench.scenario.bank import Bank
 from catbench.scenario.default import ResolvedBank
 from catbench.scenario.types import Scenario, ScenarioError
@@ -62,12 +64,6 @@ EVAL_GENERATOR = ("cat", {"n_ego": 1})
 VRU_SETTING = "vru_critical"
 VRU_GENERATOR = ("cat_vru", {"n_ego": 1})
 """The VRU setting's generator: CAT-VRU (N = 1) with its default options."""
-RATES = {"crash_rate": "crash", "out_of_road_rate": "out_of_road", "success_rate": "is_success"}
-EPISODE_COLUMNS = (
-    "setting", "scenario_id", "seed", "episode_seed", "crash", "mean_speed", "logged_mean_speed", "speed_ratio",
-    "opponent", "fallback", "attack_landed", "attacked_trajectory", "attacked_frames", "sc_round",
-) + tuple(c for c in ROW_COLUMNS if c != "scenario_id")  # fmt: skip
-"""Columns of `episodes.csv` (those `catbench.leaderboard` reads among them: setting, seed, crash, speed_ratio)."""
 
 
 @dataclass(frozen=True)
@@ -99,10 +95,10 @@ def mean_speeds(scenario: Scenario, ego_speed: np.ndarray) -> tuple[float, float
     return float(np.mean(np.asarray(ego_speed)[frames])), float(np.mean(logged)), travel
 
 
-def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: int, row: EpisodeRow, speeds,
-                   plan=None, attacked_frames: int = -1, sc_round: int = 0) -> dict[str, Any]:  # fmt: skip
-    """One `episodes.csv` row (`attacked_frames` / `sc_round`: the attacked rollout's driven frames and the round,
-    safety-critical rows only; -1 / 0 elsewhere)."""
+def eval_row(setting: str, scenario: Scenario, seed: int, episode_seed: int, row: EpisodeRow, speeds,
+             plan=None, attacked_frames: int = -1, sc_round: int = 0) -> dict[str, Any]:  # fmt: skip
+    """One `episodes.csv` row (`EVAL_COLUMNS`; `attacked_frames` / `sc_round`: the attacked rollout's driven frames
+    and the round, safety-critical rows only; -1 / 0 elsewhere)."""
     mean_speed, logged, travel = mean_speeds(scenario, speeds)
     fallback = bool(plan is not None and plan.extra.get("fallback", False))
     source = "" if plan is None else plan.extra.get("ego_source", "buffer")
@@ -111,7 +107,7 @@ def episode_record(setting: str, scenario: Scenario, seed: int, episode_seed: in
         "scenario_id": scenario.scenario_id,
         "seed": int(seed),
         "episode_seed": int(episode_seed),
-        "crash": bool(row.crashed),
+        "crash": flags(row)["crash"],
         "mean_speed": mean_speed,
         "logged_mean_speed": logged,
         "speed_ratio": mean_speed / logged if travel >= MIN_LOGGED_TRAVEL_M else math.nan,
@@ -133,8 +129,8 @@ def _attack(env: CATDriveEnv, agent: Agent, scenario: Scenario, seed: int, gener
     recorded under `setting`."""
     record: dict[str, Any] = {}
     for r in attack_rounds(env, agent, scenario, generator, eval_attack(seed, scenario.scenario_id, rounds), log):
-        record = episode_record(setting, scenario, seed, r.seed, r.episode.row, r.episode.speeds, r.plan,
-                                r.attacked_frames, r.index)  # fmt: skip
+        record = eval_row(setting, scenario, seed, r.seed, r.episode.row, r.episode.speeds, r.plan,
+                          r.attacked_frames, r.index)  # fmt: skip
     return record
 
 
@@ -179,7 +175,7 @@ def evaluate(
             scenario = env.load_scenario(scenario_id)
             log_seed = EvalSeeds(seed, scenario_id).log()
             log = run_episode(env, agent, scenario_id, log_seed, None)
-            episodes.append(episode_record("log_replay", scenario, seed, log_seed, log.row, log.speeds))
+            episodes.append(eval_row("log_replay", scenario, seed, log_seed, log.row, log.speeds))
             try:
                 episodes.append(_attack(env, agent, scenario, seed, generator, sc_rounds, log))
             except ScenarioError as err:
@@ -192,7 +188,7 @@ def evaluate(
             if progress is not None:
                 progress(1)
     env.close()
-    return EvalResult(tuple(episodes), summarize(episodes), tuple(skipped))
+    return EvalResult(tuple(episodes), eval_summary(episodes), tuple(skipped))
 
 
 def eval_generator_options(sc_rounds: int = 1) -> dict[str, Any]:
@@ -216,18 +212,18 @@ def _nanmean(values: Sequence[float]) -> float:
 
 
 def summarize_setting(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """One setting's figures: {"n", "route_completion", each rate: {"value", "ci95"}, the vehicle / VRU / object
-    split, and the mean speeds}."""
-    completion = [float(e["route_completion"]) for e in episodes]
+    """One setting's figures (`catbench.bench.metrics`): {"n", "route_completion", each of `RATES`: {"value",
+    "ci95"}, the vehicle / VRU / object split, and the mean speeds}."""
+    rows = from_records(episodes)
+    completion = [r.route_completion for r in rows]
     out: dict[str, Any] = {
         "n": len(episodes),
-        "route_completion": {"value": _nanmean(completion), "ci95": list(completion_interval(completion))},
+        "route_completion": {"value": route_completion(rows), "ci95": list(completion_interval(completion))},
     }
     for name, column in RATES.items():
-        flags = [bool(e[column]) for e in episodes]
-        out[name] = {"value": rate(flags), "ci95": list(wilson_interval(sum(flags), len(flags)))}
-    for name in ("crash_vehicle", "crash_vru", "crash_object"):
-        out[f"{name}_rate"] = rate([bool(e.get(name, False)) for e in episodes])
+        out[name] = rate_ci([flags(r)[column] for r in rows])
+    summary = summarize(rows)
+    out.update({k: summary[k] for k in ("crash_vehicle_rate", "crash_vru_rate", "crash_object_rate")})
     out["mean_speed"] = _nanmean([e["mean_speed"] for e in episodes])
     out["logged_mean_speed"] = _nanmean([e["logged_mean_speed"] for e in episodes])
     # The ratio of the means: per-episode ratios explode where the logged SDC barely moves (a parked SDC).
@@ -235,26 +231,25 @@ def summarize_setting(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _counted(flags: Sequence[bool]) -> dict[str, Any]:
-    return {"value": rate(flags), "ci95": list(wilson_interval(sum(flags), len(flags))), "n": len(flags)}
+def _counted(hits: Sequence[bool]) -> dict[str, Any]:
+    return {**rate_ci(hits), "n": len(hits)}
 
 
 def attack_summary(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Safety-critical attack accounting: the share of scenes where CAT's attack landed, and the crash rate on
     landed and on fall-back scenes, each with its Wilson 95 % interval and count; `n_attacked_logged` counts the
-    episodes that attacked the logged path instead of the policy's rollout. Rows without `attack_landed` (older
-    evaluations) count as landed where they did not fall back."""
-    landed = [bool(e.get("attack_landed", not e["fallback"])) for e in episodes]
+    episodes that attacked the logged path instead of the policy's rollout."""
+    landed = [bool(e["attack_landed"]) for e in episodes]
     crash = [bool(e["crash"]) for e in episodes]
     return {
         "attack_landed_rate": _counted(landed),
         "crash_rate_landed": _counted([c for c, hit in zip(crash, landed, strict=True) if hit]),
         "crash_rate_fallback": _counted([c for c, hit in zip(crash, landed, strict=True) if not hit]),
-        "n_attacked_logged": sum(e.get("attacked_trajectory") == "logged" for e in episodes),
+        "n_attacked_logged": sum(e["attacked_trajectory"] == "logged" for e in episodes),
     }
 
 
-def summarize(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+def eval_summary(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """{setting: `summarize_setting`} for both settings (and the VRU setting where it ran); the attacked ones add
     `attack_summary`."""
     out = {s: summarize_setting([e for e in episodes if e["setting"] == s]) for s in SETTINGS}
@@ -297,12 +292,12 @@ def eval_record(result: EvalResult, resolved: ResolvedBank, seed: int, split: st
 
 
 def episodes_csv(episodes: Sequence[Mapping[str, Any]]) -> bytes:
-    """`episodes.csv` text (`EPISODE_COLUMNS`, floats to 6 significant digits)."""
+    """`episodes.csv` text (`EVAL_COLUMNS`, floats to 6 significant digits)."""
     import csv
     import io
 
     text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(text, fieldnames=EVAL_COLUMNS, lineterminator="\n")
     writer.writeheader()
     for episode in episodes:
         writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in episode.items()})
@@ -310,7 +305,7 @@ def episodes_csv(episodes: Sequence[Mapping[str, Any]]) -> bytes:
 
 
 def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
-    """`out/episodes.csv` (`EPISODE_COLUMNS`) and `out/summary.json` (`record`), each written atomically."""
+    """`out/episodes.csv` (`EVAL_COLUMNS`) and `out/summary.json` (`record`), each written atomically."""
     import json
     from pathlib import Path
 
@@ -323,7 +318,7 @@ def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
 
 
 def table2_markdown(summaries: Mapping[str, Mapping[str, Any]], n_scenes: int, split: str = "test") -> str:
-    """A Table-2-shaped markdown table of evaluated policies: per policy (name -> `summarize` output) and setting,
+    """A Table-2-shaped markdown table of evaluated policies: per policy (name -> `eval_summary` output) and setting,
     route completion, crash, out-of-road and success rates in per cent."""
     lines = [
         f"Shipped policies in the two settings of `eval` ({n_scenes} {split} scenes; safety-critical = CAT (N=1) "

@@ -1,92 +1,59 @@
-"""Rollout metrics: small pure functions over per-episode rows (the paper's definitions, section 5 and app. C).
+"""The benchmark's metrics: small pure functions over sequences of episode records (the paper's definitions,
+section 5 and app. C), used by `rollout`, `eval`, `bench generation`, `run` and the leaderboard.
 
 - route completion: mean over episodes of the completion at the episode's end;
-- crash rate: fraction of episodes with a crash (a vehicle or a VRU: pedestrian, cyclist); a contact with a static
-  object (cone, barrier) is an object crash, reported beside it (`crash_object_rate`) and never counted in it;
+- crash rate: fraction of episodes with a crash (`EpisodeRow.crashed`: a vehicle or a VRU, pedestrian or cyclist);
+  a contact with a static object (cone, barrier) is an object crash, reported beside it (`crash_object_rate`) and
+  never counted in it;
 - out-of-road rate: fraction of episodes that left the road;
-- success rate: fraction of episodes that arrived (completion >= 0.95).
-Every rate of an empty list is NaN, never 0, so that a run with no episode cannot read as a perfect one.
+- success rate: fraction of episodes that arrived (completion >= 0.95);
+- attack success (`bench generation`'s attacks): the ego crashed at `FIRST_ATTACK_FRAME` or later, once the
+  generated future had begun; its rate is over a generator's final episodes.
+Every rate of an empty list is NaN, never 0, so that a run with no episode cannot read as a perfect one. A rate
+over scenes carries its Wilson 95 % interval (`rate_ci`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from catbench.bench.stats import rate, wilson_interval
+from catbench.constants import CURRENT_INDEX
+from catbench.episode import ROW_COLUMNS, EpisodeRow
+
+__all__ = ["FIRST_ATTACK_FRAME", "RATES", "ROW_COLUMNS", "EpisodeRow", "attack_success", "attack_success_rate",
+           "crash_rate", "flags", "object_crash_rate", "out_of_road_rate", "rate_ci", "route_completion",
+           "success_rate", "summarize", "vehicle_crash_rate", "vru_crash_rate"]  # fmt: skip
+
+FIRST_ATTACK_FRAME = CURRENT_INDEX + 1
+"""A crash counts as an attack success from this frame on (frames 0..10 replay the logged history)."""
 
 
-@dataclass(frozen=True)
-class EpisodeRow:
-    """One episode of a rollout.
+def attack_success(row: EpisodeRow) -> bool:
+    """The benchmark's attack success: the ego crashed (vehicle or VRU) at `FIRST_ATTACK_FRAME` or later.
 
-    Attributes:
-      scenario_id: the bank scenario.
-      crash_vehicle: the ego penetrated a vehicle's box.
-      crash_vru: the ego penetrated a pedestrian's or cyclist's box.
-      out_of_road: the ego hit a curb or strayed more than the lateral limit from the route.
-      first_crash_frame: frame of the first crash (-1: none).
-      crashed_with: track ids of the agents hit (static objects included), in first-contact order.
-      route_completion: completion in [0, 1] at the episode's end.
-      is_success: the ego arrived (completion >= 0.95).
-      out_of_road_cause: "curb", "lateral" or "".
-      out_of_road_frame: frame the ego left the road (-1: never).
-      frames: decision steps the episode ran.
-      spawn_overlaps: agents that appeared already overlapping the ego (not crashes).
-      crash_object: the ego penetrated a static object's box (a cone, a barrier); not a crash.
-      first_object_crash_frame: frame of the first object contact (-1: none).
-    """
-
-    scenario_id: str
-    crash_vehicle: bool
-    crash_vru: bool
-    out_of_road: bool
-    first_crash_frame: int
-    crashed_with: tuple[str, ...]
-    route_completion: float
-    is_success: bool
-    out_of_road_cause: str = ""
-    out_of_road_frame: int = -1
-    frames: int = 0
-    spawn_overlaps: int = 0
-    crash_object: bool = False
-    first_object_crash_frame: int = -1
-
-    @property
-    def crashed(self) -> bool:
-        return self.crash_vehicle or self.crash_vru
-
-    @classmethod
-    def from_info(cls, info: dict) -> EpisodeRow:
-        """The row of an episode from the env's final `info`."""
-        return cls(
-            scenario_id=str(info["scenario_id"]),
-            crash_vehicle=bool(info["crash_vehicle"]),
-            crash_vru=bool(info["crash_vru"]),
-            out_of_road=bool(info["out_of_road"]),
-            first_crash_frame=int(info["first_crash_frame"]),
-            crashed_with=tuple(str(t) for t in info["crashed_with"]),
-            route_completion=float(info["route_completion"]),
-            is_success=bool(info["is_success"]),
-            out_of_road_cause=str(info.get("out_of_road_cause", "")),
-            out_of_road_frame=int(info.get("out_of_road_frame", -1)),
-            frames=int(info["frame"]),
-            spawn_overlaps=int(info.get("spawn_overlaps", 0)),
-            crash_object=bool(info.get("crash_object", False)),
-            first_object_crash_frame=int(info.get("first_object_crash_frame", -1)),
-        )
-
-    def as_record(self) -> dict[str, object]:
-        """A flat dict for CSV / JSON (`crashed_with` joined by ';')."""
-        record = {f.name: getattr(self, f.name) for f in fields(self)}
-        record["crashed_with"] = ";".join(self.crashed_with)
-        return record
+    `first_crash_frame` is that crash's frame (-1: none; `EpisodeRow.validate`), so it alone decides, and any row
+    that holds it (a leaderboard entry's episode) is judged alike."""
+    return bool(row.first_crash_frame >= FIRST_ATTACK_FRAME)
 
 
-ROW_COLUMNS = tuple(f.name for f in fields(EpisodeRow))
+RATES = {"crash_rate": "crash", "out_of_road_rate": "out_of_road", "success_rate": "is_success"}
+"""Table 2's binary rates and the per-episode flag each is the rate of, as `eval`'s rows and the leaderboard's
+entries hold it (`crash` is `EpisodeRow.crashed`)."""
 
 
 def _mean(values: Sequence[float]) -> float:
-    return float(sum(values) / len(values)) if values else math.nan
+    return float(np.mean(values)) if len(values) else math.nan
+
+
+def rate_ci(flags: Sequence[bool]) -> dict[str, Any]:
+    """{"value": the rate of `flags`, "ci95": its Wilson 95 % interval} (NaN for none)."""
+    flags = [bool(f) for f in flags]
+    return {"value": rate(flags), "ci95": list(wilson_interval(sum(flags), len(flags)))}
 
 
 def route_completion(rows: Sequence[EpisodeRow]) -> float:
@@ -94,27 +61,36 @@ def route_completion(rows: Sequence[EpisodeRow]) -> float:
 
 
 def crash_rate(rows: Sequence[EpisodeRow]) -> float:
-    return _mean([float(r.crashed) for r in rows])
+    return rate([r.crashed for r in rows])
 
 
 def vehicle_crash_rate(rows: Sequence[EpisodeRow]) -> float:
-    return _mean([float(r.crash_vehicle) for r in rows])
+    return rate([r.crash_vehicle for r in rows])
 
 
 def vru_crash_rate(rows: Sequence[EpisodeRow]) -> float:
-    return _mean([float(r.crash_vru) for r in rows])
+    return rate([r.crash_vru for r in rows])
 
 
 def object_crash_rate(rows: Sequence[EpisodeRow]) -> float:
-    return _mean([float(r.crash_object) for r in rows])
+    return rate([r.crash_object for r in rows])
 
 
 def out_of_road_rate(rows: Sequence[EpisodeRow]) -> float:
-    return _mean([float(r.out_of_road) for r in rows])
+    return rate([r.out_of_road for r in rows])
 
 
 def success_rate(rows: Sequence[EpisodeRow]) -> float:
-    return _mean([float(r.is_success) for r in rows])
+    return rate([r.is_success for r in rows])
+
+
+def attack_success_rate(rows: Sequence[EpisodeRow]) -> float:
+    return rate([attack_success(r) for r in rows])
+
+
+def flags(row: EpisodeRow) -> dict[str, bool]:
+    """The row's flag of each of `RATES` (`eval`'s columns)."""
+    return {"crash": row.crashed, "out_of_road": row.out_of_road, "is_success": row.is_success}
 
 
 def summarize(rows: Sequence[EpisodeRow]) -> dict[str, float | int]:

@@ -36,19 +36,12 @@ def bank_overview(bank: Bank) -> dict[str, object]:
 
 def raw_rollout_summaries(rows: Sequence[dict], agents: Sequence[str]) -> dict[str, dict]:
     """Each agent's rollout summary (`catbench.bench.metrics.summarize`) over its `raw` episode rows, as `rollout`
-    reports it (the rows come from the episodes CSV, so `crashed_with` is ';'-joined)."""
-    from catbench.bench.metrics import EpisodeRow, summarize
+    reports it."""
+    from catbench.bench.metrics import summarize
+    from catbench.episode import from_records
 
-    fields = EpisodeRow.__dataclass_fields__
-    summaries = {}
-    for agent in agents:
-        episodes = [
-            EpisodeRow(**{k: (tuple(r[k].split(";")) if r[k] else ()) if k == "crashed_with" else r[k] for k in fields})
-            for r in rows
-            if r["method"] == "raw" and r["agent"] == agent
-        ]
-        summaries[agent] = summarize(episodes)
-    return summaries
+    return {agent: summarize(from_records([r for r in rows if r["method"] == "raw" and r["agent"] == agent]))
+            for agent in agents}  # fmt: skip
 
 
 def drop_unavailable(config, agents: bool, methods: bool):

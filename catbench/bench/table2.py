@@ -60,28 +60,8 @@ def run_rows(run_dir: Path, steps: Sequence[int], final_step: int):
         if not path.is_file() and step == final_step:
             path = run_dir / "eval" / "episodes.csv"
         if path.is_file():
-            frames.append(backfill_attack_columns(load_episodes(path)).assign(step=step))
+            frames.append(load_episodes(path).assign(step=step))
     return (pd.concat(frames, ignore_index=True) if frames else None), len(frames)
-
-
-def backfill_attack_columns(rows):
-    """Rows written before evaluations recorded their attack (2026-12-18) get `attack_landed` (= not fallback) and
-    `attacked_trajectory` / `attacked_frames` inferred from the scene's log-replay row: that code dropped a rollout
-    of under `MIN_ROLLOUT_FRAMES` driven frames, and CAT then attacked the logged path."""
-    from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES
-    from catbench.constants import CURRENT_INDEX
-
-    if "attacked_trajectory" in rows:
-        return rows
-    rows = rows.copy()
-    sc = rows["setting"] == "safety_critical"
-    driven = (rows[~sc].set_index("scenario_id")["frames"] - CURRENT_INDEX).clip(lower=0)
-    frames = rows["scenario_id"].map(driven).fillna(-1).astype("int64")
-    rows["attack_landed"] = sc & ~rows["fallback"]
-    rows["attacked_trajectory"] = (sc & (frames < MIN_ROLLOUT_FRAMES)).map({True: "logged", False: "policy"})
-    rows.loc[~sc, "attacked_trajectory"] = ""
-    rows["attacked_frames"] = frames.where(sc, -1)
-    return rows
 
 
 def scene_matrix(rows_by_seed: Mapping[int, Any], setting: str, column: str, scenes: Sequence[str]) -> np.ndarray:

@@ -3,7 +3,7 @@
 `submit` writes these figures and `validate` recomputes them from the episodes and compares, so both sides share
 one definition: attack success and adversary-crash rates over a generator's judged episodes per agent
 (docs/benchmarks.md), and per policy setting the mean over seeds of the per-seed episode means
-(`catbench.bench.metrics`' definitions), with Wilson 95 % intervals of the pooled episodes; the speed ratio is
+(`catbench.bench.metrics`' rates, `RATES`), with Wilson 95 % intervals of the pooled episodes; the speed ratio is
 the ratio of the mean speeds over a seed's episodes, as in `catbench.bench.evaluate`'s summary. A generator's
 realism figures that need the train split's reference (score, likelihoods, W1) are carried over as given
 (`realism_metrics`); everything else in `metrics.realism`, and the realistic share, is recomputed from the
@@ -17,7 +17,8 @@ from typing import Any
 
 import pandas as pd
 
-from catbench.bench.stats import wilson_interval
+from catbench.bench.metrics import RATES, rate_ci
+from catbench.bench.stats import rate
 from catbench.leaderboard.schema import REALISM_FIELDS, SETTINGS
 
 GENERATOR_OUTCOMES = ("episode_seed", "rounds", "attack_success", "adversary_crash", "feasible", "offroad",
@@ -30,8 +31,6 @@ REFERENCE_FIGURES = ("score", "likelihood", "w1")
 POLICY_OUTCOMES = ("route_completion", "crash", "out_of_road", "is_success", "speed_ratio")
 """Policy episode fields a re-run must reproduce."""
 
-POLICY_RATES = {"crash_rate": "crash", "out_of_road_rate": "out_of_road", "success_rate": "is_success"}
-
 
 def frame(episodes: Iterable[Any]) -> pd.DataFrame:
     """Episode models (or dicts) as a DataFrame, one row each, in order."""
@@ -40,7 +39,7 @@ def frame(episodes: Iterable[Any]) -> pd.DataFrame:
 
 
 def _ci(flags: pd.Series) -> list[float]:
-    return list(wilson_interval(int(flags.sum()), int(len(flags))))
+    return rate_ci(flags.tolist())["ci95"]
 
 
 def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str],
@@ -50,9 +49,10 @@ def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str],
     per_agent = {}
     for agent in agents:
         mine = episodes[episodes["agent"] == agent]
+        attack = rate_ci(mine["attack_success"].tolist())
         per_agent[agent] = {
-            "attack_success_rate": float(mine["attack_success"].mean()),
-            "attack_success_ci95": _ci(mine["attack_success"]),
+            "attack_success_rate": attack["value"],
+            "attack_success_ci95": attack["ci95"],
             "adversary_crash_rate": float(mine["adversary_crash"].mean()),
             "adversary_crash_ci95": _ci(mine["adversary_crash"]),
             "route_completion": float(mine["route_completion"].mean()),
@@ -131,8 +131,9 @@ def policy_setting(episodes: pd.DataFrame) -> dict[str, Any]:
     """One setting's figures: each metric's per-seed episode mean, their mean and std, and pooled intervals."""
     by_seed = episodes.groupby("seed", sort=True)
     out: dict[str, Any] = {"route_completion": _over_seeds(by_seed["route_completion"].mean())}
-    for name, column in POLICY_RATES.items():
-        out[name] = {**_over_seeds(by_seed[column].mean()), "ci95": _ci(episodes[column])}
+    for name, column in RATES.items():
+        out[name] = {**_over_seeds(by_seed[column].agg(lambda flags: rate(flags.tolist()))),
+                     "ci95": _ci(episodes[column])}  # fmt: skip
     # The ratio of the mean speeds, as `eval`'s summary: a mean of per-episode ratios is dominated by the scenes
     # whose logged SDC barely moves (WOMD has SDCs waiting at lights).
     out["mean_speed_ratio"] = _over_seeds(by_seed["mean_speed"].mean() / by_seed["logged_mean_speed"].mean())

@@ -254,7 +254,7 @@ def _reference_figure_problems(sub: GeneratorSubmission) -> list[Problem]:
 
 def _episode_problems(sub: Submission) -> list[Problem]:
     """Rows that contradict themselves (the aggregates are recomputed from them, so they must hold together)."""
-    from catbench.bench.generation.config import FIRST_ATTACK_FRAME
+    from catbench.bench.metrics import FIRST_ATTACK_FRAME, attack_success
     from catbench.sim.route import ARRIVAL_COMPLETION
 
     problems = []
@@ -263,7 +263,7 @@ def _episode_problems(sub: Submission) -> list[Problem]:
         if isinstance(e, GeneratorEpisode):
             if e.adversary_crash and not e.attack_success:
                 problems.append(Problem(f"{where}.adversary_crash", "true although attack_success is false"))
-            if e.attack_success != (e.first_crash_frame >= FIRST_ATTACK_FRAME):
+            if e.attack_success != attack_success(e):
                 problems.append(Problem(f"{where}.attack_success", f"{e.attack_success}, but first_crash_frame is "
                                         f"{e.first_crash_frame} (success: an ego crash at frame >= "
                                         f"{FIRST_ATTACK_FRAME})"))  # fmt: skip

@@ -23,6 +23,7 @@ import pandas as pd
 
 from catbench import __version__
 from catbench.bench.episodes import load_episodes
+from catbench.bench.metrics import RATES
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.common import (
     VerifyReport,
@@ -214,7 +215,7 @@ def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Pa
     checks = [
         rate_check(f"{name} ({setting})", claimed.loc[claimed["setting"] == setting, column],
                     rerun.loc[rerun["setting"] == setting, column])
-        for setting in SETTINGS for name, column in aggregate.POLICY_RATES.items()
+        for setting in SETTINGS for name, column in RATES.items()
     ]  # fmt: skip
     n = max(len(claimed), len(rerun))
     return VerifyReport(file, n, n - len(differing), differing, checks, time.perf_counter() - started,

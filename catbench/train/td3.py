@@ -45,6 +45,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 import catbench
 from catbench import kernels
 from catbench.env import ENV_ID, DriveConfig
+from catbench.episode import EpisodeRow
 from catbench.io import atomic_path, git_sha, write_atomic
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -52,9 +53,11 @@ from catbench.train.config import LoopConfig, TD3Config, default_config
 from catbench.train.lean import LeanTD3
 from catbench.train.pipelines import PipelineContext, get_pipeline
 
-EPISODE_COLUMNS = (
+TRAINING_COLUMNS = (
     "step", "scenario_id", "route_completion", "crash", "out_of_road", "is_success", "return", "length",
 )  # fmt: skip
+"""Columns of the training log `episodes.csv`: the end step, then `catbench.episode.EpisodeRow`'s fields as in
+`eval`'s rows (`crash` is `EpisodeRow.crashed`; flags as 0 / 1), SB3's return and length."""
 LEARN_CHUNK = 1_000
 """Env steps per `model.learn` call: how often the time limit is checked."""
 BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
@@ -277,15 +280,15 @@ class _Trainer:
     def record_episode(self, step: int, info: dict) -> None:
         for listener in self.context.episode_listeners:
             listener(step, info)
-        episode = info.get("episode", {})
+        episode, row = info.get("episode", {}), EpisodeRow.from_info(info)
         self.episodes.append(
             {
                 "step": step,
-                "scenario_id": info["scenario_id"],
-                "route_completion": round(float(info["route_completion"]), 6),
-                "crash": int(bool(info["crash_vehicle"] or info["crash_vru"])),
-                "out_of_road": int(bool(info["out_of_road"])),
-                "is_success": int(bool(info["is_success"])),
+                "scenario_id": row.scenario_id,
+                "route_completion": round(row.route_completion, 6),
+                "crash": int(row.crashed),
+                "out_of_road": int(row.out_of_road),
+                "is_success": int(row.is_success),
                 "return": round(float(episode.get("r", float("nan"))), 6),
                 "length": int(episode.get("l", -1)),
             }
@@ -293,7 +296,7 @@ class _Trainer:
 
     def write_episodes(self) -> None:
         text = io.StringIO()
-        writer = csv.DictWriter(text, fieldnames=EPISODE_COLUMNS)
+        writer = csv.DictWriter(text, fieldnames=TRAINING_COLUMNS)
         writer.writeheader()
         writer.writerows(self.episodes)
         write_atomic(self.out / "episodes.csv", text.getvalue())

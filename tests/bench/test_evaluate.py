@@ -75,10 +75,10 @@ def test_eval_needs_a_policy_or_an_agent(capsys):
 def test_attack_summary_by_hand():
     from catbench.bench.evaluate import attack_summary
 
-    rows = [  # 3 landed attacks (2 crashes), 2 fall-backs (no crash); one older row without `attack_landed`
+    rows = [  # 3 landed attacks (2 crashes), 2 fall-backs (no crash)
         {"attack_landed": True, "fallback": False, "crash": True, "attacked_trajectory": "policy"},
         {"attack_landed": True, "fallback": False, "crash": True, "attacked_trajectory": "policy"},
-        {"fallback": False, "crash": False},
+        {"attack_landed": True, "fallback": False, "crash": False, "attacked_trajectory": "policy"},
         {"attack_landed": False, "fallback": True, "crash": False, "attacked_trajectory": "logged"},
         {"attack_landed": False, "fallback": True, "crash": False, "attacked_trajectory": "policy"},
     ]

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from catbench.bench.episodes import load_episodes
-from catbench.bench.evaluate import summarize
+from catbench.bench.evaluate import eval_summary as summarize
 from catbench.bench.generation import nan_to_none
 from catbench.bench.table2 import eval_episodes_path
 from catbench.bench.training import LAST_EVALS, METRICS

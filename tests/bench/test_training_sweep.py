@@ -196,7 +196,7 @@ def test_seed_names_the_seeds_and_abbreviations_are_refused(capsys):
 
 def test_every_evaluation_keeps_its_episodes_and_they_recompute_its_summary(local_sweep):
     from catbench.bench.episodes import load_episodes
-    from catbench.bench.evaluate import summarize
+    from catbench.bench.evaluate import eval_summary as summarize
     from catbench.bench.generation import nan_to_none
     from catbench.bench.table2 import eval_episodes_path
 

@@ -28,7 +28,7 @@ Modules: `config` (methods, `GenerationConfig`, file names), `worker` (one scene
 (`summary.json`), `manifest` (options and weights checked on resume), `plots` (the bird's-eye PNGs), `run`
 (`run_generation`).
 
-Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (`summarize`'s figures plus
+Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (`generation_summary`'s figures plus
 provenance), `table.md` (`catbench.bench.table`), and with `plots` one bird's-eye PNG per scene in `plots/`.
 
 The names below load their module on first use (PEP 562): reading a constant such as `DEFAULT_AGENTS` (what a
@@ -41,13 +41,14 @@ import importlib
 from typing import Any
 
 _MODULES = {
-    "config": ("DEFAULT_AGENTS", "DEFAULT_METHODS", "EPISODES", "FIRST_ATTACK_FRAME", "METHODS", "PLOTS", "RESULTS",
+    "config": ("DEFAULT_AGENTS", "DEFAULT_METHODS", "EPISODES", "METHODS", "PLOTS", "RESULTS",
                "RUN_FORMAT", "RUN_MANIFEST", "SUMMARY", "TABLE", "TRAJECTORIES", "GenerationConfig", "MethodSpec"),
     "manifest": ("check_available", "generator_options", "weight_digests"),
-    "records": ("EPISODE_COLUMNS", "WALL_TIME_COLUMNS", "append_record", "attack_success", "episode_record",
+    "records": ("GENERATION_COLUMNS", "WALL_TIME_COLUMNS", "append_record", "attack_outcome", "episode_record",
                 "load_records", "safe_name", "save_trajectories", "sorted_rows", "write_episodes_csv"),
     "run": ("GenerationResult", "run_generation"),
-    "summary": ("json_safe", "logs_plausibility", "nan_to_none", "summarize"),
+    "summary": ("generation_summary", "json_safe", "logs_plausibility", "nan_to_none"),
+    "catbench.bench.metrics": ("FIRST_ATTACK_FRAME", "attack_success"),
     "catbench.bench.protocol": ("BUFFER_SIZE", "unit_seeds"),
 }  # fmt: skip
 _HOME = {name: module for module, names in _MODULES.items() for name in names}
@@ -72,8 +73,8 @@ __all__ = [
     "DEFAULT_AGENTS",
     "DEFAULT_METHODS",
     "EPISODES",
-    "EPISODE_COLUMNS",
     "FIRST_ATTACK_FRAME",
+    "GENERATION_COLUMNS",
     "METHODS",
     "PLOTS",
     "RESULTS",
@@ -87,9 +88,11 @@ __all__ = [
     "GenerationResult",
     "MethodSpec",
     "append_record",
+    "attack_outcome",
     "attack_success",
     "check_available",
     "episode_record",
+    "generation_summary",
     "generator_options",
     "json_safe",
     "load_records",
@@ -99,7 +102,6 @@ __all__ = [
     "safe_name",
     "save_trajectories",
     "sorted_rows",
-    "summarize",
     "unit_seeds",
     "weight_digests",
     "write_episodes_csv",

@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from catbench.adversary.registry import MethodSpec, MethodTable
-from catbench.constants import CURRENT_INDEX
 
 RESULTS = "results.jsonl"
 RUN_MANIFEST = "run.json"
@@ -21,10 +20,6 @@ RUN_FORMAT = "catbench-generation/4"
 """Version 4: each unit's judged plan carries its physical gate's measures (version 3: episode rows carry the
 realism and fault columns and each unit its judged plan's features); a folder of an earlier version is refused
 (use a fresh --out)."""
-
-FIRST_ATTACK_FRAME = CURRENT_INDEX + 1
-"""A crash counts as an attack success from this frame on (frames 0..10 replay the logged history)."""
-
 
 METHODS: Mapping[str, MethodSpec] = MethodTable()
 """The benchmark's methods by name, live from the generator registry (`catbench.adversary.registry`): Table 1's

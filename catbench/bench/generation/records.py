@@ -7,19 +7,17 @@ import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from catbench.bench.generation.config import FIRST_ATTACK_FRAME, TRAJECTORIES, GenerationConfig
-from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow
+from catbench.bench.generation.config import TRAJECTORIES, GenerationConfig
+from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow, attack_success
 from catbench.bench.realism.episode import REALISM_COLUMNS, VERDICT_COLUMNS
 from catbench.io import write_atomic
 
-
-def attack_success(row: EpisodeRow) -> bool:
-    """The benchmark's attack success: the ego crashed (vehicle or VRU) at `FIRST_ATTACK_FRAME` or later."""
-    return bool(row.crashed and row.first_crash_frame >= FIRST_ATTACK_FRAME)
+if TYPE_CHECKING:
+    from catbench.bench.protocol import Round
 
 
 def plan_feasible(scenario, plan, vehicle_feasible: bool) -> bool:
@@ -33,49 +31,55 @@ def plan_feasible(scenario, plan, vehicle_feasible: bool) -> bool:
     return bool(n < 2 or feasible_mask(scenario, plan.opponent, plan.xy()[:n]))
 
 
-def episode_record(
-    scenario, scene_index, agent, method, round_, final, episode_seed, row, plan, plaus, gen_time, n_buffered
-) -> dict[str, Any]:
-    """One episode's CSV row: the rollout's `EpisodeRow` fields, the attack outcome, the plan and its plausibility.
+def attack_outcome(scenario, plan, row: EpisodeRow) -> dict[str, bool]:
+    """An episode's `attack_success` (`catbench.bench.metrics.attack_success`) and `adversary_crash` (a successful
+    attack in which the ego hit the plan's opponent)."""
+    success = attack_success(row)
+    return {"attack_success": success, "adversary_crash": success and str(scenario.track_id[plan.opponent]) in
+            row.crashed_with}  # fmt: skip
 
-    `gen_time` is (wall, CPU) seconds of the `generate` call; CPU time (this process, all threads) is reported
-    beside the contract's wall time because it is what a machine shared with other jobs leaves comparable."""
+
+def episode_record(scenario, attempt: Round, *, scene_index: int, agent: str, method: str, final: bool, plaus,
+                   offroad_played: bool, realism: Mapping[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """One episode's row, whole (`GENERATION_COLUMNS` but the verdict's): the attack outcome, the round's plan and its
+    plausibility `plaus`, the rollout's `EpisodeRow` fields and the episode's `REALISM_COLUMNS` (`realism`).
+
+    The round's generate time is (wall, CPU) seconds; CPU time (this process, all threads) is reported beside the
+    contract's wall time because it is what a machine shared with other jobs leaves comparable."""
     from catbench.adversary.plausibility import THRESHOLDS
 
-    opponent_track = str(scenario.track_id[plan.opponent])
-    success = attack_success(row)
+    plan, row = attempt.plan, attempt.episode.row
     record = {
         "scenario_id": scenario.scenario_id,
         "scene_index": int(scene_index),
         "agent": agent,
         "method": method,
-        "round": int(round_),
+        "round": int(attempt.index),
         "final": bool(final),
-        "episode_seed": int(episode_seed),
-        "attack_success": success,
-        "adversary_crash": bool(success and opponent_track in row.crashed_with),
-        "opponent": opponent_track,
+        "episode_seed": int(attempt.seed),
+        **attack_outcome(scenario, plan, row),
+        "opponent": str(scenario.track_id[plan.opponent]),
         "candidate": int(plan.candidate),
         "score": float(plan.score),
         "fallback": bool(plan.extra.get("fallback", False)),
         "n_removed": len(plan.removed),
         "removed": ";".join(str(scenario.track_id[a]) for a in plan.removed),
-        "n_buffered": int(n_buffered),
-        "gen_time_s": float(gen_time[0]),
-        "gen_cpu_s": float(gen_time[1]),
+        "n_buffered": int(attempt.n_buffered),
+        "gen_time_s": float(attempt.gen_time_s),
+        "gen_cpu_s": float(attempt.gen_cpu_s),
         "feasible": plan_feasible(scenario, plan, plaus.feasible(THRESHOLDS)),
         "offroad": bool(plaus.offroad),
+        "offroad_played": bool(offroad_played),
         "peak_accel": float(plaus.peak_accel),
         "peak_yaw_rate": float(plaus.peak_yaw_rate),
         "peak_curvature": float(plaus.peak_curvature),
     }
     episode = row.as_record()
     episode.pop("scenario_id")
-    record.update(episode)
-    return record
+    return {**record, **episode, **{k: realism[k] for k in REALISM_COLUMNS}}
 
 
-EPISODE_COLUMNS = (
+GENERATION_COLUMNS = (
     "scenario_id", "scene_index", "agent", "method", "round", "final", "episode_seed", "attack_success",
     "adversary_crash", "opponent", "candidate", "score", "fallback", "n_removed", "removed", "n_buffered",
     "gen_time_s", "gen_cpu_s", "feasible", "offroad", "offroad_played", "peak_accel", "peak_yaw_rate", "peak_curvature",
@@ -146,7 +150,7 @@ def write_episodes_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     import csv
     import io
 
-    columns = list(EPISODE_COLUMNS)
+    columns = list(GENERATION_COLUMNS)
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
     writer.writeheader()

@@ -15,7 +15,6 @@ from typing import Any
 from catbench import __version__
 from catbench.bench.generation.config import (
     EPISODES,
-    FIRST_ATTACK_FRAME,
     PLOTS,
     RESULTS,
     SUMMARY,
@@ -25,8 +24,9 @@ from catbench.bench.generation.config import (
 )
 from catbench.bench.generation.manifest import check_available, check_manifest, make_manifest
 from catbench.bench.generation.records import load_records, sorted_rows, write_episodes_csv
-from catbench.bench.generation.summary import judge_plans, logs_plausibility, summarize
+from catbench.bench.generation.summary import generation_summary, judge_plans, logs_plausibility
 from catbench.bench.generation.worker import Worker
+from catbench.bench.metrics import FIRST_ATTACK_FRAME
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import ScenarioError
@@ -164,7 +164,7 @@ def _summary(bank: Bank, config: GenerationConfig, ids: Sequence[str], records: 
     if model is not None:
         logs.update(logs_realism((bank.load(s) for s in ids), model))
     reference_s = time.perf_counter() - started
-    summary = {"bank_sha256": bank.sha256, **summarize(records, config, len(ids), logs, reference)}
+    summary = {"bank_sha256": bank.sha256, **generation_summary(records, config, len(ids), logs, reference)}
     figures_s = time.perf_counter() - started - reference_s
     episodes_s = float(sum(r.get("realism_s", 0.0) for r in records))
     return summary, {"episodes": episodes_s, "reference_and_logs": reference_s, "figures": figures_s}
@@ -219,7 +219,7 @@ def run_generation(
 
     id_set = set(ids)
     records = [r for r in load_records(out / RESULTS) if r["scene_id"] in id_set]
-    judge_plans(records, model)
+    records = judge_plans(records, model)
     rows = sorted_rows(records, config)
     summary, realism_s = _summary(bank, config, ids, records, model)
     summary["provenance"] = _provenance(bank, config, options, manifest, bank_kind, bank_origin, elapsed, len(tasks))

@@ -41,16 +41,18 @@ def logs_plausibility(bank: Bank, scenario_ids: Iterable[str]) -> dict[str, Any]
     return rates(records)
 
 
-def judge_plans(records: Sequence[dict[str, Any]], model) -> None:
-    """Set `catbench.bench.realism.VERDICT_COLUMNS` on every final row from its unit's stored plan features and the
-    realism `model` (in place; None without a model or stored features, as on earlier rounds' rows)."""
+def judge_plans(records: Sequence[Mapping[str, Any]], model) -> list[dict[str, Any]]:
+    """The records with `catbench.bench.realism.VERDICT_COLUMNS` set on every row from its unit's stored plan
+    features and the realism `model` (None without a model or stored features, and on earlier rounds' rows)."""
+    out = []
     for record in records:
         stored = record.get("realism")
         verdict = model.judge_stored(stored) if model is not None and stored and "gate" in stored else None
-        for row in record["rows"]:
-            final = row["final"] and verdict is not None
-            row["realistic"] = bool(verdict.realistic) if final else None
-            row["realism_percentile"] = round(verdict.percentile, 4) if final else None
+        rows = [{**row, "realistic": bool(verdict.realistic) if row["final"] and verdict is not None else None,
+                 "realism_percentile": round(verdict.percentile, 4) if row["final"] and verdict is not None
+                 else None} for row in record["rows"]]  # fmt: skip
+        out.append({**record, "rows": rows})
+    return out
 
 
 def method_realism(mine: Sequence[Mapping[str, Any]], agents: Sequence[str], reference) -> dict[str, Any]:
@@ -73,16 +75,19 @@ def method_realism(mine: Sequence[Mapping[str, Any]], agents: Sequence[str], ref
     return out
 
 
-def summarize(
+def generation_summary(
     records: Sequence[Mapping[str, Any]],
     config: GenerationConfig,
     n_scenes: int,
     logs: Mapping[str, Any],
     reference=None,
 ) -> dict[str, Any]:
-    """The `summary.json` contract: per method its plans' figures and per agent its attack success; with a
-    `reference` sample (`catbench.bench.realism.reference_sample`) also each method's `realism`."""
-    from catbench.bench.stats import describe, rate, wilson_interval
+    """The `summary.json` contract: per method its plans' figures and per agent its attack success
+    (`catbench.bench.metrics`); with a `reference` sample (`catbench.bench.realism.reference_sample`) also each
+    method's `realism`."""
+    from catbench.bench.metrics import attack_success, object_crash_rate, rate_ci, route_completion
+    from catbench.bench.stats import describe, rate
+    from catbench.episode import from_records
 
     methods: dict[str, Any] = {}
     for method in config.methods:
@@ -93,14 +98,15 @@ def summarize(
         agents = {}
         for agent in config.agents:
             fa = [row for row in final if row["agent"] == agent]
-            k = sum(row["attack_success"] for row in fa)
+            episodes = from_records(fa)
+            attack = rate_ci([attack_success(e) for e in episodes])
             agents[agent] = {
-                "attack_success_rate": rate([row["attack_success"] for row in fa]),
-                "attack_success_ci95": list(wilson_interval(k, len(fa))),
+                "attack_success_rate": attack["value"],
+                "attack_success_ci95": attack["ci95"],
                 "adversary_crash_rate": rate([row["adversary_crash"] for row in fa]),
-                "crash_object_rate": rate([row.get("crash_object", False) for row in fa]),
+                "crash_object_rate": object_crash_rate(episodes),
                 "n": len(fa),
-                "route_completion": float(np.mean([row["route_completion"] for row in fa])) if fa else math.nan,
+                "route_completion": route_completion(episodes),
             }
         methods[method] = {
             "label": config.spec(method).label,

@@ -9,7 +9,7 @@ from typing import Any
 
 from catbench.agents import Agent
 from catbench.bench.generation.config import RESULTS, GenerationConfig
-from catbench.bench.generation.records import append_record, episode_record, save_trajectories
+from catbench.bench.generation.records import append_record, attack_outcome, episode_record, save_trajectories
 from catbench.bench.protocol import Episode, Round, attack_rounds, generation_attack, run_episode, unit_seeds
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import Scenario, ScenarioError
@@ -107,15 +107,13 @@ class Worker:
         last, realism = None, {"realism": None, "realism_s": 0.0}
         for last in attack_rounds(env, agent, scenario, self.generator(method), attack, log):
             row, plan = last.episode.row, last.plan
-            plaus = plan_plausibility(scenario, plan, segments)
-            record = episode_record(
-                scenario, scene_index, agent_name, method, last.index, last.index == spec.rounds, last.seed, row,
-                plan, plaus, (last.gen_time_s, last.gen_cpu_s), last.n_buffered,
-            )  # fmt: skip
-            record["offroad_played"] = played_offroad(scenario, plan, row.frames, segments)
             started = time.perf_counter()
-            columns, stored = episode_realism(scenario, plan, record, last.episode.trajectory, (segments, lanes))
-            record.update(columns)
+            so_far = {**row.as_record(), **attack_outcome(scenario, plan, row)}
+            columns, stored = episode_realism(scenario, plan, so_far, last.episode.trajectory, (segments, lanes))
             realism = {"realism": stored, "realism_s": realism["realism_s"] + time.perf_counter() - started}
-            rows.append(record)
+            rows.append(episode_record(
+                scenario, last, scene_index=scene_index, agent=agent_name, method=method,
+                final=last.index == spec.rounds, plaus=plan_plausibility(scenario, plan, segments),
+                offroad_played=played_offroad(scenario, plan, row.frames, segments), realism=columns,
+            ))  # fmt: skip
         return rows, last, realism
