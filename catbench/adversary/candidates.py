@@ -13,6 +13,7 @@ they score an opponent's candidate futures; they share what comes before and aft
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -62,6 +63,22 @@ class Selection:
     removed: tuple[int, ...]
     fallback: bool
     n_discarded: int
+
+
+def selection_rules(cfg: Any) -> dict[str, Any]:
+    """A generator config's rules for `select_candidate` (its `self_collision`, `allow_removal`, `tolerance`)."""
+    return {"self_collision": cfg.self_collision, "allow_removal": cfg.allow_removal, "tolerance": cfg.tolerance}
+
+
+def select_by_first_check(
+    scenario: Scenario, cand: np.ndarray, cand_size: np.ndarray, scores: np.ndarray, first: np.ndarray,
+    fallback_distance: np.ndarray, cfg: Any,
+) -> tuple[Selection, np.ndarray]:  # fmt: skip
+    """`select_candidate` under `cfg`'s rules for candidates whose first colliding check is `first` (1-based
+    checks every `cfg.check_every` samples; 0: none), and that first colliding sample (`N_FUTURE`: none)."""
+    first_sample = np.where(first > 0, (first - 1) * cfg.check_every, N_FUTURE)
+    sel = select_candidate(scenario, cand, cand_size, scores, first_sample, fallback_distance, **selection_rules(cfg))
+    return sel, first_sample
 
 
 def select_candidate(

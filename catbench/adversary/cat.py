@@ -50,6 +50,7 @@ from catbench.adversary.candidates import (
     ego_samples,
     prior_candidates,
     select_candidate,
+    selection_rules,
 )
 from catbench.adversary.collision import box_size, closest_approach, first_overlap_checks
 from catbench.adversary.options import PriorCandidateOptions
@@ -258,9 +259,7 @@ class CATGenerator:
             scores,
             first_sample,
             closest_approach(cand, ego.xyyaw, ego.valid, cfg.check_every),
-            self_collision=cfg.self_collision,
-            allow_removal=cfg.allow_removal,
-            tolerance=cfg.tolerance,
+            **selection_rules(cfg),
         )
         sel = choose(rejected=rejected)
         # Most choices are on the road: test the chosen candidate alone, and all of them only when it is not.

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from catbench.adversary.buffer import EgoRolloutBuffer
-from catbench.adversary.candidates import prior_candidates, select_candidate
+from catbench.adversary.candidates import prior_candidates, select_by_first_check
 from catbench.adversary.collision import (
     box_size,
     closest_approach,
@@ -77,19 +77,8 @@ class M2IGenerator:
         first = first_overlap_checks(cand, cand_size, ego, valid, ego_size, cfg.check_every, paired=True)  # [M]
         n_checks = -(-N_FUTURE // cfg.check_every)
         scores = np.where(first > 0, (n_checks + 1 - first) + p_op, 0.0)
-        first_sample = np.where(first > 0, (first - 1) * cfg.check_every, N_FUTURE)
         dist = closest_approach(cand, ego, valid, cfg.check_every, paired=True)
-        sel = select_candidate(
-            scenario,
-            cand,
-            cand_size,
-            scores,
-            first_sample,
-            dist,
-            self_collision=cfg.self_collision,
-            allow_removal=cfg.allow_removal,
-            tolerance=cfg.tolerance,
-        )
+        sel, first_sample = select_by_first_check(scenario, cand, cand_size, scores, first, dist, cfg)
         i = sel.index
         extra = {
             "fallback": sel.fallback,

@@ -48,7 +48,7 @@ import numpy as np
 import torch
 
 from catbench.adversary.buffer import EgoRolloutBuffer
-from catbench.adversary.candidates import Selection, candidate_poses, ego_samples, select_candidate
+from catbench.adversary.candidates import Selection, candidate_poses, ego_samples, select_by_first_check
 from catbench.adversary.collision import box_size, first_overlap_checks
 from catbench.adversary.options import SelectionOptions
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
@@ -441,18 +441,8 @@ class StriveGenerator:
         segments = scenario.road_map.edge_segments()
         offroad = np.array([crosses_edges(c, float(cand_size[0]), float(cand_size[1]), segments) for c in cand])
         scores = np.where(first > 0, 1.0 / (1.0 + loss - loss.min()), 0.0) * np.where(offroad, OFFROAD_FACTOR, 1.0)
-        first_sample = np.where(first > 0, (first - 1) * cfg.check_every, N_FUTURE)
-        sel = select_candidate(
-            scenario,
-            cand,
-            cand_size,
-            scores,
-            first_sample,
-            loss + np.where(offroad, OFFROAD_LOSS, 0.0),  # the fallback: the lowest final loss, on the road first
-            self_collision=cfg.self_collision,
-            allow_removal=cfg.allow_removal,
-            tolerance=cfg.tolerance,
-        )
+        fallback = loss + np.where(offroad, OFFROAD_LOSS, 0.0)  # the lowest final loss, on the road first
+        sel, first_sample = select_by_first_check(scenario, cand, cand_size, scores, first, fallback, cfg)
         return sel, first, first_sample, offroad, scores
 
     def generate(

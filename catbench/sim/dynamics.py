@@ -68,23 +68,6 @@ def command(action0: float, action1: float, config: BicycleConfig) -> tuple[floa
     return a0 * config.max_steer, accel
 
 
-def advance(
-    x: float,
-    y: float,
-    yaw: float,
-    speed: float,
-    steer: float,
-    accel: float,
-    wheelbase: float,
-    dt: float,
-    config: BicycleConfig,
-) -> tuple[float, float, float, float, float]:
-    """One substep of `dt` seconds under constant steer and acceleration, on plain floats (the hot loop's form):
-    returns the new (x, y, yaw, speed, yaw_rate)."""  # fmt: skip
-    xs, ys, yaws, v1, yaw_rate = advance_substeps(x, y, yaw, speed, steer, accel, wheelbase, dt, config, 1)
-    return xs[0], ys[0], yaws[0], v1, yaw_rate
-
-
 def advance_substeps(
     x: float,
     y: float,
@@ -131,7 +114,8 @@ def step_bicycle(
     state: BicycleState, steer: float, accel: float, wheelbase: float, dt: float, config: BicycleConfig
 ) -> None:
     """Advance `state` in place by `dt` seconds under a constant steer angle and acceleration."""
-    state.x, state.y, state.yaw, state.speed, state.yaw_rate = advance(
-        state.x, state.y, state.yaw, state.speed, steer, accel, wheelbase, dt, config
+    xs, ys, yaws, state.speed, state.yaw_rate = advance_substeps(
+        state.x, state.y, state.yaw, state.speed, steer, accel, wheelbase, dt, config, 1
     )
+    state.x, state.y, state.yaw = xs[0], ys[0], yaws[0]
     state.steer = steer

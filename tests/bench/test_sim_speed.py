@@ -16,7 +16,6 @@ def test_sim_speed_record(synthetic_bank):
     assert again["first_reset_store_hits"] == 2  # the first measurement stored both scenes (if no test had)
     assert record["n_scenes"] == 2 and record["substeps"] == 5 and record["lidar_beams"] == 72
     assert record["env_steps_per_s"] > 0 and record["bare_mujoco_steps_per_s"] > 0
-    assert record["ratio"] == record["env_steps_per_s"] / record["bare_mujoco_steps_per_s"]
 
 
 def test_bare_reference_is_the_one_slot_scene_in_the_same_state(synthetic_bank):

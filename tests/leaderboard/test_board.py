@@ -35,8 +35,9 @@ def test_schema_json_is_the_models_export():
     assert (ROOT / "schema.json").read_text() == schema_text()
 
 
-def test_there_are_committed_submissions():
-    assert {p.parent.name for p in SUBMISSIONS} >= {"generator"}
+def test_each_committed_submission_is_filed_under_its_track():
+    tracks = {p: json.loads(p.read_text())["track"] for p in SUBMISSIONS}
+    assert {p: p.parent.name for p in SUBMISSIONS} == tracks and set(tracks.values()) == {"generator", "policy"}
 
 
 @pytest.mark.parametrize("path", SUBMISSIONS, ids=lambda p: f"{p.parent.name}/{p.name}")

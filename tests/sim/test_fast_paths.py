@@ -15,7 +15,7 @@ import pytest
 
 from catbench.scenario.types import AgentType
 from catbench.sim.compiler import GEOM_EGO, GEOM_OTHER, GROUP_SLOT, CompilerConfig, SceneCache
-from catbench.sim.dynamics import BicycleConfig, advance, advance_substeps
+from catbench.sim.dynamics import BicycleConfig, advance_substeps
 from catbench.sim.lidar import EdgeSensor, Lidar
 from catbench.sim.simulation import SimConfig, Simulation
 from catbench.testing import constant_track, handmade_scenario
@@ -85,13 +85,13 @@ def test_hidden_slots_are_left_to_the_simulator():
     assert (scene.geom_agent == GEOM_EGO).sum() == 1 and scene.geom_agent[scene.ego_geom] == GEOM_EGO
 
 
-def test_substeps_in_one_call_are_advance_repeated():
+def test_substeps_in_one_call_are_single_substeps_repeated():
     cfg = BicycleConfig()
     for steer, accel, speed in [(0.3, 2.0, 5.0), (-0.6, -8.0, 1.0), (0.0, 3.5, 34.9), (1e-12, 0.0, 0.0)]:
         state = (1.5, -2.0, 3.1, speed)
         expected = []
         for _ in range(5):
-            x, y, yaw, v, rate = advance(*state, steer, accel, 2.8, 0.02, cfg)
+            (x,), (y,), (yaw,), v, rate = advance_substeps(*state, steer, accel, 2.8, 0.02, cfg, 1)
             state = (x, y, yaw, v)
             expected.append((x, y, yaw))
         xs, ys, yaws, v1, rate1 = advance_substeps(1.5, -2.0, 3.1, speed, steer, accel, 2.8, 0.02, cfg, 5)
