@@ -9,7 +9,9 @@ section 5 and app. C), used by `rollout`, `eval`, `bench generation`, `run` and 
 - success rate: fraction of episodes that arrived (completion >= 0.95);
 - attack success (`bench generation`'s attacks): the ego crashed at `FIRST_ATTACK_FRAME` or later, once the
   generated future had begun; its rate is over a generator's final episodes.
-Every rate of an empty list is NaN, never 0, so that a run with no episode cannot read as a perfect one. A rate
+The functions read a row's fields by name, so a table's `itertuples()` serves where it holds them (the leaderboard's
+entries hold route completion, the flags of `RATES` and the crash frame, not every record field). Every rate of an
+empty list is NaN, never 0, so that a run with no episode cannot read as a perfect one. A rate
 over scenes carries its Wilson 95 % interval (`rate_ci`).
 """
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from catbench.bench.metrics import RATES
 from catbench.bench.stats import holm, paired_contrast, seed_spread, spread_text, stratified_bootstrap_ci
 
 CONTRASTS = (("closed_loop", "replay"), ("closed_loop", "rule"), ("closed_loop", "open_loop"), ("rule", "replay"))
@@ -26,7 +27,7 @@ FAMILIES_V2 = {
     "secondary": (("closed_loop", "rule"), ("closed_loop", "open_loop"), ("rule", "replay")),
 }
 """Table 2 v2's pre-registered families (README, "Table 2 v2"): Holm within each, over both settings."""
-CONTRAST_METRICS = {"crash_rate": "crash", "route_completion": "route_completion"}
+CONTRAST_METRICS = {"crash_rate": RATES["crash_rate"], "route_completion": "route_completion"}
 """Summary metric -> episode column; only the crash rate is tested (route completion is reported beside it)."""
 ALPHA = 0.05
 ATTACK_RATES = ("attack_landed_rate", "crash_rate_landed", "crash_rate_fallback")

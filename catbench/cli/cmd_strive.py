@@ -5,7 +5,7 @@
 - `attack`: each generator against the replay agent, one round of `catbench.bench.protocol.attack_rounds` per
   scene: the buffer holds the logged SDC path, the generator's plan is built and the replay agent drives the
   generated scene (seeds: `protocol.ListSeeds`); the attack succeeds as in the
-  benchmark (`catbench.bench.generation.attack_success`: an ego crash at frame 11 or later). Prints success
+  benchmark (`catbench.bench.metrics.attack_success`: an ego crash at frame 11 or later). Prints success
   rates, generation times (one call per scene, nothing cached across calls) and the plans' plausibility.
 """
 
@@ -89,8 +89,9 @@ def _attack(args: argparse.Namespace) -> int:
     from catbench.adversary.buffer import logged_ego_rollout
     from catbench.adversary.plausibility import logged_plausibility, plan_plausibility
     from catbench.agents import get_agent
-    from catbench.bench.generation import attack_success
+    from catbench.bench.metrics import attack_success
     from catbench.bench.protocol import Attack, ListSeeds, attack_rounds
+    from catbench.bench.stats import rate
     from catbench.env import CATDriveEnv
 
     torch.set_num_threads(1)
@@ -129,7 +130,7 @@ def _attack(args: argparse.Namespace) -> int:
         t = np.array([x["gen_time_s"] for x in r])
         return {
             "n": len(r),
-            "attack_success_rate": float(np.mean([x["attack_success"] for x in r])),
+            "attack_success_rate": rate([x["attack_success"] for x in r]),
             "gen_time_s": {"mean": float(t.mean()), "std": float(t.std()), "median": float(np.median(t))},
             "feasible_rate": float(np.mean([x["feasible"] for x in r])),
             "offroad_rate": float(np.mean([x["offroad"] for x in r])),

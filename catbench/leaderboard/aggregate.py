@@ -17,7 +17,7 @@ from typing import Any
 
 import pandas as pd
 
-from catbench.bench.metrics import RATES, rate_ci
+from catbench.bench.metrics import RATES, rate_ci, route_completion
 from catbench.bench.stats import rate
 from catbench.leaderboard.schema import REALISM_FIELDS, SETTINGS
 
@@ -55,7 +55,7 @@ def generator_metrics(episodes: pd.DataFrame, agents: Sequence[str],
             "attack_success_ci95": attack["ci95"],
             "adversary_crash_rate": float(mine["adversary_crash"].mean()),
             "adversary_crash_ci95": _ci(mine["adversary_crash"]),
-            "route_completion": float(mine["route_completion"].mean()),
+            "route_completion": route_completion(list(mine.itertuples())),
             "n": int(len(mine)),
         }
     out = {
@@ -119,7 +119,7 @@ def realism_metrics(episodes: pd.DataFrame, agents: Sequence[str],
 
 
 def _over_seeds(values: pd.Series) -> dict[str, Any]:
-    """{"mean", "std", "per_seed"} of per-seed means (`values` indexed by seed); std is the sample std over seeds
+    """{"mean", "std", "per_seed"} of per-seed figures (`values` indexed by seed); std is the sample std over seeds
     (ddof 1, as `catbench.bench.stats.seed_spread`), 0 for one seed (the board then shows the value alone)."""
     per_seed = {str(int(seed)): float(v) for seed, v in values.items()}
     array = values.to_numpy(dtype=float)
@@ -128,12 +128,15 @@ def _over_seeds(values: pd.Series) -> dict[str, Any]:
 
 
 def policy_setting(episodes: pd.DataFrame) -> dict[str, Any]:
-    """One setting's figures: each metric's per-seed episode mean, their mean and std, and pooled intervals."""
+    """One setting's figures: each metric over a seed's episodes (`catbench.bench.metrics`), their mean and std
+    over seeds, and the rates' intervals over the pooled episodes."""
     by_seed = episodes.groupby("seed", sort=True)
-    out: dict[str, Any] = {"route_completion": _over_seeds(by_seed["route_completion"].mean())}
+    seeds = {seed: list(rows.itertuples()) for seed, rows in by_seed}
+    completion = pd.Series({s: route_completion(r) for s, r in seeds.items()})
+    out: dict[str, Any] = {"route_completion": _over_seeds(completion)}
     for name, column in RATES.items():
-        out[name] = {**_over_seeds(by_seed[column].agg(lambda flags: rate(flags.tolist()))),
-                     "ci95": _ci(episodes[column])}  # fmt: skip
+        per_seed = pd.Series({s: rate([getattr(e, column) for e in r]) for s, r in seeds.items()})
+        out[name] = {**_over_seeds(per_seed), "ci95": _ci(episodes[column])}
     # The ratio of the mean speeds, as `eval`'s summary: a mean of per-episode ratios is dominated by the scenes
     # whose logged SDC barely moves (WOMD has SDCs waiting at lights).
     out["mean_speed_ratio"] = _over_seeds(by_seed["mean_speed"].mean() / by_seed["logged_mean_speed"].mean())
