@@ -98,9 +98,9 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         write_outputs(result, args.out, record)
         if args.videos > 0:
-            from catbench.render.results import render_eval_results
+            from catbench.render.results import render_results
 
-            for r in render_eval_results(args.out, args.videos, resolved.bank, progress=not args.quiet):
+            for r in render_results(args.out, args.videos, resolved.bank, progress=not args.quiet):
                 where = r.path if r.path is not None else "skipped"
                 print(f"video {r.scenario_id} {r.method}: {where}" + (f" ({r.problem})" if r.problem else ""),
                       file=sys.stderr)  # fmt: skip

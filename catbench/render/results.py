@@ -1,4 +1,4 @@
-"""Videos of the first N judged episodes of a generation-benchmark results folder (`bench generation --videos N`).
+"""Videos of the first N episodes of a results folder (`bench generation --videos N`, `eval --videos N`).
 
 Each episode is re-run from the folder's seeds (`run.json`, `episodes.csv`) and its outcome compared with the
 row the benchmark wrote, so a video that does not show the judged episode says so. Bad items (a scene missing
@@ -44,15 +44,15 @@ def _judged_rows(results: Path) -> list[dict[str, str]]:
     return [r for r in rows if r["final"] == "True"]
 
 
-def _manifest(results: Path, bank: Bank) -> dict:
-    path = results / "run.json"
+def _record(path: Path, bank: Bank) -> dict:
+    """A results folder's JSON record (`run.json`, `summary.json`), refused unless it names `bank`."""
     try:
-        manifest = json.loads(path.read_text())
+        record = json.loads(path.read_text())
     except (OSError, ValueError) as err:
         raise ScenarioError(f"{path}: unreadable ({err})") from None
-    if manifest.get("bank_sha256") != bank.sha256:
+    if record.get("bank_sha256") != bank.sha256:
         raise ScenarioError(f"{path}: field 'bank_sha256' names another bank than {bank.path}")
-    return manifest
+    return record
 
 
 def _name(*parts: str) -> str:
@@ -84,44 +84,22 @@ def render_specs(
     return reports
 
 
-def render_results(
-    results: str | Path,
-    n: int,
-    bank: Bank,
-    config: RenderConfig | None = None,
-    out: str | Path | None = None,
-    progress: bool = False,
-) -> list[VideoReport]:
-    """Render the first `n` judged episodes of a `bench generation` folder (in `episodes.csv` order) to `out`
-    (default `results/videos/`), one `<scene>.<agent>.<method>.mp4` (+ .json) each."""
-    results = Path(results)
-    manifest = _manifest(results, bank)
+def _generation_items(results: Path, n: int, bank: Bank) -> list:
+    """A `bench generation` folder's first `n` judged episodes (`episodes.csv` order)."""
+    manifest = _record(results / "run.json", bank)
     items = []
     for row in _judged_rows(results)[: max(n, 0)]:
         sid, agent, method = row["scenario_id"], row["agent"], row["method"]
         spec = EpisodeSpec(sid, agent, method, int(manifest["seed"]), dict(manifest.get("drive") or {}))
         items.append((spec, row, _name(sid, agent, method)))
-    return render_specs(bank, items, Path(out) if out is not None else results / VIDEOS, config, progress)
+    return items
 
 
-def render_eval_results(
-    results: str | Path,
-    n: int,
-    bank: Bank,
-    config: RenderConfig | None = None,
-    out: str | Path | None = None,
-    progress: bool = False,
-) -> list[VideoReport]:
-    """Render the first `n` episodes of an `eval --out` folder (`episodes.csv` order: per scene the logged
-    episode, then the safety-critical one) to `out` (default `results/videos/`), `<scene>.<setting>.mp4` each."""
-    results = Path(results)
+def _eval_items(results: Path, n: int, bank: Bank) -> list:
+    """An `eval --out` folder's first `n` episodes (`episodes.csv` order: per scene the logged episode, then the
+    safety-critical one)."""
     path = results / "summary.json"
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise ScenarioError(f"{path}: unreadable ({err})") from None
-    if record.get("bank_sha256") != bank.sha256:
-        raise ScenarioError(f"{path}: field 'bank_sha256' names another bank than {bank.path}")
+    record = _record(path, bank)
     agent = record.get("policy") or record.get("agent")
     if not agent:
         raise ScenarioError(f"{path}: names neither 'policy' nor 'agent'")
@@ -132,4 +110,21 @@ def render_eval_results(
         generator = None if row["setting"] == "log_replay" else "cat1"
         spec = EpisodeSpec(row["scenario_id"], agent, generator, int(row["seed"]), protocol="eval")
         items.append((spec, row, _name(row["scenario_id"], row["setting"])))
+    return items
+
+
+def render_results(
+    results: str | Path,
+    n: int,
+    bank: Bank,
+    config: RenderConfig | None = None,
+    out: str | Path | None = None,
+    progress: bool = False,
+) -> list[VideoReport]:
+    """Render the first `n` episodes of a results folder to `out` (default `results/videos/`): of a `bench
+    generation` folder (it holds `run.json`) its judged episodes, `<scene>.<agent>.<method>.mp4` (+ .json) each; of
+    an `eval --out` folder its episodes, `<scene>.<setting>.mp4` each."""
+    results = Path(results)
+    is_eval = not (results / "run.json").exists() and (results / "summary.json").exists()
+    items = (_eval_items if is_eval else _generation_items)(results, n, bank)
     return render_specs(bank, items, Path(out) if out is not None else results / VIDEOS, config, progress)
