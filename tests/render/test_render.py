@@ -289,3 +289,17 @@ def test_the_render_command_offers_the_renderers_cameras() -> None:
     from catbench.sim.frames import CAMERAS
 
     assert cmd_render.CAMERAS == CAMERAS
+
+
+def test_render_results_reads_an_eval_folder_as_one(synthetic_bank, tmp_path, monkeypatch) -> None:
+    import catbench.render.results as results
+
+    sid = synthetic_bank.ids("test")[0]
+    (tmp_path / "summary.json").write_text(json.dumps({"bank_sha256": synthetic_bank.sha256, "agent": "replay"}))
+    (tmp_path / "episodes.csv").write_text(f"setting,scenario_id,seed\nlog_replay,{sid},3\nsafety_critical,{sid},3\n")
+    monkeypatch.setattr(results, "render_specs", lambda bank, items, out, config, progress: (items, out))
+    items, out = results.render_results(tmp_path, 5, synthetic_bank)
+    assert out == tmp_path / "videos"
+    assert [name for _, _, name in items] == [f"{sid}.log_replay", f"{sid}.safety_critical"]
+    assert [(s.agent, s.generator, s.seed, s.protocol) for s, _, _ in items] == [("replay", None, 3, "eval"),
+                                                                                ("replay", "cat1", 3, "eval")]
