@@ -11,8 +11,8 @@ section 5 and app. C), used by `rollout`, `eval`, `bench generation`, `run` and 
   generated future had begun; its rate is over a generator's final episodes.
 The functions read a row's fields by name, so a table's `itertuples()` serves where it holds them (the leaderboard's
 entries hold route completion, the flags of `RATES` and the crash frame, not every record field). Every rate of an
-empty list is NaN, never 0, so that a run with no episode cannot read as a perfect one. A rate
-over scenes carries its Wilson 95 % interval (`rate_ci`).
+empty list is NaN, never 0, so that a run with no episode cannot read as a perfect one. A rate over scenes carries
+its Wilson 95 % interval (`rate_ci`).
 """
 
 from __future__ import annotations

@@ -42,16 +42,16 @@ def logs_plausibility(bank: Bank, scenario_ids: Iterable[str]) -> dict[str, Any]
 
 
 def judge_plans(records: Sequence[Mapping[str, Any]], model) -> list[dict[str, Any]]:
-    """The records with `catbench.bench.realism.VERDICT_COLUMNS` set on every row from its unit's stored plan
-    features and the realism `model` (None without a model or stored features, and on earlier rounds' rows)."""
+    """The records with `catbench.bench.realism.VERDICT_COLUMNS` on every row, from its unit's stored plan features
+    and the realism `model` (None without a model or stored features, and on earlier rounds' rows)."""
     out = []
     for record in records:
         stored = record.get("realism")
         verdict = model.judge_stored(stored) if model is not None and stored and "gate" in stored else None
-        rows = [{**row, "realistic": bool(verdict.realistic) if row["final"] and verdict is not None else None,
-                 "realism_percentile": round(verdict.percentile, 4) if row["final"] and verdict is not None
-                 else None} for row in record["rows"]]  # fmt: skip
-        out.append({**record, "rows": rows})
+        judged = {"realistic": None, "realism_percentile": None} if verdict is None else {
+            "realistic": bool(verdict.realistic), "realism_percentile": round(verdict.percentile, 4)}  # fmt: skip
+        none = dict.fromkeys(judged)
+        out.append({**record, "rows": [{**row, **(judged if row["final"] else none)} for row in record["rows"]]})
     return out
 
 
