@@ -16,9 +16,9 @@ to [0, 1].
 
 Attack accounting (safety-critical episodes): `attack_landed` says CAT found a candidate that collides with the
 trajectory it attacked (no fall-back to the closest miss); `attacked_trajectory` is `policy` (the policy's own
-rollout) or `logged` (the logged SDC path, which `evaluate` never attacks: `catbench.bench.table2` reads such rows
-of committed evaluations); `attacked_frames` is the number of driven frames of the rollout attacked. A logged-traffic
-rollout shorter than the ego buffer keeps (1 s: an early crash or off-road) is attacked as driven, held at its
+rollout) or `logged` (the logged SDC path, which `evaluate` never attacks: the converter of version-1 tables,
+`catbench.bench.episodes.upgrade`, infers it for committed rows); `attacked_frames` is the number of driven frames
+of the rollout attacked. A logged-traffic rollout shorter than the ego buffer keeps (1 s: an early crash or off-road) is attacked as driven, held at its
 last pose up to 1 s (`catbench.adversary.buffer.held_rollout`). The summary adds `attack_landed_rate` and the crash
 rate on landed and on fall-back scenes.
 
