@@ -18,9 +18,9 @@ Attack accounting (safety-critical episodes): `attack_landed` says CAT found a c
 trajectory it attacked (no fall-back to the closest miss); `attacked_trajectory` is `policy` (the policy's own
 rollout) or `logged` (the logged SDC path, which `evaluate` never attacks: the converter of version-1 tables,
 `catbench.bench.episodes.upgrade`, infers it for committed rows); `attacked_frames` is the number of driven frames
-of the rollout attacked. A logged-traffic rollout shorter than the ego buffer keeps (1 s: an early crash or off-road) is attacked as driven, held at its
-last pose up to 1 s (`catbench.adversary.buffer.held_rollout`). The summary adds `attack_landed_rate` and the crash
-rate on landed and on fall-back scenes.
+of the rollout attacked. A logged-traffic rollout shorter than the ego buffer keeps (1 s: an early crash or
+off-road) is attacked as driven, held at its last pose up to 1 s (`catbench.adversary.buffer.held_rollout`). The
+summary adds `attack_landed_rate` and the crash rate on landed and on fall-back scenes.
 
 Rounds (`sc_rounds`, default 1 = the paper's N = 1): with N > 1, CAT (N) attacks the policy N times per scene,
 each round's rollout joining a buffer of the last N (round 1 holds the logged-traffic rollout), as `bench
