@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from catbench.bench.episodes import load_episodes
-from catbench.bench.evaluate import summarize
+from catbench.bench.evaluate import eval_summary as summarize
 from catbench.bench.generation import nan_to_none
 from catbench.bench.table2.analysis import eval_episodes_path
 from catbench.bench.table2.config import LAST_EVALS, METRICS

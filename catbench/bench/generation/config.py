@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from catbench.adversary.registry import MethodSpec, MethodTable
-from catbench.constants import CURRENT_INDEX
 
 RESULTS = "results.jsonl"
 RUN_MANIFEST = "run.json"
@@ -21,10 +20,6 @@ RUN_FORMAT = "catbench-generation/5"
 """Version 5: each row carries its opponent's type and each judged plan the reference type it is judged against
 (version 4: the plan's physical gate measures; 3: the realism and fault columns and the plan's features); a folder
 of an earlier version is refused (use a fresh --out)."""
-
-FIRST_ATTACK_FRAME = CURRENT_INDEX + 1
-"""A crash counts as an attack success from this frame on (frames 0..10 replay the logged history)."""
-
 
 METHODS: Mapping[str, MethodSpec] = MethodTable()
 """The benchmark's methods by name, live from the generator registry (`catbench.adversary.registry`): Table 1's
