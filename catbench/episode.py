@@ -1,6 +1,6 @@
 """The episode record: one episode's outcome as the env's final `info` states it, typed once for every stage.
 
-The one episode runner (`catbench.bench.protocol.run_episode`) and training's episode log (`catbench.train.td3`)
+The one episode runner (`catbench.bench.runner.run_episode`) and training's episode log (`catbench.train.td3`)
 make it with `EpisodeRow.from_info`; the benchmarks' rows carry its fields (`ROW_COLUMNS`) beside their own, and the
 metrics (`catbench.bench.metrics`) are pure functions over sequences of it. It sits below every stage because
 training, which may not import the benchmark, counts crashes too. pandas is an adapter only (`to_frame`,

@@ -14,7 +14,7 @@ held at its last pose (`held_rollout`), otherwise it is dropped (`EgoRolloutBuff
 The rounds (`attack_rounds`): before every round the latest new rollout joins the buffer; the first round attacks
 the logged-traffic episode, or the logged SDC path. With `log_when_unchanged` (the benchmark) a plan that changes
 nothing (`raw`) is not driven: its episode is the logged one, seed included. `generate` is timed here, and only
-here (wall and CPU seconds). Driving is the caller's (`catbench.bench.protocol.run_episode`), so this stage needs
+here (wall and CPU seconds). Driving is the caller's (`catbench.bench.runner.run_episode`), so this stage needs
 no simulator.
 
 Seeds, one derivation, `SeedSequence(root, spawn_key=keys)` (`seed_sequence`: a name key enters as its CRC-32, a
@@ -235,6 +235,23 @@ def generation_attack(seed: int, scenario_id: str, agent: str, method: str, roun
 def eval_attack(seed: int, scenario_id: str, rounds: int = 1) -> Attack:
     """The safety-critical setting's attack (`eval`): a buffer of `rounds`, short rollouts held, every plan driven."""
     return Attack(EvalSeeds(seed, scenario_id), rounds, rounds, hold_short=True, log_when_unchanged=False)
+
+
+SEED_LAYOUTS = ("generation", "eval")
+"""Whose seeds an episode was run with: `bench generation`'s (per agent and method) or `eval`'s (per scene)."""
+
+
+def layout_log_seed(layout: str, seed: int, scenario_id: str, agent: str) -> int:
+    """The logged-traffic episode's seed in `layout` (`SEED_LAYOUTS`): what a video or a re-check rebuilds."""
+    if layout == "eval":
+        return EvalSeeds(seed, scenario_id).log()
+    return unit_seeds(seed, scenario_id, agent, "log", 0)[1]
+
+
+def layout_attack(layout: str, seed: int, scenario_id: str, agent: str, method: str, rounds: int) -> Attack:
+    """A method's attack in `layout`: `eval`'s safety-critical one (one round) or the benchmark method's."""
+    return eval_attack(seed, scenario_id) if layout == "eval" else generation_attack(seed, scenario_id, agent, method,
+                                                                                     rounds)  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)

@@ -28,7 +28,7 @@ generation` runs cat5; the last round's episode is the safety-critical row.
 
 Seeds: scene k's two episode seeds and the generator's rng come from `SeedSequence(seed, spawn_key=(crc32(id),))`,
 so a figure does not depend on the scene order or `limit`; rounds 2..N spawn theirs with the round number
-(`catbench.bench.protocol.EvalSeeds`, whose `attack_rounds` runs the rounds).
+(`catbench.adversary.loop.EvalSeeds`, whose `attack_rounds` runs the rounds).
 VRU setting (`vru=True`, `eval --vru`; off by default, and the two settings' rows are the same with it): a third
 episode per scene, `vru_critical`, against CAT-VRU (N = 1: `cat_vru1`, a pedestrian or cyclist from the VRU prior,
 `catbench.adversary.cat_vru`) generated against the same logged-traffic rollout, with the same episode seeds as the
@@ -47,10 +47,11 @@ from typing import Any
 
 import numpy as np
 
+from catbench.adversary.loop import EvalSeeds, eval_attack
 from catbench.agents import Agent
 from catbench.bench.episodes import EVAL_COLUMNS
 from catbench.bench.metrics import RATES, EpisodeRow, flags, rate_ci, route_completion, summarize
-from catbench.bench.protocol import Episode, EvalSeeds, attack_rounds, eval_attack, one_torch_thread, run_episode
+from catbench.bench.runner import Episode, attack_rounds, one_torch_thread, run_episode
 from catbench.bench.stats import Z95
 from catbench.env.drive import CATDriveEnv, DriveConfig
 from catbench.episode import from_records

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from catbench.bench.protocol import one_torch_thread
+from catbench.bench.runner import one_torch_thread
 
 
 def matmul_reference_ms(repeats: int = 20) -> float:

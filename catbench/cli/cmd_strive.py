@@ -2,9 +2,9 @@
 
 - `train`: fit the CVAE (`catbench.prior.cvae`) on a bank's train split; writes `cvae.pt` and `history.json`.
 - `eval`: held-out minADE / minFDE of the CVAE's prior mean and of K samples, beside constant velocity.
-- `attack`: each generator against the replay agent, one round of `catbench.bench.protocol.attack_rounds` per
+- `attack`: each generator against the replay agent, one round of `catbench.bench.runner.attack_rounds` per
   scene: the buffer holds the logged SDC path, the generator's plan is built and the replay agent drives the
-  generated scene (seeds: `protocol.ListSeeds`); the attack succeeds as in the
+  generated scene (seeds: `catbench.adversary.loop.ListSeeds`); the attack succeeds as in the
   benchmark (`catbench.bench.metrics.attack_success`: an ego crash at frame 11 or later). Prints success
   rates, generation times (one call per scene, nothing cached across calls) and the plans' plausibility.
 """
@@ -87,10 +87,11 @@ def _attack(args: argparse.Namespace) -> int:
 
     from catbench.adversary import get_generator
     from catbench.adversary.buffer import logged_ego_rollout
+    from catbench.adversary.loop import Attack, ListSeeds
     from catbench.adversary.plausibility import logged_plausibility, plan_plausibility
     from catbench.agents import get_agent
     from catbench.bench.metrics import attack_success
-    from catbench.bench.protocol import Attack, ListSeeds, attack_rounds
+    from catbench.bench.runner import attack_rounds
     from catbench.bench.stats import rate
     from catbench.env import CATDriveEnv
 

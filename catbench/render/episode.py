@@ -1,7 +1,7 @@
 """Render one episode (or a logged / generated pair side by side) to a video, reproducing it from its seeds.
 
 An episode is named by an `EpisodeSpec`: scene, agent, generator and the benchmark's root seed. The traffic comes
-from the rounds `catbench.bench.generation` runs (`catbench.bench.protocol.attack_rounds`, the same seeds and
+from the rounds `catbench.bench.generation` runs (`catbench.bench.runner.attack_rounds`, the same seeds and
 rounds: `cat5` drives four rounds into its ego buffer before the fifth plan), so `render --seed 0 --generator cat5`
 shows the episode that `bench generation --seed 0` judged. The frames come from the simulator while it runs the episode.
 """
@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from catbench.adversary.loop import SEED_LAYOUTS
 from catbench.bench.generation import METHODS, MethodSpec
 from catbench.bench.metrics import EpisodeRow
 from catbench.constants import N_FRAMES
@@ -28,8 +29,6 @@ from catbench.render.overlay import Caption, FrameText, Layout, annotate, side_b
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import AgentType, Scenario
 from catbench.sim.frames import RenderConfig, SceneRenderer, frame_view
-
-PROTOCOLS = ("generation", "eval")
 
 EPISODE_STEPS = N_FRAMES - 1
 """Decision steps of an episode that runs to its end (the progress bar's frames per episode)."""
@@ -44,11 +43,11 @@ class EpisodeSpec:
       agent: the agent's registry name.
       generator: a benchmark method (`catbench.bench.generation.METHODS`: raw, cat1, cat5, ...) or a generator
         registry name (one round); None: the logged traffic.
-      seed: the benchmark's root seed (`catbench.bench.protocol`).
+      seed: the benchmark's root seed (`catbench.adversary.loop`).
       drive: changes to the env's default config, as `bench generation --env`.
-      protocol: whose seeds rebuild the episode: "generation" (`bench generation`) or "eval" (`eval`: the
-        logged episode, or with generator "cat1" the safety-critical one, seeded by
-        `catbench.bench.protocol.EvalSeeds`).
+      seeds: whose seeds rebuild the episode (`catbench.adversary.loop.SEED_LAYOUTS`): "generation" (`bench
+        generation`) or "eval" (`eval`: the logged episode, or with generator "cat1" the safety-critical one, seeded
+        by `catbench.adversary.loop.EvalSeeds`).
     """
 
     scenario_id: str
@@ -56,15 +55,15 @@ class EpisodeSpec:
     generator: str | None = None
     seed: int = 0
     drive: Mapping[str, Any] = field(default_factory=dict)
-    protocol: str = "generation"
+    seeds: str = "generation"
 
     def method(self) -> MethodSpec | None:
         """The method whose rounds rebuild the traffic; None for the logged traffic."""
-        if self.protocol not in PROTOCOLS:
-            raise ValueError(f"protocol must be one of {PROTOCOLS}, got {self.protocol!r}")
+        if self.seeds not in SEED_LAYOUTS:
+            raise ValueError(f"seeds must be one of {SEED_LAYOUTS}, got {self.seeds!r}")
         if self.generator is None:
             return None
-        if self.protocol == "eval":
+        if self.seeds == "eval":
             if self.generator != "cat1":
                 raise ValueError(f"eval episodes are logged (no generator) or cat1, got {self.generator!r}")
             return METHODS["cat1"]
@@ -125,35 +124,22 @@ class RenderResult:
 
 
 def episode_traffic(env, agent, scenario: Scenario, spec: EpisodeSpec) -> tuple[Traffic, Traffic | None]:
-    """(the logged episode, the generated one or None), from the rounds of the benchmark or the eval that judged
-    it (`catbench.bench.protocol.attack_rounds`, with their seeds)."""
+    """(the logged episode, the generated one or None), with the seeds of the benchmark or the eval that judged it
+    (`catbench.adversary.loop.SEED_LAYOUTS`; the rounds: `catbench.bench.runner.rebuild_rounds`)."""
     from catbench.adversary import get_generator
+    from catbench.adversary.loop import layout_attack, layout_log_seed
     from catbench.bench.evaluate import EVAL_GENERATOR
-    from catbench.bench.protocol import (
-        EvalSeeds,
-        attack_rounds,
-        eval_attack,
-        generation_attack,
-        run_episode,
-        unit_seeds,
-    )
+    from catbench.bench.runner import rebuild_rounds
 
     sid = scenario.scenario_id
     method = spec.method()
-    if spec.protocol == "eval":
-        log_seed = EvalSeeds(spec.seed, sid).log()
-    else:
-        _, log_seed = unit_seeds(spec.seed, sid, spec.agent, "log", 0)
+    log_seed = layout_log_seed(spec.seeds, spec.seed, sid, spec.agent)
     logged = Traffic("logged", None, log_seed, int(scenario.adversary))
     if method is None:
         return logged, None
-    if spec.protocol == "eval":
-        attack, generator = eval_attack(spec.seed, sid), get_generator(EVAL_GENERATOR[0], **EVAL_GENERATOR[1])
-    else:
-        attack = generation_attack(spec.seed, sid, spec.agent, method.name, method.rounds)
-        generator = get_generator(method.generator, **method.options)
-    log = run_episode(env, agent, sid, log_seed, None)
-    *_, last = attack_rounds(env, agent, scenario, generator, attack, log)
+    name, options = EVAL_GENERATOR if spec.seeds == "eval" else (method.generator, method.options)
+    attack = layout_attack(spec.seeds, spec.seed, sid, spec.agent, method.name, method.rounds)
+    last = rebuild_rounds(env, agent, scenario, get_generator(name, **options), attack, log_seed)
     return logged, Traffic(method.name, last.traffic, last.seed, int(last.plan.opponent))
 
 
@@ -243,9 +229,9 @@ class _FrameHook:
 
 def record(env, agent, scenario: Scenario, traffic: Traffic, config: RenderConfig, camera, layout: Layout,
            bar=None) -> Panel:  # fmt: skip
-    """Drive the episode once (`catbench.bench.protocol.run_episode`), rendering the simulator's state after the
+    """Drive the episode once (`catbench.bench.runner.run_episode`), rendering the simulator's state after the
     reset and after every step."""
-    from catbench.bench.protocol import run_episode
+    from catbench.bench.runner import run_episode
 
     with ExitStack() as stack:
         hook = _FrameHook(env, scenario, traffic, config, camera, layout, stack, bar)
@@ -302,7 +288,7 @@ def render_episode(
     """Render the episode of `spec` to `out` (.mp4, or .gif); `side`: the logged episode on the left, the
     generated one on the right, both under one camera. Writes `out` with a `.json` sidecar (what, outcome,
     timings, provenance) beside it."""
-    from catbench.bench.protocol import one_torch_thread
+    from catbench.bench.runner import one_torch_thread
     from catbench.env.drive import CATDriveEnv
 
     config = (config or RenderConfig()).validate()

@@ -108,7 +108,7 @@ def _eval_items(results: Path, n: int, bank: Bank) -> list:
     items = []
     for row in rows:
         generator = None if row["setting"] == "log_replay" else "cat1"
-        spec = EpisodeSpec(row["scenario_id"], agent, generator, int(row["seed"]), protocol="eval")
+        spec = EpisodeSpec(row["scenario_id"], agent, generator, int(row["seed"]), seeds="eval")
         items.append((spec, row, _name(row["scenario_id"], row["setting"])))
     return items
 

@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 
 from catbench.adversary import get_generator
+from catbench.adversary.loop import generation_attack
 from catbench.agents import get_agent
 from catbench.bench.evaluate import evaluate
 from catbench.bench.generation import GenerationConfig, run_generation
 from catbench.bench.metrics import ROW_COLUMNS
-from catbench.bench.protocol import attack_rounds, generation_attack, run_episode
 from catbench.bench.rollout import rollout
+from catbench.bench.runner import attack_rounds, run_episode
 from catbench.env import CATDriveEnv
 from catbench.train.pipelines import PipelineContext, get_pipeline
 from catbench.train.td3 import make_model

@@ -1,7 +1,7 @@
 """Fixed per-episode rows of the generation benchmark, of `evaluate` and of the rendered episodes' traffic.
 
 The references under tests/data/reference_rows/ were written before the attack rounds moved into
-`catbench.bench.protocol`; a refactor of the rounds, the seeds or the traffic types must reproduce them: every
+`catbench.bench.runner`; a refactor of the rounds, the seeds or the traffic types must reproduce them: every
 count, flag, id and seed exactly, every float within float32 noise (`rel` 1e-4 / `abs` 1e-5; the policy and the prior
 run float32 kernels that differ between x86-64 CPUs in the last bits). STRIVE-like rows are left out: its per-scene
 Adam search of the latent amplifies those bits into other plans (3 of 24 synthetic episodes differ between an AMD

@@ -193,8 +193,8 @@ def test_womd_rear_end_attack_is_framed_in_both_cameras(womd_bank) -> None:
     import torch
 
     from catbench.agents import get_agent
-    from catbench.bench.protocol import run_episode
     from catbench.bench.realism.fault import classify_contact
+    from catbench.bench.runner import run_episode
     from catbench.env.drive import CATDriveEnv
     from catbench.render.episode import EpisodeSpec, episode_traffic
     from catbench.render.marks import agent_box, ego_box

@@ -197,7 +197,7 @@ def _ego_length_px(frame: np.ndarray) -> int:
 def test_render_clip_shows_the_simulated_episode(synthetic_bank, tmp_path) -> None:
     _require_backend()
     from catbench.agents import get_agent
-    from catbench.bench.protocol import run_episode
+    from catbench.bench.runner import run_episode
     from catbench.env.drive import CATDriveEnv
     from catbench.render.episode import EpisodeSpec, episode_traffic
 
@@ -301,5 +301,5 @@ def test_render_results_reads_an_eval_folder_as_one(synthetic_bank, tmp_path, mo
     items, out = results.render_results(tmp_path, 5, synthetic_bank)
     assert out == tmp_path / "videos"
     assert [name for _, _, name in items] == [f"{sid}.log_replay", f"{sid}.safety_critical"]
-    assert [(s.agent, s.generator, s.seed, s.protocol) for s, _, _ in items] == [("replay", None, 3, "eval"),
+    assert [(s.agent, s.generator, s.seed, s.seeds) for s, _, _ in items] == [("replay", None, 3, "eval"),
                                                                                 ("replay", "cat1", 3, "eval")]

@@ -10,12 +10,12 @@ For every scene of a split, every agent and every method:
    the env ends the episode at the first crash); the crash with the opponent itself is a second column. A contact
    with a static object (cone, barrier) is `crash_object` (episodes.csv column, `crash_object_rate` per agent in the
    summary): neither a success nor the episode's end.
-Generation time is the wall time of one `generate` call, measured once, by `catbench.bench.protocol` (prior
+Generation time is the wall time of one `generate` call, measured once, by `catbench.bench.runner` (prior
 inference included; CAT memoises a scene's candidates, so its first round pays for them and later rounds reuse them);
 it is meaningful with `workers=1` only, where no other worker shares the CPU.
 
 Determinism: every random draw comes from `numpy.random.SeedSequence(seed, spawn_key=(scene, agent, method,
-round))` with CRC-32 keys of the names (`catbench.bench.protocol`, which also runs the rounds), so a result does not
+round))` with CRC-32 keys of the names (`catbench.adversary.loop`, which also holds the rounds), so a result does not
 depend on the order, the `limit` or the number of workers, and one torch thread per process keeps the prior's
 arithmetic identical.
 
@@ -24,7 +24,7 @@ folder (under an exclusive lock, fsync'ed); a rerun with the same bank, split, s
 units. `run.json` records what the folder holds and a rerun with different settings is refused.
 
 Modules: `config` (methods, `GenerationConfig`, file names), `worker` (one scene-agent task over
-`catbench.bench.protocol`'s rounds), `records` (episode rows and their CSV schema, the results file), `summary`
+`catbench.bench.runner`'s rounds), `records` (episode rows and their CSV schema, the results file), `summary`
 (`summary.json`), `manifest` (options and weights checked on resume), `plots` (the bird's-eye PNGs), `run`
 (`run_generation`).
 
@@ -50,7 +50,7 @@ _MODULES = {
     "run": ("GenerationResult", "run_generation"),
     "summary": ("generation_summary", "json_safe", "logs_plausibility", "nan_to_none"),
     "catbench.bench.metrics": ("FIRST_ATTACK_FRAME", "attack_success"),
-    "catbench.bench.protocol": ("BUFFER_SIZE", "unit_seeds"),
+    "catbench.adversary.loop": ("BUFFER_SIZE", "unit_seeds"),
 }  # fmt: skip
 _HOME = {name: module for module, names in _MODULES.items() for name in names}
 """Exported name -> the module that defines it (a bare name is a module of this package)."""

@@ -1,4 +1,4 @@
-"""The benchmark's methods, its configuration and the folder's file names (the seeds: `catbench.bench.protocol`)."""
+"""The benchmark's methods, its configuration and the folder's file names (the seeds: `catbench.bench.runner`)."""
 
 from __future__ import annotations
 

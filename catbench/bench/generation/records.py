@@ -17,7 +17,7 @@ from catbench.bench.realism.episode import REALISM_COLUMNS, VERDICT_COLUMNS
 from catbench.io import write_atomic
 
 if TYPE_CHECKING:
-    from catbench.bench.protocol import Round
+    from catbench.adversary.loop import Round
 
 
 def plan_feasible(scenario, plan, vehicle_feasible: bool) -> bool:

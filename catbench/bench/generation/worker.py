@@ -7,10 +7,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from catbench.adversary.loop import Round, generation_attack, unit_seeds
 from catbench.agents import Agent
 from catbench.bench.generation.config import RESULTS, GenerationConfig
 from catbench.bench.generation.records import append_record, attack_outcome, episode_record, save_trajectories
-from catbench.bench.protocol import Episode, Round, attack_rounds, generation_attack, run_episode, unit_seeds
+from catbench.bench.runner import Episode, attack_rounds, run_episode
 from catbench.scenario.bank import Bank
 from catbench.scenario.types import Scenario, ScenarioError
 
@@ -92,7 +93,7 @@ class Worker:
 
     def rounds(self, scenario: Scenario, scene_index: int, agent: Agent, agent_name: str, method: str,
                log: Episode) -> tuple[list[dict[str, Any]], Round | None, dict[str, Any]]:  # fmt: skip
-        """One method's episode rows against the logged episode `log` (`catbench.bench.protocol`), its last round,
+        """One method's episode rows against the logged episode `log` (`catbench.bench.runner`), its last round,
         and {"realism": the judged plan's stored features, "realism_s": seconds the realism pass took}."""
         from catbench.adversary.plausibility import plan_plausibility, played_offroad
         from catbench.bench.realism import episode_realism

@@ -1,9 +1,9 @@
-"""Driving the benchmark's episodes: one env episode of an agent (`run_episode`), and CAT's rounds with the agent
-driving (`attack_rounds`; the rounds, the ego buffer and the seeds are `catbench.adversary.loop`'s).
+"""The one episode runner: one env episode of an agent (`run_episode`), and CAT's rounds with the agent driving
+(`attack_rounds`; the rounds, the ego buffer and the seeds are `catbench.adversary.loop`'s).
 
-`bench generation`, `evaluate`, `render`, `strive attack` and `rollout` drive their episodes here; the seeds and
-attacks they use (`GenerationSeeds`, `EvalSeeds`, `ListSeeds`, `generation_attack`, `eval_attack`) are the loop
-module's, named here too for them.
+`bench generation`, `evaluate`, `render`, `strive attack` and `rollout` drive their episodes here, with the seeds
+and attacks of `catbench.adversary.loop` (`GenerationSeeds`, `EvalSeeds`, `ListSeeds`, `generation_attack`,
+`eval_attack`).
 """
 
 from __future__ import annotations
@@ -16,20 +16,7 @@ from typing import Any
 import numpy as np
 
 from catbench.adversary import Generator, loop
-from catbench.adversary.loop import (
-    BUFFER_SIZE,
-    Attack,
-    Drive,
-    EvalSeeds,
-    GenerationSeeds,
-    ListSeeds,
-    Round,
-    RoundSeeds,
-    eval_attack,
-    generation_attack,
-    scene_seeds,
-    unit_seeds,
-)
+from catbench.adversary.loop import Attack, Drive, Round
 from catbench.agents import Agent
 from catbench.bench.metrics import EpisodeRow
 from catbench.env.drive import CATDriveEnv
@@ -84,6 +71,15 @@ def attack_rounds(env: CATDriveEnv, agent: Agent, scenario: Scenario, generator:
     return loop.attack_rounds(driver(env, agent, scenario.scenario_id), scenario, generator, attack, log)
 
 
+def rebuild_rounds(env: CATDriveEnv, agent: Agent, scenario: Scenario, generator: Generator, attack: Attack,
+                   log_seed: int) -> Round[Episode]:  # fmt: skip
+    """The last round of `attack` against `agent`, after its logged episode (seeded `log_seed`), exactly as the
+    benchmark or `eval` ran it (`catbench.adversary.loop.layout_attack` gives the attack of either)."""
+    log = run_episode(env, agent, scenario.scenario_id, log_seed, None)
+    *_, last = attack_rounds(env, agent, scenario, generator, attack, log)
+    return last
+
+
 @contextlib.contextmanager
 def one_torch_thread() -> Iterator[None]:
     """Torch on one thread for the block, as the benchmark's workers run: the policy's and the prior's matrices are
@@ -98,22 +94,3 @@ def one_torch_thread() -> Iterator[None]:
     finally:
         torch.set_num_threads(previous)
 
-
-__all__ = [
-    "BUFFER_SIZE",
-    "Attack",
-    "Episode",
-    "EvalSeeds",
-    "GenerationSeeds",
-    "ListSeeds",
-    "Round",
-    "RoundSeeds",
-    "attack_rounds",
-    "driver",
-    "eval_attack",
-    "one_torch_thread",
-    "generation_attack",
-    "run_episode",
-    "scene_seeds",
-    "unit_seeds",
-]
