@@ -13,7 +13,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from catbench.cli.common import add_bank, add_limit, add_seed, add_split, add_workers, out_folder
+from catbench.cli.common import (
+    add_bank,
+    add_executor,
+    add_limit,
+    add_seed,
+    add_split,
+    add_workers,
+    executor_from,
+    out_folder,
+)
 from catbench.scenario.default import cache_dir
 from catbench.scenario.types import ScenarioError
 
@@ -50,7 +59,8 @@ def add_generation_arguments(parser: argparse.ArgumentParser, agents: str, metho
     )
     parser.add_argument("--out", type=out_folder, default=None, help="output folder (default: a folder in the cache)")
     add_limit(parser)
-    add_workers(parser, 1, "processes over scenes (1: generation times need it)")
+    add_workers(parser, 1, "processes (or Ray CPUs) over scenes (1: generation times need it)")
+    add_executor(parser)
     parser.add_argument("--plots", action="store_true", help="write a bird's-eye PNG per scene to OUT/plots")
     parser.add_argument(
         "--env",
@@ -112,6 +122,7 @@ def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"
         bank_kind=resolved.kind,
         bank_origin=resolved.origin,
         progress=not args.no_progress,
+        executor=executor_from(args),
     )
 
 

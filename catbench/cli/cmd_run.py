@@ -22,10 +22,12 @@ from pathlib import Path
 
 from catbench.cli.common import (
     add_bank,
+    add_executor,
     add_limit,
     add_seed,
     add_split,
     add_workers,
+    executor_from,
     fit_width,
     out_folder,
     resolve_split_bank,
@@ -60,6 +62,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--methods", default=None, help="methods (default: those of Table 1 and rule)")
     add_limit(parser, "scenes of the split")
     add_workers(parser, None, "processes (default 1, or 2 on a large bank)")
+    add_executor(parser)
     parser.add_argument(
         "--out", type=out_folder, default=None, help="results folder (default: one in the cache, resumed)"
     )
@@ -158,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"results: {out}", flush=True)
     result = run_generation(
         resolved.bank, out, config, bank_kind=resolved.kind, bank_origin=resolved.origin,
-        progress=not args.quiet and sys.stderr.isatty(),
+        progress=not args.quiet and sys.stderr.isatty(), executor=executor_from(args, config.workers),
     )  # fmt: skip
     print(fit_width(rollout_summary(result.rows, config.agents, args.seed, args.split)))
     print()

@@ -7,9 +7,19 @@ import os
 import sys
 import time
 
-from catbench.cli.common import add_bank, add_seed, bank_source, out_folder, positive_int, print_json
+from catbench.cli.common import (
+    add_bank,
+    add_executor,
+    add_seed,
+    add_workers,
+    bank_source,
+    executor_from,
+    out_folder,
+    positive_int,
+    print_json,
+)
 from catbench.constants import DEFAULT_TEST_FRACTION, N_FRAMES, SCENARIOS_ENV_VAR
-from catbench.scenario.bank import Bank
+from catbench.scenario.bank import SHARD_SIZE, Bank
 from catbench.scenario.types import ScenarioError
 
 SHOWN_SKIPPED = 10
@@ -58,6 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "an error)",
     )
     imp.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_bank_format(imp)
     imp.set_defaults(func=run_import)
 
     info = commands.add_parser(
@@ -71,8 +82,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     synth = commands.add_parser("synth", help="build a synthetic bank (five road layouts, deterministic per seed)")
     synth.add_argument("--out", type=out_folder, required=True, help="bank folder to write")
     synth.add_argument("--n", type=positive_int, default=40, help="number of scenarios (default 40)")
+    synth.add_argument("--test-fraction", type=float, default=DEFAULT_TEST_FRACTION,
+                       help=f"held-out fraction of the hash split (default {DEFAULT_TEST_FRACTION})")  # fmt: skip
     add_seed(synth)
+    add_bank_format(synth)
     synth.set_defaults(func=run_synth)
+
+
+def add_bank_format(parser: argparse.ArgumentParser) -> None:
+    """`--format`, `--shard-size`, `--executor`, `--address`, `--workers`: how a bank is written, and where."""
+    parser.add_argument("--format", choices=("folder", "sharded"), default=None,
+                        help="folder: one .npz per scenario; sharded: tar shards and an index (docs/banks.md; default "
+                        "folder, sharded with --executor ray)")  # fmt: skip
+    parser.add_argument("--shard-size", type=positive_int, default=SHARD_SIZE,
+                        help=f"scenes per shard of a sharded bank (default {SHARD_SIZE})")  # fmt: skip
+    add_executor(parser)
+    add_workers(parser, 1, "processes (or Ray CPUs) writing shards")
+
+
+def _shard_size(args: argparse.Namespace) -> int | None:
+    """The shard size, None for a folder bank; the Ray executor writes shards (its workers write one each)."""
+    fmt = args.format or ("sharded" if args.executor == "ray" else "folder")
+    if fmt == "folder" and (args.executor == "ray" or args.workers > 1):
+        raise ScenarioError("--format folder: written by this process; --executor ray and --workers need --format "
+                            "sharded")  # fmt: skip
+    return args.shard_size if fmt == "sharded" else None
 
 
 def _summary(bank: Bank) -> str:
@@ -80,7 +114,8 @@ def _summary(bank: Bank) -> str:
     splits = info["splits"]
     lines = [
         f"bank {bank.path}: {info['n_scenarios']} scenarios (train {splits['train']}, test {splits['test']}), "
-        f"split rule {bank.manifest.get('split_rule', '?')}, sha256 {info['sha256']}",
+        f"split rule {bank.manifest.get('split_rule', '?')}, sha256 {info['sha256']}"
+        + (f", {info['n_shards']} shards" if bank.sharded else ""),
         f"  source: {info['source']}",
         f"  skipped: {len(info['skipped'])}, duplicate scene ids: {len(info['duplicates'])}, "
         f"box repairs: {len(info['repairs'])} (scenarios info --json lists them)",
@@ -154,6 +189,10 @@ def run_info(args: argparse.Namespace) -> int:
 def run_synth(args: argparse.Namespace) -> int:
     from catbench.scenario.synth import build_synthetic_bank
 
-    out = build_synthetic_bank(args.out, n=args.n, seed=args.seed)
+    if not 0.0 <= args.test_fraction <= 1.0:
+        raise ScenarioError(f"--test-fraction: must be in [0, 1], got {args.test_fraction}")
+    shard_size = _shard_size(args)
+    out = build_synthetic_bank(args.out, n=args.n, seed=args.seed, test_fraction=args.test_fraction,
+                               shard_size=shard_size, executor=executor_from(args) if shard_size else None)  # fmt: skip
     print(_summary(Bank(out)))
     return 0

@@ -127,6 +127,26 @@ def add_workers(parser: argparse.ArgumentParser, default: int | None, what: str 
     parser.add_argument("--workers", type=positive_int, default=default, metavar="W", help=f"{what}{shown}")
 
 
+def add_executor(parser: argparse.ArgumentParser) -> None:
+    """`--executor local|ray` and `--address ADDR` (`catbench.scenario.executor`)."""
+    parser.add_argument("--executor", choices=("local", "ray"), default="local",
+                        help="where the per-scene work runs: local processes, or Ray (a local instance of --workers "
+                        "CPUs, or the cluster at --address; pip install 'catbench[ray]'; default local)")  # fmt: skip
+    parser.add_argument("--address", default=None, metavar="ADDR",
+                        help="the Ray cluster to use with --executor ray, e.g. ray://head:10001 (default $RAY_ADDRESS, "
+                        "else a local instance)")  # fmt: skip
+
+
+def executor_from(args: argparse.Namespace, workers: int | None = None):
+    """The `Executor` of parsed `add_executor` (and `--workers`) arguments; Ray's absence is a one-line error."""
+    from catbench.scenario.executor import Executor, require_ray
+
+    executor = Executor(args.executor, workers or getattr(args, "workers", None) or 1, args.address).validate()
+    if executor.kind == "ray":
+        require_ray()
+    return executor
+
+
 OUTPUT_WIDTH = 120
 """Columns that printed reports fit (`fit_width`)."""
 

@@ -69,16 +69,24 @@ def save_scenario(scenario: Scenario, path: str | Path) -> None:
 
 def load_scenario(path: str | Path, validate: bool = True) -> Scenario:
     """Read one scenario file; a corrupt or incomplete file raises `ScenarioError` naming it."""
-    path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
+        blob = Path(path).read_bytes()
+    except OSError as err:
+        raise ScenarioError(f"{path}: unreadable scenario file ({err})") from None
+    return scenario_from_bytes(blob, str(path), validate)
+
+
+def scenario_from_bytes(blob: bytes, origin: str, validate: bool = True) -> Scenario:
+    """Inverse of `scenario_bytes` (a file's or a shard member's bytes); errors name `origin`."""
+    try:
+        with np.load(io.BytesIO(blob), allow_pickle=False) as data:
             arrays = {key: data[key] for key in data.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise ScenarioError(f"{path}: unreadable scenario file ({err})") from None
-    scenario = scenario_from_arrays(arrays, origin=str(path))
+        raise ScenarioError(f"{origin}: unreadable scenario file ({err})") from None
+    scenario = scenario_from_arrays(arrays, origin=origin)
     if validate:
         try:
             scenario.validate()
         except ScenarioError as err:
-            raise ScenarioError(f"{path}: {err}") from None
+            raise ScenarioError(f"{origin}: {err}") from None
     return scenario

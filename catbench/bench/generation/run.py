@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import json
-import multiprocessing
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -29,6 +27,7 @@ from catbench.bench.generation.summary import judge_plans, logs_plausibility, su
 from catbench.bench.generation.worker import Worker
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
+from catbench.scenario.executor import Executor, run_units
 from catbench.scenario.types import ScenarioError
 
 
@@ -42,18 +41,9 @@ class GenerationResult:
     out: Path
 
 
-_WORKER: Worker | None = None
-
-
-def _init_worker(bank_path: str, config: GenerationConfig, ids: Sequence[str], out: str) -> None:
-    global _WORKER
-    _WORKER = Worker(bank_path, config, ids, out)
-
-
-def _run_task(task: tuple[int, str, str, tuple[str, ...]]) -> tuple[int, str, str, list[str]]:
-    assert _WORKER is not None
+def _run_task(worker: Worker, task: tuple[int, str, str, tuple[str, ...]]) -> tuple[int, str, str, list[str]]:
     scene_index, scenario_id, agent, methods = task
-    return scene_index, scenario_id, agent, _WORKER.run(scene_index, scenario_id, agent, methods)
+    return scene_index, scenario_id, agent, worker.run(scene_index, scenario_id, agent, methods)
 
 
 Task = tuple[int, str, str, tuple[str, ...]]
@@ -74,34 +64,26 @@ def _pending(out: Path, ids: Sequence[str], config: GenerationConfig) -> list[Ta
 
 def _execute(
     bank: Bank, out: Path, config: GenerationConfig, ids: Sequence[str], tasks: Sequence[Task],
-    done: Callable[[tuple[int, str, str, list[str]]], None],
+    done: Callable[[tuple[int, str, str, list[str]]], None], executor: Executor,
 ) -> None:  # fmt: skip
-    """Run the tasks in this process (one worker) or in spawned processes, calling `done` per finished task."""
-    if config.workers == 1 or len(tasks) <= 1:
-        _init_worker(str(bank.path), config, ids, str(out))
-        for task in tasks:
-            done(_run_task(task))
-        return
-    ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(
-        max_workers=min(config.workers, len(tasks)),
-        mp_context=ctx,
-        initializer=_init_worker,
-        initargs=(str(bank.path), config, ids, str(out)),
-    ) as pool:
-        futures = [pool.submit(_run_task, t) for t in tasks]
-        try:
-            for fut in cf.as_completed(futures):
-                done(fut.result())
-        except BaseException:
-            # Stop at the first failure (or Ctrl-C): queued tasks are dropped, finished units stay saved.
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+    """Run the tasks on `executor` (`catbench.scenario.executor`), calling `done` per finished task; the workers
+    append each unit's result to the results file as it finishes. A task that fails is reported after the others
+    ran (a rerun retries it)."""
+    failed = []
+    setup_args = (str(bank.path), config, list(ids), str(out))
+    for outcome in run_units(executor, _run_task, tasks, setup=Worker, setup_args=setup_args):
+        if outcome.error is None:
+            done(outcome.value)
+        else:
+            failed.append(f"{outcome.unit[1]} {outcome.unit[2]}: {outcome.error}")
+    if failed:
+        raise ScenarioError(f"{len(failed)} of {len(tasks)} scene-agent tasks failed (the others are saved in {out}; "
+                            f"a rerun retries them): {'; '.join(failed[:3])}")  # fmt: skip
 
 
 def _provenance(
     bank: Bank, config: GenerationConfig, options: Mapping[str, Any], manifest: Mapping[str, Any],
-    bank_kind: str, bank_origin: str, elapsed: float, n_tasks: int,
+    bank_kind: str, bank_origin: str, elapsed: float, n_tasks: int, executor: Executor,
 ) -> dict[str, Any]:  # fmt: skip
     from catbench import kernels
     from catbench.bench.reference_workload import matmul_reference_ms
@@ -119,6 +101,7 @@ def _provenance(
         "drive_config_changes": manifest["drive"],
         "limit": config.limit,
         "workers": config.workers,
+        "executor": executor.kind,
         "torch_threads_per_worker": 1,
         "attack_success": f"any ego crash (vehicle or VRU) at frame >= {FIRST_ATTACK_FRAME}; episode ends at it; "
         "static-object contacts (crash_object) excluded",
@@ -179,8 +162,10 @@ def run_generation(
     bank_origin: str = "",
     progress: bool = True,
     on_task: Callable[[tuple[int, str, str, list[str]]], None] | None = None,
+    executor: Executor | None = None,
 ) -> GenerationResult:
-    """Run (or resume) the benchmark into `out` and write its episodes, summary, table and plots."""
+    """Run (or resume) the benchmark into `out` and write its episodes, summary, table and plots; the (scene,
+    agent) tasks run on `executor` (default: `config.workers` local processes)."""
     from catbench.bench.table import render_table
 
     config = config.validate()
@@ -212,7 +197,8 @@ def run_generation(
             on_task(result)
 
     started = time.perf_counter()
-    _execute(bank, out, config, ids, tasks, done)
+    executor = executor or Executor(workers=config.workers)
+    _execute(bank, out, config, ids, tasks, done, executor)
     if bar is not None:
         bar.close()
     elapsed = time.perf_counter() - started
@@ -222,7 +208,8 @@ def run_generation(
     judge_plans(records, model)
     rows = sorted_rows(records, config)
     summary, realism_s = _summary(bank, config, ids, records, model)
-    summary["provenance"] = _provenance(bank, config, options, manifest, bank_kind, bank_origin, elapsed, len(tasks))
+    summary["provenance"] = _provenance(bank, config, options, manifest, bank_kind, bank_origin, elapsed, len(tasks),
+                                        executor)
     summary["provenance"]["realism_s"] = realism_s
     table = render_table(summary)
     write_episodes_csv(rows, out / EPISODES)

@@ -9,7 +9,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from catbench.constants import CURRENT_INDEX, DEFAULT_TEST_FRACTION, DT, N_FRAMES
-from catbench.scenario.bank import hash_split, write_bank
+from catbench.io import atomic_dir
+from catbench.scenario.bank import Stored, finish_bank, hash_split, write_bank, write_unit
+from catbench.scenario.executor import Executor, run_all
 from catbench.scenario.synth.layouts import _BUILDERS
 from catbench.scenario.synth.pedestrians import _pedestrians
 from catbench.scenario.synth.roads import _Map
@@ -214,24 +216,48 @@ def generate_scenario(layout: str, rng: np.random.Generator, scenario_id: str) -
     raise ScenarioError(f"{scenario_id}: no valid {layout} scene in 40 attempts")
 
 
+def synthetic_scenario(k: int, seed: int) -> Scenario:
+    """Scene k of the bank of `seed`: layout LAYOUTS[k % 5], drawn from SeedSequence(seed).spawn(n)[k] (which is
+    SeedSequence(seed, spawn_key=(k,)) for every n > k, so any process can draw any scene)."""
+    layout = LAYOUTS[k % len(LAYOUTS)]
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(k,)))
+    return generate_scenario(layout, rng, f"synth-{seed}-{k}-{layout}")
+
+
 def synthetic_scenarios(n: int, seed: int) -> Iterator[Scenario]:
-    """Scene k has layout LAYOUTS[k % 5] and its own child of SeedSequence(seed)."""
-    for k, child in enumerate(np.random.SeedSequence(seed).spawn(n)):
-        layout = LAYOUTS[k % len(LAYOUTS)]
-        yield generate_scenario(layout, np.random.default_rng(child), f"synth-{seed}-{k}-{layout}")
+    """Scenes 0..n-1 of the bank of `seed` (`synthetic_scenario`)."""
+    return (synthetic_scenario(k, seed) for k in range(n))
 
 
-def build_synthetic_bank(out: str | Path, n: int, seed: int, test_fraction: float = DEFAULT_TEST_FRACTION) -> Path:
-    """Write a bank of n synthetic scenes (every layout once n >= 5) at `out`, atomically; returns its path."""
+def _items(start: int, stop: int, seed: int, test_fraction: float) -> Iterator[tuple[Scenario, str, str]]:
+    for k in range(start, stop):
+        scenario = synthetic_scenario(k, seed)
+        yield scenario, hash_split(scenario.scenario_id, test_fraction), f"synthetic:seed={seed}:{k}"
+
+
+def _shard(_state: None, unit: tuple[str, int, int, int, int, float]) -> list[Stored]:
+    folder, index, start, stop, seed, test_fraction = unit
+    return write_unit(_items(start, stop, seed, test_fraction), Path(folder), index)
+
+
+def build_synthetic_bank(out: str | Path, n: int, seed: int, test_fraction: float = DEFAULT_TEST_FRACTION,
+                         shard_size: int | None = None, executor: Executor | None = None) -> Path:  # fmt: skip
+    """Write a bank of n synthetic scenes (every layout once n >= 5) at `out`, atomically; returns its path. With
+    `shard_size`: a sharded bank, its shards written on `executor` (default: this process)."""
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     if not 0.0 <= test_fraction <= 1.0:
         raise ValueError(f"test_fraction must be in [0, 1], got {test_fraction}")
-    items = (
-        (scenario, hash_split(scenario.scenario_id, test_fraction), f"synthetic:seed={seed}:{k}")
-        for k, scenario in enumerate(synthetic_scenarios(n, seed))
-    )
+    source = f"synthetic:seed={seed},n={n}"
     extra = {"synthetic": {"n": n, "seed": seed, "test_fraction": test_fraction, "generator": GENERATOR_VERSION}}
-    return write_bank(items, out, source=f"synthetic:seed={seed},n={n}", extra=extra)
+    if shard_size is None:
+        return write_bank(_items(0, n, seed, test_fraction), out, source=source, extra=extra)
+    out = Path(out).resolve()
+    with atomic_dir(out) as tmp:
+        units = [(str(tmp), i, start, min(start + shard_size, n), seed, test_fraction)
+                 for i, start in enumerate(range(0, n, shard_size))]  # fmt: skip
+        stored = run_all(executor or Executor(), _shard, units, "shard")
+        finish_bank(tmp, [s for shard in stored for s in shard], source, extra=extra)
+    return out
