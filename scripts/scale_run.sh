@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# The 5,000-scene scale run (docs/scale.md): a synthetic sharded bank, `bench generation --methods raw,cat1
+# --agents replay,idm` through a local Ray instance, the driver's RSS, the first 100 scenes against the local
+# executor. Resumable: rerun it and finished steps are skipped. Output outside the work tree:
+#   bash scripts/scale_run.sh [OUT]        (default ~/.cache/catbench/scale; N=5000 WORKERS=2 override)
+# The timed step pauses the background training sweep (~/.cache/catbench/sweep_pause.sh, where it exists) when the
+# 50-scene estimate (or $EST_TIMED, seconds) says it takes at most 45 min, and always resumes it (trap).
+# STOP_AFTER_ESTIMATE=1 stops after the estimate.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-$HOME/.cache/catbench/scale}
+N=${N:-5000}
+WORKERS=${WORKERS:-2}
+PAUSE=$HOME/.cache/catbench/sweep_pause.sh
+mkdir -p "$OUT"
+log() { echo "$(date '+%F %T') $*" | tee -a "$OUT/log.txt"; }
+resume_sweep() { [[ -x $PAUSE ]] && "$PAUSE" cont >/dev/null || true; }
+trap resume_sweep EXIT INT TERM
+machine() { echo "{\"uptime\": \"$(uptime)\", \"cpu\": \"$(lscpu | grep 'Model name' | sed 's/.*: *//')\"}"; }
+
+BANK=$OUT/bank-$N
+if [[ ! -f $BANK/manifest.json ]]; then
+  log "synth $N scenes (sharded, Ray, $WORKERS workers)"
+  /usr/bin/time -f '%e s wall' python -m catbench scenarios synth --out "$BANK" --n "$N" --seed 0 --test-fraction 0 \
+    --format sharded --executor ray --workers "$WORKERS" 2>&1 | tee -a "$OUT/log.txt"
+fi
+python - "$BANK" <<'PY' | tee "$OUT/bank_open.json"
+import json, sys, time
+t = time.perf_counter()
+from catbench.scenario.bank import Bank
+b = Bank(sys.argv[1]); n = len(b.ids())
+print(json.dumps({"n_scenarios": n, "open_s": time.perf_counter() - t, "sha256": b.sha256}))
+PY
+
+[[ -f $OUT/estimate/driver.json ]] || { log "estimate: 50 scenes, Ray, unpaused"; machine > "$OUT/estimate.machine.json"
+  python scripts/scale_run.py generate "$OUT/estimate" "$BANK" --limit 50 --workers "$WORKERS" | tee -a "$OUT/log.txt"; }
+[[ -f $OUT/local-100/driver.json ]] || { log "local executor, first 100 scenes"
+  python scripts/scale_run.py generate "$OUT/local-100" "$BANK" --limit 100 --executor local \
+    --workers "$WORKERS" | tee -a "$OUT/log.txt"; }
+
+EST=$(python -c "import json; r = json.load(open('$OUT/estimate/driver.json')); print(int(r['wall_s'] * $N / 50))")
+log "estimated wall for $N scenes (from 50, unpaused): $EST s"
+[[ ${STOP_AFTER_ESTIMATE:-0} == 1 ]] && exit 0
+if [[ ! -f $OUT/ray-$N/driver.json ]]; then
+  if (( ${EST_TIMED:-$EST} <= 2700 )); then
+    "$PAUSE" stop >/dev/null 2>&1 && log "sweep paused" || true
+  fi
+  machine > "$OUT/ray-$N.machine-start.json"
+  python scripts/scale_run.py generate "$OUT/ray-$N" "$BANK" --workers "$WORKERS" | tee -a "$OUT/log.txt"
+  machine > "$OUT/ray-$N.machine-end.json"
+  resume_sweep && log "sweep resumed"
+fi
+python scripts/scale_run.py compare "$OUT/local-100" "$OUT/ray-$N" 100 | tee "$OUT/identity.json"
+python - "$OUT" "$N" <<'PY' | tee "$OUT/summary.json"
+import json, sys
+from pathlib import Path
+out, n = Path(sys.argv[1]), sys.argv[2]
+read = lambda name: json.loads((out / name).read_text())
+print(json.dumps({"bank_open": read("bank_open.json"), "estimate_50": read("estimate/driver.json"),
+                  "run": read(f"ray-{n}/driver.json"), "first_100_identical": read("identity.json"),
+                  "machine_start": read(f"ray-{n}.machine-start.json"),
+                  "machine_end": read(f"ray-{n}.machine-end.json")}, indent=1))
+PY
+pid=$(pgrep -f spawn_main | head -1 || true)
+[[ -z $pid ]] || log "sweep state: $(ps -o stat= -p "$pid")"
