@@ -195,6 +195,109 @@ def evaluate(
     return EvalResult(tuple(episodes), summarize(episodes), tuple(skipped))
 
 
+EVAL_CHUNK = 8
+"""Scenes per unit of a distributed evaluation (`evaluate_units`): one env and generator built per unit."""
+UNITS_FILE = "eval_units.jsonl"
+"""Where `evaluate_units` appends each finished unit's episodes (what a rerun into the same folder resumes)."""
+
+
+def make_agent(policy: str | None, agent: str | None) -> Agent:
+    """The agent to evaluate: the TD3 policy file `policy`, else the registered agent `agent`; a missing or
+    unreadable policy file or an unknown agent raises `ScenarioError` naming the argument."""
+    from catbench.agents import get_agent
+    from catbench.agents.rl import TD3Agent
+
+    if policy is not None:
+        try:
+            return TD3Agent(policy)
+        except (OSError, ScenarioError, ValueError, RuntimeError) as err:
+            raise ScenarioError(f"--policy {policy}: {err}") from None
+    try:
+        return get_agent(agent)
+    except (OSError, ValueError) as err:
+        raise ScenarioError(f"--agent {agent}: {err}") from None
+
+
+def _unit_setup(bank_path: str, policy: str | None, agent: str | None) -> tuple[Agent, Bank]:
+    return make_agent(policy, agent), Bank(bank_path)
+
+
+def _unit(state: tuple[Agent, Bank], unit: tuple[int, list[str], int, int, bool]) -> dict[str, Any]:
+    agent, bank = state
+    index, ids, seed, sc_rounds, vru = unit
+    result = evaluate(agent, bank, seed=seed, scenario_ids=ids, sc_rounds=sc_rounds, vru=vru)
+    return {"unit": index, "episodes": list(result.episodes), "skipped": list(result.skipped)}
+
+
+def _json_default(value: Any) -> Any:
+    return value.item()  # numpy scalars
+
+
+def _read_units(path, header: Mapping[str, Any]) -> dict[int, dict[str, Any]]:
+    """The finished units in `path` (none when it does not exist); one of another evaluation is refused."""
+    import json
+
+    if not path.is_file():
+        return {}
+    lines = path.read_text().splitlines()
+    old = json.loads(lines[0]).get("header", {}) if lines else {}
+    diff = sorted(k for k in header if old.get(k) != header[k])
+    if diff:
+        raise ScenarioError(f"{path}: from an evaluation with other settings ({', '.join(diff)}); use a fresh --out")
+    units = {}
+    for line in lines[1:]:
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut short by an interruption: that unit runs again
+        units[int(record["unit"])] = record
+    return units
+
+
+def evaluate_units(policy: str | None, agent: str | None, bank: Bank, split: str | None, executor, folder,
+                   seed: int = 0, limit: int | None = None, sc_rounds: int = 1, vru: bool = False,
+                   progress: Callable[[int], None] | None = None) -> EvalResult:  # fmt: skip
+    """`evaluate` of the policy file `policy` (or agent `agent`) on `executor` (`catbench.scenario.executor`),
+    `EVAL_CHUNK` scenes per unit: the same episodes, as every scene's seeds depend on the scene alone. Each
+    finished unit is appended to `folder/UNITS_FILE` as it comes, and a rerun into `folder` runs only the rest."""
+    import json
+    from pathlib import Path
+
+    from catbench.io import file_sha256
+    from catbench.scenario.executor import run_units
+
+    ids = bank.ids(split)[: max(limit, 0) if limit is not None else None]
+    if not ids:
+        raise ScenarioError(f"{bank.path}: no scenarios to evaluate in split {split!r}")
+    header = {"bank_sha256": bank.sha256, "split": split, "n_scenes": len(ids), "seed": seed, "agent": agent,
+              "policy_sha256": file_sha256(policy) if policy else None, "sc_rounds": sc_rounds, "vru": vru,
+              "chunk": EVAL_CHUNK}  # fmt: skip
+    path = Path(folder) / UNITS_FILE
+    done = _read_units(path, header)
+    units = [(k, ids[i : i + EVAL_CHUNK], seed, sc_rounds, vru) for k, i in enumerate(range(0, len(ids), EVAL_CHUNK))
+             if k not in done]  # fmt: skip
+    failed = []
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a", encoding="utf-8") as f:
+        if not done:
+            f.write(json.dumps({"header": header}) + "\n")
+        setup_args = (str(Path(bank.path).resolve()), policy, agent)
+        for outcome in run_units(executor, _unit, units, setup=_unit_setup, setup_args=setup_args):
+            if outcome.error is not None:
+                failed.append(f"scenes {outcome.unit[1][0]}..{outcome.unit[1][-1]}: {outcome.error}")
+                continue
+            f.write(json.dumps(outcome.value, default=_json_default) + "\n")
+            f.flush()
+            if progress is not None:
+                progress(len(outcome.unit[1]))
+    if failed:
+        raise ScenarioError(f"{len(failed)} of {len(units)} units failed (the others are kept in {path}; a rerun "
+                            f"retries them): {'; '.join(failed[:3])}")  # fmt: skip
+    records = sorted(_read_units(path, header).values(), key=lambda r: r["unit"])
+    episodes = [e for r in records for e in r["episodes"]]
+    return EvalResult(tuple(episodes), summarize(episodes), tuple(s for r in records for s in r["skipped"]))
+
+
 def eval_generator_options(sc_rounds: int = 1) -> dict[str, Any]:
     """The safety-critical generator's options: CAT's defaults with N = `sc_rounds` (1: the paper's protocol)."""
     return {**EVAL_GENERATOR[1], "n_ego": int(sc_rounds)}

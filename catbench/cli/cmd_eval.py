@@ -8,9 +8,12 @@ import time
 
 from catbench.cli.common import (
     add_bank,
+    add_executor,
     add_limit,
     add_seed,
     add_split,
+    add_workers,
+    executor_from,
     fit_width,
     out_folder,
     positive_int,
@@ -43,6 +46,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--vru", action="store_true",
                         help="also the VRU setting: CAT-VRU (N=1) against the same rollout")  # fmt: skip
+    add_workers(parser, 1, "processes (or Ray CPUs) over units of 8 scenes")
+    add_executor(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -53,23 +58,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def load_agent(policy: str | None, agent: str | None):
-    """The agent to evaluate; a missing or unreadable policy file or an unknown agent raises naming the argument."""
-    from catbench.agents import get_agent
-    from catbench.agents.rl import TD3Agent
+    """The agent to evaluate (`catbench.bench.evaluate.make_agent`)."""
+    from catbench.bench.evaluate import make_agent
 
-    if policy is not None:
-        try:
-            return TD3Agent(policy)
-        except (OSError, ScenarioError, ValueError, RuntimeError) as err:
-            raise ScenarioError(f"--policy {policy}: {err}") from None
-    try:
-        return get_agent(agent)
-    except (OSError, ValueError) as err:
-        raise ScenarioError(f"--agent {agent}: {err}") from None
+    return make_agent(policy, agent)
 
 
 def run(args: argparse.Namespace) -> int:
-    from catbench.bench.evaluate import eval_record, evaluate, write_outputs
+    from catbench.bench.evaluate import eval_record, write_outputs
     from catbench.bench.reference_workload import matmul_reference_ms
     from catbench.scenario.default import resolve_bank
 
@@ -87,9 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=n, desc="eval", unit="scene", leave=False)
     started = time.perf_counter()
-    result = evaluate(agent, resolved.bank, args.split, seed=args.seed, limit=args.limit,
-                      progress=bar.update if bar is not None else None, sc_rounds=args.sc_rounds,
-                      vru=args.vru)  # fmt: skip
+    result = _evaluate(args, agent, resolved.bank, bar.update if bar is not None else None)
     wall_s = time.perf_counter() - started
     if bar is not None:
         bar.close()
@@ -113,6 +107,24 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(fit_width(summary_text(resolved, result.summary, n, wall_s, timing)))
     return 0
+
+
+def _evaluate(args: argparse.Namespace, agent, bank, progress):
+    """`evaluate` in this process, or with --executor ray / --workers W `evaluate_units` (the same episodes), whose
+    finished units go to OUT (resumed by a rerun) or, without --out, to a temporary folder."""
+    import tempfile
+
+    from catbench.bench.evaluate import evaluate, evaluate_units
+
+    executor = executor_from(args)
+    if executor.kind == "local" and executor.workers == 1:
+        return evaluate(agent, bank, args.split, seed=args.seed, limit=args.limit, progress=progress,
+                        sc_rounds=args.sc_rounds, vru=args.vru)  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="catbench-eval-") as scratch:
+        result = evaluate_units(args.policy, args.agent, bank, args.split, executor, args.out or scratch,
+                                seed=args.seed, limit=args.limit, sc_rounds=args.sc_rounds, vru=args.vru,
+                                progress=progress)  # fmt: skip
+    return result
 
 
 def _figure(figure: dict) -> str:

@@ -163,6 +163,8 @@ def run_import(args: argparse.Namespace) -> int:
         progress=not args.quiet and sys.stderr.isatty(),
         split_rule=args.split_rule,
         allow_partial=args.allow_partial,
+        shard_size=_shard_size(args),
+        executor=executor_from(args),
     )
     for note in Bank(out).manifest.get("partial") or []:
         print(f"warning: {note}", file=sys.stderr)

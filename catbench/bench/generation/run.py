@@ -70,7 +70,7 @@ def _execute(
     append each unit's result to the results file as it finishes. A task that fails is reported after the others
     ran (a rerun retries it)."""
     failed = []
-    setup_args = (str(bank.path), config, list(ids), str(out))
+    setup_args = (str(Path(bank.path).resolve()), config, list(ids), str(out.resolve()))
     for outcome in run_units(executor, _run_task, tasks, setup=Worker, setup_args=setup_args):
         if outcome.error is None:
             done(outcome.value)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import posixpath
 import re
 from collections.abc import Iterable
@@ -10,7 +12,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from catbench.constants import DEFAULT_TEST_FRACTION, N_FRAMES
-from catbench.scenario.bank import BankReport, hash_split, write_bank
+from catbench.io import atomic_dir
+from catbench.scenario.bank import BankReport, finish_bank, hash_split, write_bank, write_unit
+from catbench.scenario.executor import Executor
 from catbench.scenario.importer.convert import Converted, convert_record
 from catbench.scenario.importer.fields import RecordError
 from catbench.scenario.importer.sources import SUMMARY_FILE, SceneSource, natural_key
@@ -76,6 +80,30 @@ def _cat500_split(source_file: str) -> str:
     return "train" if int(match.group(1)) < CAT500_TRAIN_FILES else "test"
 
 
+def _convert_one(source_file: str, data: bytes | ScenarioError, window_stride: int | None) -> Converted | str:
+    """One source file converted, or the reason it was not."""
+    try:
+        if isinstance(data, ScenarioError):
+            raise data
+        return convert_record(safe_loads(data, source_file), source_file, window_stride)
+    except RecordError as err:
+        return err.reason
+    except ScenarioError as err:
+        return str(err).removeprefix(f"{source_file}: ")
+
+
+def _only_listed(source: SceneSource, results: dict, failures: dict[str, str]) -> tuple[dict, dict[str, str]]:
+    """Only the files a dataset summary lists, when the source has one (a listed file it lacks is a failure)."""
+    if source.listed is None:
+        return results, failures
+    results = {f: r for f, r in results.items() if f in source.listed}
+    failures = {f: r for f, r in failures.items() if f in source.listed}
+    seen = set(results) | set(failures)
+    for missing in source.listed - seen:
+        failures[missing] = f"listed in {SUMMARY_FILE} but not found in the source"
+    return results, failures
+
+
 def _convert_files(
     source: SceneSource, window_stride: int | None, progress: bool
 ) -> tuple[dict[str, Converted], dict[str, str]]:
@@ -85,22 +113,64 @@ def _convert_files(
     failures: dict[str, str] = {}
     bar = tqdm(source, total=source.total, unit="file", desc="import", disable=not progress, leave=False)
     for source_file, data in bar:
-        try:
-            if isinstance(data, ScenarioError):
-                raise data
-            results[source_file] = convert_record(safe_loads(data, source_file), source_file, window_stride)
-        except RecordError as err:
-            failures[source_file] = err.reason
-        except ScenarioError as err:
-            failures[source_file] = str(err).removeprefix(f"{source_file}: ")
+        converted = _convert_one(source_file, data, window_stride)
+        if isinstance(converted, str):
+            failures[source_file] = converted
+        else:
+            results[source_file] = converted
     bar.close()
-    if source.listed is not None:  # a dataset summary defines which files belong to the source
-        results = {f: r for f, r in results.items() if f in source.listed}
-        failures = {f: r for f, r in failures.items() if f in source.listed}
-        seen = set(results) | set(failures)
-        for missing in source.listed - seen:
-            failures[missing] = f"listed in {SUMMARY_FILE} but not found in the source"
-    return results, failures
+    return _only_listed(source, results, failures)
+
+
+def _shard_unit(_state: None, unit: tuple[str, int, list[tuple[str, bytes | ScenarioError]], int | None]) -> list:
+    """A batch of source files converted in a worker, their scenarios written as shard `index` of the bank being
+    built in `folder` (split "train" for now: the split needs every file's scene id); per file (file, the
+    conversion less its scenarios or the failure, where its scenarios were stored)."""
+    folder, index, batch, window_stride = unit
+    converted = [(f, _convert_one(f, data, window_stride)) for f, data in batch]
+    items = [(sc, "train", f) for f, conv in converted if not isinstance(conv, str) for sc in conv.scenarios]
+    stored = iter(write_unit(items, Path(folder), index))
+    out = []
+    for f, conv in converted:
+        if isinstance(conv, str):
+            out.append((f, conv, []))
+        else:
+            out.append((f, conv._replace(scenarios=[]), [next(stored) for _ in conv.scenarios]))
+    return out
+
+
+def _convert_sharded(
+    source: SceneSource, folder: Path, window_stride: int | None, shard_size: int, executor: Executor, progress: bool
+) -> tuple[dict[str, Converted], dict[str, str], dict]:
+    """`_convert_files` on `executor`, `shard_size` source files per unit, each unit writing its shard into
+    `folder`; the results hold no scenarios (they are on disk), the third dict says where each file's are."""
+    from catbench.scenario.executor import run_units
+
+    def units():
+        batch: list = []
+        for item in tqdm(source, total=source.total, unit="file", desc="import", disable=not progress, leave=False):
+            batch.append(item)
+            if len(batch) == shard_size:
+                yield (str(folder), next(counter), batch, window_stride)
+                batch = []
+        if batch:
+            yield (str(folder), next(counter), batch, window_stride)
+
+    counter = itertools.count()
+    results, failures, stored, failed = {}, {}, {}, []
+    for outcome in run_units(executor, _shard_unit, units()):
+        if outcome.error is not None:
+            failed.append(f"shard {outcome.unit[1]}: {outcome.error}")
+            continue
+        for file, conv, where in outcome.value:
+            if isinstance(conv, str):
+                failures[file] = conv
+            else:
+                results[file], stored[file] = conv, where
+    if failed:
+        raise ScenarioError(f"{len(failed)} import units failed: {'; '.join(failed[:3])}")
+    results, failures = _only_listed(source, results, failures)
+    return results, failures, stored
 
 
 def import_scenes(
@@ -111,6 +181,8 @@ def import_scenes(
     progress: bool = True,
     split_rule: str = "auto",
     allow_partial: bool = False,
+    shard_size: int | None = None,
+    executor: Executor | None = None,
 ) -> Path:
     """Import every scene of `src` (see `SceneSource`) into a bank at `out`, written atomically; returns `out`.
 
@@ -120,13 +192,42 @@ def import_scenes(
     `ScenarioError` when `src` holds no scene pickle (e.g. an empty archive) or none of them yields a scenario,
     and, unless `allow_partial`, when the source holds less than it should (an archive that ends early, an
     incomplete CAT 500 set); with `allow_partial` those notes go into the manifest's `partial`.
+
+    With `shard_size`: a sharded bank, `shard_size` source files converted per unit on `executor` (default: this
+    process), each unit writing one shard; the scenarios and the bank sha256 are those of the folder bank. A shard
+    may then hold a duplicate's scenarios that the index leaves out (which file is kept needs every file).
     """
     if not 0.0 <= test_fraction <= 1.0:
         raise ScenarioError(f"test_fraction must be in [0, 1], got {test_fraction}")
     if window_stride is not None and window_stride < 1:
         raise ScenarioError(f"window_stride must be >= 1, got {window_stride}")
     source = SceneSource(src)
-    results, failures = _convert_files(source, window_stride, progress)
+    if shard_size is None:
+        results, failures = _convert_files(source, window_stride, progress)
+        counts = {f: len(r.scenarios) for f, r in results.items()}
+        kept, source_name, report, extra = _plan(source, results, counts, failures, split_rule, test_fraction,
+                                                 allow_partial, window_stride)  # fmt: skip
+        items = [(scenario, split, file) for file, split in kept for scenario in results[file].scenarios]
+        written = tqdm(items, unit="scenario", desc="write", disable=not progress, leave=False)
+        return write_bank(written, out, source=source_name, report=report, extra=extra)
+    out = Path(out).resolve()
+    with atomic_dir(out) as tmp:
+        results, failures, where = _convert_sharded(source, tmp, window_stride, shard_size, executor or Executor(),
+                                                    progress)  # fmt: skip
+        counts = {f: len(w) for f, w in where.items()}
+        kept, source_name, report, extra = _plan(source, results, counts, failures, split_rule, test_fraction,
+                                                 allow_partial, window_stride)  # fmt: skip
+        stored = [dataclasses.replace(s, entry=dataclasses.replace(s.entry, split=split))
+                  for file, split in kept for s in where[file]]  # fmt: skip
+        finish_bank(tmp, stored, source_name, report, extra)
+    return out
+
+
+def _plan(source: SceneSource, results: dict[str, Converted], counts: dict[str, int], failures: dict[str, str],
+          split_rule: str, test_fraction: float, allow_partial: bool, window_stride: int | None,
+          ) -> tuple[list[tuple[str, str]], str, BankReport, dict[str, object]]:  # fmt: skip
+    """Which files' scenarios the bank keeps (of `counts[file]` scenarios each), with their split, in order; the
+    bank's source, report and extra manifest fields (`import_scenes`)."""
     files = sorted(set(results) | set(failures), key=natural_key)
     if not files:
         problems = "".join(f"; {p['reason']}" for p in source.problems)
@@ -144,21 +245,20 @@ def import_scenes(
             continue
         conv = results[file]
         skipped.extend({"file": file, "reason": reason} for reason in conv.skipped)
-        if conv.scenarios:
+        if counts[file]:
             by_scene.setdefault(conv.scene_id, []).append(file)
     duplicates: list[dict[str, object]] = [
         {"scene_id": scene, "files": kept_files, "kept": kept_files[0]}
         for scene, kept_files in by_scene.items()
         if len(kept_files) > 1
     ]
-    items, repairs, derived = [], [], []
+    kept, repairs, derived = [], [], []
     for scene, scene_files in by_scene.items():
         file = scene_files[0]
-        split = _cat500_split(file) if rule == "cat500" else hash_split(scene, test_fraction)
-        items.extend((scenario, split, file) for scenario in results[file].scenarios)
+        kept.append((file, _cat500_split(file) if rule == "cat500" else hash_split(scene, test_fraction)))
         repairs.extend({**r, "file": file} for r in results[file].repairs)
         derived.extend({**d, "file": file} for d in results[file].derived)
-    if not items:
+    if not kept:
         first = "; ".join(f"{s['file']}: {s['reason']}" for s in skipped[:3])
         raise ScenarioError(f"{source.path}: no scenario could be imported ({len(skipped)} skipped; {first})")
     datasets = "+".join(sorted({results[f[0]].dataset for f in by_scene.values()}))
@@ -169,11 +269,4 @@ def import_scenes(
         "n_source_files": len(files),
         **({"partial": partial} if partial else {}),
     }
-    written = tqdm(items, unit="scenario", desc="write", disable=not progress, leave=False)
-    return write_bank(
-        written,
-        out,
-        source=f"{datasets}:{source.path.resolve()}",
-        report=BankReport(skipped, duplicates, repairs, derived),
-        extra=extra,
-    )
+    return kept, f"{datasets}:{source.path.resolve()}", BankReport(skipped, duplicates, repairs, derived), extra
