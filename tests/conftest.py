@@ -55,6 +55,18 @@ def synthetic_bank(tmp_path_factory: pytest.TempPathFactory):
     return Bank(out)
 
 
+@pytest.fixture(scope="session")
+def ray_instance():
+    """A local Ray instance of 2 CPUs for the session (commands use it rather than start their own), shut down at
+    its end; CI installs the `ray` extra, so there a missing Ray fails the tests that need it instead of skipping."""
+    if os.environ.get("CI") != "true":
+        pytest.importorskip("ray")
+    from catbench.scenario.executor import ray_session
+
+    with ray_session(None, 2) as ray:
+        yield ray
+
+
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
     """Tests never read or write the user's catbench cache."""
