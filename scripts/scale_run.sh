@@ -3,8 +3,9 @@
 # --agents replay,idm` through a local Ray instance, the driver's RSS, the first 100 scenes against the local
 # executor. Resumable: rerun it and finished steps are skipped. Output outside the work tree:
 #   bash scripts/scale_run.sh [OUT]        (default ~/.cache/catbench/scale; N=5000 WORKERS=2 override)
-# The timed step pauses the background training sweep (~/.cache/catbench/sweep_pause.sh, where it exists) when the
-# 50-scene estimate (or $EST_TIMED, seconds) says it takes at most 45 min, and always resumes it (trap).
+# The timed steps pause the background training sweep (~/.cache/catbench/sweep_pause.sh, where it exists) and always
+# resume it (trap): 500 scenes, then all N when the 50-scene estimate (or $EST_TIMED, seconds) is at most 45 min;
+# else all N run under load, resuming the 500 (RSS and identity; the timing figure is the 500's).
 # STOP_AFTER_ESTIMATE=1 stops after the estimate.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -41,25 +42,38 @@ PY
 EST=$(python -c "import json; r = json.load(open('$OUT/estimate/driver.json')); print(int(r['wall_s'] * $N / 50))")
 log "estimated wall for $N scenes (from 50, unpaused): $EST s"
 [[ ${STOP_AFTER_ESTIMATE:-0} == 1 ]] && exit 0
-if [[ ! -f $OUT/ray-$N/driver.json ]]; then
-  if (( ${EST_TIMED:-$EST} <= 2700 )); then
-    "$PAUSE" stop >/dev/null 2>&1 && log "sweep paused" || true
-  fi
-  machine > "$OUT/ray-$N.machine-start.json"
-  python scripts/scale_run.py generate "$OUT/ray-$N" "$BANK" --workers "$WORKERS" | tee -a "$OUT/log.txt"
-  machine > "$OUT/ray-$N.machine-end.json"
+timed() {  # timed LIMIT: a Ray run of the first LIMIT scenes (all: N) with the sweep paused, the machine recorded
+  local name=ray-$1
+  [[ -f $OUT/$name/driver.json ]] && return 0
+  "$PAUSE" stop >/dev/null 2>&1 && log "sweep paused" || true
+  machine > "$OUT/$name.machine-start.json"
+  python scripts/scale_run.py generate "$OUT/$name" "$BANK" --limit "$1" --workers "$WORKERS" | tee -a "$OUT/log.txt"
+  machine > "$OUT/$name.machine-end.json"
   resume_sweep && log "sweep resumed"
+}
+if (( ${EST_TIMED:-$EST} <= 2700 )); then
+  timed 500 && timed "$N"
+else  # too long to pause the sweep for: 500 scenes timed paused, all N (resuming the 500) under load
+  timed 500
+  if [[ ! -f $OUT/ray-$N/driver.json ]]; then
+    [[ -d $OUT/ray-$N ]] || cp -r "$OUT/ray-500" "$OUT/ray-$N"
+    rm -f "$OUT/ray-$N/driver.json"
+    log "all $N scenes under load (the sweep running), resuming the first 500"
+    machine > "$OUT/ray-$N.machine-start.json"
+    python scripts/scale_run.py generate "$OUT/ray-$N" "$BANK" --workers "$WORKERS" | tee -a "$OUT/log.txt"
+    machine > "$OUT/ray-$N.machine-end.json"
+  fi
 fi
-python scripts/scale_run.py compare "$OUT/local-100" "$OUT/ray-$N" 100 | tee "$OUT/identity.json"
+python scripts/scale_run.py compare "$OUT/local-100" "$OUT/ray-$N" 100 | tee "$OUT/identity.json" || true
 python - "$OUT" "$N" <<'PY' | tee "$OUT/summary.json"
 import json, sys
 from pathlib import Path
 out, n = Path(sys.argv[1]), sys.argv[2]
 read = lambda name: json.loads((out / name).read_text())
+runs = {k: {"driver": read(f"ray-{k}/driver.json"), "machine_start": read(f"ray-{k}.machine-start.json"),
+            "machine_end": read(f"ray-{k}.machine-end.json")} for k in ("500", n)}
 print(json.dumps({"bank_open": read("bank_open.json"), "estimate_50": read("estimate/driver.json"),
-                  "run": read(f"ray-{n}/driver.json"), "first_100_identical": read("identity.json"),
-                  "machine_start": read(f"ray-{n}.machine-start.json"),
-                  "machine_end": read(f"ray-{n}.machine-end.json")}, indent=1))
+                  "runs": runs, "first_100_identical": read("identity.json")}, indent=1))
 PY
 pid=$(pgrep -f spawn_main | head -1 || true)
 [[ -z $pid ]] || log "sweep state: $(ps -o stat= -p "$pid")"
