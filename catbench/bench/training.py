@@ -321,23 +321,12 @@ def _submit_local(jobs: list[tuple], workers: int) -> list[dict[str, Any]]:
 
 
 def _submit_ray(jobs: list[tuple], workers: int) -> list[dict[str, Any]]:
-    try:
-        import ray
-    except ImportError:
-        raise ScenarioError("--executor ray: ray is not installed (pip install 'catbench[ray]')") from None
-    started = not ray.is_initialized()
-    if started:
-        address = os.environ.get("RAY_ADDRESS")
-        if address:
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-    try:
+    """One Ray task per run, on the cluster at $RAY_ADDRESS or a local instance (`catbench.scenario.executor`)."""
+    from catbench.scenario.executor import ray_session
+
+    with ray_session(None, workers) as ray:
         task = ray.remote(num_cpus=1, max_retries=0)(run_one)
         return ray.get([task.remote(*job) for job in jobs])
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def _check_manifest(out: Path, config: SweepConfig, bank: Bank, create: bool) -> None:
