@@ -9,6 +9,7 @@
 # STOP_AFTER_ESTIMATE=1 stops after the estimate.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH}  # scripts/scale_run.py imports this checkout's catbench
 OUT=${1:-$HOME/.cache/catbench/scale}
 N=${N:-5000}
 WORKERS=${WORKERS:-2}
