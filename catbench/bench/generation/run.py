@@ -197,7 +197,7 @@ def run_generation(
             on_task(result)
 
     started = time.perf_counter()
-    executor = executor or Executor(workers=config.workers)
+    executor = executor or Executor(workers=config.workers if len(tasks) > 1 else 1)
     _execute(bank, out, config, ids, tasks, done, executor)
     if bar is not None:
         bar.close()
