@@ -4,7 +4,8 @@
 
 runs `bench generation --methods raw,cat1 --agents replay,idm --split train` in this process (the driver) and
 writes OUT/driver.json: the wall time of the per-scene units and of the whole call, and the driver's peak RSS
-(`ru_maxrss`) when the first 500 scenes' tasks were done, when all units were, and at the end (summary included).
+(`ru_maxrss`) after every 500 scenes' tasks of this call (also in OUT/progress.json as it runs), when all units
+were done, and at the end (summary included).
 
     python scripts/scale_run.py compare LOCAL RAY N
 
@@ -42,10 +43,11 @@ def generate(args: argparse.Namespace) -> dict:
 
     def on_task(_result) -> None:
         done[0] += 1
-        if done[0] == 500 * len(agents):
-            marks["rss_mb_at_500_scenes"] = _rss_mb()
         marks["units_wall_s"] = time.perf_counter() - started
         marks["rss_mb_after_units"] = _rss_mb()
+        if done[0] % (500 * len(agents)) == 0:  # every 500 scenes of this call: the driver's peak RSS so far
+            marks[f"rss_mb_at_{done[0] // len(agents)}_scenes"] = _rss_mb()
+            Path(args.out, "progress.json").write_text(json.dumps({"tasks_done": done[0], **marks}, indent=1) + "\n")
 
     result = run_generation(bank, args.out, config, progress=False, on_task=on_task,
                             executor=Executor(args.executor, args.workers))  # fmt: skip
