@@ -4,8 +4,8 @@
 # executor. Resumable: rerun it and finished steps are skipped. Output outside the work tree:
 #   bash scripts/scale_run.sh [OUT]        (default ~/.cache/catbench/scale; N=5000 WORKERS=2 override)
 # The timed steps pause the background training sweep (~/.cache/catbench/sweep_pause.sh, where it exists) and always
-# resume it (trap): 500 scenes, then all N when the 50-scene estimate (or $EST_TIMED, seconds) is at most 45 min;
-# else all N run under load, resuming the 500 (RSS and identity; the timing figure is the 500's).
+# resume it (trap): 500 scenes, then all N when the 500's wall time x N/500 (or $EST_TIMED, seconds) is at most
+# 45 min; else all N run under load, resuming the 500 (RSS and identity; the timing figure is then the 500's).
 # STOP_AFTER_ESTIMATE=1 stops after the estimate.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -41,7 +41,7 @@ PY
     --workers "$WORKERS" | tee -a "$OUT/log.txt"; }
 
 EST=$(python -c "import json; r = json.load(open('$OUT/estimate/driver.json')); print(int(r['wall_s'] * $N / 50))")
-log "estimated wall for $N scenes (from 50, unpaused): $EST s"
+log "estimated wall for $N scenes (from 50, unpaused, with the one-off realism pass over the train split): $EST s"
 [[ ${STOP_AFTER_ESTIMATE:-0} == 1 ]] && exit 0
 timed() {  # timed LIMIT: a Ray run of the first LIMIT scenes (all: N) with the sweep paused, the machine recorded
   local name=ray-$1
@@ -52,10 +52,12 @@ timed() {  # timed LIMIT: a Ray run of the first LIMIT scenes (all: N) with the 
   machine > "$OUT/$name.machine-end.json"
   resume_sweep && log "sweep resumed"
 }
+timed 500  # a few minutes paused; its wall time (the one-off realism pass of the 50-scene run is cached) estimates N
+EST=$(python -c "import json; print(int(json.load(open('$OUT/ray-500/driver.json'))['wall_s'] * $N / 500))")
+log "estimated wall for $N scenes (from the paused 500): $EST s"
 if (( ${EST_TIMED:-$EST} <= 2700 )); then
-  timed 500 && timed "$N"
-else  # too long to pause the sweep for: 500 scenes timed paused, all N (resuming the 500) under load
-  timed 500
+  timed "$N"
+else  # too long to pause the sweep for: all N (resuming the 500) under load; the timing figure is the 500's
   if [[ ! -f $OUT/ray-$N/driver.json ]]; then
     [[ -d $OUT/ray-$N ]] || cp -r "$OUT/ray-500" "$OUT/ray-$N"
     rm -f "$OUT/ray-$N/driver.json"
