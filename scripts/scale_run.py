@@ -66,7 +66,9 @@ def generate(args: argparse.Namespace) -> dict:
 def compare(args: argparse.Namespace) -> dict:
     import pandas as pd
 
-    local, ray = (pd.read_csv(Path(p) / "episodes.csv") for p in (args.local, args.ray))
+    # As text: a column's dtype guessed from 100 scenes' rows can differ from the one guessed from 5,000.
+    local, ray = (pd.read_csv(Path(p) / "episodes.csv", dtype=str, keep_default_na=False)
+                  for p in (args.local, args.ray))  # fmt: skip
     ids = list(dict.fromkeys(local["scenario_id"]))[: args.n]
     a, b = (f[f["scenario_id"].isin(ids)].drop(columns=list(TIME_COLUMNS)).reset_index(drop=True)
             for f in (local, ray))  # fmt: skip
