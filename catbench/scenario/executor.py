@@ -57,7 +57,8 @@ class Executor:
 
 @dataclass(frozen=True)
 class Outcome:
-    """One unit's result (`value`) or the reason it failed (`error`: "ExceptionType: message")."""
+    """One unit's result (`value`) or the reason it failed (`error`: a `ScenarioError`'s message, else
+    "ExceptionType: message")."""
 
     unit: Any
     value: Any = None
@@ -97,7 +98,8 @@ def ray_session(address: str | None, num_cpus: int) -> Iterator[Any]:
 
 
 def _error(err: BaseException) -> str:
-    return f"{type(err).__name__}: {err}"
+    """A `ScenarioError`'s one-line message as it is (the project's reported errors), anything else with its type."""
+    return str(err) if isinstance(err, ScenarioError) else f"{type(err).__name__}: {err}"
 
 
 def _call(fn: Callable[[Any, Any], Any], state: Any, unit: Any) -> Outcome:

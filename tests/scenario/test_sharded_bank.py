@@ -98,8 +98,8 @@ def _fails_on_two(_state, unit: int) -> int:
 def test_a_failed_unit_is_reported_and_the_others_kept():
     outcomes = sorted(run_units(Executor(workers=2), _fails_on_two, range(5)), key=lambda o: o.unit)
     assert [o.value for o in outcomes] == [0, 10, None, 30, 40]
-    assert outcomes[2] == Outcome(2, error="ScenarioError: scene 2 is broken")
-    with pytest.raises(ScenarioError, match="1 of 5 units failed: unit 2: ScenarioError: scene 2 is broken"):
+    assert outcomes[2] == Outcome(2, error="scene 2 is broken")
+    with pytest.raises(ScenarioError, match="1 of 5 units failed: unit 2: scene 2 is broken"):
         run_all(Executor(), _fails_on_two, range(5), "unit")
 
 

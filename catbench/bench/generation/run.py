@@ -69,16 +69,19 @@ def _execute(
     """Run the tasks on `executor` (`catbench.scenario.executor`), calling `done` per finished task; the workers
     append each unit's result to the results file as it finishes. A task that fails is reported after the others
     ran (a rerun retries it)."""
-    failed = []
+    failed: list[tuple[str, str]] = []
     setup_args = (str(Path(bank.path).resolve()), config, list(ids), str(out.resolve()))
     for outcome in run_units(executor, _run_task, tasks, setup=Worker, setup_args=setup_args):
         if outcome.error is None:
             done(outcome.value)
         else:
-            failed.append(f"{outcome.unit[1]} {outcome.unit[2]}: {outcome.error}")
+            failed.append((f"{outcome.unit[1]} {outcome.unit[2]}", outcome.error))
+    if len(failed) == len(tasks) and len({e for _, e in failed}) == 1:
+        raise ScenarioError(failed[0][1])  # every task failed alike: the run's set-up, not a scene
     if failed:
+        first = "; ".join(f"{where}: {error}" for where, error in failed[:3])
         raise ScenarioError(f"{len(failed)} of {len(tasks)} scene-agent tasks failed (the others are saved in {out}; "
-                            f"a rerun retries them): {'; '.join(failed[:3])}")  # fmt: skip
+                            f"a rerun retries them): {first}")  # fmt: skip
 
 
 def _provenance(
