@@ -74,7 +74,7 @@ def test_each_plan_is_judged_by_the_model_of_its_type():
     records = [{"realism": {"gate": GATE, "type": t}, "rows": [{"final": True}]}
                for t in ("vehicle", "pedestrian", "cyclist")]  # fmt: skip
     records.append({"realism": {"gate": GATE}, "rows": [{"final": True}]})  # before plans carried a type: vehicle
-    judge_plans(records, {"vehicle": _Model(True), "pedestrian": _Model(False)})
+    records = judge_plans(records, {"vehicle": _Model(True), "pedestrian": _Model(False)})
     assert [r["rows"][0]["realistic"] for r in records] == [True, False, None, True]
 
 
