@@ -13,8 +13,8 @@ import argparse
 import sys
 
 from catbench.bench.vru_scenes import read_scene_list, subset_bank, vru_scene_ids
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
                 parser.error("bank needs --scenes")
             out = subset_bank(bank, read_scene_list(args.scenes), args.out, args.split)
             print(f"{out}: bank sha256 {Bank(out).sha256[:12]}", file=sys.stderr)
-    except (ScenarioError, OSError) as err:
+    except (CatbenchError, OSError) as err:
         print(f"vru_bank: {err}", file=sys.stderr)
         return 1
     return 0

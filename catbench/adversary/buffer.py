@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.errors import CatbenchError
 from catbench.io import write_atomic
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 
 MIN_ROLLOUT_FRAMES = 10
 """Rollouts with fewer future frames than this (1 s) are dropped: too short to say where the ego goes."""
@@ -75,7 +76,7 @@ def make_rollout(xyyaw: np.ndarray, log_likelihood: float | None = None) -> EgoR
     """
     arr = np.asarray(xyyaw, dtype=np.float32)
     if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] > N_FUTURE:
-        raise ScenarioError(f"ego rollout: xyyaw must be [L <= {N_FUTURE}, 3], got {arr.shape}")
+        raise CatbenchError(f"ego rollout: xyyaw must be [L <= {N_FUTURE}, 3], got {arr.shape}")
     finite = np.all(np.isfinite(arr), axis=1)
     length = int(np.argmin(finite)) if not finite.all() else arr.shape[0]
     if length < MIN_ROLLOUT_FRAMES:
@@ -96,7 +97,7 @@ def held_rollout(ego_trajectory: np.ndarray, log_likelihood: float | None = None
     """
     traj = np.asarray(ego_trajectory, np.float32)
     if traj.ndim != 2 or traj.shape[1] != 3 or traj.shape[0] < 1 or not np.all(np.isfinite(traj[0])):
-        raise ScenarioError(f"ego rollout: trajectory must be [T >= 1, 3] from a finite pose, got {traj.shape}")
+        raise CatbenchError(f"ego rollout: trajectory must be [T >= 1, 3] from a finite pose, got {traj.shape}")
     future = traj[CURRENT_INDEX + 1 : CURRENT_INDEX + 1 + N_FUTURE]
     finite = np.all(np.isfinite(future), axis=1)
     driven = int(np.argmin(finite)) if not finite.all() else future.shape[0]
@@ -106,7 +107,7 @@ def held_rollout(ego_trajectory: np.ndarray, log_likelihood: float | None = None
         future = np.concatenate([future[:driven], np.repeat(last[None], MIN_ROLLOUT_FRAMES - driven, axis=0)])
     rollout = make_rollout(future[: max(driven, MIN_ROLLOUT_FRAMES)], log_likelihood)
     if rollout is None:  # unreachable: the held rows are finite
-        raise ScenarioError("ego rollout: could not hold a short rollout")
+        raise CatbenchError("ego rollout: could not hold a short rollout")
     return rollout, driven
 
 
@@ -224,26 +225,26 @@ class EgoRolloutBuffer:
 
     @classmethod
     def load(cls, path: str | Path) -> EgoRolloutBuffer:
-        """Read a buffer written by `save`; a malformed file raises `ScenarioError` naming it and the field."""
+        """Read a buffer written by `save`; a malformed file raises `CatbenchError` naming it and the field."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
         except (OSError, ValueError) as err:
-            raise ScenarioError(f"{path}: not a readable ego buffer ({err})") from None
+            raise CatbenchError(f"{path}: not a readable ego buffer ({err})") from None
         for key in ("format", "maxlen", "scenario_id", "xyyaw", "length", "log_likelihood"):
             if key not in arrays:
-                raise ScenarioError(f"{path}: ego buffer lacks field {key!r}")
+                raise CatbenchError(f"{path}: ego buffer lacks field {key!r}")
         if int(arrays["format"]) != BUFFER_FORMAT:
-            raise ScenarioError(f"{path}: ego buffer format {int(arrays['format'])}, expected {BUFFER_FORMAT}")
+            raise CatbenchError(f"{path}: ego buffer format {int(arrays['format'])}, expected {BUFFER_FORMAT}")
         n = arrays["scenario_id"].shape[0]
         if arrays["xyyaw"].shape != (n, N_FUTURE, 3) or arrays["length"].shape != (n,):
-            raise ScenarioError(f"{path}: field 'xyyaw' / 'length' shape does not match 'scenario_id'")
+            raise CatbenchError(f"{path}: field 'xyyaw' / 'length' shape does not match 'scenario_id'")
         buf = cls(int(arrays["maxlen"]))
         for sid, xyyaw, length, ll in zip(
             arrays["scenario_id"], arrays["xyyaw"], arrays["length"], arrays["log_likelihood"], strict=True
         ):
             if not MIN_ROLLOUT_FRAMES <= int(length) <= N_FUTURE:
-                raise ScenarioError(f"{path}: field 'length' out of range for {sid}")
+                raise CatbenchError(f"{path}: field 'length' out of range for {sid}")
             buf.add_rollout(str(sid), EgoRollout(xyyaw.astype(np.float32), int(length), float(ll)))
         return buf

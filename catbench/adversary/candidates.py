@@ -24,7 +24,8 @@ from catbench.adversary.plausibility import THRESHOLDS, crossing_mask, kinematic
 from catbench.adversary.prior import TrafficPrior
 from catbench.adversary.tracking import TrackingConfig, track_candidates
 from catbench.constants import N_FUTURE
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.errors import CatbenchError
+from catbench.scenario.types import Scenario
 
 CLAMP_RANK = 7
 """With `clamp_modes`, modes ranked CLAMP_RANK..M get the CLAMP_RANK-th probability (the release: 7 of 32)."""
@@ -149,7 +150,7 @@ def candidate_poses(
     """
     traj = np.asarray(trajectories)
     if traj.ndim != 3 or traj.shape[1:] != (N_FUTURE, 3) or not np.all(np.isfinite(traj)):
-        raise ScenarioError(f"{scenario.scenario_id}: prior trajectories must be finite [M, {N_FUTURE}, 3]")
+        raise CatbenchError(f"{scenario.scenario_id}: prior trajectories must be finite [M, {N_FUTURE}, 3]")
     xy = traj[..., :2] if tracking is None else track_candidates(scenario, opponent, traj[..., :2], tracking)
     context_xy, context_yaw = logged_context(scenario, opponent)
     kin = future_kinematics(context_xy, context_yaw, xy, scenario.dt)
@@ -190,5 +191,5 @@ def ego_samples(
         return ego_buffer.rollouts(scenario.scenario_id, n_ego), "buffer"
     log = logged_ego_rollout(scenario)
     if log is None:
-        raise ScenarioError(f"{scenario.scenario_id}: the logged ego path has under 1 s of valid future to attack")
+        raise CatbenchError(f"{scenario.scenario_id}: the logged ego path has under 1 s of valid future to attack")
     return EgoRollouts(log.xyyaw[None], log.valid[None], np.array([np.nan])), "log"

@@ -27,7 +27,8 @@ from catbench.adversary.collision import box_size, closest_approach
 from catbench.adversary.envelope import VRU_TYPE_NAMES, envelope_of, feasible_mask
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.constants import CURRENT_INDEX, N_FUTURE
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.errors import CatbenchError
+from catbench.scenario.types import Scenario
 
 
 @dataclass(frozen=True)
@@ -125,7 +126,7 @@ class CATVRUGenerator(CATGenerator):
         w = ego_weights(ego.log_likelihood, cfg.ego_weighting)
         vrus = reachable_vrus(scenario, ego, cfg.max_vrus)
         if not vrus:
-            raise ScenarioError(f"{scenario.scenario_id}: no pedestrian or cyclist can reach the ego's rollouts")
+            raise CatbenchError(f"{scenario.scenario_id}: no pedestrian or cyclist can reach the ego's rollouts")
         best: tuple[tuple[bool, float, float], int, Any] | None = None
         for a in vrus:
             chosen = self._choose(scenario, a, ego, w)

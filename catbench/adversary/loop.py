@@ -44,8 +44,9 @@ import numpy as np
 from catbench.adversary.buffer import EgoRolloutBuffer, held_rollout
 from catbench.adversary.plan import AdversarialPlan
 from catbench.adversary.registry import Generator
+from catbench.errors import CatbenchError
 from catbench.scenario.traffic import TrafficOverride
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 
 BUFFER_SIZE = 5
 """Rollouts kept per scene by the benchmark (the paper's N = 5)."""
@@ -284,11 +285,11 @@ def attack_rounds(drive: Drive[E], scenario: Scenario, generator: Generator, att
                   log: E | None) -> Iterator[Round[E]]:  # fmt: skip
     """Yield `attack.rounds` rounds of `generator` against the agent `drive` drives; `log` is the logged-traffic
     episode (seeded `attack.seeds.log()`) the first round attacks, or None to attack the logged SDC path
-    (`ScenarioError` when it is under 1 s)."""
+    (`CatbenchError` when it is under 1 s)."""
     sid = scenario.scenario_id
     loop = AttackLoop(generator, attack.buffer_size, log_copies=int(log is None), hold_short=attack.hold_short)
     if log is None and not loop.start(scenario):
-        raise ScenarioError(f"{sid}: the logged SDC path is too short to attack")
+        raise CatbenchError(f"{sid}: the logged SDC path is too short to attack")
     latest, frames = (None if log is None else log.trajectory), -1
     for index in range(1, attack.rounds + 1):
         if latest is not None:

@@ -15,8 +15,9 @@ import numpy as np
 
 from catbench.adversary.kinematics import future_kinematics, logged_context
 from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.errors import CatbenchError
 from catbench.scenario.traffic import AgentFuture, TrafficOverride
-from catbench.scenario.types import AgentType, Scenario, ScenarioError, wrap_angle
+from catbench.scenario.types import AgentType, Scenario, wrap_angle
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,29 +60,29 @@ class AdversarialPlan:
         return dataclasses.replace(self, **changes)
 
     def validate(self, scenario: Scenario | None = None) -> AdversarialPlan:
-        """Raise `ScenarioError` naming the first broken field; return self so it chains."""
+        """Raise `CatbenchError` naming the first broken field; return self so it chains."""
         for name in ("x", "y", "yaw", "speed", "vx", "vy"):
             arr = getattr(self, name)
             if arr.shape != (N_FUTURE,) or arr.dtype != np.float32:
-                raise ScenarioError(f"plan.{name}: must be [{N_FUTURE}] float32, got {arr.shape} {arr.dtype}")
+                raise CatbenchError(f"plan.{name}: must be [{N_FUTURE}] float32, got {arr.shape} {arr.dtype}")
             if not np.all(np.isfinite(arr[self.valid])):
-                raise ScenarioError(f"plan.{name}: non-finite value on a valid frame")
+                raise CatbenchError(f"plan.{name}: non-finite value on a valid frame")
         if self.valid.shape != (N_FUTURE,) or self.valid.dtype != np.bool_:
-            raise ScenarioError(f"plan.valid: must be [{N_FUTURE}] bool")
+            raise CatbenchError(f"plan.valid: must be [{N_FUTURE}] bool")
         if np.any(np.abs(self.yaw[self.valid]) > np.pi + 1e-5):
-            raise ScenarioError("plan.yaw: must be wrapped to [-pi, pi]")
+            raise CatbenchError("plan.yaw: must be wrapped to [-pi, pi]")
         if np.any(self.speed[self.valid] < 0):
-            raise ScenarioError("plan.speed: must be >= 0")
+            raise CatbenchError("plan.speed: must be >= 0")
         if not self.method:
-            raise ScenarioError("plan.method: must not be empty")
+            raise CatbenchError("plan.method: must not be empty")
         if scenario is not None:
             if not (0 <= self.opponent < scenario.n_agents) or self.opponent == scenario.sdc:
-                raise ScenarioError(f"plan.opponent: {self.opponent} is not an agent other than the ego")
+                raise CatbenchError(f"plan.opponent: {self.opponent} is not an agent other than the ego")
             if scenario.agent_type[self.opponent] == AgentType.OTHER:
-                raise ScenarioError(f"plan.opponent: {self.opponent} is a static object (cone, barrier)")
+                raise CatbenchError(f"plan.opponent: {self.opponent} is a static object (cone, barrier)")
             bad = [i for i in self.removed if not (0 <= i < scenario.n_agents) or i in (scenario.sdc, self.opponent)]
             if bad:
-                raise ScenarioError(f"plan.removed: {bad} are out of range or the ego / opponent")
+                raise CatbenchError(f"plan.removed: {bad} are out of range or the ego / opponent")
         return self
 
     def to_traffic(self, scenario: Scenario) -> TrafficOverride:
@@ -111,7 +112,7 @@ def plan_from_positions(
     """A plan from future positions [80, 2] (frames 11..90), heading and speed from the shared estimator."""
     future_xy = np.asarray(future_xy, dtype=np.float64)
     if future_xy.shape != (N_FUTURE, 2) or not np.all(np.isfinite(future_xy)):
-        raise ScenarioError(f"{scenario.scenario_id}: plan positions must be finite [{N_FUTURE}, 2]")
+        raise CatbenchError(f"{scenario.scenario_id}: plan positions must be finite [{N_FUTURE}, 2]")
     context_xy, context_yaw = logged_context(scenario, opponent)
     kin = future_kinematics(context_xy, context_yaw, future_xy, scenario.dt)
     f32 = np.float32

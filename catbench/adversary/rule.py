@@ -21,8 +21,9 @@ import numpy as np
 from catbench.adversary.buffer import EgoRolloutBuffer, latest_or_logged
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.errors import CatbenchError
 from catbench.kinematics import track_kinematics
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 
 HORIZON_FRACTION = 0.75
 """The Bezier part spans this fraction of the ego rollout's valid frames (the release's 0.75)."""
@@ -91,7 +92,7 @@ class RuleGenerator:
     ) -> AdversarialPlan:
         latest, source = latest_or_logged(scenario, ego_buffer)
         if latest is None:
-            raise ScenarioError(f"{scenario.scenario_id}: the logged ego path has under 1 s of valid future")
+            raise CatbenchError(f"{scenario.scenario_id}: the logged ego path has under 1 s of valid future")
         xy = latest.xyyaw[:, :2].astype(np.float64)
         positions, control, horizon = rule_positions(scenario, xy, latest.length)
         return plan_from_positions(

@@ -19,7 +19,8 @@ from catbench.adversary.cat_vru import reachable_vrus
 from catbench.adversary.envelope import VRU_TYPE_NAMES, feasible_mask
 from catbench.adversary.plan import AdversarialPlan, plan_from_positions
 from catbench.constants import N_FUTURE
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.errors import CatbenchError
+from catbench.scenario.types import Scenario
 
 MIN_MEET = 10
 """Earliest meeting: 1 s after frame 10."""
@@ -73,11 +74,11 @@ class RuleVRUGenerator:
     ) -> AdversarialPlan:
         latest, source = latest_or_logged(scenario, ego_buffer)
         if latest is None or latest.length < MIN_MEET:
-            raise ScenarioError(f"{scenario.scenario_id}: the ego rollout has under {MIN_MEET} valid frames")
+            raise CatbenchError(f"{scenario.scenario_id}: the ego rollout has under {MIN_MEET} valid frames")
         one = EgoRollouts(latest.xyyaw[None], latest.valid[None], np.array([np.nan]))
         vrus = reachable_vrus(scenario, one)
         if not vrus:
-            raise ScenarioError(f"{scenario.scenario_id}: no pedestrian or cyclist can reach the ego's rollout")
+            raise CatbenchError(f"{scenario.scenario_id}: no pedestrian or cyclist can reach the ego's rollout")
         opp, xy, extra = rule_vru_plan(scenario, latest, vrus)
         extra |= {"ego_source": source, "vru_type": VRU_TYPE_NAMES[int(scenario.agent_type[opp])]}
         return plan_from_positions(scenario, opp, xy, method=self.name, extra=extra)

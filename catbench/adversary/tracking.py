@@ -31,8 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from catbench.errors import CatbenchError
 from catbench.kinematics import savgol_derivative
-from catbench.scenario.types import Scenario, ScenarioError, wrap_angle
+from catbench.scenario.types import Scenario, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -126,7 +127,7 @@ def track_candidates(
     """[M, F, 2] frames 11..10+F of `agent` tracking candidate paths [M, F, 2] from its logged frame-10 state."""
     now = scenario.current_index
     if not scenario.valid[agent, now]:
-        raise ScenarioError(f"{scenario.scenario_id}: agent {agent} is not valid at frame {now}; nothing to track from")
+        raise CatbenchError(f"{scenario.scenario_id}: agent {agent} is not valid at frame {now}; nothing to track from")
     start = np.array([scenario.x[agent, now], scenario.y[agent, now]], np.float64)
     speed = float(np.hypot(scenario.vx[agent, now], scenario.vy[agent, now]))
     return track_paths(reference_xy, start, float(scenario.yaw[agent, now]), speed, scenario.dt, config)

@@ -25,7 +25,7 @@ from scipy.special import log_ndtr
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from catbench.agents.base import Agent, drive_env
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 SHIPPED_ENV_VARS = {"pretrained": "CATBENCH_PRETRAINED", "closed_loop": "CATBENCH_CLOSED_LOOP"}
 """Each shipped agent's name and the variable that points it at another policy file."""
@@ -81,7 +81,7 @@ def _actor_from_state_dict(state: dict[str, torch.Tensor], path: Path) -> torch.
         if key.startswith("actor.mu.") and key.endswith(".weight")
     )
     if not weights:
-        raise ScenarioError(f"{path}: no TD3 actor weights (policy.pth has no 'actor.mu.*' tensors)")
+        raise CatbenchError(f"{path}: no TD3 actor weights (policy.pth has no 'actor.mu.*' tensors)")
     layers: list[torch.nn.Module] = []
     for i, (_, prefix) in enumerate(weights):
         weight, bias = state[f"{prefix}.weight"], state[f"{prefix}.bias"]
@@ -111,9 +111,9 @@ class TD3Agent(Agent):
         try:
             _, params, _ = load_from_zip_file(self.path, load_data=False, device="cpu")
         except ValueError as err:
-            raise ScenarioError(f"{self.path}: not an SB3 policy archive ({err})") from None
+            raise CatbenchError(f"{self.path}: not an SB3 policy archive ({err})") from None
         if "policy" not in params:
-            raise ScenarioError(f"{self.path}: the archive has no policy.pth")
+            raise CatbenchError(f"{self.path}: the archive has no policy.pth")
         self.actor = _actor_from_state_dict(params["policy"], self.path)
         self.obs_dim = self.actor[0].in_features
         self.action_dim = self.actor[-2].out_features
@@ -129,7 +129,7 @@ class TD3Agent(Agent):
             raise ValueError(f"{self.name} needs an env built with ego_control='policy', got {base.ego_control!r}")
         shape = base.observation_space.shape
         if shape != (self.obs_dim,) or base.action_space.shape != (self.action_dim,):
-            raise ScenarioError(
+            raise CatbenchError(
                 f"{self.path}: the policy maps {self.obs_dim} -> {self.action_dim}, the env has observations "
                 f"{shape} and actions {base.action_space.shape} (different lidar beams or observation layout?)"
             )

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from catbench.episode import ROW_COLUMNS
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -70,7 +70,7 @@ def _episodes_path(path: str | Path) -> Path:
     if path.is_dir():
         path = path / EPISODES_FILE
     if not path.is_file():
-        raise ScenarioError(f"{path}: no episode table (expected a benchmark output folder or its {EPISODES_FILE})")
+        raise CatbenchError(f"{path}: no episode table (expected a benchmark output folder or its {EPISODES_FILE})")
     return path
 
 
@@ -89,7 +89,7 @@ def _typed(frame: pd.DataFrame, column: str, dtype: str, path: Path) -> pd.Serie
         bad = raw[mapped.isna() & ~missing]
     if len(bad):
         row = int(bad.index[0])
-        raise ScenarioError(f"{path}: row {row + 1}, column {column!r}: {bad.iloc[0]!r} is not {dtype}")
+        raise CatbenchError(f"{path}: row {row + 1}, column {column!r}: {bad.iloc[0]!r} is not {dtype}")
     return mapped.astype(dtype)
 
 
@@ -133,7 +133,7 @@ def upgrade(frame: pd.DataFrame) -> pd.DataFrame:
 
 def load_episodes(path: str | Path) -> pd.DataFrame:
     """The episodes of a benchmark output folder (or of one episode CSV), one row per episode, typed by
-    `COLUMN_TYPES` and at `SCHEMA_VERSION` (`upgrade`); a value that does not parse raises `ScenarioError` naming
+    `COLUMN_TYPES` and at `SCHEMA_VERSION` (`upgrade`); a value that does not parse raises `CatbenchError` naming
     the file, row and column."""
     import pandas as pd
 
@@ -141,7 +141,7 @@ def load_episodes(path: str | Path) -> pd.DataFrame:
     try:
         frame = pd.read_csv(path, dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"{path}: not a CSV episode table ({err})") from None
+        raise CatbenchError(f"{path}: not a CSV episode table ({err})") from None
     typed = {}
     for column in frame.columns:
         dtype = COLUMN_TYPES.get(column)

@@ -55,9 +55,10 @@ from catbench.bench.runner import Episode, attack_rounds, one_torch_thread, run_
 from catbench.bench.stats import Z95
 from catbench.env.drive import CATDriveEnv, DriveConfig
 from catbench.episode import from_records
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
 from catbench.scenario.default import ResolvedBank
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 
 SETTINGS = ("log_replay", "safety_critical")
 EVAL_GENERATOR = ("cat", {"n_ego": 1})
@@ -157,11 +158,11 @@ def evaluate(
     from catbench.adversary import get_generator
 
     if sc_rounds < 1:
-        raise ScenarioError(f"--sc-rounds: must be >= 1, got {sc_rounds}")
+        raise CatbenchError(f"--sc-rounds: must be >= 1, got {sc_rounds}")
     ids = list(scenario_ids) if scenario_ids is not None else bank.ids(split)
     ids = ids[: max(limit, 0)] if limit is not None else ids
     if not ids:
-        raise ScenarioError(f"{bank.path}: no scenarios to evaluate in split {split!r}")
+        raise CatbenchError(f"{bank.path}: no scenarios to evaluate in split {split!r}")
     if generator is None:
         generator = get_generator(EVAL_GENERATOR[0], **eval_generator_options(sc_rounds))
     if not vru:
@@ -179,12 +180,12 @@ def evaluate(
             episodes.append(eval_row("log_replay", scenario, seed, log_seed, log.row, log.speeds))
             try:
                 episodes.append(_attack(env, agent, scenario, seed, generator, sc_rounds, log))
-            except ScenarioError as err:
+            except CatbenchError as err:
                 skipped.append(f"{scenario_id}: {err}")
             if vru_generator is not None:
                 try:
                     episodes.append(_attack(env, agent, scenario, seed, vru_generator, 1, log, VRU_SETTING))
-                except ScenarioError as err:
+                except CatbenchError as err:
                     skipped.append(f"{scenario_id} ({VRU_SETTING}): {err}")
             if progress is not None:
                 progress(1)
@@ -200,19 +201,19 @@ UNITS_FILE = "eval_units.jsonl"
 
 def make_agent(policy: str | None, agent: str | None) -> Agent:
     """The agent to evaluate: the TD3 policy file `policy`, else the registered agent `agent`; a missing or
-    unreadable policy file or an unknown agent raises `ScenarioError` naming the argument."""
+    unreadable policy file or an unknown agent raises `CatbenchError` naming the argument."""
     from catbench.agents import get_agent
     from catbench.agents.rl import TD3Agent
 
     if policy is not None:
         try:
             return TD3Agent(policy)
-        except (OSError, ScenarioError, ValueError, RuntimeError) as err:
-            raise ScenarioError(f"--policy {policy}: {err}") from None
+        except (OSError, CatbenchError, ValueError, RuntimeError) as err:
+            raise CatbenchError(f"--policy {policy}: {err}") from None
     try:
         return get_agent(agent)
     except (OSError, ValueError) as err:
-        raise ScenarioError(f"--agent {agent}: {err}") from None
+        raise CatbenchError(f"--agent {agent}: {err}") from None
 
 
 def _unit_setup(bank_path: str, policy: str | None, agent: str | None) -> tuple[Agent, Bank]:
@@ -240,7 +241,7 @@ def _read_units(path, header: Mapping[str, Any]) -> dict[int, dict[str, Any]]:
     old = json.loads(lines[0]).get("header", {}) if lines else {}
     diff = sorted(k for k in header if old.get(k) != header[k])
     if diff:
-        raise ScenarioError(f"{path}: from an evaluation with other settings ({', '.join(diff)}); use a fresh --out")
+        raise CatbenchError(f"{path}: from an evaluation with other settings ({', '.join(diff)}); use a fresh --out")
     units = {}
     for line in lines[1:]:
         try:
@@ -265,7 +266,7 @@ def evaluate_units(policy: str | None, agent: str | None, bank: Bank, split: str
 
     ids = bank.ids(split)[: max(limit, 0) if limit is not None else None]
     if not ids:
-        raise ScenarioError(f"{bank.path}: no scenarios to evaluate in split {split!r}")
+        raise CatbenchError(f"{bank.path}: no scenarios to evaluate in split {split!r}")
     header = {"bank_sha256": bank.sha256, "split": split, "n_scenes": len(ids), "seed": seed, "agent": agent,
               "policy_sha256": file_sha256(policy) if policy else None, "sc_rounds": sc_rounds, "vru": vru,
               "chunk": EVAL_CHUNK}  # fmt: skip
@@ -288,7 +289,7 @@ def evaluate_units(policy: str | None, agent: str | None, bank: Bank, split: str
             if progress is not None:
                 progress(len(outcome.unit[1]))
     if failed:
-        raise ScenarioError(f"{len(failed)} of {len(units)} units failed (the others are kept in {path}; a rerun "
+        raise CatbenchError(f"{len(failed)} of {len(units)} units failed (the others are kept in {path}; a rerun "
                             f"retries them): {'; '.join(failed[:3])}")  # fmt: skip
     records = sorted(_read_units(path, header).values(), key=lambda r: r["unit"])
     episodes = [e for r in records for e in r["episodes"]]

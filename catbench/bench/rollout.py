@@ -21,9 +21,9 @@ from catbench.agents import Agent, get_agent
 from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow, summarize
 from catbench.bench.runner import attack_rounds, one_torch_thread, run_episode
 from catbench.env.drive import CATDriveEnv, DriveConfig, TrafficProvider
+from catbench.errors import CatbenchError
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,7 @@ def rollout(
             for scenario_id in ids:
                 try:
                     rows.append(_scene_row(env, agent, scenario_id, seed, traffic_provider))
-                except ScenarioError as err:
+                except CatbenchError as err:
                     skipped.append(f"{scenario_id}: {err}")
                 if bar is not None:
                     bar.update(1)

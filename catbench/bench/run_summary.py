@@ -10,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import AgentType, ScenarioError
+from catbench.scenario.types import AgentType
 
 SHIPPED_POLICIES = ("pretrained", "closed_loop")
 """The trained agents `run` evaluates in both settings of `eval`, where their weights exist."""
@@ -54,18 +55,18 @@ def drop_unavailable(config, agents: bool, methods: bool):
         for agent in config.agents:
             try:
                 check_available(dataclasses.replace(config, agents=(agent,), methods=("raw",)))
-            except ScenarioError as err:
+            except CatbenchError as err:
                 keep_agents.remove(agent)
                 notes.append(f"skipped {err}")
     if methods:
         for method in config.methods:
             try:
                 check_available(dataclasses.replace(config, agents=("replay",), methods=(method,)))
-            except ScenarioError as err:
+            except CatbenchError as err:
                 keep_methods.remove(method)
                 notes.append(f"skipped method {method!r}: {err}")
     if not keep_agents:
-        raise ScenarioError("; ".join(notes))
+        raise CatbenchError("; ".join(notes))
     return dataclasses.replace(config, agents=tuple(keep_agents), methods=tuple(keep_methods)), notes
 
 
@@ -91,7 +92,7 @@ def shipped_policy_summaries(
     for name in SHIPPED_POLICIES:
         try:
             agent = get_agent(name)
-        except (ValueError, FileNotFoundError, ScenarioError) as err:
+        except (ValueError, FileNotFoundError, CatbenchError) as err:
             notes.append(f"policy {name!r} not evaluated: {err}")
             continue
         result = evaluate(agent, bank, split, seed=seed, limit=limit)

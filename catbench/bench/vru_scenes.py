@@ -15,8 +15,9 @@ import numpy as np
 
 from catbench.adversary.buffer import EgoRollouts, logged_ego_rollout
 from catbench.adversary.cat_vru import reachable_vrus
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank, write_bank
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 
 
 def has_reachable_vru(scenario: Scenario) -> bool:
@@ -44,7 +45,7 @@ def subset_bank(bank: Bank, ids: Sequence[str], out: str | Path, split: str = "t
     known, train = set(bank.ids()), bank.ids("train")
     missing = [sid for sid in ids if sid not in known or sid in set(train)]
     if missing:
-        raise ScenarioError(f"{bank.path}: the scene list names {len(missing)} scenes not in the bank or in its "
+        raise CatbenchError(f"{bank.path}: the scene list names {len(missing)} scenes not in the bank or in its "
                             f"train split, e.g. {missing[0]}")  # fmt: skip
     chosen = [(sid, "train") for sid in train] + [(sid, split) for sid in ids]
     items = ((bank.load(sid), s, bank.entry(sid).source_file) for sid, s in chosen)

@@ -19,7 +19,7 @@ from collections.abc import Collection
 from pathlib import Path
 
 from catbench import __version__
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 class Parser(argparse.ArgumentParser):
@@ -113,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return int(args.func(args) or 0)
-    except (ScenarioError, PluginError) as err:
+    except (CatbenchError, PluginError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -23,8 +23,8 @@ from catbench.cli.common import (
     executor_from,
     out_folder,
 )
+from catbench.errors import CatbenchError
 from catbench.scenario.default import cache_dir
-from catbench.scenario.types import ScenarioError
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -111,7 +111,7 @@ def run_from_args(args: argparse.Namespace, resolved, prefix: str = "generation"
     try:
         config.validate()
     except ValueError as err:
-        raise ScenarioError(str(err)) from None  # a usage error: exit 2
+        raise CatbenchError(str(err)) from None  # a usage error: exit 2
     out = args.out or default_out(resolved.bank.sha256, args.split, args.seed, prefix)
     print(f"output: {out}", file=sys.stderr)
     print_resumed(Path(out), config, resolved.bank.ids(args.split)[: args.limit])

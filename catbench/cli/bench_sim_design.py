@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json, resolve_split_bank
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from catbench.bench.sim_design import design_timings
 
     if args.steps < 1:
-        raise ScenarioError(f"--steps must be >= 1, got {args.steps}")
+        raise CatbenchError(f"--steps must be >= 1, got {args.steps}")
     resolved = resolve_split_bank(args.bank, args.split, quiet=True)
     limit = 20 if args.limit is None else args.limit
     record = design_timings(resolved.bank, args.split, limit, args.steps, args.seed)

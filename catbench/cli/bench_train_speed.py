@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from catbench.cli.common import add_bank, add_seed, add_workers, print_json
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -45,13 +45,13 @@ def run(args: argparse.Namespace) -> int:
     pipelines = parse_list(args.pipelines, "--pipelines")
     unknown = [p for p in pipelines if p not in pipeline_names()]
     if unknown:
-        raise ScenarioError(f"--pipelines: unknown {', '.join(unknown)}; known: {', '.join(pipeline_names())}")
+        raise CatbenchError(f"--pipelines: unknown {', '.join(unknown)}; known: {', '.join(pipeline_names())}")
     if args.warmup < 1 or args.steps <= args.warmup:
-        raise ScenarioError(f"--steps / --warmup: need 1 <= warmup < steps, got {args.warmup} and {args.steps}")
+        raise CatbenchError(f"--steps / --warmup: need 1 <= warmup < steps, got {args.warmup} and {args.steps}")
     if args.workers < 1:
-        raise ScenarioError(f"--workers: must be >= 1, got {args.workers}")
+        raise CatbenchError(f"--workers: must be >= 1, got {args.workers}")
     if args.repeats < 1:
-        raise ScenarioError(f"--repeats: must be >= 1, got {args.repeats}")
+        raise CatbenchError(f"--repeats: must be >= 1, got {args.repeats}")
     device = resolve_device(args.device)
     resolved = resolve_bank(args.bank, quiet=True)
     record = measure_train_speed(

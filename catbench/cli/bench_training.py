@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from catbench.cli.common import add_bank, add_workers, positive_int, print_json
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -57,11 +57,11 @@ def parse_list(text: str, name: str, cast=str) -> tuple:
     """A comma-separated argument as a tuple; empty or malformed raises naming the argument."""
     items = [t.strip() for t in text.split(",") if t.strip()]
     if not items:
-        raise ScenarioError(f"{name}: empty")
+        raise CatbenchError(f"{name}: empty")
     try:
         return tuple(cast(t) for t in items)
     except ValueError:
-        raise ScenarioError(f"{name}: cannot read {text!r}") from None
+        raise CatbenchError(f"{name}: cannot read {text!r}") from None
 
 
 def run(args: argparse.Namespace) -> int:

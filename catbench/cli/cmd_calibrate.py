@@ -45,15 +45,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from catbench.adversary.plausibility import calibrate_thresholds, measure_logs, rates
     from catbench.bench.provenance import provenance
+    from catbench.errors import CatbenchError
     from catbench.scenario.bank import SPLITS
     from catbench.scenario.default import resolve_bank
-    from catbench.scenario.types import ScenarioError
 
     resolved = resolve_bank(args.bank)
     measured = {split: measure_logs(resolved.bank.scenarios(split)) for split in SPLITS}
     records, _ = measured[args.split]
     if not records:
-        raise ScenarioError(f"{resolved.bank.path}: no measurable logged opponent future in split {args.split!r}")
+        raise CatbenchError(f"{resolved.bank.path}: no measurable logged opponent future in split {args.split!r}")
     thresholds, q, rate = calibrate_thresholds(records, args.target)
     print_json(
         {

@@ -19,7 +19,7 @@ from catbench.cli.common import (
     positive_int,
     print_json,
 )
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -70,12 +70,12 @@ def run(args: argparse.Namespace) -> int:
     from catbench.scenario.default import resolve_bank
 
     if args.videos and not args.out:
-        raise ScenarioError("--videos needs --out (the videos go to OUT/videos)")
+        raise CatbenchError("--videos needs --out (the videos go to OUT/videos)")
     agent = load_agent(args.policy, args.agent)
     resolved = resolve_bank(args.bank, quiet=args.quiet)
     ids = resolved.bank.ids(args.split)
     if not ids:
-        raise ScenarioError(f"--split {args.split}: no scenarios in {resolved.bank.path}")
+        raise CatbenchError(f"--split {args.split}: no scenarios in {resolved.bank.path}")
     n = len(ids) if args.limit is None else min(args.limit, len(ids))
     bar = None
     if not args.quiet and sys.stderr.isatty():

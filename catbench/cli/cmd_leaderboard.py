@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 
 from catbench.cli.common import add_seed, bank_source
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 def _add_banks(parser: argparse.ArgumentParser) -> None:
@@ -138,7 +138,7 @@ def resolve_banks(paths: list[str]):
     banks = list(first.values())
     problems = [msg for bank in banks for msg in bank_problems(bank)]
     if problems:
-        raise ScenarioError("; ".join(problems))
+        raise CatbenchError("; ".join(problems))
     return banks
 
 
@@ -152,7 +152,7 @@ def _submit(args: argparse.Namespace) -> int:
     tracks = {detect_track(r) for r in args.results}
     track = args.track or next(iter(tracks))
     if tracks != {track}:
-        raise ScenarioError(f"--results: not all {track} output ({', '.join(map(str, args.results))})")
+        raise CatbenchError(f"--results: not all {track} output ({', '.join(map(str, args.results))})")
     fields = {"description": args.description, "url": args.url,
               "authors": [a.strip() for a in args.authors.split(",") if a.strip()]}  # fmt: skip
     try:
@@ -196,7 +196,7 @@ def _rerun_before_writing(sub, banks, workers: int) -> None:
         result = reverify_entry(path, banks, None, np.random.default_rng(0), workers)
     print(result.line(), file=sys.stderr)
     if result.status in ("DISAGREES", "INVALID"):
-        raise ScenarioError(f"{sub.method.name}: not written: its re-run {result.status.lower()} "
+        raise CatbenchError(f"{sub.method.name}: not written: its re-run {result.status.lower()} "
                             f"({'; '.join(result.problems[:3]) or 'no episode'})")  # fmt: skip
 
 
@@ -208,12 +208,12 @@ def _write_checked(sub, folder: Path, banks, force: bool, rerun_workers: int | N
 
     path = folder / f"{sub.method.name}.json"
     if path.exists() and not force:
-        raise ScenarioError(f"{path} exists (status {_status(path)}); pass --force to overwrite it")
+        raise CatbenchError(f"{path} exists (status {_status(path)}); pass --force to overwrite it")
     problems = check_submission(sub, banks, path)
     if len(problems) == 1:
-        raise ScenarioError(f"{path}: not written: {problems[0]}")
+        raise CatbenchError(f"{path}: not written: {problems[0]}")
     if problems:
-        raise ScenarioError(f"{path}: not written, it would not validate:\n" + "\n".join(capped(problems)))
+        raise CatbenchError(f"{path}: not written, it would not validate:\n" + "\n".join(capped(problems)))
     if rerun_workers is not None:
         _rerun_before_writing(sub, banks, rerun_workers)
     return write_submission(sub, folder)
@@ -236,7 +236,7 @@ def _validate(args: argparse.Namespace) -> int:
     for path in args.files:
         try:
             _, problems = check_file(path, banks, max_bytes=args.max_mb * 1_000_000)
-        except ScenarioError as err:
+        except CatbenchError as err:
             print(f"error: {err}", file=sys.stderr)
             unreadable += 1
             continue
@@ -257,7 +257,7 @@ def _export_actor(args: argparse.Namespace) -> int:
     try:
         path = export_actor(args.policy, args.out)
     except FileNotFoundError as err:
-        raise ScenarioError(f"--policy: {err}") from None
+        raise CatbenchError(f"--policy: {err}") from None
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB, sha256 {file_sha256(path)})")
     return 0
 
@@ -275,7 +275,7 @@ def _reverify(args: argparse.Namespace) -> int:
 
     fraction = None if args.full else (AUDIT_FRACTION if args.audit_fraction is None else args.audit_fraction)
     if fraction is not None and not 0 < fraction <= 1:
-        raise ScenarioError(f"--audit-fraction: must be in (0, 1], got {fraction}")
+        raise CatbenchError(f"--audit-fraction: must be in (0, 1], got {fraction}")
     seed = draw_seed(args.audit_seed)
     banks = resolve_banks(args.bank)
     if fraction is None:

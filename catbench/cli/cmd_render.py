@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --out must end in {' or '.join(VIDEO_SUFFIXES)}, got {args.out}", file=sys.stderr)
         return 2
     resolved = resolve_bank(args.bank)
-    resolved.bank.entry(args.scenario)  # an unknown id is a ScenarioError naming it (exit 2)
+    resolved.bank.entry(args.scenario)  # an unknown id is a CatbenchError naming it (exit 2)
     spec = EpisodeSpec(args.scenario, args.agent, args.generator, args.seed, dict(args.env))
     config = RenderConfig(width=args.width, height=args.height, camera=args.camera)
     try:

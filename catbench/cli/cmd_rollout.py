@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from catbench.cli.common import add_bank, add_limit, add_seed, add_split, out_file, print_json, resolve_split_bank
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         agent = get_agent(args.agent)
     except ValueError as err:
-        raise ScenarioError(str(err)) from None
+        raise CatbenchError(str(err)) from None
     resolved = resolve_split_bank(args.bank, args.split, quiet=args.quiet)
     result = rollout(
         agent, resolved.bank, args.split, seed=args.seed, limit=args.limit,

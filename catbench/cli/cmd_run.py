@@ -32,7 +32,7 @@ from catbench.cli.common import (
     out_folder,
     resolve_split_bank,
 )
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 LARGE_BANK_SCENES = 40
 """Banks with more scenes in the split than this run on `LARGE_BANK_WORKERS` processes."""
@@ -121,7 +121,7 @@ def _config(args: argparse.Namespace, n_scenes: int):
     try:
         config.validate()
     except ValueError as err:
-        raise ScenarioError(str(err)) from None
+        raise CatbenchError(str(err)) from None
     return drop_unavailable(config, agents=not args.agents, methods=not args.methods)
 
 

@@ -19,8 +19,8 @@ from catbench.cli.common import (
     print_json,
 )
 from catbench.constants import DEFAULT_TEST_FRACTION, N_FRAMES, SCENARIOS_ENV_VAR
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import SHARD_SIZE, Bank
-from catbench.scenario.types import ScenarioError
 
 SHOWN_SKIPPED = 10
 
@@ -104,7 +104,7 @@ def _shard_size(args: argparse.Namespace) -> int | None:
     """The shard size, None for a folder bank; the Ray executor writes shards (its workers write one each)."""
     fmt = args.format or ("sharded" if args.executor == "ray" else "folder")
     if fmt == "folder" and (args.executor == "ray" or args.workers > 1):
-        raise ScenarioError("--format folder: written by this process; --executor ray and --workers need --format "
+        raise CatbenchError("--format folder: written by this process; --executor ray and --workers need --format "
                             "sharded")  # fmt: skip
     return args.shard_size if fmt == "sharded" else None
 
@@ -153,7 +153,7 @@ def run_import(args: argparse.Namespace) -> int:
     from catbench.scenario.importer import import_scenes
 
     if not args.src:
-        raise ScenarioError(f"no scene source: pass --src PATH or set ${SCENARIOS_ENV_VAR}")
+        raise CatbenchError(f"no scene source: pass --src PATH or set ${SCENARIOS_ENV_VAR}")
     start = time.perf_counter()
     out = import_scenes(
         args.src,
@@ -179,7 +179,7 @@ def run_info(args: argparse.Namespace) -> int:
     from catbench.scenario.default import resolve_bank
 
     if args.bank_arg and args.bank:
-        raise ScenarioError("scenarios info: give the bank as BANK or as --bank, not both")
+        raise CatbenchError("scenarios info: give the bank as BANK or as --bank, not both")
     bank = resolve_bank(args.bank_arg or args.bank, quiet=True).bank
     if args.json:
         print_json(bank.info())
@@ -192,7 +192,7 @@ def run_synth(args: argparse.Namespace) -> int:
     from catbench.scenario.synth import build_synthetic_bank
 
     if not 0.0 <= args.test_fraction <= 1.0:
-        raise ScenarioError(f"--test-fraction: must be in [0, 1], got {args.test_fraction}")
+        raise CatbenchError(f"--test-fraction: must be in [0, 1], got {args.test_fraction}")
     shard_size = _shard_size(args)
     out = build_synthetic_bank(args.out, n=args.n, seed=args.seed, test_fraction=args.test_fraction,
                                shard_size=shard_size, executor=executor_from(args) if shard_size else None)  # fmt: skip

@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 
 from catbench.cli.common import add_bank, add_seed, out_folder, print_json
+from catbench.errors import CatbenchError
 from catbench.scenario.default import resolve_bank
-from catbench.scenario.types import ScenarioError
 from catbench.train.config import LOOP_PRESETS, default_config
 from catbench.train.pipelines import get_pipeline, pipeline_names
 
@@ -111,7 +111,7 @@ def pipeline_options(items: list[str]) -> dict[str, str]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ScenarioError(f"--pipeline-option: expected KEY=VALUE, got {item!r}")
+            raise CatbenchError(f"--pipeline-option: expected KEY=VALUE, got {item!r}")
         options[key] = value
     return options
 
@@ -146,7 +146,7 @@ def _recorded_settings(out: Path) -> dict | None:
 
 def rerun_resumes(args: argparse.Namespace, bank_sha256: str) -> bool:
     """Whether this invocation resumes the run in OUT; with `--fresh` that run's files are removed first. A run
-    with other settings, or files without a checkpoint, is refused (ScenarioError): nothing is deleted unasked."""
+    with other settings, or files without a checkpoint, is refused (CatbenchError): nothing is deleted unasked."""
     out = Path(args.out)
     files = earlier_run(out)
     if args.fresh:
@@ -159,12 +159,12 @@ def rerun_resumes(args: argparse.Namespace, bank_sha256: str) -> bool:
         return args.resume
     if not any(p.parent.name == "checkpoints" and p.suffix == ".json" for p in files):
         names = ", ".join(p.name for p in files)
-        raise ScenarioError(f"{out} holds an earlier run's files ({names}) but no checkpoint to resume; pass "
+        raise CatbenchError(f"{out} holds an earlier run's files ({names}) but no checkpoint to resume; pass "
                             "--fresh to remove them and start over, or choose another --out")  # fmt: skip
     recorded, wanted = _recorded_settings(out), _settings(args, bank_sha256)
     if recorded is not None and recorded != wanted:
         differ = ", ".join(f"{k} {recorded[k]!r} (now {wanted[k]!r})" for k in wanted if recorded[k] != wanted[k])
-        raise ScenarioError(f"{out} holds a run with other settings: {differ}; pass --resume to continue it "
+        raise CatbenchError(f"{out} holds a run with other settings: {differ}; pass --resume to continue it "
                             "anyway, or --fresh to remove it and start over")  # fmt: skip
     print(f"{out} holds this run: resuming it (--fresh starts over)", file=sys.stderr)
     return True

@@ -3,7 +3,7 @@
 Each is checked while the command line is parsed, so a bad value is a usage error as argparse reports it: exit
 status 2 and a message naming the argument (`argument --limit: must be a positive integer, got -1`), before
 any bank is opened or any work starts. Errors found later (a corrupt bank file, an unknown scenario id) are
-`ScenarioError`s, which `catbench.cli.main` also turns into exit status 2 with the message.
+`CatbenchError`s, which `catbench.cli.main` also turns into exit status 2 with the message.
 """
 
 from __future__ import annotations
@@ -204,10 +204,10 @@ def print_json(record: object) -> None:
 def resolve_split_bank(bank: str | None, split: str, quiet: bool = True):
     """The resolved bank (`catbench.scenario.default.resolve_bank`) after checking that `split` has scenarios: the
     one message every command gives for an empty split."""
+    from catbench.errors import CatbenchError
     from catbench.scenario.default import resolve_bank
-    from catbench.scenario.types import ScenarioError
 
     resolved = resolve_bank(bank, quiet=quiet)
     if not resolved.bank.ids(split):
-        raise ScenarioError(f"{resolved.bank.path}: no scenarios in split {split!r}")
+        raise CatbenchError(f"{resolved.bank.path}: no scenarios in split {split!r}")
     return resolved

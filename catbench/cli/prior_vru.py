@@ -10,8 +10,8 @@ import time
 from pathlib import Path
 
 from catbench.cli.common import add_bank, add_limit, add_seed, add_split, print_json
+from catbench.errors import CatbenchError
 from catbench.scenario.default import resolve_bank
-from catbench.scenario.types import ScenarioError
 
 PRIORS = ("traffic", "vru")
 
@@ -79,7 +79,7 @@ def run_vru_eval(args: argparse.Namespace) -> int:
     resolved = resolve_bank(args.bank, quiet=args.quiet)
     bank = resolved.bank
     if args.holdout and args.split != "train":
-        raise ScenarioError("--holdout: evaluates the train split's validation fold; use --split train")
+        raise CatbenchError("--holdout: evaluates the train split's validation fold; use --split train")
     ids = holdout(bank.ids("train"))[1] if args.holdout else None
     weights = Path(args.weights) if args.weights else default_vru_weights_path()
     predictors = {"model": prior_predictor(VRUPrior.load(weights)), "constant_velocity": cv_predictor,

@@ -14,10 +14,11 @@ import gymnasium as gym
 import numpy as np
 
 from catbench.constants import N_FRAMES
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
 from catbench.scenario.default import resolve_bank
 from catbench.scenario.traffic import TrafficOverride
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 from catbench.sim.route import ARRIVAL_COMPLETION
 from catbench.sim.scene_cache import SceneCache
 from catbench.sim.simulation import EGO_CONTROLS, SimConfig, Simulation
@@ -218,7 +219,7 @@ class CATDriveEnv(gym.Env):
         for scenario_id in ids:
             self.bank.entry(scenario_id)  # raises on an unknown id
         if not ids:
-            raise ScenarioError(f"{self.bank.path}: no scenarios in split {split!r}")
+            raise CatbenchError(f"{self.bank.path}: no scenarios in split {split!r}")
         self.scenario_ids = ids
         self.ego_control = ego_control
         self.traffic_provider = traffic_provider

@@ -22,12 +22,12 @@ import pandas as pd
 from pydantic import ValidationError
 
 from catbench.bench.stats import spread_text
+from catbench.errors import CatbenchError
 from catbench.io import write_atomic
 from catbench.leaderboard.checks import capped, check_submission, parse, schema_problems
 from catbench.leaderboard.page import render_page
 from catbench.leaderboard.schema import CrossMatrix, GeneratorMetrics, GeneratorSubmission, PolicySubmission, dump
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 Submission = GeneratorSubmission | PolicySubmission
 CROSS_FILE = "cross.json"
@@ -61,9 +61,9 @@ def load_submissions(root: Path, banks: Sequence[Bank]) -> list[Submission]:
             subs.append(sub)
         errors += [f"{path}: {line}" for line in capped(problems)]
     if len(errors) == 1:
-        raise ScenarioError(f"refusing an invalid submission: {errors[0]}")
+        raise CatbenchError(f"refusing an invalid submission: {errors[0]}")
     if errors:
-        raise ScenarioError(f"refusing invalid submissions ({len(errors)} problems):\n" + "\n".join(errors))
+        raise CatbenchError(f"refusing invalid submissions ({len(errors)} problems):\n" + "\n".join(errors))
     if unchecked:
         print(f"note: {len(unchecked)} entries on banks not named (pass --bank), scene coverage not checked: "
               f"{', '.join(unchecked)}", file=sys.stderr)  # fmt: skip
@@ -77,7 +77,7 @@ def load_cross(root: Path) -> CrossMatrix | None:
     try:
         return CrossMatrix.model_validate_json(path.read_text())
     except ValidationError as err:
-        raise ScenarioError(f"{path}: " + "; ".join(str(p) for p in schema_problems(err))) from None
+        raise CatbenchError(f"{path}: " + "; ".join(str(p) for p in schema_problems(err))) from None
 
 
 def _pct(rate: float, ci: Sequence[float] | None = None) -> str:

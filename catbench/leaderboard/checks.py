@@ -1,7 +1,7 @@
 """`leaderboard validate`: every problem of a submission file, each with its JSON path.
 
 Beyond the schema (`catbench.leaderboard.schema`), a submission must be consistent with itself and with its bank:
-- the file is at most `MAX_BYTES` (else, or when it is missing or nested too deeply, `ScenarioError` naming it);
+- the file is at most `MAX_BYTES` (else, or when it is missing or nested too deeply, `CatbenchError` naming it);
 - nothing in it is code: `method.parameters` holds only its track's keys, and every generator and agent it names
   is a registered name (built in, or an installed plug-in's entry point), never a "module:attribute" path; nothing
   it names is imported;
@@ -32,6 +32,7 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from catbench.errors import CatbenchError
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.common import Problem
 from catbench.leaderboard.schema import (
@@ -43,7 +44,6 @@ from catbench.leaderboard.schema import (
     PolicySubmission,
 )
 from catbench.scenario.bank import Bank, bank_sha256
-from catbench.scenario.types import ScenarioError
 
 Submission = GeneratorSubmission | PolicySubmission
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
@@ -81,21 +81,21 @@ MAX_PROBLEMS = 50
 
 def parse(path: Path, max_bytes: int = MAX_BYTES) -> tuple[Submission | None, list[Problem]]:
     """The submission of a file, or None and the schema problems that stop it from being one. A file that cannot
-    be read as JSON at all (missing, over `max_bytes`, not UTF-8, nested too deeply) raises `ScenarioError` naming
+    be read as JSON at all (missing, over `max_bytes`, not UTF-8, nested too deeply) raises `CatbenchError` naming
     it: that is bad input to the command, not a problem of a submission."""
     try:
         size = path.stat().st_size
         if size > max_bytes:
-            raise ScenarioError(f"{path}: {size / 1e6:.1f} MB, over the {max_bytes / 1e6:.0f} MB limit (--max-mb)")
+            raise CatbenchError(f"{path}: {size / 1e6:.1f} MB, over the {max_bytes / 1e6:.0f} MB limit (--max-mb)")
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"{path}: cannot read ({err})") from None
+        raise CatbenchError(f"{path}: cannot read ({err})") from None
     try:
         json.loads(text)
     except json.JSONDecodeError as err:
         return None, [Problem("$", f"invalid JSON ({err})")]
     except RecursionError:
-        raise ScenarioError(f"{path}: JSON nested too deeply to be a submission") from None
+        raise CatbenchError(f"{path}: JSON nested too deeply to be a submission") from None
     try:
         return SUBMISSION.validate_json(text), []
     except ValidationError as err:

@@ -16,7 +16,7 @@ from typing import Any
 import pandas as pd
 
 from catbench.bench.stats import wilson_interval
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 MIN_IDENTICAL = 0.99
 """The share of a re-run's episodes that must be identical for it to agree (`catbench.leaderboard.verify`)."""
@@ -70,11 +70,11 @@ def read_json(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
-        raise ScenarioError(f"{path}: missing (is --results a benchmark output folder?)") from None
+        raise CatbenchError(f"{path}: missing (is --results a benchmark output folder?)") from None
     except json.JSONDecodeError as err:
-        raise ScenarioError(f"{path}: invalid JSON ({err})") from None
+        raise CatbenchError(f"{path}: invalid JSON ({err})") from None
     if not isinstance(data, dict):
-        raise ScenarioError(f"{path}: expected a JSON object")
+        raise CatbenchError(f"{path}: expected a JSON object")
     return data
 
 

@@ -14,11 +14,11 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from catbench.errors import CatbenchError
 from catbench.leaderboard.board import CROSS_FILE, load_submissions
 from catbench.leaderboard.schema import CrossCell, CrossMatrix, GeneratorSubmission, PolicySubmission
 from catbench.leaderboard.verify import check_parameters, generator_spec
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 
 def policy_agent(sub: PolicySubmission, root: Path) -> str:
@@ -32,11 +32,11 @@ def policy_agent(sub: PolicySubmission, root: Path) -> str:
     if isinstance(agent, str) and agent in agent_names():
         return agent
     if sub.artifacts.path is None or sub.artifacts.sha256 is None:
-        raise ScenarioError(f"policy {sub.method.name}: needs method.parameters.agent or artifacts.path and sha256")
+        raise CatbenchError(f"policy {sub.method.name}: needs method.parameters.agent or artifacts.path and sha256")
     path = repo_path(sub.artifacts.path, f"policy {sub.method.name}: $.artifacts.path")
     digest = file_sha256(path) if path.is_file() else None
     if digest != sub.artifacts.sha256:
-        raise ScenarioError(f"policy {sub.method.name}: {path} has sha256 {digest}, the submission says "
+        raise CatbenchError(f"policy {sub.method.name}: {path} has sha256 {digest}, the submission says "
                             f"{sub.artifacts.sha256}")  # fmt: skip
     name = f"leaderboard:{sub.method.name}"
     register_agent(name, lambda: TD3Agent(path), replace=True)
@@ -74,11 +74,11 @@ def run_cross(root: Path, banks: Sequence[Bank], seed: int = 0, limit: int | Non
     gens = [s for s in subs if isinstance(s, GeneratorSubmission)]
     pols = [s for s in subs if isinstance(s, PolicySubmission)]
     if not gens or not pols:
-        raise ScenarioError(f"{root}/submissions: cross needs a generator and a policy submission on bank "
+        raise CatbenchError(f"{root}/submissions: cross needs a generator and a policy submission on bank "
                             f"{bank.sha256[:12]}… (found {len(gens)} and {len(pols)})")  # fmt: skip
     splits = {s.benchmark.split for s in subs}
     if len(splits) != 1:
-        raise ScenarioError(f"{root}/submissions: submissions on bank {bank.sha256[:12]}… mix splits {sorted(splits)}")
+        raise CatbenchError(f"{root}/submissions: submissions on bank {bank.sha256[:12]}… mix splits {sorted(splits)}")
     agents = {p.method.name: policy_agent(p, root) for p in pols}
     cells = [cross_cell(g, agents[p.method.name], p.method.name, bank, seed, limit) for g in gens for p in pols]
     matrix = CrossMatrix(schema_version=1, bank_sha256=bank.sha256, split=splits.pop(), seed=seed, limit=limit,

@@ -24,6 +24,7 @@ import pandas as pd
 from catbench import __version__
 from catbench.bench.episodes import load_episodes
 from catbench.bench.metrics import RATES
+from catbench.errors import CatbenchError
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.common import (
     VerifyReport,
@@ -43,7 +44,6 @@ from catbench.leaderboard.schema import (
     PolicySubmission,
 )
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 EVAL_PROTOCOL = (
     "catbench eval: every test scene with logged traffic (log_replay), then against CAT (N = 1) generated against "
@@ -84,7 +84,7 @@ def _policy_file(results: Path, summary: Mapping[str, Any]) -> dict[str, Any]:
 def _episodes(results: Path, seed: int) -> pd.DataFrame:
     table = load_episodes(results)
     if set(table["seed"]) != {seed}:
-        raise ScenarioError(f"{results}/episodes.csv: seeds {sorted(set(table['seed']))}, summary.json says {seed}")
+        raise CatbenchError(f"{results}/episodes.csv: seeds {sorted(set(table['seed']))}, summary.json says {seed}")
     return table[list(PolicyEpisode.model_fields)]  # a NaN speed ratio becomes null in JSON
 
 
@@ -96,10 +96,10 @@ def policy_submission(results: Sequence[Path], name: str, fields: Mapping[str, A
     for key in ("agent", "bank_sha256", "split", "n_scenes"):  # a policy file per seed may differ (the sweep's runs)
         values = {json.dumps(s.get(key)) for s in summaries}
         if len(values) > 1:
-            raise ScenarioError(f"--results: the folders disagree on {key!r} ({', '.join(sorted(values))})")
+            raise CatbenchError(f"--results: the folders disagree on {key!r} ({', '.join(sorted(values))})")
     seeds = [int(s["seed"]) for s in summaries]
     if len(set(seeds)) != len(seeds):
-        raise ScenarioError(f"--results: seeds {seeds} repeat; one folder per seed")
+        raise CatbenchError(f"--results: seeds {seeds} repeat; one folder per seed")
     episodes = pd.concat([_episodes(r, s) for r, s in zip(results, seeds, strict=True)], ignore_index=True)
     if first.get("agent"):
         from catbench.leaderboard.trust import agent_weights
@@ -151,7 +151,7 @@ def sweep_submissions(
         else:
             print(f"{run}: not finished (no done.json and eval/ yet), left out", file=sys.stderr)
     if not finished:
-        raise ScenarioError(f"{results}: no finished run (runs/*/done.json with runs/*/eval/)")
+        raise CatbenchError(f"{results}: no finished run (runs/*/done.json with runs/*/eval/)")
     finished = {p: finished[p] for p in pick(list(finished), only, "finished pipeline", results)}
     if len(finished) > 1 and "{pipeline}" not in name:
         raise ValueError(f"--name: {results} holds {len(finished)} pipelines ({', '.join(finished)}); "
@@ -177,7 +177,7 @@ def _agents(sub: PolicySubmission) -> tuple[dict[int, Any], list[str]]:
     if isinstance(params.get("agent"), str):
         mine = agent_weights(params["agent"])
         if mine != dict(sub.artifacts.weights_sha256):
-            raise ScenarioError(f"$.artifacts.weights_sha256: {dict(sub.artifacts.weights_sha256)}, this checkout's "
+            raise CatbenchError(f"$.artifacts.weights_sha256: {dict(sub.artifacts.weights_sha256)}, this checkout's "
                                 f"{params['agent']!r} loads {mine}")  # fmt: skip
         return {seed: get_agent(params["agent"]) for seed in sub.seeds}, []
     files = POLICY_FILES.validate_python(params.get("policy_files"))
@@ -199,7 +199,7 @@ def verify_policy(sub: PolicySubmission, bank: Bank, limit: int | None, file: Pa
 
     agents, skipped = _agents(sub)
     if not agents:
-        raise ScenarioError(f"{file}: no seed can be re-run ({'; '.join(skipped)})")
+        raise CatbenchError(f"{file}: no seed can be re-run ({'; '.join(skipped)})")
     started = time.perf_counter()
     frames = []
     for seed, agent in agents.items():

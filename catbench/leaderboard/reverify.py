@@ -32,12 +32,12 @@ from typing import Any
 
 import numpy as np
 
+from catbench.errors import CatbenchError
 from catbench.io import file_sha256
 from catbench.leaderboard.checks import check_submission, parse
 from catbench.leaderboard.common import VerifyReport, utc_now
 from catbench.leaderboard.schema import GeneratorSubmission
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 AUDIT_FRACTION = 0.25
 """Share of a split's scenes each policy seed is re-run on per run (25 of the 98 WOMD test scenes)."""
@@ -128,7 +128,7 @@ def _result(path: Path, sub: Any, report: VerifyReport, scenes: int) -> EntryRes
                        time_per_call_s=timing, sub=sub, report=report)  # fmt: skip
 
 
-def _failed(path: Path, sub: Any, err: ScenarioError) -> EntryResult:
+def _failed(path: Path, sub: Any, err: CatbenchError) -> EntryResult:
     status = "self-reported" if "no seed can be re-run" in str(err) else "DISAGREES"
     return EntryResult(path, sub.method.name, status, seeds_total=len(sub.seeds), problems=[str(err)])
 
@@ -142,7 +142,7 @@ def reverify_policy(path: Path, sub: Any, bank: Bank, fraction: float | None,
     sample = ids if fraction is None else audit_sample(ids, fraction, rng)
     try:
         return _result(path, sub, verify_policy(sub, bank, None, path, scenario_ids=sample), len(sample))
-    except ScenarioError as err:
+    except CatbenchError as err:
         return _failed(path, sub, err)
 
 
@@ -157,7 +157,7 @@ def reverify_generators(entries: Sequence[tuple[Path, Any, Bank]], workers: int)
     for path, sub, _ in entries:
         try:
             configs[path] = generation_config(sub, None, workers)
-        except ScenarioError as err:
+        except CatbenchError as err:
             results[path] = _failed(path, sub, err)
     groups: dict[tuple, list[tuple[Path, Any, Bank]]] = {}
     for path, sub, bank in entries:

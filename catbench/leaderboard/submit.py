@@ -19,6 +19,7 @@ import pandas as pd
 
 from catbench import __version__
 from catbench.bench.episodes import load_episodes
+from catbench.errors import CatbenchError
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.common import environment, pick, read_json, utc_now
 from catbench.leaderboard.policy import is_eval_output, is_sweep_output
@@ -29,7 +30,6 @@ from catbench.leaderboard.schema import (
     GeneratorEpisode,
     GeneratorSubmission,
 )
-from catbench.scenario.types import ScenarioError
 
 GENERATION_PROTOCOL = (
     "catbench generation benchmark: per test scene and reference agent, the agent's logged rollout starts the "
@@ -46,7 +46,7 @@ def detect_track(results: Path) -> str:
         return "generator"
     if is_eval_output(results) or is_sweep_output(results):
         return "policy"
-    raise ScenarioError(f"{results}: not the output of `bench generation`, `eval` or `bench training`")
+    raise CatbenchError(f"{results}: not the output of `bench generation`, `eval` or `bench training`")
 
 
 def generator_episodes(table: pd.DataFrame, method: str, agents: Sequence[str], seed: int) -> pd.DataFrame:
@@ -74,13 +74,13 @@ def _check_against_summary(metrics: Mapping[str, Any], summary_method: Mapping[s
     for agent, figures in metrics["agents"].items():
         theirs = summary_method["agents"][agent]
         if figures["n"] != theirs["n"] or abs(figures["attack_success_rate"] - theirs["attack_success_rate"]) > 1e-9:
-            raise ScenarioError(f"{where}: episodes.csv and summary.json disagree on {agent}'s attack success")
+            raise CatbenchError(f"{where}: episodes.csv and summary.json disagree on {agent}'s attack success")
     realism = metrics.get("realism")
     for agent, figures in (realism["agents"] if realism else {}).items():
         theirs = summary_method["realism"]["agents"][agent]
         keys = ("n_contacts", "contacts", "ego_at_fault_share", "avoidable_share")
         if aggregate.differences({k: theirs[k] for k in keys}, {k: figures[k] for k in keys}):
-            raise ScenarioError(f"{where}: episodes.csv and summary.json disagree on {agent}'s fault shares")
+            raise CatbenchError(f"{where}: episodes.csv and summary.json disagree on {agent}'s fault shares")
 
 
 def generator_submissions(

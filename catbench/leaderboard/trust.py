@@ -14,11 +14,11 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
+from catbench.errors import CatbenchError
 from catbench.io import file_sha256
 from catbench.leaderboard.common import Problem
 from catbench.leaderboard.digest import Submission, pinned_weights, record_digest
 from catbench.leaderboard.schema import POLICY_FILES, PolicySubmission
-from catbench.scenario.types import ScenarioError
 
 REPO = Path(__file__).resolve().parents[2]
 """The repository root: entry paths are relative to it."""
@@ -30,14 +30,14 @@ def repo_path(text: str, where: str) -> Path:
     path = Path(text)
     resolved = (REPO / path).resolve()
     if path.is_absolute() or not resolved.is_relative_to(REPO):
-        raise ScenarioError(f"{where}: {text!r} is not a path inside the repository (give it relative to its root)")
+        raise CatbenchError(f"{where}: {text!r} is not a path inside the repository (give it relative to its root)")
     return resolved
 
 
 def _file_problem(text: str, sha256: str | None, where: str) -> Problem | None:
     try:
         path = repo_path(text, where)
-    except ScenarioError as err:
+    except CatbenchError as err:
         return Problem(where, str(err).partition(": ")[2])
     if not path.is_file():
         return Problem(where, f"{text!r} does not exist in the repository")

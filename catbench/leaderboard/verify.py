@@ -33,6 +33,7 @@ from typing import Any
 
 import pandas as pd
 
+from catbench.errors import CatbenchError
 from catbench.leaderboard import aggregate
 from catbench.leaderboard.checks import check_submission, parse
 from catbench.leaderboard.common import AggregateCheck, VerifyReport, compare, environment, rate_check, utc_now
@@ -41,7 +42,6 @@ from catbench.leaderboard.policy import verify_policy
 from catbench.leaderboard.schema import REALISM_FIELDS, GeneratorSubmission, Verification, dump
 from catbench.leaderboard.submit import generator_episodes
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 
 def generator_spec(params: dict[str, Any]):
@@ -53,9 +53,9 @@ def generator_spec(params: dict[str, Any]):
 
     name, generator = params.get("method"), params.get("generator")
     if not isinstance(name, str) or not name or not isinstance(generator, str) or not generator:
-        raise ScenarioError("$.method.parameters: needs 'method' and 'generator' to re-run")
+        raise CatbenchError("$.method.parameters: needs 'method' and 'generator' to re-run")
     if generator not in GENERATORS:
-        raise ScenarioError(f"$.method.parameters.generator: {generator!r} is not a registered generator here "
+        raise CatbenchError(f"$.method.parameters.generator: {generator!r} is not a registered generator here "
                             f"({', '.join(GENERATORS)}); install its plug-in (docs/extending.md)")  # fmt: skip
     options = dict(params.get("options") or {})
     rounds = int(params.get("rounds", 1))
@@ -70,14 +70,14 @@ def check_parameters(sub: GeneratorSubmission, config) -> None:
     try:
         mine = generator_options(config)[method]
     except TypeError as err:  # an option the registered generator does not take
-        raise ScenarioError(f"$.method.parameters.options: {err}") from None
+        raise CatbenchError(f"$.method.parameters.options: {err}") from None
     theirs = {k: sub.method.parameters.get(k) for k in ("generator", "rounds", "options")}
     if mine != theirs:
-        raise ScenarioError(f"$.method.parameters: this checkout runs {method!r} as {mine}, the submission {theirs}")
+        raise CatbenchError(f"$.method.parameters: this checkout runs {method!r} as {mine}, the submission {theirs}")
     for name, loaded in weight_digests(config).items():
         claimed = sub.artifacts.weights_sha256.get(name)
         if claimed != loaded:
-            raise ScenarioError(f"$.artifacts.weights_sha256.{name}: {claimed}, this checkout loads {loaded}")
+            raise CatbenchError(f"$.artifacts.weights_sha256.{name}: {claimed}, this checkout loads {loaded}")
 
 
 REALISM_TOLERANCE = (1e-3, 0.01)
@@ -206,7 +206,7 @@ def verification_record(sub: Submission, report: VerifyReport) -> Verification:
 
     sha = git_sha()
     if sha is None:
-        raise ScenarioError("--write: not a git checkout, so the re-run's code cannot be named")
+        raise CatbenchError("--write: not a git checkout, so the re-run's code cannot be named")
     scope = {"date_utc": utc_now(), "machine": environment()["cpu"], "git_sha": sha, "dirty": _checkout_dirty(),
              "weights_sha256": pinned_weights(sub), "scenes": report.scenes, "seeds": report.seeds,
              "n_episodes": report.n_episodes, "n_identical": report.n_identical}  # fmt: skip
@@ -222,7 +222,7 @@ def verify_file(path: Path, banks: Sequence[Bank], limit: int | None, workers: i
     if sub is not None:
         problems = check_submission(sub, banks, path)
     if problems:
-        raise ScenarioError(f"{path} is not valid (run `leaderboard validate`): {problems[0]}")
+        raise CatbenchError(f"{path} is not valid (run `leaderboard validate`): {problems[0]}")
     bank = next(b for b in banks if b.sha256 == sub.benchmark.bank_sha256)
     if isinstance(sub, GeneratorSubmission):
         report = verify_generator(sub, bank, limit, workers)

@@ -12,9 +12,9 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from catbench.errors import CatbenchError
 from catbench.render.episode import EpisodeSpec, render_episode
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 from catbench.sim.frames import RenderConfig
 
 VIDEOS = "videos"
@@ -35,12 +35,12 @@ class VideoReport:
 def _judged_rows(results: Path) -> list[dict[str, str]]:
     path = results / "episodes.csv"
     if not path.exists():
-        raise ScenarioError(f"{path}: missing (not a generation results folder?)")
+        raise CatbenchError(f"{path}: missing (not a generation results folder?)")
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     for field in ("scenario_id", "agent", "method", "final", "first_crash_frame", "crashed_with"):
         if rows and field not in rows[0]:
-            raise ScenarioError(f"{path}: no column {field!r}")
+            raise CatbenchError(f"{path}: no column {field!r}")
     return [r for r in rows if r["final"] == "True"]
 
 
@@ -49,9 +49,9 @@ def _record(path: Path, bank: Bank) -> dict:
     try:
         record = json.loads(path.read_text())
     except (OSError, ValueError) as err:
-        raise ScenarioError(f"{path}: unreadable ({err})") from None
+        raise CatbenchError(f"{path}: unreadable ({err})") from None
     if record.get("bank_sha256") != bank.sha256:
-        raise ScenarioError(f"{path}: field 'bank_sha256' names another bank than {bank.path}")
+        raise CatbenchError(f"{path}: field 'bank_sha256' names another bank than {bank.path}")
     return record
 
 
@@ -73,7 +73,7 @@ def render_specs(
         label = spec.generator or "logged"
         try:
             result = render_episode(bank, spec, out / f"{stem}.mp4", config, progress=progress)
-        except (ScenarioError, ValueError, OSError) as err:
+        except (CatbenchError, ValueError, OSError) as err:
             reports.append(VideoReport(spec.scenario_id, spec.agent, label, None, False, str(err)))
             continue
         got = result.rows[-1]
@@ -102,7 +102,7 @@ def _eval_items(results: Path, n: int, bank: Bank) -> list:
     record = _record(path, bank)
     agent = record.get("policy") or record.get("agent")
     if not agent:
-        raise ScenarioError(f"{path}: names neither 'policy' nor 'agent'")
+        raise CatbenchError(f"{path}: names neither 'policy' nor 'agent'")
     with open(results / "episodes.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))[: max(n, 0)]
     items = []

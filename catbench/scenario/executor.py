@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 EXECUTORS = ("local", "ray")
 
@@ -47,17 +47,17 @@ class Executor:
 
     def validate(self) -> Executor:
         if self.kind not in EXECUTORS:
-            raise ScenarioError(f"--executor: {self.kind!r} is not one of {', '.join(EXECUTORS)}")
+            raise CatbenchError(f"--executor: {self.kind!r} is not one of {', '.join(EXECUTORS)}")
         if self.workers < 1:
-            raise ScenarioError(f"--workers: must be >= 1, got {self.workers}")
+            raise CatbenchError(f"--workers: must be >= 1, got {self.workers}")
         if self.address is not None and self.kind != "ray":
-            raise ScenarioError("--address: only with --executor ray")
+            raise CatbenchError("--address: only with --executor ray")
         return self
 
 
 @dataclass(frozen=True)
 class Outcome:
-    """One unit's result (`value`) or the reason it failed (`error`: a `ScenarioError`'s message, else
+    """One unit's result (`value`) or the reason it failed (`error`: a `CatbenchError`'s message, else
     "ExceptionType: message")."""
 
     unit: Any
@@ -70,7 +70,7 @@ def require_ray():
     try:
         import ray
     except ImportError:
-        raise ScenarioError("--executor ray: ray is not installed (pip install 'catbench[ray]')") from None
+        raise CatbenchError("--executor ray: ray is not installed (pip install 'catbench[ray]')") from None
     return ray
 
 
@@ -98,15 +98,15 @@ def ray_session(address: str | None, num_cpus: int) -> Iterator[Any]:
 
 
 def _error(err: BaseException) -> str:
-    """A `ScenarioError`'s one-line message as it is (the project's reported errors), anything else with its type."""
-    return str(err) if isinstance(err, ScenarioError) else f"{type(err).__name__}: {err}"
+    """A `CatbenchError`'s one-line message as it is (the project's reported errors), anything else with its type."""
+    return str(err) if isinstance(err, CatbenchError) else f"{type(err).__name__}: {err}"
 
 
 def _call(fn: Callable[[Any, Any], Any], state: Any, unit: Any) -> Outcome:
     try:
         return Outcome(unit, fn(state, unit))
     except Exception as err:  # a unit's failure is reported, the others keep running
-        if not isinstance(err, ScenarioError):
+        if not isinstance(err, CatbenchError):
             traceback.print_exc()
         return Outcome(unit, error=_error(err))
 
@@ -211,7 +211,7 @@ def _run_ray(executor: Executor, token: str, fn: Callable, units: Iterable[Any],
 
 
 def run_all(executor: Executor, fn: Callable[[Any, Any], Any], units: Iterable[Any], what: str) -> list[Any]:
-    """Every unit's value in the order of `units`, or a `ScenarioError` naming the failed ones (for work that is
+    """Every unit's value in the order of `units`, or a `CatbenchError` naming the failed ones (for work that is
     only whole with every unit: the shards of one bank)."""
     units = list(units)
     values: dict[int, Any] = {}
@@ -222,7 +222,7 @@ def run_all(executor: Executor, fn: Callable[[Any, Any], Any], units: Iterable[A
         else:
             failed.append(f"{what} {outcome.unit[0]}: {outcome.error}")
     if failed:
-        raise ScenarioError(f"{len(failed)} of {len(units)} {what}s failed: {'; '.join(failed[:3])}")
+        raise CatbenchError(f"{len(failed)} of {len(units)} {what}s failed: {'; '.join(failed[:3])}")
     return [values[k] for k in range(len(units))]
 
 

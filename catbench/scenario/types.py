@@ -15,11 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from catbench.constants import CURRENT_INDEX, DT, DT_TOLERANCE
+from catbench.errors import CatbenchError
 from catbench.geometry import polylines_to_segments
 from catbench.geometry import wrap_angle as wrap_angle  # re-exported: the scenario datatypes' angle convention
 
 
-class ScenarioError(ValueError):
+class ScenarioError(CatbenchError):
     """A scenario or a source record that breaks an invariant; the message names the field."""
 
 

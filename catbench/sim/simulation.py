@@ -31,8 +31,9 @@ import mujoco
 import numpy as np
 
 from catbench.constants import DT
+from catbench.errors import CatbenchError
 from catbench.scenario.traffic import AgentTracks
-from catbench.scenario.types import AgentType, Scenario, ScenarioError, wrap_angle
+from catbench.scenario.types import AgentType, Scenario, wrap_angle
 from catbench.sim.compiler import GEOM_CURB, GEOM_EGO, PARK_Z, CompiledScene, CompilerConfig, reachable_mask
 from catbench.sim.dynamics import BicycleConfig, BicycleState, advance_substeps, command
 from catbench.sim.lidar import EdgeSensor, Lidar, LidarFrames
@@ -250,7 +251,7 @@ class Simulation:
         agents.add(int(scenario.adversary))
         if tracks is not None:
             if tracks.x.shape != scenario.x.shape:
-                raise ScenarioError(f"{scenario.scenario_id}: tracks must be {scenario.x.shape}, got {tracks.x.shape}")
+                raise CatbenchError(f"{scenario.scenario_id}: tracks must be {scenario.x.shape}, got {tracks.x.shape}")
             if changed is None:
                 differs = (tracks.valid != scenario.valid) | (
                     tracks.valid & ((tracks.x != scenario.x) | (tracks.y != scenario.y) | (tracks.yaw != scenario.yaw))

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
 
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 @dataclass(frozen=True)
@@ -46,22 +46,22 @@ class TD3Config:
 
     def validate(self) -> None:
         if not self.net_arch or any(int(n) <= 0 for n in self.net_arch):
-            raise ScenarioError(f"TD3Config.net_arch: positive layer widths expected, got {self.net_arch}")
+            raise CatbenchError(f"TD3Config.net_arch: positive layer widths expected, got {self.net_arch}")
         for name in ("learning_rate", "tau", "exploration_noise", "target_policy_noise", "target_noise_clip"):
             if not getattr(self, name) > 0:
-                raise ScenarioError(f"TD3Config.{name}: must be > 0, got {getattr(self, name)}")
+                raise CatbenchError(f"TD3Config.{name}: must be > 0, got {getattr(self, name)}")
         if not 0 < self.gamma <= 1:
-            raise ScenarioError(f"TD3Config.gamma: must be in (0, 1], got {self.gamma}")
+            raise CatbenchError(f"TD3Config.gamma: must be in (0, 1], got {self.gamma}")
         for name in ("batch_size", "policy_delay", "buffer_size", "train_freq", "gradient_steps"):
             if getattr(self, name) < 1:
-                raise ScenarioError(f"TD3Config.{name}: must be >= 1, got {getattr(self, name)}")
+                raise CatbenchError(f"TD3Config.{name}: must be >= 1, got {getattr(self, name)}")
         if self.learning_starts < 0:
-            raise ScenarioError(f"TD3Config.learning_starts: must be >= 0, got {self.learning_starts}")
+            raise CatbenchError(f"TD3Config.learning_starts: must be >= 0, got {self.learning_starts}")
 
     def for_steps(self, steps: int, learning_starts: int | None = None) -> TD3Config:
         """This config for a run of `steps` env steps (see the module docstring); `learning_starts` overrides."""
         if steps < 1:
-            raise ScenarioError(f"steps: must be >= 1, got {steps}")
+            raise CatbenchError(f"steps: must be >= 1, got {steps}")
         warmup = min(self.learning_starts, steps // 10) if learning_starts is None else learning_starts
         return replace(self, learning_starts=int(warmup), buffer_size=int(min(self.buffer_size, steps)))
 
@@ -94,7 +94,7 @@ class LoopConfig:
 
     def validate(self) -> LoopConfig:
         if not (self.arrival_bonus >= 0 and self.arrival_bonus < float("inf")):
-            raise ScenarioError(f"LoopConfig.arrival_bonus: must be finite and >= 0, got {self.arrival_bonus}")
+            raise CatbenchError(f"LoopConfig.arrival_bonus: must be finite and >= 0, got {self.arrival_bonus}")
         return self
 
     def to_dict(self) -> dict:

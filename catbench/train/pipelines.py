@@ -36,11 +36,12 @@ from catbench.adversary.cat import CATGenerator
 from catbench.adversary.loop import open_loop_rng
 from catbench.adversary.registry import Generator
 from catbench.constants import CURRENT_INDEX, N_FUTURE
+from catbench.errors import CatbenchError
 from catbench.io import file_sha256
 from catbench.registry import Entry, Registry
 from catbench.scenario.bank import Bank
 from catbench.scenario.traffic import AgentFuture, TrafficOverride
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 
 if TYPE_CHECKING:  # the env (MuJoCo) and SB3 (torch) are imported where training runs, not by `train --help`
     from stable_baselines3.common.callbacks import BaseCallback
@@ -101,7 +102,7 @@ class Pipeline(Entry):
         unknown = sorted(set(options) - set(self.options))
         if unknown:
             known = ", ".join(sorted(self.options)) or "none"
-            raise ScenarioError(f"pipeline {self.name!r}: unknown option(s) {', '.join(unknown)}; known: {known}")
+            raise CatbenchError(f"pipeline {self.name!r}: unknown option(s) {', '.join(unknown)}; known: {known}")
         return {**self.options, **options}
 
 
@@ -144,7 +145,7 @@ class AdversarialProvider:
             return None
         try:
             traffic = self.attack(scenario, rng)
-        except ScenarioError:  # a scene the generator cannot attack trains on its log
+        except CatbenchError:  # a scene the generator cannot attack trains on its log
             self.n_failed += 1
             return None
         self.n_adversarial += traffic is not None
@@ -174,7 +175,7 @@ def _closed_loop_provider(context: PipelineContext) -> TrafficProvider:
     try:
         generator = CATGenerator(n_ego=CLOSED_LOOP_N, ego_weighting=context.options["ego_weighting"])
     except ValueError as err:
-        raise ScenarioError(f"pipeline 'closed_loop': {err}") from None
+        raise CatbenchError(f"pipeline 'closed_loop': {err}") from None
     return _buffer_attack_provider(context, generator, maxlen=CLOSED_LOOP_N, copies=CLOSED_LOOP_N, likelihood=True)
 
 
@@ -197,7 +198,7 @@ def compute_open_loop_plans(bank: Bank, generator: Any) -> dict[str, np.ndarray]
         scenario = bank.load(scenario_id)
         try:
             plan = generator.generate(scenario, None, open_loop_rng(scenario_id))
-        except ScenarioError as err:
+        except CatbenchError as err:
             skipped.append(f"{scenario_id}: {err}")
             continue
         ids.append(scenario_id)

@@ -46,9 +46,9 @@ import catbench
 from catbench import kernels
 from catbench.env import ENV_ID, DriveConfig
 from catbench.episode import EpisodeRow
+from catbench.errors import CatbenchError
 from catbench.io import atomic_path, git_sha, write_atomic
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 from catbench.train.config import LoopConfig, TD3Config, default_config
 from catbench.train.lean import LeanTD3
 from catbench.train.pipelines import PipelineContext, get_pipeline
@@ -110,13 +110,13 @@ def resolve_device(name: str) -> str:
     if name == "cpu":
         return name
     if not re.fullmatch(r"cuda(:\d+)?", name):
-        raise ScenarioError(f"device: expected cpu, cuda or cuda:N, got {name!r}")
+        raise CatbenchError(f"device: expected cpu, cuda or cuda:N, got {name!r}")
     if not torch.cuda.is_available():
         built = "without CUDA" if torch.version.cuda is None else f"with CUDA {torch.version.cuda}, but sees no GPU"
-        raise ScenarioError(f"device: {name} requested, but torch {torch.__version__} was built {built}; use cpu")
+        raise CatbenchError(f"device: {name} requested, but torch {torch.__version__} was built {built}; use cpu")
     index = int(name.partition(":")[2] or 0)
     if index >= torch.cuda.device_count():
-        raise ScenarioError(f"device: {name} requested, but torch sees {torch.cuda.device_count()} GPU(s)")
+        raise CatbenchError(f"device: {name} requested, but torch sees {torch.cuda.device_count()} GPU(s)")
     return name
 
 
@@ -141,7 +141,7 @@ def make_model(
     """
     config.validate()
     if update not in UPDATES:
-        raise ScenarioError(f"update: must be one of {', '.join(UPDATES)}, got {update!r}")
+        raise CatbenchError(f"update: must be one of {', '.join(UPDATES)}, got {update!r}")
     n_actions = env.action_space.shape[0]
     model = UPDATES[update](
         "MlpPolicy",
@@ -208,7 +208,7 @@ class _Trainer:
         try:
             self.pipeline = get_pipeline(pipeline)
         except ValueError as err:
-            raise ScenarioError(f"pipeline: {err}") from None
+            raise CatbenchError(f"pipeline: {err}") from None
         self.bank, self.steps, self.seed, self.out = bank, steps, seed, Path(out)
         self.config, self.drive_config = config, drive_config
         self.checkpoint_every, self.threads, self.progress_bar = checkpoint_every, threads, progress_bar
@@ -329,7 +329,7 @@ class _Trainer:
         for name, pipeline_state in self.context.state.items():
             path = Path(f"{stem}.{name}.npz")
             if not path.is_file():
-                raise ScenarioError(f"{path}: the checkpoint lacks the pipeline's {name!r} state")
+                raise CatbenchError(f"{path}: the checkpoint lacks the pipeline's {name!r} state")
             pipeline_state.load(path)
         if model.num_timesteps >= self.steps:
             return
@@ -337,7 +337,7 @@ class _Trainer:
             buffer = model.replay_buffer
             filled = len(data["actions"])
             if filled > buffer.buffer_size:
-                raise ScenarioError(f"{stem}.npz: {filled} transitions exceed the buffer of {buffer.buffer_size}")
+                raise CatbenchError(f"{stem}.npz: {filled} transitions exceed the buffer of {buffer.buffer_size}")
             for name in BUFFER_FIELDS:
                 getattr(buffer, name)[:filled] = data[name]
             buffer.pos, buffer.full = int(data["pos"]), bool(data["full"])
@@ -484,9 +484,9 @@ def train(
     `device` is where the TD3 update runs (`resolve_device`).
     """
     if steps < 1:
-        raise ScenarioError(f"steps: must be >= 1, got {steps}")
+        raise CatbenchError(f"steps: must be >= 1, got {steps}")
     if threads < 1:
-        raise ScenarioError(f"threads: must be >= 1, got {threads}")
+        raise CatbenchError(f"threads: must be >= 1, got {threads}")
     config = default_config().for_steps(steps) if config is None else config
     loop = (loop or LoopConfig()).validate()
     options = _RunOptions(loop, update, pipeline_options, stop_at, on_checkpoint, resolve_device(device))

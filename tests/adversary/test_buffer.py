@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from catbench.adversary.buffer import MIN_ROLLOUT_FRAMES, EgoRolloutBuffer
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 T = np.arange(91) * 0.1  # time of frames 0..90 (s)
 
@@ -38,7 +38,7 @@ def test_short_rollouts_dropped_and_early_ends_masked():
     assert r.valid[0].sum() == 25 and r.valid[0, :25].all()
     assert np.isnan(r.xyyaw[0, 25:]).all()
     assert np.isnan(r.log_likelihood[0])  # no likelihood given
-    with pytest.raises(ScenarioError):
+    with pytest.raises(CatbenchError):
         buf.add("a", rollout(0, 81))
 
 
@@ -67,7 +67,7 @@ def test_seed_with_log_and_save_load(scene, tmp_path):
     np.testing.assert_array_equal(np.nan_to_num(r2.xyyaw, nan=-1), np.nan_to_num(r.xyyaw, nan=-1))
     np.testing.assert_array_equal(np.nan_to_num(r2.log_likelihood, nan=1), np.nan_to_num(r.log_likelihood, nan=1))
     (tmp_path / "bad.npz").write_bytes(b"not a zip")
-    with pytest.raises(ScenarioError, match="bad.npz"):
+    with pytest.raises(CatbenchError, match="bad.npz"):
         EgoRolloutBuffer.load(tmp_path / "bad.npz")
 
 

@@ -12,8 +12,9 @@ from catbench.adversary.envelope import ENVELOPES, feasible_mask, peaks
 from catbench.adversary.rule_vru import RuleVRUGenerator, crossing_positions
 from catbench.constants import DT, N_FUTURE
 from catbench.env import CATDriveEnv
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank, write_bank
-from catbench.scenario.types import AgentType, ScenarioError
+from catbench.scenario.types import AgentType
 from catbench.testing import PED_START, CrossingPedPrior, constant_track, handmade_scenario, vru_crossing_scenario
 
 T = np.arange(1, N_FUTURE + 1) * DT
@@ -85,7 +86,7 @@ def test_reachability_and_registration():
     far = handmade_scenario([constant_track(0.0, 0.0, 0.0, 10.0), constant_track(-30.0, 40.0, 0.0, 0.0),
                              constant_track(60.0, 200.0, 0.0, 0.0)],
                             types=[AgentType.VEHICLE, AgentType.VEHICLE, AgentType.PEDESTRIAN])  # fmt: skip
-    with pytest.raises(ScenarioError, match="no pedestrian or cyclist"):
+    with pytest.raises(CatbenchError, match="no pedestrian or cyclist"):
         CATVRUGenerator(prior=PedPrior()).generate(far, None, np.random.default_rng(0))
     assert get_generator("rule_vru").name == "rule_vru"
     assert get_generator("cat_vru", prior=PedPrior(), n_ego=5).config.n_ego == 5

@@ -9,7 +9,8 @@ from catbench.adversary.buffer import EgoRolloutBuffer
 from catbench.adversary.cat import CATGenerator
 from catbench.adversary.collision import moving_vehicles
 from catbench.adversary.plan import logged_plan
-from catbench.scenario.types import AgentType, ScenarioError
+from catbench.errors import CatbenchError
+from catbench.scenario.types import AgentType
 
 T = np.arange(91) * 0.1
 
@@ -89,7 +90,7 @@ def test_a_static_object_is_never_the_opponent(scene):
     cone = {"x": 30.0, "y": -2.0, "yaw": 0.0, "type": AgentType.OTHER, "length": 0.4, "width": 0.4}
     scenario = scene([*tracks, cone])
     logged_plan(scenario).validate(scenario)  # the vehicle is a valid opponent
-    with pytest.raises(ScenarioError, match="plan.opponent: 2 is a static object"):
+    with pytest.raises(CatbenchError, match="plan.opponent: 2 is a static object"):
         logged_plan(scenario, opponent=2).validate(scenario)
-    with pytest.raises(ScenarioError, match="adversary: must be a vehicle"):
+    with pytest.raises(CatbenchError, match="adversary: must be a vehicle"):
         scene([*tracks, cone], adversary=2)

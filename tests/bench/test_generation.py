@@ -17,7 +17,7 @@ from catbench.bench.generation import (
     run_generation,
 )
 from catbench.constants import CURRENT_INDEX, N_FUTURE
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 
 
 class HeadingForEgoPrior:
@@ -186,7 +186,7 @@ def test_resume_skips_done_work(synthetic_bank, tmp_path):
 def test_a_folder_holds_one_seed(synthetic_bank, tmp_path):
     config = GenerationConfig(methods=("raw",), agents=("replay",), seed=0, limit=1)
     run_generation(synthetic_bank, tmp_path, config, progress=False)
-    with pytest.raises(ScenarioError, match="seed"):
+    with pytest.raises(CatbenchError, match="seed"):
         run_generation(synthetic_bank, tmp_path, GenerationConfig(**{**config.__dict__, "seed": 1}), progress=False)
 
 
@@ -220,7 +220,7 @@ def test_env_changes_reach_the_episodes(synthetic_bank, tmp_path):
     # The replay ego arrives before frame 90 and stops there by default; without the arrival end it runs on.
     assert all(r["frames"] < 90 for r in default if r["is_success"])
     assert all(r["frames"] == 90 for r in rows)
-    with pytest.raises(ScenarioError, match="drive"):
+    with pytest.raises(CatbenchError, match="drive"):
         run_generation(synthetic_bank, tmp_path / "a", longer, progress=False)
 
 

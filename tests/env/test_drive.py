@@ -8,9 +8,9 @@ import pytest
 
 import catbench.env
 from catbench.env import CATDriveEnv, TrafficOverride, default_config
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank, write_bank
 from catbench.scenario.traffic import AgentFuture
-from catbench.scenario.types import ScenarioError
 from catbench.testing import constant_track, handmade_scenario
 
 EDGES = [np.array([[-50.0, 4.0], [250.0, 4.0]]), np.array([[-50.0, -4.0], [250.0, -4.0]])]
@@ -135,9 +135,9 @@ def test_traffic_override_and_provider(bank):
     )
     _, _, _, _, info = rollout(env, options={"scenario_id": "head_on", "traffic": stop})
     assert info["crashed_agents"] == (1,) and info["first_crash_frame"] == 46
-    with pytest.raises(ScenarioError, match="SDC"):
+    with pytest.raises(CatbenchError, match="SDC"):
         TrafficOverride(remove=(0,)).validate(scenario)
-    with pytest.raises(ScenarioError, match="frames"):
+    with pytest.raises(CatbenchError, match="frames"):
         TrafficOverride(futures=(AgentFuture.create(1, [5, 4], [0, 0], [0, 0], [0, 0]),)).validate(scenario)
 
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 
 from catbench.bench import load_episodes
+from catbench.errors import CatbenchError
 from catbench.leaderboard.board import default_root, render_board
 from catbench.leaderboard.checks import check_file
 from catbench.leaderboard.schema import schema_text
 from catbench.leaderboard.verify import verify_file
-from catbench.scenario.types import ScenarioError
 
 ROOT = default_root()
 SUBMISSIONS = sorted((ROOT / "submissions").glob("*/*.json"))
@@ -79,7 +79,7 @@ def test_render_refuses_an_invalid_submission(synthetic, tmp_path):
     data = json.loads(path.read_text())
     data["metrics"]["feasible_rate"] = 0.123
     path.write_text(json.dumps(data))
-    with pytest.raises(ScenarioError, match=r"\$\.metrics\.feasible_rate"):
+    with pytest.raises(CatbenchError, match=r"\$\.metrics\.feasible_rate"):
         render_board(copy, banks)
 
 
@@ -117,9 +117,9 @@ def test_load_episodes_types_the_columns(tmp_path):
     assert frame["opponent"].tolist() == ["0042", "7"]  # track ids keep their text
     assert frame["extra"].tolist() == [7, 8]  # an undeclared column keeps pandas' inference
     src.write_text("scenario_id,final\ns-1,maybe\n")
-    with pytest.raises(ScenarioError, match="row 1, column 'final'"):
+    with pytest.raises(CatbenchError, match="row 1, column 'final'"):
         load_episodes(src)
-    with pytest.raises(ScenarioError, match="no episode table"):
+    with pytest.raises(CatbenchError, match="no episode table"):
         load_episodes(Path(tmp_path / "nowhere"))
 
 

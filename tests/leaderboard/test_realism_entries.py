@@ -103,14 +103,14 @@ def test_a_fresh_entry_carries_realism_that_matches_the_run(entry, run_dir, synt
 def test_submit_refuses_a_summary_that_disagrees_on_fault(run_dir, tmp_path):
     import shutil
 
-    from catbench.scenario.types import ScenarioError
+    from catbench.errors import CatbenchError
 
     copy_dir = tmp_path / "gen"
     shutil.copytree(run_dir, copy_dir)
     summary = json.loads((copy_dir / "summary.json").read_text())
     summary["methods"]["rule"]["realism"]["agents"]["idm"]["n_contacts"] += 1
     (copy_dir / "summary.json").write_text(json.dumps(summary))
-    with pytest.raises(ScenarioError, match="disagree on idm's fault shares"):
+    with pytest.raises(CatbenchError, match="disagree on idm's fault shares"):
         generator_submissions(copy_dir, "test-rule", {})
 
 

@@ -142,16 +142,16 @@ def test_verify_names_the_seeds_it_cannot_rerun():
 
 def test_submit_validates_and_refuses_to_overwrite(tmp_path, capsys):
     from catbench.cli.cmd_leaderboard import _write_checked
-    from catbench.scenario.types import ScenarioError
+    from catbench.errors import CatbenchError
 
     sub = SUBMISSION.validate_json(json.dumps(_entry("table2-closed_loop")))
     banks = None
     (tmp_path / "table2-closed_loop.json").write_text(dump(sub))
-    with pytest.raises(ScenarioError, match="exists .*--force"):
+    with pytest.raises(CatbenchError, match="exists .*--force"):
         _write_checked(sub, tmp_path, banks, force=False)
     assert _write_checked(sub, tmp_path, banks, force=True).read_text() == dump(sub)
     bad = sub.model_copy(update={"seeds": [0, 1, 2, 3, 4, 5]})
-    with pytest.raises(ScenarioError, match=r"would not validate:\n.*policy_files: no entry for seed 5"):
+    with pytest.raises(CatbenchError, match=r"would not validate:\n.*policy_files: no entry for seed 5"):
         _write_checked(bad, tmp_path / "new", banks, force=False)
     assert not (tmp_path / "new").exists()
 

@@ -10,7 +10,7 @@ import torch
 
 from catbench.cli import main
 from catbench.env import CATDriveEnv
-from catbench.scenario.types import ScenarioError
+from catbench.errors import CatbenchError
 from catbench.train.config import default_config
 from catbench.train.td3 import make_model, resolve_device, train
 
@@ -19,15 +19,15 @@ TINY = dict(net_arch=(16, 16), batch_size=8)
 
 def test_device_names_are_checked_against_the_machine(monkeypatch):
     assert resolve_device("cpu") == "cpu"
-    with pytest.raises(ScenarioError, match="expected cpu, cuda or cuda:N"):
+    with pytest.raises(CatbenchError, match="expected cpu, cuda or cuda:N"):
         resolve_device("gpu")
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    with pytest.raises(ScenarioError, match="device: cuda requested"):
+    with pytest.raises(CatbenchError, match="device: cuda requested"):
         resolve_device("cuda")
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
     assert resolve_device("cuda:0") == "cuda:0"
-    with pytest.raises(ScenarioError, match="sees 1 GPU"):
+    with pytest.raises(CatbenchError, match="sees 1 GPU"):
         resolve_device("cuda:1")
 
 

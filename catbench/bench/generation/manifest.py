@@ -10,9 +10,9 @@ from typing import Any
 
 from catbench.bench.generation.config import RUN_FORMAT, RUN_MANIFEST, GenerationConfig
 from catbench.bench.generation.summary import json_safe
+from catbench.errors import CatbenchError
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 
 def generator_options(config: GenerationConfig) -> dict[str, Any]:
@@ -60,11 +60,11 @@ def check_available(config: GenerationConfig) -> dict[str, Any]:
         try:
             get_agent(name)
         except (OSError, ValueError, ImportError) as err:
-            raise ScenarioError(f"agent {name!r} is not available: {err}") from None
+            raise CatbenchError(f"agent {name!r} is not available: {err}") from None
     try:
         return generator_options(config)
     except (OSError, ImportError) as err:
-        raise ScenarioError(f"a generator is not available: {err}") from None
+        raise CatbenchError(f"a generator is not available: {err}") from None
 
 
 def make_manifest(bank: Bank, config: GenerationConfig, options: Mapping[str, Any]) -> dict[str, Any]:
@@ -86,15 +86,15 @@ def check_manifest(out: Path, manifest: Mapping[str, Any]) -> None:
         old = json.loads(path.read_text())
         for key in ("format", "bank_sha256", "split", "seed", "drive"):
             if old.get(key, {} if key == "drive" else None) != manifest[key]:
-                raise ScenarioError(
+                raise CatbenchError(
                     f"{path}: field {key!r} is {old.get(key)!r}, this run has {manifest[key]!r}; use a fresh --out"
                 )
         for method, opts in manifest["methods"].items():
             if method in old.get("methods", {}) and old["methods"][method] != opts:
-                raise ScenarioError(f"{path}: method {method!r} ran with other options there; use a fresh --out")
+                raise CatbenchError(f"{path}: method {method!r} ran with other options there; use a fresh --out")
         for name, digest in manifest["weights"].items():
             if name in old.get("weights", {}) and old["weights"][name] != digest:
-                raise ScenarioError(f"{path}: the {name} weights changed since that run; use a fresh --out")
+                raise CatbenchError(f"{path}: the {name} weights changed since that run; use a fresh --out")
         merged = {
             **old,
             "methods": {**old.get("methods", {}), **manifest["methods"]},

@@ -25,10 +25,10 @@ from catbench.bench.generation.records import load_records, sorted_rows, write_e
 from catbench.bench.generation.summary import generation_summary, judge_plans, logs_plausibility
 from catbench.bench.generation.worker import Worker
 from catbench.bench.metrics import FIRST_ATTACK_FRAME
+from catbench.errors import CatbenchError
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
 from catbench.scenario.executor import Executor, run_units
-from catbench.scenario.types import ScenarioError
 
 
 @dataclass(frozen=True)
@@ -77,10 +77,10 @@ def _execute(
         else:
             failed.append((f"{outcome.unit[1]} {outcome.unit[2]}", outcome.error))
     if len(failed) == len(tasks) and len({e for _, e in failed}) == 1:
-        raise ScenarioError(failed[0][1])  # every task failed alike: the run's set-up, not a scene
+        raise CatbenchError(failed[0][1])  # every task failed alike: the run's set-up, not a scene
     if failed:
         first = "; ".join(f"{where}: {error}" for where, error in failed[:3])
-        raise ScenarioError(f"{len(failed)} of {len(tasks)} scene-agent tasks failed (the others are saved in {out}; "
+        raise CatbenchError(f"{len(failed)} of {len(tasks)} scene-agent tasks failed (the others are saved in {out}; "
                             f"a rerun retries them): {first}")  # fmt: skip
 
 
@@ -125,7 +125,7 @@ def realism_model(bank: Bank, config: GenerationConfig):
     except ValueError as err:
         aware = [m for m in config.methods if config.spec(m).options.get("realistic_only")]
         if aware:
-            raise ScenarioError(f"{', '.join(aware)}: no realism model of the bank's train split ({err})") from None
+            raise CatbenchError(f"{', '.join(aware)}: no realism model of the bank's train split ({err})") from None
         return None
 
 
@@ -204,7 +204,7 @@ def run_generation(
     if config.limit is not None:
         ids = ids[: config.limit]
     if not ids:
-        raise ScenarioError(f"{bank.path}: no scenarios in split {config.split!r}")
+        raise CatbenchError(f"{bank.path}: no scenarios in split {config.split!r}")
     options = check_available(config)
     manifest = make_manifest(bank, config, options)
     check_manifest(out, manifest)

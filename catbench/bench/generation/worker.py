@@ -12,8 +12,9 @@ from catbench.agents import Agent
 from catbench.bench.generation.config import RESULTS, GenerationConfig
 from catbench.bench.generation.records import append_record, attack_outcome, episode_record, save_trajectories
 from catbench.bench.runner import Episode, attack_rounds, run_episode
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import Scenario, ScenarioError
+from catbench.scenario.types import Scenario
 
 
 class Worker:
@@ -65,7 +66,7 @@ class Worker:
         missing = [f"method {m!r}" for m in methods if m not in METHODS and m not in self.config.custom_methods]
         missing += [] if agent_name in agent_names() else [f"agent {agent_name!r}"]
         if missing:
-            raise ScenarioError(f"{', '.join(missing)} not registered in a worker process: install the plug-in "
+            raise CatbenchError(f"{', '.join(missing)} not registered in a worker process: install the plug-in "
                                 "through an entry point (docs/extending.md) or run with --workers 1")  # fmt: skip
 
     def run(self, scene_index: int, scenario_id: str, agent_name: str, methods: Sequence[str]) -> list[str]:
@@ -82,7 +83,7 @@ class Worker:
             try:
                 rows, last, realism = self.rounds(scenario, scene_index, agent, agent_name, method, log)
                 record.update({"rows": rows, "error": None, **realism})
-            except ScenarioError as err:
+            except CatbenchError as err:
                 record.update({"rows": [], "error": str(err), "realism": None, "realism_s": 0.0})
                 last = None
             if self.config.plots and last is not None:

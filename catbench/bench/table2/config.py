@@ -7,8 +7,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 SWEEP_FORMAT = "catbench-training-sweep/1"
 PROTOCOLS: dict[str, dict[str, int]] = {
@@ -87,27 +87,27 @@ class SweepConfig:
 
         unknown = [p for p in self.pipelines if p not in pipeline_names()]
         if unknown or not self.pipelines:
-            raise ScenarioError(f"--pipelines: unknown or none {unknown}; known: {', '.join(pipeline_names())}")
+            raise CatbenchError(f"--pipelines: unknown or none {unknown}; known: {', '.join(pipeline_names())}")
         if not self.seeds:
-            raise ScenarioError("--seeds: at least one seed is needed")
+            raise CatbenchError("--seeds: at least one seed is needed")
         if len(set(self.seeds)) != len(self.seeds) or len(set(self.pipelines)) != len(self.pipelines):
-            raise ScenarioError("--pipelines / --seeds: must not repeat")
+            raise CatbenchError("--pipelines / --seeds: must not repeat")
         if self.steps < 1:
-            raise ScenarioError(f"--steps: must be >= 1, got {self.steps}")
+            raise CatbenchError(f"--steps: must be >= 1, got {self.steps}")
         if not 1 <= self.eval_every <= self.steps:
-            raise ScenarioError(f"--eval-every: must be in [1, steps = {self.steps}], got {self.eval_every}")
+            raise CatbenchError(f"--eval-every: must be in [1, steps = {self.steps}], got {self.eval_every}")
         if self.workers < 1:
-            raise ScenarioError(f"--workers: must be >= 1, got {self.workers}")
+            raise CatbenchError(f"--workers: must be >= 1, got {self.workers}")
         if self.executor not in ("local", "ray"):
-            raise ScenarioError(f"--executor: must be local or ray, got {self.executor!r}")
+            raise CatbenchError(f"--executor: must be local or ray, got {self.executor!r}")
         if self.eval_limit is not None and self.eval_limit < 1:
-            raise ScenarioError(f"--eval-limit: must be >= 1, got {self.eval_limit}")
+            raise CatbenchError(f"--eval-limit: must be >= 1, got {self.eval_limit}")
         if self.loop not in LOOP_PRESETS:
-            raise ScenarioError(f"--loop: must be one of {', '.join(LOOP_PRESETS)}, got {self.loop!r}")
+            raise CatbenchError(f"--loop: must be one of {', '.join(LOOP_PRESETS)}, got {self.loop!r}")
         if (self.dense_from is None) != (self.dense_every is None) or (self.dense_every or 1) < 1:
-            raise ScenarioError("protocol: dense_from and dense_every go together, dense_every >= 1")
+            raise CatbenchError("protocol: dense_from and dense_every go together, dense_every >= 1")
         if self.last_evals < 1:
-            raise ScenarioError(f"protocol: last_evals must be >= 1, got {self.last_evals}")
+            raise CatbenchError(f"protocol: last_evals must be >= 1, got {self.last_evals}")
         return self
 
     def manifest(self, bank: Bank) -> dict[str, Any]:

@@ -26,8 +26,8 @@ from catbench.bench.table2.analysis import (
     versus_markdown,
 )
 from catbench.bench.table2.config import LAST_EVALS, METRICS, PAPER_TABLE2, SweepConfig
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 
 @dataclass(frozen=True)
@@ -47,26 +47,26 @@ def load_baseline(path: str | Path, config: SweepConfig, bank: Bank) -> Baseline
     try:
         before = json.loads(manifest.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ScenarioError(f"--baseline {path}: no sweep here (no sweep.json)") from None
+        raise CatbenchError(f"--baseline {path}: no sweep here (no sweep.json)") from None
     except (OSError, ValueError) as e:
-        raise ScenarioError(f"--baseline {manifest}: cannot read it as JSON ({e})") from None
+        raise CatbenchError(f"--baseline {manifest}: cannot read it as JSON ({e})") from None
     if not isinstance(before, dict):
-        raise ScenarioError(f"--baseline {manifest}: not a sweep manifest (a JSON object)")
+        raise CatbenchError(f"--baseline {manifest}: not a sweep manifest (a JSON object)")
     mine = config.manifest(bank)
     diff = sorted(k for k in mine if k != "loop" and before.get(k) != mine[k])
     if diff:
-        raise ScenarioError(f"--baseline {manifest}: other settings than this sweep ({', '.join(diff)})")
+        raise CatbenchError(f"--baseline {manifest}: other settings than this sweep ({', '.join(diff)})")
     runs = []
     for done in sorted(path.glob("runs/*/done.json")):
         try:
             run = json.loads(done.read_text(encoding="utf-8"))
         except (OSError, ValueError) as e:
-            raise ScenarioError(f"--baseline {done}: cannot read it as JSON ({e})") from None
+            raise CatbenchError(f"--baseline {done}: cannot read it as JSON ({e})") from None
         if not isinstance(run, dict) or not {"pipeline", "seed", "evals"} <= run.keys():
-            raise ScenarioError(f"--baseline {done}: not a run record (pipeline, seed, evals)")
+            raise CatbenchError(f"--baseline {done}: not a run record (pipeline, seed, evals)")
         runs.append(run)
     if not runs:
-        raise ScenarioError(f"--baseline {path}: no finished run (runs/*/done.json)")
+        raise CatbenchError(f"--baseline {path}: no finished run (runs/*/done.json)")
     return Baseline(path, str(before.get("loop")), runs)
 
 

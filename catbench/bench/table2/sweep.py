@@ -35,8 +35,8 @@ from typing import Any
 from catbench.bench.table2.analysis import eval_episodes_path, run_name
 from catbench.bench.table2.config import PROGRESS_LOG, SweepConfig
 from catbench.bench.table2.report import load_baseline, write_report
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
-from catbench.scenario.types import ScenarioError
 
 RUN_ENV_VARS = ("CATBENCH_CACHE", "CATBENCH_PRIOR_WEIGHTS", "CATBENCH_PRETRAINED")
 
@@ -62,7 +62,7 @@ def _evaluate(bank: Bank, config: SweepConfig, seed: int, policy: Path, out: Pat
     done = subprocess.run(command, env=kernels.pinned_environ(), capture_output=True, text=True, check=False)
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["no message"])[-1]
-        raise ScenarioError(f"{policy}: its evaluation failed (exit {done.returncode}): {last}")
+        raise CatbenchError(f"{policy}: its evaluation failed (exit {done.returncode}): {last}")
     return json.loads((out / "summary.json").read_text(encoding="utf-8"))
 
 
@@ -208,12 +208,12 @@ def _check_manifest(out: Path, config: SweepConfig, bank: Bank, create: bool) ->
         before = json.loads(path.read_text())
         diff = sorted(k for k in manifest if before.get(k) != manifest[k])
         if diff:
-            raise ScenarioError(f"{out}: holds a sweep with other settings ({', '.join(diff)}); use a new --out")
+            raise CatbenchError(f"{out}: holds a sweep with other settings ({', '.join(diff)}); use a new --out")
     elif create:
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(path, (json.dumps(manifest, indent=1) + "\n").encode())
     else:
-        raise ScenarioError(f"--out {out}: no sweep here (no sweep.json)")
+        raise CatbenchError(f"--out {out}: no sweep here (no sweep.json)")
 
 
 def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapping[str, Any],
@@ -248,5 +248,5 @@ def report_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: M
             else:
                 missing.append(run_name(pipeline, seed))
     if not runs:
-        raise ScenarioError(f"--out {out}: none of the {len(missing)} runs asked for has finished")
+        raise CatbenchError(f"--out {out}: none of the {len(missing)} runs asked for has finished")
     return write_report(runs, missing, config, bank, out, provenance, base)
