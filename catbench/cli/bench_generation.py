@@ -13,16 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from catbench.cli.common import (
-    add_bank,
-    add_executor,
-    add_limit,
-    add_seed,
-    add_split,
-    add_workers,
-    executor_from,
-    out_folder,
-)
+from catbench.cli.common import add_scene_work, executor_from, out_folder
 from catbench.errors import CatbenchError
 from catbench.scenario.default import cache_dir
 
@@ -50,17 +41,12 @@ def add_generation_arguments(parser: argparse.ArgumentParser, agents: str, metho
     """The benchmark's options (shared with `python -m catbench run`)."""
     from catbench.bench.generation import METHODS
 
-    add_bank(parser)
-    add_seed(parser)
-    add_split(parser)
+    add_scene_work(parser, 1, "processes (or Ray CPUs) over scenes (1: generation times need it)")
     parser.add_argument("--agents", type=_names, default=_names(agents), help=f"agents (default {agents})")
     parser.add_argument(
         "--methods", type=_names, default=_names(methods), help=f"methods of {', '.join(METHODS)} (default {methods})"
     )
     parser.add_argument("--out", type=out_folder, default=None, help="output folder (default: a folder in the cache)")
-    add_limit(parser)
-    add_workers(parser, 1, "processes (or Ray CPUs) over scenes (1: generation times need it)")
-    add_executor(parser)
     parser.add_argument("--plots", action="store_true", help="write a bird's-eye PNG per scene to OUT/plots")
     parser.add_argument(
         "--env",

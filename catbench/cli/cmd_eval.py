@@ -6,19 +6,7 @@ import argparse
 import sys
 import time
 
-from catbench.cli.common import (
-    add_bank,
-    add_executor,
-    add_limit,
-    add_seed,
-    add_split,
-    add_workers,
-    executor_from,
-    fit_width,
-    out_folder,
-    positive_int,
-    print_json,
-)
+from catbench.cli.common import add_scene_work, executor_from, fit_width, out_folder, positive_int, print_json
 from catbench.errors import CatbenchError
 
 
@@ -35,10 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     who.add_argument("--policy", default=None, help="an SB3 TD3 policy file (OUT/policy.zip of `train`)")
     # Not the registry's list of names: importing it imports MuJoCo, which `eval --help` must not wait for.
     who.add_argument("--agent", default=None, help="a registered agent, e.g. idm (an unknown name lists them all)")
-    add_bank(parser)
-    add_split(parser)
-    add_seed(parser)
-    add_limit(parser)
+    add_scene_work(parser, 1, "processes (or Ray CPUs) over units of 8 scenes")
     parser.add_argument("--out", type=out_folder, default=None, help="write DIR/episodes.csv and DIR/summary.json")
     parser.add_argument(
         "--sc-rounds", type=positive_int, default=1, metavar="N",
@@ -46,8 +31,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument("--vru", action="store_true",
                         help="also the VRU setting: CAT-VRU (N=1) against the same rollout")  # fmt: skip
-    add_workers(parser, 1, "processes (or Ray CPUs) over units of 8 scenes")
-    add_executor(parser)
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.add_argument(

@@ -20,18 +20,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from catbench.cli.common import (
-    add_bank,
-    add_executor,
-    add_limit,
-    add_seed,
-    add_split,
-    add_workers,
-    executor_from,
-    fit_width,
-    out_folder,
-    resolve_split_bank,
-)
+from catbench.cli.common import add_scene_work, executor_from, fit_width, out_folder, resolve_split_bank
 from catbench.errors import CatbenchError
 
 LARGE_BANK_SCENES = 40
@@ -55,14 +44,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_bank(parser)
-    add_split(parser)
-    add_seed(parser)
+    add_scene_work(parser, None, "processes (default 1, or 2 on a large bank)")
     parser.add_argument("--agents", default=None, help=f"agents (default {','.join(DEFAULT_AGENTS)})")
     parser.add_argument("--methods", default=None, help="methods (default: those of Table 1 and rule)")
-    add_limit(parser, "scenes of the split")
-    add_workers(parser, None, "processes (default 1, or 2 on a large bank)")
-    add_executor(parser)
     parser.add_argument(
         "--out", type=out_folder, default=None, help="results folder (default: one in the cache, resumed)"
     )

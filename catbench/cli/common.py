@@ -137,6 +137,17 @@ def add_executor(parser: argparse.ArgumentParser) -> None:
                         "else a local instance)")  # fmt: skip
 
 
+def add_scene_work(parser: argparse.ArgumentParser, workers: int | None, workers_help: str) -> None:
+    """The options every command that runs per-scene work on a bank split shares: --bank, --split, --seed,
+    --limit, --workers, --executor and --address (docs/architecture.md's shared-options table)."""
+    add_bank(parser)
+    add_split(parser)
+    add_seed(parser)
+    add_limit(parser)
+    add_workers(parser, workers, workers_help)
+    add_executor(parser)
+
+
 def executor_from(args: argparse.Namespace, workers: int | None = None):
     """The `Executor` of parsed `add_executor` (and `--workers`) arguments; Ray's absence is a one-line error."""
     from catbench.scenario.executor import Executor, require_ray
