@@ -34,7 +34,7 @@ def test_generators_load_torch_only_where_a_learned_model_is_used():
 
 PACKAGE = Path(__file__).resolve().parents[1] / "catbench"
 STAGES = ("scenario", "sim", "env", "prior", "adversary", "agents", "train", "bench", ("leaderboard", "render"), "cli")
-BASE = {"__init__", "constants", "episode", "geometry", "io", "kernels", "kinematics", "registry"}
+BASE = {"__init__", "constants", "episode", "errors", "geometry", "io", "kernels", "kinematics", "registry"}
 """Modules below `scenario` (`catbench.X`); `testing` builds scenarios (a `scenario` module), `__main__` runs `cli`."""
 PLACED = {"testing": "scenario", "__main__": "cli"}
 

@@ -293,7 +293,7 @@ def evaluate_units(policy: str | None, agent: str | None, bank: Bank, split: str
                             f"retries them): {'; '.join(failed[:3])}")  # fmt: skip
     records = sorted(_read_units(path, header).values(), key=lambda r: r["unit"])
     episodes = [e for r in records for e in r["episodes"]]
-    return EvalResult(tuple(episodes), summarize(episodes), tuple(s for r in records for s in r["skipped"]))
+    return EvalResult(tuple(episodes), eval_summary(episodes), tuple(s for r in records for s in r["skipped"]))
 
 
 def eval_generator_options(sc_rounds: int = 1) -> dict[str, Any]:

@@ -28,9 +28,9 @@ AGENTS = ("replay", "pretrained")
 METHODS = ("raw", "rule", "m2i", "strive", "cat1", "cat5")
 LIMIT = 3
 RENDER_SPECS = (
-    {"generator": "cat5", "protocol": "generation"},
-    {"generator": "raw", "protocol": "generation"},
-    {"generator": "cat1", "protocol": "eval"},
+    {"generator": "cat5", "seeds": "generation"},
+    {"generator": "raw", "seeds": "generation"},
+    {"generator": "cat1", "seeds": "eval"},
 )
 
 

@@ -8,6 +8,7 @@ import tarfile
 import pytest
 from scenarionet_records import dumps, make_record, write_folder
 
+from catbench.errors import CatbenchError
 from catbench.scenario.bank import BANK_FORMAT, SHARDED_FORMAT, Bank
 from catbench.scenario.executor import Executor, Outcome, run_all, run_units
 from catbench.scenario.importer import import_scenes
@@ -99,15 +100,15 @@ def test_a_failed_unit_is_reported_and_the_others_kept():
     outcomes = sorted(run_units(Executor(workers=2), _fails_on_two, range(5)), key=lambda o: o.unit)
     assert [o.value for o in outcomes] == [0, 10, None, 30, 40]
     assert outcomes[2] == Outcome(2, error="scene 2 is broken")
-    with pytest.raises(ScenarioError, match="1 of 5 units failed: unit 2: scene 2 is broken"):
+    with pytest.raises(CatbenchError, match="1 of 5 units failed: unit 2: scene 2 is broken"):
         run_all(Executor(), _fails_on_two, range(5), "unit")
 
 
 def test_ray_missing_is_a_one_line_error(monkeypatch):
     monkeypatch.setitem(__import__("sys").modules, "ray", None)
-    with pytest.raises(ScenarioError, match=r"ray is not installed \(pip install 'catbench\[ray\]'\)"):
+    with pytest.raises(CatbenchError, match=r"ray is not installed \(pip install 'catbench\[ray\]'\)"):
         list(run_units(Executor("ray"), _fails_on_two, range(2)))
-    with pytest.raises(ScenarioError, match="--address: only with --executor ray"):
+    with pytest.raises(CatbenchError, match="--address: only with --executor ray"):
         Executor("local", address="ray://x:10001").validate()
 
 
