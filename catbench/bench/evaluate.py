@@ -262,7 +262,7 @@ def evaluate_units(policy: str | None, agent: str | None, bank: Bank, split: str
     from pathlib import Path
 
     from catbench.io import file_sha256
-    from catbench.scenario.executor import run_units
+    from catbench.scenario.executor import raise_failures, run_units
 
     ids = bank.ids(split)[: max(limit, 0) if limit is not None else None]
     if not ids:
@@ -282,15 +282,13 @@ def evaluate_units(policy: str | None, agent: str | None, bank: Bank, split: str
         setup_args = (str(Path(bank.path).resolve()), policy, agent)
         for outcome in run_units(executor, _unit, units, setup=_unit_setup, setup_args=setup_args):
             if outcome.error is not None:
-                failed.append(f"scenes {outcome.unit[1][0]}..{outcome.unit[1][-1]}: {outcome.error}")
+                failed.append((f"scenes {outcome.unit[1][0]}..{outcome.unit[1][-1]}", outcome.error))
                 continue
             f.write(json.dumps(outcome.value, default=_json_default) + "\n")
             f.flush()
             if progress is not None:
                 progress(len(outcome.unit[1]))
-    if failed:
-        raise CatbenchError(f"{len(failed)} of {len(units)} units failed (the others are kept in {path}; a rerun "
-                            f"retries them): {'; '.join(failed[:3])}")  # fmt: skip
+    raise_failures(failed, len(units), "unit", str(path))
     records = sorted(_read_units(path, header).values(), key=lambda r: r["unit"])
     episodes = [e for r in records for e in r["episodes"]]
     return EvalResult(tuple(episodes), eval_summary(episodes), tuple(s for r in records for s in r["skipped"]))

@@ -24,7 +24,7 @@ import multiprocessing
 import os
 import traceback
 import uuid
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -210,6 +210,19 @@ def _run_ray(executor: Executor, token: str, fn: Callable, units: Iterable[Any],
 
 
 
+def raise_failures(failed: Sequence[tuple[str, str]], n_units: int, what: str, kept: str | None = None) -> None:
+    """Report the failed units ((where, error) pairs) of `n_units` after the others ran: one error as it is when
+    every unit failed alike (the run's set-up, not a scene), else the count, where the finished ones are `kept` and
+    the first three; nothing when none failed."""
+    if not failed:
+        return
+    if len(failed) == n_units and len({error for _, error in failed}) == 1:
+        raise CatbenchError(failed[0][1])
+    note = f" (the others are kept in {kept}; a rerun retries them)" if kept else ""
+    first = "; ".join(f"{where}: {error}" for where, error in failed[:3])
+    raise CatbenchError(f"{len(failed)} of {n_units} {what}s failed{note}: {first}")
+
+
 def run_all(executor: Executor, fn: Callable[[Any, Any], Any], units: Iterable[Any], what: str) -> list[Any]:
     """Every unit's value in the order of `units`, or a `CatbenchError` naming the failed ones (for work that is
     only whole with every unit: the shards of one bank)."""
@@ -220,9 +233,8 @@ def run_all(executor: Executor, fn: Callable[[Any, Any], Any], units: Iterable[A
         if outcome.error is None:
             values[outcome.unit[0]] = outcome.value
         else:
-            failed.append(f"{what} {outcome.unit[0]}: {outcome.error}")
-    if failed:
-        raise CatbenchError(f"{len(failed)} of {len(units)} {what}s failed: {'; '.join(failed[:3])}")
+            failed.append((f"{what} {outcome.unit[0]}", outcome.error))
+    raise_failures(failed, len(units), what)
     return [values[k] for k in range(len(units))]
 
 

@@ -28,7 +28,7 @@ from catbench.bench.metrics import FIRST_ATTACK_FRAME
 from catbench.errors import CatbenchError
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank
-from catbench.scenario.executor import Executor, run_units
+from catbench.scenario.executor import Executor, raise_failures, run_units
 
 
 @dataclass(frozen=True)
@@ -76,12 +76,7 @@ def _execute(
             done(outcome.value)
         else:
             failed.append((f"{outcome.unit[1]} {outcome.unit[2]}", outcome.error))
-    if len(failed) == len(tasks) and len({e for _, e in failed}) == 1:
-        raise CatbenchError(failed[0][1])  # every task failed alike: the run's set-up, not a scene
-    if failed:
-        first = "; ".join(f"{where}: {error}" for where, error in failed[:3])
-        raise CatbenchError(f"{len(failed)} of {len(tasks)} scene-agent tasks failed (the others are saved in {out}; "
-                            f"a rerun retries them): {first}")  # fmt: skip
+    raise_failures(failed, len(tasks), "scene-agent task", str(out))
 
 
 def _provenance(

@@ -144,7 +144,7 @@ def _convert_sharded(
 ) -> tuple[dict[str, Converted], dict[str, str], dict]:
     """`_convert_files` on `executor`, `shard_size` source files per unit, each unit writing its shard into
     `folder`; the results hold no scenarios (they are on disk), the third dict says where each file's are."""
-    from catbench.scenario.executor import run_units
+    from catbench.scenario.executor import raise_failures, run_units
 
     def units():
         batch: list = []
@@ -160,15 +160,14 @@ def _convert_sharded(
     results, failures, stored, failed = {}, {}, {}, []
     for outcome in run_units(executor, _shard_unit, units()):
         if outcome.error is not None:
-            failed.append(f"shard {outcome.unit[1]}: {outcome.error}")
+            failed.append((f"shard {outcome.unit[1]}", outcome.error))
             continue
         for file, conv, where in outcome.value:
             if isinstance(conv, str):
                 failures[file] = conv
             else:
                 results[file], stored[file] = conv, where
-    if failed:
-        raise ScenarioError(f"{len(failed)} import units failed: {'; '.join(failed[:3])}")
+    raise_failures(failed, next(counter), "import unit")
     results, failures = _only_listed(source, results, failures)
     return results, failures, stored
 
