@@ -50,11 +50,11 @@ import numpy as np
 from catbench.adversary.loop import EvalSeeds, eval_attack
 from catbench.agents import Agent
 from catbench.bench.episodes import EVAL_COLUMNS
-from catbench.bench.metrics import RATES, EpisodeRow, flags, rate_ci, route_completion, summarize
+from catbench.bench.metrics import RATES, flags, rate_ci, route_completion, summarize
 from catbench.bench.runner import Episode, attack_rounds, one_torch_thread, run_episode
 from catbench.bench.stats import Z95
 from catbench.env.drive import CATDriveEnv, DriveConfig
-from catbench.episode import from_records
+from catbench.episode import EpisodeRow, from_records
 from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
 from catbench.scenario.default import ResolvedBank

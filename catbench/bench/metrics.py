@@ -25,9 +25,9 @@ import numpy as np
 
 from catbench.bench.stats import rate, wilson_interval
 from catbench.constants import CURRENT_INDEX
-from catbench.episode import ROW_COLUMNS, EpisodeRow
+from catbench.episode import EpisodeRow
 
-__all__ = ["FIRST_ATTACK_FRAME", "RATES", "ROW_COLUMNS", "EpisodeRow", "attack_success", "attack_success_rate",
+__all__ = ["FIRST_ATTACK_FRAME", "RATES", "attack_success", "attack_success_rate",
            "crash_rate", "flags", "object_crash_rate", "out_of_road_rate", "rate_ci", "route_completion",
            "success_rate", "summarize", "vehicle_crash_rate", "vru_crash_rate"]  # fmt: skip
 

@@ -18,9 +18,10 @@ from typing import Any
 from catbench.adversary import Generator
 from catbench.adversary.loop import GenerationSeeds, generation_attack
 from catbench.agents import Agent, get_agent
-from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow, summarize
+from catbench.bench.metrics import summarize
 from catbench.bench.runner import attack_rounds, one_torch_thread, run_episode
 from catbench.env.drive import CATDriveEnv, DriveConfig, TrafficProvider
+from catbench.episode import ROW_COLUMNS, EpisodeRow
 from catbench.errors import CatbenchError
 from catbench.io import write_atomic
 from catbench.scenario.bank import Bank

@@ -18,8 +18,8 @@ import numpy as np
 from catbench.adversary import Generator, loop
 from catbench.adversary.loop import Attack, Drive, Round
 from catbench.agents import Agent
-from catbench.bench.metrics import EpisodeRow
 from catbench.env.drive import CATDriveEnv
+from catbench.episode import EpisodeRow
 from catbench.scenario.traffic import TrafficOverride
 from catbench.scenario.types import Scenario
 

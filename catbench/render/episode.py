@@ -21,8 +21,8 @@ import numpy as np
 
 from catbench.adversary.loop import SEED_LAYOUTS
 from catbench.bench.generation import METHODS, MethodSpec
-from catbench.bench.metrics import EpisodeRow
 from catbench.constants import N_FRAMES
+from catbench.episode import EpisodeRow
 from catbench.render.camera import ChaseCamera, FollowCamera, OverviewCamera, Shot, travel_azimuth
 from catbench.render.marks import Marks, agent_box, agent_speed, contact_point, ego_box
 from catbench.render.overlay import Caption, FrameText, Layout, annotate, side_by_side

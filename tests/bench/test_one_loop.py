@@ -17,10 +17,10 @@ from catbench.adversary.loop import generation_attack
 from catbench.agents import get_agent
 from catbench.bench.evaluate import evaluate
 from catbench.bench.generation import GenerationConfig, run_generation
-from catbench.bench.metrics import ROW_COLUMNS
 from catbench.bench.rollout import rollout
 from catbench.bench.runner import attack_rounds, run_episode
 from catbench.env import CATDriveEnv
+from catbench.episode import ROW_COLUMNS
 from catbench.train.pipelines import PipelineContext, get_pipeline
 from catbench.train.td3 import make_model
 

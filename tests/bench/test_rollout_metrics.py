@@ -8,16 +8,9 @@ import math
 
 import pytest
 
-from catbench.bench.metrics import (
-    ROW_COLUMNS,
-    EpisodeRow,
-    crash_rate,
-    out_of_road_rate,
-    route_completion,
-    success_rate,
-    summarize,
-)
+from catbench.bench.metrics import crash_rate, out_of_road_rate, route_completion, success_rate, summarize
 from catbench.bench.rollout import rollout, write_rows_csv
+from catbench.episode import ROW_COLUMNS, EpisodeRow
 
 
 def row(scenario_id="s", vehicle=False, vru=False, off=False, completion=1.0, success=True, crashed_with=()):

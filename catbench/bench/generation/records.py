@@ -12,8 +12,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from catbench.bench.generation.config import TRAJECTORIES, GenerationConfig
-from catbench.bench.metrics import ROW_COLUMNS, EpisodeRow, attack_success
+from catbench.bench.metrics import attack_success
 from catbench.bench.realism.episode import REALISM_COLUMNS, VERDICT_COLUMNS
+from catbench.episode import ROW_COLUMNS, EpisodeRow
 from catbench.io import write_atomic
 
 if TYPE_CHECKING:
