@@ -5,7 +5,8 @@
 runs `bench generation --methods raw,cat1 --agents replay,idm --split train` in this process (the driver) and
 writes OUT/driver.json: the wall time of the per-scene units and of the whole call, and the driver's peak RSS
 (`ru_maxrss`) after every 500 scenes' tasks of this call (also in OUT/progress.json as it runs), when all units
-were done, and at the end (summary included).
+were done, and at the end (summary included). Into a folder whose units are all done (a copy of a finished run's
+results.jsonl and run.json) it runs no unit, so its peak RSS is the summary's.
 
     python scripts/scale_run.py compare LOCAL RAY N
 
@@ -55,7 +56,7 @@ def generate(args: argparse.Namespace) -> dict:
     record = {
         "n_scenes": n_scenes, "executor": args.executor, "workers": args.workers, "tasks_this_call": done[0],
         **marks, "wall_s": time.perf_counter() - started, "rss_mb_at_end": _rss_mb(),
-        "rows": len(result.rows),
+        "rows": sum(m["n_generate_calls"] for m in result.summary["methods"].values()),
     }  # fmt: skip
     if done[0]:
         record["scenes_per_s_units"] = done[0] / len(agents) / marks["units_wall_s"]

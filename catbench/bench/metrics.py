@@ -55,7 +55,12 @@ def _mean(values: Sequence[float]) -> float:
 def rate_ci(flags: Sequence[bool]) -> dict[str, Any]:
     """{"value": the rate of `flags`, "ci95": its Wilson 95 % interval} (NaN for none)."""
     flags = [bool(f) for f in flags]
-    return {"value": rate(flags), "ci95": list(wilson_interval(sum(flags), len(flags)))}
+    return count_ci(sum(flags), len(flags))
+
+
+def count_ci(k: int, n: int) -> dict[str, Any]:
+    """`rate_ci` of k True among n flags."""
+    return {"value": k / n if n else math.nan, "ci95": list(wilson_interval(k, n))}
 
 
 def route_completion(rows: Sequence[EpisodeRow]) -> float:

@@ -73,10 +73,10 @@ def drop_unavailable(config, agents: bool, methods: bool):
 def kept_results(out: Path, config, scenario_ids: Sequence[str]) -> tuple[int, int]:
     """(results already in `out` that this run keeps, results it needs): a resumed run reruns only the rest."""
     from catbench.bench.generation.config import RESULTS
-    from catbench.bench.generation.records import load_records
+    from catbench.bench.generation.records import iter_records
 
     wanted = {(sid, m, a) for sid in scenario_ids for a in config.agents for m in config.methods}
-    done = {(r["scene_id"], r["method"], r["agent"]) for r in load_records(out / RESULTS)}
+    done = {(r["scene_id"], r["method"], r["agent"]) for _, r in iter_records(out / RESULTS)}
     return len(wanted & done), len(wanted)
 
 

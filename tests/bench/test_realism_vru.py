@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from catbench.bench.generation.summary import judge_plans
+from catbench.bench.generation.summary import judge_plan
 from catbench.bench.realism import (
     FEATURES,
     FeatureSample,
@@ -74,7 +74,7 @@ def test_each_plan_is_judged_by_the_model_of_its_type():
     records = [{"realism": {"gate": GATE, "type": t}, "rows": [{"final": True}]}
                for t in ("vehicle", "pedestrian", "cyclist")]  # fmt: skip
     records.append({"realism": {"gate": GATE}, "rows": [{"final": True}]})  # before plans carried a type: vehicle
-    records = judge_plans(records, {"vehicle": _Model(True), "pedestrian": _Model(False)})
+    records = [judge_plan(r, {"vehicle": _Model(True), "pedestrian": _Model(False)}) for r in records]
     assert [r["rows"][0]["realistic"] for r in records] == [True, False, None, True]
 
 
@@ -85,7 +85,8 @@ def _sample(speed: float, n: int) -> FeatureSample:
 
 def _rows_stored(kind: str, speed: float, n: int):
     values = [[speed] * 10 if name == "speed" else [0.0] * 10 for name in FEATURES]
-    row = {"adv_other_crash": False, "offroad": False, "wrong_way": False, "red_light": 0, "realistic": True}
+    row = {"adv_other_crash": False, "adv_other_crash_played": False, "offroad": False, "offroad_played": False,
+           "wrong_way": False, "red_light": 0, "realistic": True}  # fmt: skip
     return [row] * n, [{"values": values, "n_played": 10, "gate": GATE, "type": kind}] * n
 
 

@@ -24,9 +24,9 @@ folder (under an exclusive lock, fsync'ed); a rerun with the same bank, split, s
 units. `run.json` records what the folder holds and a rerun with different settings is refused.
 
 Modules: `config` (methods, `GenerationConfig`, file names), `worker` (one scene-agent task over
-`catbench.bench.runner`'s rounds), `records` (episode rows and their CSV schema, the results file), `summary`
-(`summary.json`), `manifest` (options and weights checked on resume), `plots` (the bird's-eye PNGs), `run`
-(`run_generation`).
+`catbench.bench.runner`'s rounds), `records` (episode rows and their CSV schema, the results file and its index),
+`summary` (`summary.json`, one record at a time: `GenerationTally`), `manifest` (options and weights checked on
+resume), `plots` (the bird's-eye PNGs), `run` (`run_generation`).
 
 Outputs (written atomically): `episodes.csv` (one row per episode), `summary.json` (`generation_summary`'s figures plus
 provenance), `table.md` (`catbench.bench.generation.table`), and with `plots` one bird's-eye PNG per scene in
@@ -46,9 +46,10 @@ _MODULES = {
                "RUN_FORMAT", "RUN_MANIFEST", "SUMMARY", "TABLE", "TRAJECTORIES", "GenerationConfig", "MethodSpec"),
     "manifest": ("check_available", "generator_options", "weight_digests"),
     "records": ("GENERATION_COLUMNS", "WALL_TIME_COLUMNS", "append_record", "attack_outcome", "episode_record",
-                "load_records", "safe_name", "save_trajectories", "sorted_rows", "write_episodes_csv"),
-    "run": ("GenerationResult", "run_generation"),
-    "summary": ("generation_summary", "json_safe", "logs_plausibility", "nan_to_none"),
+                "RecordIndex", "index_records", "iter_records", "load_records", "safe_name", "save_trajectories",
+                "write_episodes_csv"),
+    "run": ("GenerationResult", "judged_rows", "run_generation"),
+    "summary": ("GenerationTally", "generation_summary", "json_safe", "logs_figures", "nan_to_none"),
     "catbench.bench.metrics": ("FIRST_ATTACK_FRAME", "attack_success"),
     "catbench.adversary.loop": ("BUFFER_SIZE", "unit_seeds"),
 }  # fmt: skip
@@ -87,7 +88,9 @@ __all__ = [
     "WALL_TIME_COLUMNS",
     "GenerationConfig",
     "GenerationResult",
+    "GenerationTally",
     "MethodSpec",
+    "RecordIndex",
     "append_record",
     "attack_outcome",
     "attack_success",
@@ -95,14 +98,16 @@ __all__ = [
     "episode_record",
     "generation_summary",
     "generator_options",
+    "index_records",
+    "iter_records",
     "json_safe",
+    "judged_rows",
     "load_records",
-    "logs_plausibility",
+    "logs_figures",
     "nan_to_none",
     "run_generation",
     "safe_name",
     "save_trajectories",
-    "sorted_rows",
     "unit_seeds",
     "weight_digests",
     "write_episodes_csv",

@@ -5,15 +5,18 @@ from __future__ import annotations
 import fcntl
 import json
 import os
-from collections.abc import Mapping, Sequence
+from array import array
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 
 from catbench.bench.generation.config import TRAJECTORIES, GenerationConfig
 from catbench.bench.metrics import attack_success
 from catbench.bench.realism.episode import REALISM_COLUMNS, VERDICT_COLUMNS
+from catbench.bench.realism.features import VEHICLE
 from catbench.episode import ROW_COLUMNS, EpisodeRow
 from catbench.io import write_atomic
 
@@ -110,25 +113,51 @@ def append_record(path: Path, record: Mapping[str, Any]) -> None:
         os.close(fd)
 
 
-def load_records(path: Path, repair: bool = False) -> list[dict[str, Any]]:
-    """The complete records of a results file; a torn last line (an interrupted write) is dropped (and, with
-    `repair`, cut from the file so that later appends start on a fresh line)."""
+def _complete_lines(path: Path) -> Iterator[tuple[int, bytes, dict[str, Any]]]:
+    """(byte offset, line, record) of each complete line, up to the first torn one (an interrupted write)."""
     if not path.exists():
-        return []
-    raw = path.read_bytes()
-    records, good = [], 0
-    for line in raw.splitlines(keepends=True):
-        try:
-            if not line.endswith(b"\n"):
-                raise ValueError("torn line")
-            records.append(json.loads(line))
-            good += len(line)
-        except ValueError:
-            break
-    if repair and good < len(raw):
+        return
+    with open(path, "rb") as fh:
+        offset = 0
+        for line in fh:
+            try:
+                if not line.endswith(b"\n"):
+                    raise ValueError("torn line")
+                record = json.loads(line)
+            except ValueError:
+                return
+            yield offset, line, record
+            offset += len(line)
+
+
+def iter_records(path: Path) -> Iterator[tuple[int, dict[str, Any]]]:
+    """(byte offset, record) of each complete record of a results file, one line at a time (the file is never
+    read whole); a torn line and what follows it are left out."""
+    for offset, _, record in _complete_lines(path):
+        yield offset, record
+
+
+def read_record(fh: BinaryIO, offset: int) -> dict[str, Any]:
+    """The record at `offset` (an `iter_records` offset) of an open results file."""
+    fh.seek(offset)
+    return json.loads(fh.readline())
+
+
+def repair_records(path: Path) -> None:
+    """Cut a torn tail from a results file, so that later appends start on a fresh line."""
+    good = 0
+    for offset, line, _ in _complete_lines(path):
+        good = offset + len(line)
+    if path.exists() and path.stat().st_size > good:
         with open(path, "r+b") as fh:
             fh.truncate(good)
-    return records
+
+
+def load_records(path: Path, repair: bool = False) -> list[dict[str, Any]]:
+    """The complete records of a results file (`iter_records`; with `repair`, `repair_records` first)."""
+    if repair:
+        repair_records(path)
+    return [record for _, record in iter_records(path)]
 
 
 def save_trajectories(out: Path, scenario_id: str, agent: str, method: str, ego: np.ndarray, plan) -> None:
@@ -144,23 +173,58 @@ def safe_name(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_.@" else "_" for c in name)
 
 
-def sorted_rows(records: Sequence[Mapping[str, Any]], config: GenerationConfig) -> list[dict[str, Any]]:
-    """Every episode row in a fixed order: scene, agent, method (config order), round."""
+@dataclass(frozen=True)
+class RecordIndex:
+    """A run's records in a results file, by byte offset, in `episodes.csv` order (scene, agent, method in config
+    order): what the summary reads back one record at a time, so that no pass holds the records.
+
+    Attributes:
+      path: the results file.
+      offsets: [R] int64 byte offsets of the records.
+      kinds: the reference types of the records' stored plans (`catbench.bench.realism.reference_type`).
+    """
+
+    path: Path
+    offsets: np.ndarray
+    kinds: frozenset[str]
+
+    def __len__(self) -> int:
+        return len(self.offsets)
+
+    def records(self) -> Iterator[dict[str, Any]]:
+        with open(self.path, "rb") as fh:
+            for offset in self.offsets:
+                yield read_record(fh, int(offset))
+
+
+def index_records(path: Path, config: GenerationConfig, ids: Sequence[str]) -> RecordIndex:
+    """The `RecordIndex` of the results file's records of the scenes `ids` and the config's agents and methods."""
     a_rank = {a: i for i, a in enumerate(config.agents)}
     m_rank = {m: i for i, m in enumerate(config.methods)}
-    rows = [dict(row) for r in records if r["agent"] in a_rank and r["method"] in m_rank for row in r["rows"]]
-    return sorted(rows, key=lambda w: (w["scene_index"], a_rank[w["agent"]], m_rank[w["method"]], w["round"]))
+    wanted, keys, kinds = set(ids), array("q"), set()
+    for offset, r in iter_records(path):
+        if r["scene_id"] in wanted and r["agent"] in a_rank and r["method"] in m_rank:
+            keys.extend((r["scene_index"], a_rank[r["agent"]], m_rank[r["method"]], offset))
+            kinds.add((r.get("realism") or {}).get("type", VEHICLE))
+    table = np.frombuffer(keys, np.int64).reshape(-1, 4)
+    order = np.lexsort(table.T[::-1])
+    return RecordIndex(path, table[order, 3].copy(), frozenset(kinds))
 
 
-def write_episodes_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
+def record_rows(record: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """A record's episode rows by round."""
+    return sorted(record["rows"], key=lambda row: row["round"])
+
+
+def write_episodes_csv(rows: Iterable[Mapping[str, Any]], path: Path) -> Path:
+    """`episodes.csv` (`GENERATION_COLUMNS`) of rows, written as they come and renamed into place when whole."""
     import csv
-    import io
 
-    columns = list(GENERATION_COLUMNS)
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    write_atomic(path, text.getvalue().encode())
+    from catbench.io import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(GENERATION_COLUMNS), lineterminator="\n")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
     return path

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,8 +21,15 @@ from catbench.bench.generation.config import (
     GenerationConfig,
 )
 from catbench.bench.generation.manifest import check_available, check_manifest, make_manifest
-from catbench.bench.generation.records import load_records, sorted_rows, write_episodes_csv
-from catbench.bench.generation.summary import generation_summary, judge_plans, logs_plausibility
+from catbench.bench.generation.records import (
+    RecordIndex,
+    index_records,
+    iter_records,
+    record_rows,
+    repair_records,
+    write_episodes_csv,
+)
+from catbench.bench.generation.summary import GenerationTally, judge_plan, logs_figures
 from catbench.bench.generation.worker import Worker
 from catbench.bench.metrics import FIRST_ATTACK_FRAME
 from catbench.errors import CatbenchError
@@ -33,12 +40,30 @@ from catbench.scenario.executor import Executor, raise_failures, run_units
 
 @dataclass(frozen=True)
 class GenerationResult:
-    """What `run_generation` wrote: the summary, the episode rows and the output paths."""
+    """What `run_generation` wrote: the summary, the table and the output folder; `rows` reads the judged episode
+    rows back from the results file (the run does not hold them)."""
 
     summary: dict[str, Any]
-    rows: list[dict[str, Any]]
     table: str
     out: Path
+    index: RecordIndex
+    models: Mapping[str, Any]
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        """Every judged episode row, in `episodes.csv` order."""
+        return list(judged_rows(self.index, self.models))
+
+
+def judged_rows(index: RecordIndex, models: Mapping[str, Any],
+                on_record: Callable[[dict[str, Any]], None] | None = None) -> Iterator[dict[str, Any]]:  # fmt: skip
+    """The judged rows of the indexed records (`judge_plan`), one record read at a time; `on_record` sees each
+    judged record."""
+    for record in index.records():
+        judged = judge_plan(record, models)
+        if on_record is not None:
+            on_record(judged)
+        yield from record_rows(judged)
 
 
 def _run_task(worker: Worker, task: tuple[int, str, str, tuple[str, ...]]) -> tuple[int, str, str, list[str]]:
@@ -52,7 +77,8 @@ Task = tuple[int, str, str, tuple[str, ...]]
 
 def _pending(out: Path, ids: Sequence[str], config: GenerationConfig) -> list[Task]:
     """The (scene, agent) tasks with methods not yet in the results file (a resumed run skips the rest)."""
-    done = {(r["scene_id"], r["method"], r["agent"]) for r in load_records(out / RESULTS, repair=True)}
+    repair_records(out / RESULTS)
+    done = {(r["scene_id"], r["method"], r["agent"]) for _, r in iter_records(out / RESULTS)}
     tasks = []
     for index, sid in enumerate(ids):
         for agent in config.agents:
@@ -131,14 +157,14 @@ def with_realism(config: GenerationConfig, model) -> GenerationConfig:
     return dataclasses.replace(config, generator_options={**config.generator_options, **extra}) if extra else config
 
 
-def plan_models(bank: Bank, records: Sequence[Mapping[str, Any]], model) -> dict[str, Any]:
-    """The realism model of every reference type the records' plans have (`catbench.bench.realism.reference_type`):
-    the vehicles' `model`, and a pedestrian's or cyclist's of the train split's tracks of that type (left out when
-    they are too few: those plans get no verdict)."""
+def plan_models(bank: Bank, kinds: frozenset[str], model) -> dict[str, Any]:
+    """The realism model of every reference type `kinds` of the records' plans: the vehicles' `model`, and a
+    pedestrian's or cyclist's of the train split's tracks of that type (left out when they are too few: those
+    plans get no verdict)."""
     from catbench.bench.realism import VEHICLE, reference_model
 
     models = {VEHICLE: model} if model is not None else {}
-    for kind in sorted({r["realism"].get("type", VEHICLE) for r in records if r.get("realism")} - {VEHICLE}):
+    for kind in sorted(kinds - {VEHICLE}):
         try:
             models[kind] = reference_model(bank, kind=kind)
         except ValueError:
@@ -146,33 +172,28 @@ def plan_models(bank: Bank, records: Sequence[Mapping[str, Any]], model) -> dict
     return models
 
 
-def _summary(bank: Bank, config: GenerationConfig, ids: Sequence[str], records: Sequence[Mapping[str, Any]],
-             models: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, float]]:  # fmt: skip
-    """The summary, and the realism pass's seconds: in the workers (this run's records), for the references, and
-    for the split's figures. The logs' figures are the opponents' (`logs.realism`) and, for each VRU type the plans
-    have, the split's logged tracks of that type (`logs.vru.<type>`)."""
-    from catbench.bench.realism import VEHICLE, logs_realism, realism_figures, reference_sample, sample_of
-    from catbench.bench.realism.score import ceiling
+def _summary(bank: Bank, config: GenerationConfig, ids: Sequence[str], index: RecordIndex,
+             models: Mapping[str, Any], episodes: Path) -> tuple[dict[str, Any], dict[str, float]]:  # fmt: skip
+    """The summary, written beside `episodes` (`episodes.csv`) in one pass over the records, and the realism pass's
+    seconds: in the workers (this run's records), for the references and the logs, and for the split's figures.
+    The logs' figures are the opponents' (`logs.realism`) and, for each VRU type the plans have, the split's logged
+    tracks of that type (`logs.vru.<type>`)."""
+    from catbench.bench.realism import VEHICLE, reference_sample
 
     started = time.perf_counter()
-    kinds = sorted({r["realism"].get("type", VEHICLE) for r in records if r.get("realism")} - {VEHICLE})
-    references = {kind: reference_sample(bank, kind=kind) for kind in (VEHICLE, *kinds)}
-    reference = references[VEHICLE]
-    logs = {**logs_plausibility(bank, ids), "realism": realism_figures(sample_of(bank.load(s) for s in ids), reference)}
-    logs["realism_ceiling"] = ceiling(reference)
-    if VEHICLE in models:
-        logs.update(logs_realism((bank.load(s) for s in ids), models[VEHICLE]))
-    for kind in kinds:
-        scenes = [bank.load(s) for s in ids]
-        vru = {"realism": realism_figures(sample_of(scenes, kind), references[kind])}
-        if kind in models:
-            vru.update(logs_realism(scenes, models[kind], kind))
-        logs.setdefault("vru", {})[kind] = vru
+    references = {kind: reference_sample(bank, kind=kind) for kind in (VEHICLE, *sorted(index.kinds - {VEHICLE}))}
+    logs = logs_figures(bank, ids, references, models)
     reference_s = time.perf_counter() - started
-    summary = {"bank_sha256": bank.sha256, **generation_summary(records, config, len(ids), logs, references)}
+    tally, worker_s = GenerationTally(config, references), [0.0]
+
+    def on_record(record: dict[str, Any]) -> None:
+        tally.add(record)
+        worker_s[0] += float(record.get("realism_s", 0.0))
+
+    write_episodes_csv(judged_rows(index, models, on_record), episodes)
+    summary = {"bank_sha256": bank.sha256, **tally.summary(len(ids), logs)}
     figures_s = time.perf_counter() - started - reference_s
-    episodes_s = float(sum(r.get("realism_s", 0.0) for r in records))
-    return summary, {"episodes": episodes_s, "reference_and_logs": reference_s, "figures": figures_s}
+    return summary, {"episodes": worker_s[0], "reference_and_logs": reference_s, "figures": figures_s}
 
 
 def run_generation(
@@ -225,22 +246,19 @@ def run_generation(
         bar.close()
     elapsed = time.perf_counter() - started
 
-    id_set = set(ids)
-    records = [r for r in load_records(out / RESULTS) if r["scene_id"] in id_set]
-    models = plan_models(bank, records, model)
-    records = judge_plans(records, models)
-    rows = sorted_rows(records, config)
-    summary, realism_s = _summary(bank, config, ids, records, models)
+    index = index_records(out / RESULTS, config, ids)
+    models = plan_models(bank, index.kinds, model)
+    summary, realism_s = _summary(bank, config, ids, index, models, out / EPISODES)
     summary["provenance"] = _provenance(bank, config, options, manifest, bank_kind, bank_origin, elapsed, len(tasks),
                                         executor)
     summary["provenance"]["realism_s"] = realism_s
     table = render_table(summary)
-    write_episodes_csv(rows, out / EPISODES)
     write_atomic(out / SUMMARY, (json.dumps(summary, indent=1, allow_nan=False) + "\n").encode())
     write_atomic(out / TABLE, table.encode())
     if config.plots:
         from catbench.bench.generation.plots import REALISM_PLOT, plot_realism, plot_scenes
 
+        rows = list(judged_rows(index, models))
         plot_scenes(bank, ids, config.methods, config.agents, rows, out / TRAJECTORIES, out / PLOTS)
         plot_realism(summary, out / PLOTS / REALISM_PLOT)
-    return GenerationResult(summary, rows, table, out)
+    return GenerationResult(summary, table, out, index, models)

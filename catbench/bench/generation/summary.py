@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -33,107 +34,174 @@ def nan_to_none(value: Any) -> Any:
     return value
 
 
-def logs_plausibility(bank: Bank, scenario_ids: Iterable[str]) -> dict[str, Any]:
-    """{"feasible_rate", "offroad_rate", "n"} of the logged opponent futures of the scenes (the Logs row)."""
+def logs_figures(bank: Bank, scenario_ids: Iterable[str], references: Mapping[str, Any],
+                 models: Mapping[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """The Logs row, from one pass over the scenes (each loaded once, none held): the logged opponent futures'
+    {"feasible_rate", "offroad_rate", "n"}, their realism against the vehicle reference (`LogsTally.figures`) and
+    its ceiling, and for each VRU type of `references` the split's logged tracks of that type (`vru.<type>`)."""
     from catbench.adversary.plausibility import logged_plausibility, rates
+    from catbench.bench.realism import VEHICLE, LogsTally
+    from catbench.bench.realism.score import ceiling
 
-    records = [p for p in (logged_plausibility(bank.load(s)) for s in scenario_ids) if p is not None]
-    return rates(records)
+    tallies = {kind: LogsTally(kind, models.get(kind)) for kind in references}
+    plausibility = []
+    for sid in scenario_ids:
+        scenario = bank.load(sid)
+        measured = logged_plausibility(scenario)
+        if measured is not None:
+            plausibility.append(measured)
+        for tally in tallies.values():
+            tally.add(scenario)
+    vehicle = tallies.pop(VEHICLE).figures(references[VEHICLE])
+    logs = {**rates(plausibility), "realism": vehicle.pop("realism"),
+            "realism_ceiling": ceiling(references[VEHICLE]), **vehicle}  # fmt: skip
+    if tallies:
+        logs["vru"] = {kind: tally.figures(references[kind]) for kind, tally in sorted(tallies.items())}
+    return logs
 
 
-def judge_plans(records: Sequence[Mapping[str, Any]], models: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """The records with `catbench.bench.realism.VERDICT_COLUMNS` on every row, from its unit's stored plan features
+def judge_plan(record: Mapping[str, Any], models: Mapping[str, Any]) -> dict[str, Any]:
+    """The record with `catbench.bench.realism.VERDICT_COLUMNS` on every row, from its unit's stored plan features
     and the realism model of the plan's reference type (`models`; None without that model or stored features, and
     on earlier rounds' rows)."""
-    out = []
-    for record in records:
-        stored = record.get("realism")
-        model = models.get(stored.get("type", "vehicle")) if stored else None
-        verdict = model.judge_stored(stored) if model is not None and "gate" in stored else None
-        judged = {"realistic": None, "realism_percentile": None} if verdict is None else {
-            "realistic": bool(verdict.realistic), "realism_percentile": round(verdict.percentile, 4)}  # fmt: skip
-        none = dict.fromkeys(judged)
-        out.append({**record, "rows": [{**row, **(judged if row["final"] else none)} for row in record["rows"]]})
-    return out
+    stored = record.get("realism")
+    model = models.get(stored.get("type", "vehicle")) if stored else None
+    verdict = model.judge_stored(stored) if model is not None and "gate" in stored else None
+    judged = {"realistic": None, "realism_percentile": None} if verdict is None else {
+        "realistic": bool(verdict.realistic), "realism_percentile": round(verdict.percentile, 4)}  # fmt: skip
+    none = dict.fromkeys(judged)
+    return {**record, "rows": [{**row, **(judged if row["final"] else none)} for row in record["rows"]]}
 
 
-def method_realism(mine: Sequence[Mapping[str, Any]], agents: Sequence[str], references) -> dict[str, Any]:
-    """A method's realism over its judged plans (whole horizon, and the played frames), each against the reference
-    sample of its type (`references`), pooled over the agents and per agent, with each agent's fault shares
-    (`catbench.bench.realism`)."""
-    from catbench.bench.realism import fault_shares, realistic_share, typed_figures
+class _AgentTally:
+    """One (method, agent)'s final episodes: the counts of its rates and its route completions."""
 
-    def judged(units):
-        pairs = [(row, r.get("realism")) for r in units for row in r["rows"] if row["final"]]
-        return [p[0] for p in pairs], [p[1] for p in pairs]
+    def __init__(self) -> None:
+        self.n = self.attack = self.adversary_crash = self.crash_object = 0
+        self.route = array("d")
 
-    rows, stored = judged(mine)
-    out = {"realistic_share": realistic_share(rows), "horizon": typed_figures(rows, stored, references),
-           "played": typed_figures(rows, stored, references, played=True), "agents": {}}  # fmt: skip
-    for agent in agents:
-        a_rows, a_stored = judged([r for r in mine if r["agent"] == agent])
-        score = typed_figures(a_rows, a_stored, references)["score"]
-        out["agents"][agent] = {"score": score, "realistic_share": realistic_share(a_rows)["share"],
-                                **fault_shares(a_rows)}  # fmt: skip
-    return out
+    def add(self, row: Mapping[str, Any]) -> None:
+        from catbench.bench.metrics import attack_success
+        from catbench.episode import EpisodeRow
+
+        episode = EpisodeRow.from_record(row)
+        self.n += 1
+        self.attack += attack_success(episode)
+        self.adversary_crash += bool(row["adversary_crash"])
+        self.crash_object += bool(episode.crash_object)
+        self.route.append(float(episode.route_completion))
+
+    def figures(self) -> dict[str, Any]:
+        from catbench.bench.metrics import count_ci
+
+        attack = count_ci(self.attack, self.n)
+        return {"attack_success_rate": attack["value"], "attack_success_ci95": attack["ci95"],
+                "adversary_crash_rate": _ratio(self.adversary_crash, self.n),
+                "crash_object_rate": _ratio(self.crash_object, self.n), "n": self.n,
+                "route_completion": float(np.mean(self.route)) if self.n else math.nan}  # fmt: skip
+
+
+def _ratio(k: int, n: int) -> float:
+    return k / n if n else math.nan
+
+
+class _MethodTally:
+    """One method's records, one at a time: its generate calls' times, its final plans' rates, per agent the
+    `_AgentTally` and, with the realism references, its plans' realism (`PlansTally`) and fault shares."""
+
+    FINAL = ("feasible", "offroad", "offroad_played", "fallback")
+
+    def __init__(self, agents: Sequence[str], realism: bool) -> None:
+        from catbench.bench.realism import FaultTally, PlansTally
+
+        self.times = {"gen_time_s": array("d"), "gen_cpu_s": array("d")}
+        self.per_unit, self.removed = array("d"), array("d")
+        self.final = dict.fromkeys(self.FINAL, 0)
+        self.skipped: set[str] = set()
+        self.agents = {a: _AgentTally() for a in agents}
+        self.realism = {a: (PlansTally(binned=True), FaultTally()) for a in agents} if realism else None
+        self.pooled = PlansTally() if realism else None
+
+    def add(self, record: Mapping[str, Any]) -> None:
+        if record["error"]:
+            self.skipped.add(f"{record['scene_id']}/{record['agent']}: {record['error']}")
+        if record["rows"]:
+            self.per_unit.append(sum(row["gen_time_s"] for row in record["rows"]))
+        for row in record["rows"]:
+            for key, values in self.times.items():
+                values.append(row[key])
+            if not row["final"]:
+                continue
+            self.removed.append(row["n_removed"])
+            for key in self.FINAL:
+                self.final[key] += bool(row[key])
+            self.agents[row["agent"]].add(row)
+            if self.realism is not None:
+                plans, faults = self.realism[row["agent"]]
+                plans.add(row, record.get("realism"))
+                self.pooled.add(row, record.get("realism"))
+                faults.add(row)
+
+    def figures(self, references: Mapping[str, Any] | None) -> dict[str, Any]:
+        from catbench.bench.stats import describe
+
+        n_final = len(self.removed)
+        out = {
+            "gen_time_s": describe(self.times["gen_time_s"]), "gen_time_per_scene_s": describe(self.per_unit),
+            "gen_cpu_s": describe(self.times["gen_cpu_s"]), "n_generate_calls": len(self.times["gen_time_s"]),
+            **{f"{key}_rate": _ratio(self.final[key], n_final) for key in self.FINAL},
+            "vehicles_removed_mean": float(np.mean(self.removed)) if n_final else math.nan,
+            "skipped": sorted(self.skipped), "agents": {a: t.figures() for a, t in self.agents.items()},
+        }  # fmt: skip
+        if references is not None and self.pooled is not None:
+            out["realism"] = self._realism(references)
+            out["realistic_share"] = out["realism"]["realistic_share"]
+        return out
+
+    def _realism(self, references: Mapping[str, Any]) -> dict[str, Any]:
+        """The plans' realism (whole horizon, and the played frames), each against the reference sample of its
+        type, pooled over the agents and per agent, with each agent's fault shares (`catbench.bench.realism`)."""
+        out = {"realistic_share": self.pooled.share(), "horizon": self.pooled.figures(references),
+               "played": self.pooled.figures(references, played=True), "agents": {}}  # fmt: skip
+        for agent, (plans, faults) in self.realism.items():
+            out["agents"][agent] = {"score": plans.score(references),
+                                    "realistic_share": plans.share()["share"], **faults.shares()}  # fmt: skip
+        return out
+
+
+class GenerationTally:
+    """The `summary.json` figures of a run's judged records (`judge_plans`), added one at a time, so that a run of
+    any size is summarised in the memory of its counts: per record a few numbers (the generate times, whose median
+    needs them) and the realism tallies' feature grid, never the records."""
+
+    def __init__(self, config: GenerationConfig, references: Mapping[str, Any] | None = None) -> None:
+        self.config, self.references = config, references
+        self.methods = {m: _MethodTally(config.agents, references is not None) for m in config.methods}
+
+    def add(self, record: Mapping[str, Any]) -> None:
+        """One judged record; records of other methods or agents are left out."""
+        if record["method"] in self.methods and record["agent"] in self.config.agents:
+            self.methods[record["method"]].add(record)
+
+    def summary(self, n_scenes: int, logs: Mapping[str, Any]) -> dict[str, Any]:
+        """The `summary.json` contract: per method its plans' figures and per agent its attack success
+        (`catbench.bench.metrics`); with the reference samples per type (`catbench.bench.realism.reference_sample`)
+        also each method's `realism`."""
+        methods = {m: {"label": self.config.spec(m).label, **t.figures(self.references)}
+                   for m, t in self.methods.items()}  # fmt: skip
+        return nan_to_none({"split": self.config.split, "n_scenes": int(n_scenes), "seed": int(self.config.seed),
+                            "logs": dict(logs), "methods": methods})  # fmt: skip
 
 
 def generation_summary(
-    records: Sequence[Mapping[str, Any]],
+    records: Iterable[Mapping[str, Any]],
     config: GenerationConfig,
     n_scenes: int,
     logs: Mapping[str, Any],
     references: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The `summary.json` contract: per method its plans' figures and per agent its attack success
-    (`catbench.bench.metrics`); with the
-    reference samples per type (`catbench.bench.realism.reference_sample`) also each method's `realism`."""
-    from catbench.bench.metrics import attack_success, object_crash_rate, rate_ci, route_completion
-    from catbench.bench.stats import describe, rate
-    from catbench.episode import from_records
-
-    methods: dict[str, Any] = {}
-    for method in config.methods:
-        mine = [r for r in records if r["method"] == method and r["agent"] in config.agents]
-        rows = [row for r in mine for row in r["rows"]]
-        final = [row for row in rows if row["final"]]
-        per_unit = [sum(row["gen_time_s"] for row in r["rows"]) for r in mine if r["rows"]]
-        agents = {}
-        for agent in config.agents:
-            fa = [row for row in final if row["agent"] == agent]
-            episodes = from_records(fa)
-            attack = rate_ci([attack_success(e) for e in episodes])
-            agents[agent] = {
-                "attack_success_rate": attack["value"],
-                "attack_success_ci95": attack["ci95"],
-                "adversary_crash_rate": rate([row["adversary_crash"] for row in fa]),
-                "crash_object_rate": object_crash_rate(episodes),
-                "n": len(fa),
-                "route_completion": route_completion(episodes),
-            }
-        methods[method] = {
-            "label": config.spec(method).label,
-            "gen_time_s": describe([row["gen_time_s"] for row in rows]),
-            "gen_time_per_scene_s": describe(per_unit),
-            "gen_cpu_s": describe([row["gen_cpu_s"] for row in rows]),
-            "n_generate_calls": len(rows),
-            "feasible_rate": rate([row["feasible"] for row in final]),
-            "offroad_rate": rate([row["offroad"] for row in final]),
-            "offroad_played_rate": rate([row["offroad_played"] for row in final]),
-            "vehicles_removed_mean": float(np.mean([row["n_removed"] for row in final])) if final else math.nan,
-            "fallback_rate": rate([row["fallback"] for row in final]),
-            "skipped": sorted({f"{r['scene_id']}/{r['agent']}: {r['error']}" for r in mine if r["error"]}),
-            "agents": agents,
-        }
-        if references is not None:
-            methods[method]["realism"] = method_realism(mine, config.agents, references)
-            methods[method]["realistic_share"] = methods[method]["realism"]["realistic_share"]
-    return nan_to_none(
-        {
-            "split": config.split,
-            "n_scenes": int(n_scenes),
-            "seed": int(config.seed),
-            "logs": dict(logs),
-            "methods": methods,
-        }
-    )
+    """`GenerationTally.summary` of judged records."""
+    tally = GenerationTally(config, references)
+    for record in records:
+        tally.add(record)
+    return tally.summary(n_scenes, logs)

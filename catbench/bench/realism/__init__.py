@@ -8,7 +8,8 @@ signed road-edge distance, lane misalignment, nearest-object distance, time-to-c
 traffic other than the ego, off-road, wrong-way, red-light running) against the train split's logged opponents, or
 for a pedestrian's or cyclist's plan the logged tracks of its type (`reference`, cached per bank): Wasserstein-1
 distances and a WOSAC-style likelihood score (`score`). How fair: the geometry of the first contact and a braking
-test (`fault`). `episode` computes one episode's share, `summary` a generator's figures over a split.
+test (`fault`). `episode` computes one episode's share, `summary` a generator's figures over a split, one episode
+at a time (its tallies hold counts, not episodes).
 
 Modules sit in the bench stage: they read plans, the ego's driven trajectory and the scenario, never the env.
 """
@@ -26,8 +27,11 @@ from catbench.bench.realism.reference import (
     reference_type,
     sample_of,
 )
-from catbench.bench.realism.score import HISTOGRAMS, WEIGHTS, FeatureSample, realism_score, wasserstein
+from catbench.bench.realism.score import HISTOGRAMS, WEIGHTS, FeatureSample, SampleTally, realism_score, wasserstein
 from catbench.bench.realism.summary import (
+    FaultTally,
+    LogsTally,
+    PlansTally,
     fault_shares,
     logs_realism,
     plans_sample,
@@ -45,8 +49,12 @@ __all__ = [
     "REALISM_COLUMNS",
     "VERDICT_COLUMNS",
     "WEIGHTS",
+    "FaultTally",
     "FeatureSample",
+    "LogsTally",
+    "PlansTally",
     "RealismModel",
+    "SampleTally",
     "TrackFeatures",
     "Verdict",
     "avoidable_by_braking",

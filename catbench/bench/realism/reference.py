@@ -35,7 +35,7 @@ from catbench.scenario.default import cache_dir
 from catbench.scenario.types import Scenario
 
 REFERENCE_SPLIT = "train"
-FORMAT = 3
+FORMAT = 4
 """Bump when a feature's definition changes, so stale caches are not read."""
 REFERENCE_TYPES = (VEHICLE, *VRU_TYPE_NAMES.values())
 
@@ -82,13 +82,15 @@ def measured_tracks(scenarios: Iterable[Scenario], kind: str = VEHICLE) -> Itera
                 yield scenario, agent, *measured
 
 
+def track_flags(feats: TrackFeatures, offroad: bool) -> dict[str, bool | None]:
+    """A logged track's flags (`catbench.bench.realism.score.FLAGS`; red_light None without signal states)."""
+    return {"collision_other": feats.collision_other, "offroad": offroad, "wrong_way": feats.wrong_way,
+            "red_light": feats.red_light}  # fmt: skip
+
+
 def _pooled(tracks: Iterable[tuple[TrackFeatures, bool]]) -> FeatureSample:
-    values, flags = [], []
-    for feats, offroad in tracks:
-        values.append(feats.values)
-        flags.append({"collision_other": feats.collision_other, "offroad": offroad, "wrong_way": feats.wrong_way,
-                      "red_light": feats.red_light})  # fmt: skip
-    return FeatureSample.pool(values, flags)
+    tracks = list(tracks)
+    return FeatureSample.pool([feats.values for feats, _ in tracks], [track_flags(f, o) for f, o in tracks])
 
 
 def sample_of(scenarios, kind: str = VEHICLE) -> FeatureSample:
@@ -120,8 +122,9 @@ def _measure(bank: Bank, split: str, kind: str) -> RealismModel | None:
     scenes = (bank.load(s) for s in bank.ids(split))
     tracks = [(feats, offroad) for _, _, feats, offroad in measured_tracks(scenes, kind)]
     sample = _pooled(tracks)
-    values = {f"v_{n}": v for n, v in sample.values.items()}
-    _write(_cache("reference", bank, split, kind), {**values, **{f"f_{n}": v for n, v in sample.flags.items()}})
+    arrays = {**{f"v_{n}": v for n, v in sample.values.items()}, **{f"c_{n}": sample.weights(n) for n in FEATURES},
+              **{f"f_{n}": v for n, v in sample.flags.items()}}  # fmt: skip
+    _write(_cache("reference", bank, split, kind), arrays)
     if len(tracks) < FOLDS:
         return None
     model = fit_model([(feats.values, feats.gate) for feats, _ in tracks])
@@ -153,4 +156,5 @@ def reference_sample(bank: Bank, split: str = REFERENCE_SPLIT, kind: str = VEHIC
     if not path.exists():
         _measure(bank, split, kind)
     with np.load(path) as data:
-        return FeatureSample({n: data[f"v_{n}"] for n in FEATURES}, {n: data[f"f_{n}"] for n in FLAGS}).validate()
+        return FeatureSample({n: data[f"v_{n}"] for n in FEATURES}, {n: data[f"f_{n}"] for n in FLAGS},
+                             {n: data[f"c_{n}"] for n in FEATURES}).validate()  # fmt: skip
