@@ -35,14 +35,19 @@ episode per scene, `vru_critical`, against CAT-VRU (N = 1: `cat_vru1`, a pedestr
 safety-critical one, so the two attacks pair by scene. Scenes where no VRU can reach the rollout are listed in
 `skipped` with the setting's name.
 
-`bench training` calls `evaluate` on every checkpoint.
+`bench training` calls `evaluate` on every checkpoint. The summary takes one pass over the episodes and holds
+counts (`SettingTally`); a distributed evaluation (`evaluate_units`) reads its episodes back from its units file one
+unit at a time (`UnitEpisodes`), so its driver's memory does not grow with the scenes.
 """
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from array import array
+from collections.abc import Callable, Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,11 +55,11 @@ import numpy as np
 from catbench.adversary.loop import EvalSeeds, eval_attack
 from catbench.agents import Agent
 from catbench.bench.episodes import EVAL_COLUMNS
-from catbench.bench.metrics import RATES, flags, rate_ci, route_completion, summarize
+from catbench.bench.metrics import RATES, count_ci, flags
 from catbench.bench.runner import Episode, attack_rounds, one_torch_thread, run_episode
 from catbench.bench.stats import Z95
 from catbench.env.drive import CATDriveEnv, DriveConfig
-from catbench.episode import EpisodeRow, from_records
+from catbench.episode import EpisodeRow
 from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
 from catbench.scenario.default import ResolvedBank
@@ -70,12 +75,33 @@ VRU_GENERATOR = ("cat_vru", {"n_ego": 1})
 
 @dataclass(frozen=True)
 class EvalResult:
-    """Episode records (log replay then safety-critical per scene, in split order), the summary per setting, and
-    the scenes whose safety-critical episode could not be generated (with the reason)."""
+    """Episode records (log replay then safety-critical per scene, in split order: a tuple, or from
+    `evaluate_units` the `UnitEpisodes` read back from its units file), the summary per setting, and the scenes
+    whose safety-critical episode could not be generated (with the reason)."""
 
-    episodes: tuple[dict[str, Any], ...]
+    episodes: Collection[dict[str, Any]]
     summary: dict[str, Any]
     skipped: tuple[str, ...]
+
+
+class UnitEpisodes:
+    """The episodes of a units file's finished units, in unit order, read one unit at a time: the driver of a
+    distributed evaluation never holds them all."""
+
+    def __init__(self, path: Path, offsets: Sequence[int], n: int) -> None:
+        self.path, self.offsets, self.n = Path(path), tuple(offsets), n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __contains__(self, episode: object) -> bool:
+        return any(e == episode for e in self)
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        with open(self.path, "rb") as fh:
+            for offset in self.offsets:
+                fh.seek(offset)
+                yield from json.loads(fh.readline())["episodes"]
 
 
 MIN_LOGGED_TRAVEL_M = 5.0
@@ -231,24 +257,34 @@ def _json_default(value: Any) -> Any:
     return value.item()  # numpy scalars
 
 
-def _read_units(path, header: Mapping[str, Any]) -> dict[int, dict[str, Any]]:
-    """The finished units in `path` (none when it does not exist); one of another evaluation is refused."""
-    import json
+@dataclass(frozen=True)
+class _Unit:
+    offset: int
+    n_episodes: int
+    skipped: tuple[str, ...]
 
+
+def _read_units(path: Path, header: Mapping[str, Any]) -> dict[int, _Unit]:
+    """The finished units in `path` (none when it does not exist), by byte offset, read one line at a time; one
+    of another evaluation is refused."""
     if not path.is_file():
         return {}
-    lines = path.read_text().splitlines()
-    old = json.loads(lines[0]).get("header", {}) if lines else {}
-    diff = sorted(k for k in header if old.get(k) != header[k])
-    if diff:
-        raise CatbenchError(f"{path}: from an evaluation with other settings ({', '.join(diff)}); use a fresh --out")
-    units = {}
-    for line in lines[1:]:
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a line cut short by an interruption: that unit runs again
-        units[int(record["unit"])] = record
+    units: dict[int, _Unit] = {}
+    with open(path, "rb") as fh:
+        first = fh.readline()
+        old = json.loads(first).get("header", {}) if first.strip() else {}
+        diff = sorted(k for k in header if old.get(k) != header[k])
+        if diff:
+            raise CatbenchError(f"{path}: from an evaluation with other settings ({', '.join(diff)}); use a fresh "
+                                "--out")  # fmt: skip
+        offset = len(first)
+        for line in fh:
+            try:
+                record = json.loads(line)
+                units[int(record["unit"])] = _Unit(offset, len(record["episodes"]), tuple(record["skipped"]))
+            except (json.JSONDecodeError, KeyError, TypeError):
+                pass  # a line cut short by an interruption: that unit runs again
+            offset += len(line)
     return units
 
 
@@ -258,9 +294,6 @@ def evaluate_units(policy: str | None, agent: str | None, bank: Bank, split: str
     """`evaluate` of the policy file `policy` (or agent `agent`) on `executor` (`catbench.scenario.executor`),
     `EVAL_CHUNK` scenes per unit: the same episodes, as every scene's seeds depend on the scene alone. Each
     finished unit is appended to `folder/UNITS_FILE` as it comes, and a rerun into `folder` runs only the rest."""
-    import json
-    from pathlib import Path
-
     from catbench.io import file_sha256
     from catbench.scenario.executor import raise_failures, run_units
 
@@ -289,9 +322,9 @@ def evaluate_units(policy: str | None, agent: str | None, bank: Bank, split: str
             if progress is not None:
                 progress(len(outcome.unit[1]))
     raise_failures(failed, len(units), "unit", str(path))
-    records = sorted(_read_units(path, header).values(), key=lambda r: r["unit"])
-    episodes = [e for r in records for e in r["episodes"]]
-    return EvalResult(tuple(episodes), eval_summary(episodes), tuple(s for r in records for s in r["skipped"]))
+    finished = [unit for _, unit in sorted(_read_units(path, header).items())]
+    episodes = UnitEpisodes(path, [u.offset for u in finished], sum(u.n_episodes for u in finished))
+    return EvalResult(episodes, eval_summary(episodes), tuple(s for u in finished for s in u.skipped))
 
 
 def eval_generator_options(sc_rounds: int = 1) -> dict[str, Any]:
@@ -309,57 +342,91 @@ def completion_interval(values: Sequence[float], z: float = Z95) -> tuple[float,
     return (max(0.0, mean - half), min(1.0, mean + half))
 
 
-def _nanmean(values: Sequence[float]) -> float:
-    finite = [v for v in values if math.isfinite(v)]
-    return float(np.mean(finite)) if finite else math.nan
+def _mean(values: Sequence[float]) -> float:
+    return float(np.mean(values)) if len(values) else math.nan
 
 
-def summarize_setting(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """One setting's figures (`catbench.bench.metrics`): {"n", "route_completion", each of `RATES`: {"value",
-    "ci95"}, the vehicle / VRU / object split, and the mean speeds}."""
-    rows = from_records(episodes)
-    completion = [r.route_completion for r in rows]
-    out: dict[str, Any] = {
-        "n": len(episodes),
-        "route_completion": {"value": route_completion(rows), "ci95": list(completion_interval(completion))},
-    }
-    for name, column in RATES.items():
-        out[name] = rate_ci([flags(r)[column] for r in rows])
-    summary = summarize(rows)
-    out.update({k: summary[k] for k in ("crash_vehicle_rate", "crash_vru_rate", "crash_object_rate")})
-    out["mean_speed"] = _nanmean([e["mean_speed"] for e in episodes])
-    out["logged_mean_speed"] = _nanmean([e["logged_mean_speed"] for e in episodes])
-    # The ratio of the means: per-episode ratios explode where the logged SDC barely moves (a parked SDC).
-    out["speed_ratio"] = out["mean_speed"] / out["logged_mean_speed"] if out["logged_mean_speed"] > 0 else math.nan
-    return out
+def _counted(k: int, n: int) -> dict[str, Any]:
+    return {**count_ci(k, n), "n": n}
 
 
-def _counted(hits: Sequence[bool]) -> dict[str, Any]:
-    return {**rate_ci(hits), "n": len(hits)}
+class AttackTally:
+    """Safety-critical attack accounting, one episode at a time: the share of scenes where CAT's attack landed, and
+    the crash rate on landed and on fall-back scenes, each with its Wilson 95 % interval and count;
+    `n_attacked_logged` counts the episodes that attacked the logged path instead of the policy's rollout."""
+
+    def __init__(self) -> None:
+        self.landed = {True: [0, 0], False: [0, 0]}  # landed or not: [crashes, episodes]
+        self.attacked_logged = 0
+
+    def add(self, episode: Mapping[str, Any]) -> None:
+        counts = self.landed[bool(episode["attack_landed"])]
+        counts[0] += bool(episode["crash"])
+        counts[1] += 1
+        self.attacked_logged += episode["attacked_trajectory"] == "logged"
+
+    def figures(self) -> dict[str, Any]:
+        (hit_crash, hit), (miss_crash, miss) = self.landed[True], self.landed[False]
+        return {"attack_landed_rate": _counted(hit, hit + miss), "crash_rate_landed": _counted(hit_crash, hit),
+                "crash_rate_fallback": _counted(miss_crash, miss),
+                "n_attacked_logged": self.attacked_logged}  # fmt: skip
 
 
-def attack_summary(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Safety-critical attack accounting: the share of scenes where CAT's attack landed, and the crash rate on
-    landed and on fall-back scenes, each with its Wilson 95 % interval and count; `n_attacked_logged` counts the
-    episodes that attacked the logged path instead of the policy's rollout."""
-    landed = [bool(e["attack_landed"]) for e in episodes]
-    crash = [bool(e["crash"]) for e in episodes]
-    return {
-        "attack_landed_rate": _counted(landed),
-        "crash_rate_landed": _counted([c for c, hit in zip(crash, landed, strict=True) if hit]),
-        "crash_rate_fallback": _counted([c for c, hit in zip(crash, landed, strict=True) if not hit]),
-        "n_attacked_logged": sum(e["attacked_trajectory"] == "logged" for e in episodes),
-    }
+class SettingTally:
+    """One setting's episodes, added one at a time: the counts of its rates (`catbench.bench.metrics`), its route
+    completions and the finite mean speeds (24 bytes per episode), and its `AttackTally`."""
+
+    COUNTED = ("crash_vehicle", "crash_vru", "crash_object")
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.completion, self.speed, self.logged_speed = array("d"), array("d"), array("d")
+        self.rates = dict.fromkeys((*RATES.values(), *self.COUNTED), 0)
+        self.attack = AttackTally()
+
+    def add(self, episode: Mapping[str, Any]) -> None:
+        row = EpisodeRow.from_record(episode)
+        self.n += 1
+        self.completion.append(row.route_completion)
+        for column, flag in {**flags(row), **{c: getattr(row, c) for c in self.COUNTED}}.items():
+            self.rates[column] += bool(flag)
+        for values, key in ((self.speed, "mean_speed"), (self.logged_speed, "logged_mean_speed")):
+            if math.isfinite(episode[key]):
+                values.append(episode[key])
+        self.attack.add(episode)
+
+    def figures(self) -> dict[str, Any]:
+        """{"n", "route_completion", each of `RATES`: {"value", "ci95"}, the vehicle / VRU / object split, and the
+        mean speeds (the summary's `speed_ratio` is the ratio of the means: per-episode ratios explode where the
+        logged SDC barely moves)}."""
+        out: dict[str, Any] = {"n": self.n, "route_completion": {"value": _mean(self.completion),
+                                                                  "ci95": list(completion_interval(self.completion))}}
+        for name, column in RATES.items():
+            out[name] = count_ci(self.rates[column], self.n)
+        out.update({f"{c}_rate": self.rates[c] / self.n if self.n else math.nan for c in self.COUNTED})
+        out["mean_speed"], out["logged_mean_speed"] = _mean(self.speed), _mean(self.logged_speed)
+        out["speed_ratio"] = out["mean_speed"] / out["logged_mean_speed"] if out["logged_mean_speed"] > 0 else math.nan
+        return out
 
 
-def eval_summary(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """{setting: `summarize_setting`} for both settings (and the VRU setting where it ran); the attacked ones add
-    `attack_summary`."""
-    out = {s: summarize_setting([e for e in episodes if e["setting"] == s]) for s in SETTINGS}
-    out["safety_critical"].update(attack_summary([e for e in episodes if e["setting"] == "safety_critical"]))
-    vru = [e for e in episodes if e["setting"] == VRU_SETTING]
-    if vru:
-        out[VRU_SETTING] = summarize_setting(vru) | attack_summary(vru)
+def attack_summary(episodes: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """`AttackTally.figures` of one attacked setting's episodes."""
+    tally = AttackTally()
+    for episode in episodes:
+        tally.add(episode)
+    return tally.figures()
+
+
+def eval_summary(episodes: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """{setting: `SettingTally.figures`} for both settings (and the VRU setting where it ran); the attacked ones add
+    `AttackTally.figures`. One pass over the episodes, which it does not hold."""
+    tallies = {s: SettingTally() for s in (*SETTINGS, VRU_SETTING)}
+    for episode in episodes:
+        tallies[episode["setting"]].add(episode)
+    out = {s: tallies[s].figures() for s in SETTINGS}
+    out["safety_critical"].update(tallies["safety_critical"].attack.figures())
+    if tallies[VRU_SETTING].n:
+        out[VRU_SETTING] = tallies[VRU_SETTING].figures() | tallies[VRU_SETTING].attack.figures()
     return out
 
 
@@ -374,7 +441,6 @@ def eval_record(result: EvalResult, resolved: ResolvedBank, seed: int, split: st
     """What `eval --out` writes to `summary.json` (also the sweep, beside each run's final policy): the settings'
     summaries, the policy file's sha256 (a submission names it), the generator and the provenance."""
     import hashlib
-    from pathlib import Path
 
     from catbench.bench.provenance import provenance
 
@@ -394,29 +460,13 @@ def eval_record(result: EvalResult, resolved: ResolvedBank, seed: int, split: st
     }
 
 
-def episodes_csv(episodes: Sequence[Mapping[str, Any]]) -> bytes:
-    """`episodes.csv` text (`EVAL_COLUMNS`, floats to 6 significant digits)."""
-    import csv
-    import io
-
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=EVAL_COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    for episode in episodes:
-        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in episode.items()})
-    return text.getvalue().encode()
-
-
 def write_outputs(result: EvalResult, out, record: Mapping[str, Any]) -> None:
     """`out/episodes.csv` (`EVAL_COLUMNS`) and `out/summary.json` (`record`), each written atomically."""
-    import json
-    from pathlib import Path
-
     from catbench.bench.generation import nan_to_none
-    from catbench.io import write_atomic
+    from catbench.io import write_atomic, write_csv
 
     out = Path(out)
-    write_atomic(out / "episodes.csv", episodes_csv(result.episodes))
+    write_csv(out / "episodes.csv", EVAL_COLUMNS, result.episodes)
     write_atomic(out / "summary.json", (json.dumps(nan_to_none(dict(record)), indent=1) + "\n").encode())
 
 

@@ -95,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace, agent, bank, progress):
     """`evaluate` in this process, or with --executor ray / --workers W `evaluate_units` (the same episodes), whose
     finished units go to OUT (resumed by a rerun) or, without --out, to a temporary folder."""
+    import dataclasses
     import tempfile
 
     from catbench.bench.evaluate import evaluate, evaluate_units
@@ -107,7 +108,8 @@ def _evaluate(args: argparse.Namespace, agent, bank, progress):
         result = evaluate_units(args.policy, args.agent, bank, args.split, executor, args.out or scratch,
                                 seed=args.seed, limit=args.limit, sc_rounds=args.sc_rounds, vru=args.vru,
                                 progress=progress)  # fmt: skip
-    return result
+        # Without --out the units file is about to go: the episodes are read into memory before it does.
+        return result if args.out else dataclasses.replace(result, episodes=tuple(result.episodes))
 
 
 def _figure(figure: dict) -> str:

@@ -122,3 +122,15 @@ def test_the_index_reads_back_each_record_in_csv_order(one_run, tmp_path):
     assert [r["scene_index"] for r in index.records()] == [0, 1, 2, 3]
     repair_records(path)
     assert path.read_bytes().endswith(b"\n") and len(path.read_bytes().splitlines()) == 6
+
+
+def test_a_distributed_evaluation_reads_its_episodes_back_one_unit_at_a_time(synthetic_bank, tmp_path):
+    from catbench.bench.evaluate import UnitEpisodes, eval_summary, evaluate, evaluate_units, make_agent
+    from catbench.scenario.executor import Executor
+
+    ids = synthetic_bank.ids(None)[:10]  # every split's: two units of 8 and 2 scenes
+    units = evaluate_units(None, "idm", synthetic_bank, None, Executor(), tmp_path, seed=2, limit=10)
+    alone = evaluate(make_agent(None, "idm"), synthetic_bank, seed=2, scenario_ids=ids)
+    assert isinstance(units.episodes, UnitEpisodes) and len(units.episodes) == len(alone.episodes) == 20
+    assert list(units.episodes) == list(alone.episodes) and units.summary == alone.summary
+    assert eval_summary(iter(alone.episodes)) == alone.summary  # one pass: a generator will do

@@ -217,14 +217,7 @@ def record_rows(record: Mapping[str, Any]) -> list[dict[str, Any]]:
 
 
 def write_episodes_csv(rows: Iterable[Mapping[str, Any]], path: Path) -> Path:
-    """`episodes.csv` (`GENERATION_COLUMNS`) of rows, written as they come and renamed into place when whole."""
-    import csv
+    """`episodes.csv` (`GENERATION_COLUMNS`) of rows, written as they come (`catbench.io.write_csv`)."""
+    from catbench.io import write_csv
 
-    from catbench.io import atomic_path
-
-    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(GENERATION_COLUMNS), lineterminator="\n")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    return path
+    return write_csv(path, GENERATION_COLUMNS, rows)
