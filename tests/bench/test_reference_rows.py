@@ -51,13 +51,18 @@ def generation_csv(bank, out: Path) -> str:
 
 def eval_csv(bank) -> str:
     """`evaluate`'s episodes of the pretrained agent, one and two safety-critical rounds."""
+    import tempfile
+
     from catbench.agents import get_agent
-    from catbench.bench.evaluate import episodes_csv, evaluate
+    from catbench.bench.episodes import EVAL_COLUMNS
+    from catbench.bench.evaluate import evaluate
+    from catbench.io import write_csv
 
     text = ""
-    for rounds in (1, 2):
-        result = evaluate(get_agent("pretrained"), bank, "test", seed=0, limit=LIMIT, sc_rounds=rounds)
-        text += episodes_csv(result.episodes).decode()
+    with tempfile.TemporaryDirectory() as scratch:
+        for rounds in (1, 2):
+            result = evaluate(get_agent("pretrained"), bank, "test", seed=0, limit=LIMIT, sc_rounds=rounds)
+            text += write_csv(Path(scratch) / "episodes.csv", EVAL_COLUMNS, result.episodes).read_text()
     return text
 
 
