@@ -170,7 +170,7 @@ class _MethodTally:
 
 
 class GenerationTally:
-    """The `summary.json` figures of a run's judged records (`judge_plans`), added one at a time, so that a run of
+    """The `summary.json` figures of a run's judged records (`judge_plan`), added one at a time, so that a run of
     any size is summarised in the memory of its counts: per record a few numbers (the generate times, whose median
     needs them) and the realism tallies' feature grid, never the records."""
 
