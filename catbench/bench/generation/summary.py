@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from catbench.bench.generation.config import GenerationConfig
+from catbench.bench.realism.summary import stored_array
 from catbench.scenario.bank import Bank
 
 
@@ -138,8 +139,10 @@ class _MethodTally:
             self.agents[row["agent"]].add(row)
             if self.realism is not None:
                 plans, faults = self.realism[row["agent"]]
-                plans.add(row, record.get("realism"))
-                self.pooled.add(row, record.get("realism"))
+                stored = record.get("realism")
+                values = None if stored is None else stored_array(stored)
+                plans.add(row, stored, values)
+                self.pooled.add(row, stored, values)
                 faults.add(row)
 
     def figures(self, references: Mapping[str, Any] | None) -> dict[str, Any]:

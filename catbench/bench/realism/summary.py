@@ -114,19 +114,22 @@ class PlansTally:
 
     def __init__(self, binned: bool = False) -> None:
         self.binned = binned
-        self._types: dict[str, tuple[SampleTally, SampleTally, list[int]]] = {}
+        self._types: dict[str, tuple[SampleTally, SampleTally | None, list[int]]] = {}
 
-    def add(self, row: Mapping[str, Any], stored: Mapping[str, Any] | None) -> None:
-        """One judged row with its plan's stored features (None: too short to measure, left out)."""
+    def add(self, row: Mapping[str, Any], stored: Mapping[str, Any] | None, values: np.ndarray | None = None) -> None:
+        """One judged row with its plan's stored features (None: too short to measure, left out); `values` is
+        `stored_array(stored)` where the caller has it already (one conversion for several tallies)."""
         if stored is None:
             return
         kind = stored.get("type", VEHICLE)
-        if kind not in self._types:
-            self._types[kind] = (SampleTally(binned=self.binned), SampleTally(binned=self.binned), [0, 0])
+        if kind not in self._types:  # a binned tally only scores the horizon: no played frames
+            played = None if self.binned else SampleTally()
+            self._types[kind] = (SampleTally(binned=self.binned), played, [0, 0])
         horizon, played, share = self._types[kind]
-        values = stored_array(stored)
+        values = stored_array(stored) if values is None else values
         horizon.add(values, plan_flags(row))
-        played.add(values[:, : stored["n_played"]], plan_flags(row, played=True))
+        if played is not None:
+            played.add(values[:, : stored["n_played"]], plan_flags(row, played=True))
         if row.get("realistic") is not None:
             share[0] += bool(row["realistic"])
             share[1] += 1
