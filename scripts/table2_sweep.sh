@@ -14,6 +14,7 @@
 # Run it from a detached worktree of that commit, e.g.
 #   git worktree add --detach ~/.cache/catbench/worktree-v2 <sha> && cd ~/.cache/catbench/worktree-v2 &&
 #   nohup bash scripts/table2_sweep.sh run-v2 BANK > ~/.cache/catbench/v2.log 2>&1 &
+# (on a new machine `bash scripts/table2_v2_restart.sh WOMD_SOURCE` does all of that, the committed records included)
 # and watch it with `tail -f ~/.cache/catbench/sweeps/table2_v2/progress.log`; collect-v2 from the main checkout
 # copies each finished run (record, every evaluation's rows, actor.zip, actor.json) into leaderboard/results/table2_v2.
 #
