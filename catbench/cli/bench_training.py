@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         last_evals=preset.get("last_evals", LAST_EVALS),
     ).validate()
     resolved = resolve_bank(args.bank, quiet=True)
-    print(f"sweep on {resolved.describe()}: {len(config.pipelines) * len(config.seeds)} runs", file=sys.stderr)
+    print(f"sweep on {resolved.describe()}: {len(config.runs())} runs", file=sys.stderr)
     if not args.report:
         print(f"progress: a line per evaluation here and in {Path(args.out) / PROGRESS_LOG}", file=sys.stderr)
     sweep = report_sweep if args.report else run_sweep

@@ -144,7 +144,7 @@ def sweep_submissions(
     finished runs' final evaluations (`runs/<pipeline>-s<seed>/eval/`); `name` may hold "{pipeline}". Unfinished
     runs are left out and listed."""
     finished: dict[str, list[Path]] = {}
-    for run in sorted((results / "runs").iterdir()):
+    for run in sorted(p for p in (results / "runs").iterdir() if p.is_dir()):  # runs/ also holds MODEL_CARD.md
         pipeline, _, seed = run.name.rpartition("-s")
         if (run / "done.json").is_file() and is_eval_output(run / "eval") and pipeline and seed.isdigit():
             finished.setdefault(pipeline, []).append(run / "eval")

@@ -111,8 +111,10 @@ def test_v2_runs_come_from_one_commit_with_their_rows_and_policies():
     rows, the actor-only policy and actor.json, and no episode both a success and a crash."""
     summary = json.loads((V2 / "summary.json").read_text())
     runs = {p.name: p for p in (V2 / "runs").iterdir() if (p / "done.json").is_file()}
-    missing = set(summary["missing_runs"])  # a partial sweep's report lists every unfinished run it was asked for
-    assert set(runs) <= V2_PLAN and V2_PLAN - set(runs) <= missing and not set(runs) & missing
+    assert set(runs) <= V2_PLAN and set(summary["missing_runs"]) == V2_PLAN - set(runs)  # a partial sweep's
+    assert {f"{p}-s{s}" for p, seeds in summary["design"].items() for s in seeds} == V2_PLAN  # report: the others
+    assert summary["run_git_shas"] == [json.loads((r / "done.json").read_text())["metadata"]["git_sha"]
+                                       for r in list(runs.values())[:1]]  # fmt: skip
     shas = set()
     for name, run in runs.items():
         done = json.loads((run / "done.json").read_text())

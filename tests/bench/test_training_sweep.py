@@ -259,6 +259,20 @@ def test_cpu_v2_evaluates_every_10k_then_every_5k_and_reads_the_last_five():
     assert "dense_every" not in SweepConfig().manifest(type("B", (), {"sha256": "x"})())  # older sweeps resume
 
 
+def test_cpu_v2_asks_for_its_pre_registered_runs_only():
+    """README "Table 2 v2": replay and closed-loop x seeds 0-11, rule-based and open-loop x seeds 0-5 (36 runs);
+    a protocol without a design is the full product."""
+    v2 = SweepConfig(protocol="cpu-v2", seeds=tuple(range(12)))
+    runs = v2.runs()
+    assert len(runs) == 36 and len(set(runs)) == 36
+    assert {s for p, s in runs if p == "rule"} == {s for p, s in runs if p == "open_loop"} == set(range(6))
+    assert {s for p, s in runs if p == "replay"} == {s for p, s in runs if p == "closed_loop"} == set(range(12))
+    assert SweepConfig(protocol="cpu", seeds=tuple(range(12))).runs() == [
+        (p, s) for p in ("replay", "rule", "open_loop", "closed_loop") for s in range(12)
+    ]
+    assert SweepConfig(protocol="cpu-v2+custom", pipelines=("rule",), seeds=(5, 6)).runs() == [("rule", 5)]
+
+
 def test_a_dense_schedule_evaluates_where_it_says_and_logs_progress(synthetic_bank, tmp_path):
     dense = {**TINY, "pipelines": ("replay",), "dense_from": 60, "dense_every": 30, "last_evals": 2}
     out = tmp_path / "dense"

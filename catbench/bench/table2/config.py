@@ -24,6 +24,12 @@ to see whether the gap grows with training (`leaderboard/results/table2_long/`);
 every 10k up to 100k and every 5k after it, each run's figure the mean of its last 5 evaluations (130k-150k): the
 headline Table 2 (`leaderboard/results/table2_v2/`, README "Table 2"), whose power comes from more (seed, scene,
 evaluation) cells (docs/training.md, "Power")."""
+DESIGNS: dict[str, dict[str, tuple[int, ...]]] = {
+    "cpu-v2": {"replay": tuple(range(12)), "closed_loop": tuple(range(12)), "rule": tuple(range(6)),
+               "open_loop": tuple(range(6))},
+}
+"""The runs a protocol's table is pre-registered on (README, "Table 2 v2"): a pipeline's seeds outside its design are
+neither trained nor listed as missing. A protocol without a design runs every pipeline x seed."""
 DEFAULT_PIPELINES = ("replay", "rule", "open_loop", "closed_loop")
 LAST_EVALS = 3
 """A run's figure is the mean of its last 3 evaluations (single evaluations swing by about +-5 points), unless its
@@ -76,6 +82,11 @@ class SweepConfig:
         sparse = [s for s in every if s <= self.dense_from]
         dense = range(self.dense_from + self.dense_every, self.steps, self.dense_every)
         return tuple(sorted({*sparse, *dense, self.steps}))
+
+    def runs(self) -> list[tuple[str, int]]:
+        """The (pipeline, seed) runs asked for: `pipelines` x `seeds`, within the protocol's design (`DESIGNS`)."""
+        design = DESIGNS.get(self.protocol.split("+")[0], {})
+        return [(p, s) for p in self.pipelines for s in self.seeds if p not in design or s in design[p]]
 
     def checkpoint_every(self) -> int:
         """Steps between checkpoints: every evaluation step falls on one."""

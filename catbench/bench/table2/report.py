@@ -25,7 +25,7 @@ from catbench.bench.table2.analysis import (
     versus_baseline,
     versus_markdown,
 )
-from catbench.bench.table2.config import LAST_EVALS, METRICS, PAPER_TABLE2, SweepConfig
+from catbench.bench.table2.config import DESIGNS, LAST_EVALS, METRICS, PAPER_TABLE2, SweepConfig
 from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
 
@@ -161,7 +161,11 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
                        "steps": list(config.eval_steps())}  # fmt: skip
     summary["training"] = {"update": config.update, "loop": config.loop, "workers": config.workers,
                            "executor": config.executor}  # fmt: skip
-    summary["provenance"] = dict(provenance)
+    summary["provenance"] = dict(provenance)  # the report's; each run's own commit is in `run_git_shas`
+    summary["run_git_shas"] = sorted({str(r["metadata"].get("git_sha")) for r in runs})
+    design = DESIGNS.get(config.protocol.split("+")[0])
+    if design is not None:
+        summary["design"] = {p: list(seeds) for p, seeds in design.items()}
     return summary
 
 
@@ -184,7 +188,8 @@ def table_markdown(summary: Mapping[str, Any]) -> str:
         f"Protocol {summary['protocol']}: {summary['steps']} env steps per run, evaluation every "
         f"{summary['eval_every']} on split {summary['eval']['split']}, seeds {summary['seeds']}; each run's figure "
         f"is the mean of its last {summary['eval']['last_evals']} evaluations, then mean ± sample sd (ddof 1) "
-        "[t-based 95 % interval of the mean] over seeds (%; one seed: its value).",
+        "[t-based 95 % interval of the mean] over seeds (%; one seed: its value). Runs trained from commit "
+        + ", ".join(sha[:7] for sha in summary.get("run_git_shas", [])) + ".",
         "",
         "| Pipeline | Seeds | Log replay: route completion | crash rate | Safety-critical: route completion "
         "| crash rate | Paper (log / safety-critical: RC, CR) |",

@@ -226,7 +226,7 @@ def run_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: Mapp
     _check_manifest(out, config, bank, create=True)
     env = {k: os.environ[k] for k in RUN_ENV_VARS if k in os.environ}
     record = {**asdict(config), "pipelines": list(config.pipelines), "seeds": list(config.seeds)}
-    jobs = [(str(bank.path), record, p, s, str(out), env) for p in config.pipelines for s in config.seeds]
+    jobs = [(str(bank.path), record, p, s, str(out), env) for p, s in config.runs()]
     submit = _submit_ray if config.executor == "ray" else _submit_local
     return write_report(submit(jobs, config.workers), [], config, bank, out, provenance, base)
 
@@ -240,13 +240,12 @@ def report_sweep(bank: Bank, config: SweepConfig, out: str | Path, provenance: M
     base = load_baseline(baseline, config, bank) if baseline is not None else None
     _check_manifest(out, config, bank, create=False)
     runs, missing = [], []
-    for pipeline in config.pipelines:
-        for seed in config.seeds:
-            done = out / "runs" / run_name(pipeline, seed) / "done.json"
-            if done.is_file():
-                runs.append(json.loads(done.read_text()))
-            else:
-                missing.append(run_name(pipeline, seed))
+    for pipeline, seed in config.runs():
+        done = out / "runs" / run_name(pipeline, seed) / "done.json"
+        if done.is_file():
+            runs.append(json.loads(done.read_text()))
+        else:
+            missing.append(run_name(pipeline, seed))
     if not runs:
         raise CatbenchError(f"--out {out}: none of the {len(missing)} runs asked for has finished")
     return write_report(runs, missing, config, bank, out, provenance, base)
