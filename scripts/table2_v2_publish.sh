@@ -12,6 +12,7 @@
 set -euo pipefail
 usage="usage: table2_v2_publish.sh submit|verify WOMD_BANK"
 mode="${1:?$usage}"
+[[ "$mode" == submit || "$mode" == verify ]] || { echo "$usage" >&2; exit 2; }
 bank="$(realpath -e "${2:?$usage}")"
 cd "$(dirname "$0")/.."
 results=leaderboard/results/table2_v2
@@ -42,5 +43,4 @@ verify)
     cp "$clone/leaderboard/status.json" leaderboard/
     lb render --bank "$bank"
     ;;
-*) echo "$usage" >&2; exit 2 ;;
 esac
