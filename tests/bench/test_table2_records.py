@@ -157,3 +157,45 @@ def test_v2_primary_contrast_recomputes_from_the_rows_by_hand():
             cells += [closed[k] - replay[k] for k in replay if k in closed]
         assert entry["crash_rate"]["difference"] == pytest.approx(sum(cells) / len(cells))
         assert "random_effects" in entry["crash_rate"]
+
+
+def test_fallback_crashes_by_hand():
+    """Four safety-critical fall-back crashes: two hit the opponent (one of them among two agents), one comes in the
+    first second (frame 9; frame 10 is the second second); landed attacks, log replay and no crash are not counted."""
+    import pandas as pd
+
+    from catbench.bench.table2.analysis import fallback_crashes
+
+    rows = pd.DataFrame({
+        "setting": ["safety_critical"] * 6 + ["log_replay"],
+        "attack_landed": [False, False, False, False, True, False, False],
+        "crash": [1, 1, 1, 1, 1, 0, 1],
+        "opponent": ["7", "12", "12", "3", "7", "7", "7"],
+        "crashed_with": ["7", "5;12", "4", "30", "7", None, "7"],
+        "first_crash_frame": [9, 10, 40, 0, 3, -1, 2],
+    })  # fmt: skip
+    got = fallback_crashes({0: rows, 1: rows.iloc[:1]})
+    assert got["n"] == 5
+    assert got["with_opponent"]["value"] == pytest.approx(3 / 5)  # "7" twice (seeds 0 and 1), "12" in "5;12"
+    assert got["first_second"]["value"] == pytest.approx(3 / 5)  # frames 9 (twice) and 0
+    assert got["with_opponent"]["ci95"][0] < 0.6 < got["with_opponent"]["ci95"][1]
+
+
+@pytest.mark.skipif(not (V2 / "summary.json").is_file(), reason="no v2 run finished yet")
+def test_v2_fallback_crashes_recompute_from_the_rows():
+    """Each pipeline's fall-back crashes, pooled over its seeds' last 5 evaluations, counted row by row."""
+    summary = json.loads((V2 / "summary.json").read_text())
+    for pipeline, entry in summary["pipelines"].items():
+        n = with_opponent = early = 0
+        for seed in entry["seeds"]:
+            for step in V2_LAST:
+                rows = load_episodes(eval_episodes_path(V2 / "runs" / f"{pipeline}-s{seed}", step))
+                for row in rows.to_dict("records"):
+                    if row["setting"] == "safety_critical" and row["crash"] and not row["attack_landed"]:
+                        n += 1
+                        with_opponent += row["opponent"] in str(row["crashed_with"]).split(";")
+                        early += 0 <= row["first_crash_frame"] < 10
+        got = entry["attack"]["fallback_crashes"]
+        assert got["n"] == n and n > 0, pipeline
+        assert got["with_opponent"]["value"] == pytest.approx(with_opponent / n), pipeline
+        assert got["first_second"]["value"] == pytest.approx(early / n), pipeline

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from catbench.bench.metrics import RATES
+from catbench.bench.metrics import RATES, count_ci
 from catbench.bench.stats import holm, paired_contrast, seed_spread, spread_text, stratified_bootstrap_ci
 
 CONTRASTS = (("closed_loop", "replay"), ("closed_loop", "rule"), ("closed_loop", "open_loop"), ("rule", "replay"))
@@ -32,6 +32,8 @@ CONTRAST_METRICS = {"crash_rate": RATES["crash_rate"], "route_completion": "rout
 ALPHA = 0.05
 ATTACK_RATES = ("attack_landed_rate", "crash_rate_landed", "crash_rate_fallback")
 ANALYSIS_SEED = 0
+EARLY_FRAMES = 10
+"""A crash in an episode's first second: its first 10 decisions of 0.1 s (docs/env.md)."""
 GROWTH_CONTRAST = ("closed_loop", "replay")
 GROWTH_EARLY_END = 150_000
 """The longer runs are read at their end and at the committed protocol's length (README, pre-registered)."""
@@ -92,7 +94,23 @@ def attack_figures(rows_by_seed: Mapping[int, Any]) -> dict[str, Any]:
             per_seed[k][str(seed)] = summary[k]["value"]
     out: dict[str, Any] = {k: {**seed_spread(list(v.values())), "per_seed": v} for k, v in per_seed.items()}
     out["n_attacked_logged"] = logged
+    out["fallback_crashes"] = fallback_crashes(rows_by_seed)
     return out
+
+
+def fallback_crashes(rows_by_seed: Mapping[int, Any]) -> dict[str, Any]:
+    """What the safety-critical crashes where CAT fell back (no candidate collided, so the opponent replays its log)
+    were, pooled over seeds and evaluations: the share that hit the opponent and the share in the episode's first
+    second (`first_crash_frame` < `EARLY_FRAMES`), each with its Wilson 95 % interval (`count_ci`)."""
+    n = with_opponent = early = 0
+    for rows in rows_by_seed.values():
+        crashed = rows[(rows["setting"] == "safety_critical") & ~rows["attack_landed"].astype(bool)
+                       & rows["crash"].astype(bool)]  # fmt: skip
+        n += len(crashed)
+        hits = zip(crashed["opponent"].astype(str), crashed["crashed_with"].fillna("").astype(str), strict=True)
+        with_opponent += sum(opponent in hit.split(";") for opponent, hit in hits)
+        early += int(crashed["first_crash_frame"].between(0, EARLY_FRAMES - 1).sum())
+    return {"n": n, "with_opponent": count_ci(with_opponent, n), "first_second": count_ci(early, n)}
 
 
 Rows = dict[str, dict[int, Any]]
@@ -362,14 +380,25 @@ def attack_markdown(pipelines: Mapping[str, Any]) -> list[str]:
         "Safety-critical attack accounting (CAT N = 1; mean ± sd over seeds of each run's last evaluations "
         "with rows, %):",
         "",
-        "| Pipeline | Attack landed | Crash where it landed | Crash where CAT fell back | Attacked the logged path |",
-        "|---|---|---|---|---|",
+        "| Pipeline | Attack landed | Crash where it landed | Crash where CAT fell back | Attacked the logged path "
+        "| Fall-back crashes: with the opponent | in the first second |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, p in pipelines.items():
         a = p["attack"]
-        cells = [_spread(a[k]) for k in ATTACK_RATES]
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {a['n_attacked_logged']} episodes |")
+        cells = [_spread(a[k]) for k in ATTACK_RATES] + [f"{a['n_attacked_logged']} episodes"]
+        fallback = a["fallback_crashes"]
+        cells += [_share(fallback[k], fallback["n"]) for k in ("with_opponent", "first_second")]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return lines
+
+
+def _share(stat: Mapping[str, Any], n: int) -> str:
+    """A pooled share with its Wilson interval and denominator ("31 % [26, 37] of 286")."""
+    if not n:
+        return "—"
+    lo, hi = stat["ci95"]
+    return f"{100 * stat['value']:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}] of {n}"
 
 
 def _spread(stat: Mapping[str, Any]) -> str:
