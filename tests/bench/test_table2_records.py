@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from catbench.bench.episodes import load_episodes
@@ -132,31 +133,56 @@ def test_v2_runs_come_from_one_commit_with_their_rows_and_policies():
     assert len(shas) == 1, shas
 
 
+def _v2_scene_means(pipeline: str, seed: int, setting: str) -> dict[str, float]:
+    """{scene: the run's crash indicator averaged over its last 5 evaluations}."""
+    per_scene: dict[str, list[float]] = {}
+    for step in V2_LAST:
+        rows = load_episodes(eval_episodes_path(V2 / "runs" / f"{pipeline}-s{seed}", step))
+        rows = rows[rows["setting"] == setting]
+        for scene, crash in zip(rows["scenario_id"], rows["crash"], strict=True):
+            per_scene.setdefault(scene, []).append(float(crash))
+    return {k: sum(v) / len(v) for k, v in per_scene.items()}
+
+
+def _anova_components(d):
+    """Two-way ANOVA without replication by its sums of squares: (seed, scene, residual) variance components."""
+    a, b = d.shape
+    grand = d.mean()
+    ss_seed = b * ((d.mean(axis=1) - grand) ** 2).sum()
+    ss_scene = a * ((d.mean(axis=0) - grand) ** 2).sum()
+    ss_res = ((d - grand) ** 2).sum() - ss_seed - ss_scene
+    ms_seed, ms_scene, ms_res = ss_seed / (a - 1), ss_scene / (b - 1), ss_res / ((a - 1) * (b - 1))
+    return max(0.0, (ms_seed - ms_res) / b), max(0.0, (ms_scene - ms_res) / a), ms_res
+
+
 @pytest.mark.skipif(not (V2 / "summary.json").is_file(), reason="no v2 run finished yet")
-def test_v2_primary_contrast_recomputes_from_the_rows_by_hand():
-    """closed-loop - replay: the mean over (seed, scene) cells of each run's crash rate over its last 5 evaluations."""
+def test_v2_contrasts_recompute_from_the_rows_by_hand():
+    """Every contrast A - B: the mean over (seed, scene) cells of each run's crash rate over its last 5 evaluations;
+    its random-effects mean and variance components from a two-way ANOVA of the same cells; Holm within its family
+    (README "Table 2 v2": primary closed-loop - replay, secondary the other three, both settings), and a difference
+    only where the Holm-adjusted p is below 0.05."""
     summary = json.loads((V2 / "summary.json").read_text())
-    for setting, by in summary.get("contrasts", {}).items():
-        entry = by.get("closed_loop-replay")
-        if entry is None:
-            continue
-        assert entry["family"] == "primary"
-        cells = []
-        for seed in entry["seeds"]:
-            means = {}
-            for pipeline in ("closed_loop", "replay"):
-                run = V2 / "runs" / f"{pipeline}-s{seed}"
-                frames = [load_episodes(eval_episodes_path(run, step)) for step in V2_LAST]
-                rows = [r[r["setting"] == setting] for r in frames]
-                per_scene: dict[str, list[float]] = {}
-                for r in rows:
-                    for scene, crash in zip(r["scenario_id"], r["crash"], strict=True):
-                        per_scene.setdefault(scene, []).append(float(crash))
-                means[pipeline] = {k: sum(v) / len(v) for k, v in per_scene.items()}
-            closed, replay = means["closed_loop"], means["replay"]
-            cells += [closed[k] - replay[k] for k in replay if k in closed]
-        assert entry["crash_rate"]["difference"] == pytest.approx(sum(cells) / len(cells))
-        assert "random_effects" in entry["crash_rate"]
+    families: dict[str, list[dict]] = {}
+    for setting, by in summary["contrasts"].items():
+        for name, entry in by.items():
+            expected = "primary" if name == "closed_loop-replay" else "secondary"
+            assert entry["family"] == expected and name == f"{entry['a']}-{entry['b']}"
+            families.setdefault(expected, []).append(entry)
+            means = {p: {s: _v2_scene_means(p, s, setting) for s in entry["seeds"]} for p in (entry["a"], entry["b"])}
+            scenes = sorted(means[entry["a"]][entry["seeds"][0]])
+            d = np.array([[means[entry["a"]][s][k] - means[entry["b"]][s][k] for k in scenes] for s in entry["seeds"]])
+            got = entry["crash_rate"]
+            assert got["difference"] == pytest.approx(d.mean()) == pytest.approx(got["random_effects"]["difference"])
+            components = got["random_effects"]["components"]
+            assert [components[k] for k in ("seed", "scene", "residual")] == pytest.approx(_anova_components(d))
+            assert got["random_effects"]["n_seeds"] == len(entry["seeds"]) and got["n_pairs"] == d.size
+    for entries in families.values():
+        p = np.array([e["crash_rate"]["p_value"] for e in entries])
+        order = np.argsort(p, kind="stable")
+        adjusted = np.minimum(1, np.maximum.accumulate((len(p) - np.arange(len(p))) * p[order]))
+        for e, holm in zip([entries[i] for i in order], adjusted, strict=True):
+            assert e["crash_rate"]["p_holm"] == pytest.approx(holm)
+            assert e["decision"] == ("difference" if holm < 0.05 else "not resolved")
 
 
 def test_fallback_crashes_by_hand():
