@@ -22,7 +22,8 @@ submit)
     missing="$(python -c 'import json,sys; print(" ".join(json.load(open(sys.argv[1]))["missing_runs"]))' \
         "$results/summary.json")"
     [[ -z "$missing" ]] || { echo "$results: runs not finished: $missing" >&2; exit 2; }
-    lb submit --results "$results" --name 'table2-{pipeline}' --force --workers 2 --bank "$bank"
+    lb submit --results "$results" --name 'table2-{pipeline}' --force --workers 2 --bank "$bank" --description \
+        "TD3 trained by the {pipeline} pipeline: Table 2 v2 (bench training --protocol cpu-v2, 150k steps), final policy"
     ;;
 verify)
     [[ -z "$(git status --porcelain -- catbench assets leaderboard)" ]] \

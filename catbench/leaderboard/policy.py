@@ -141,8 +141,8 @@ def sweep_submissions(
     results: Path, name: str, fields: Mapping[str, Any], only: str | None = None
 ) -> list[PolicySubmission]:
     """One policy submission per pipeline of a `bench training` folder (or for the pipeline `only`), from its
-    finished runs' final evaluations (`runs/<pipeline>-s<seed>/eval/`); `name` may hold "{pipeline}". Unfinished
-    runs are left out and listed."""
+    finished runs' final evaluations (`runs/<pipeline>-s<seed>/eval/`); `name` and a given description may hold
+    "{pipeline}". Unfinished runs are left out and listed."""
     finished: dict[str, list[Path]] = {}
     for run in sorted(p for p in (results / "runs").iterdir() if p.is_dir()):  # runs/ also holds MODEL_CARD.md
         pipeline, _, seed = run.name.rpartition("-s")
@@ -159,8 +159,9 @@ def sweep_submissions(
     steps = json.loads((results / "sweep.json").read_text()).get("steps")
     out = []
     for pipeline, folders in finished.items():
-        mine = {**fields, "description": fields.get("description")
-                or f"TD3 trained by the {pipeline} pipeline, {steps} env steps (bench training)"}  # fmt: skip
+        default = f"TD3 trained by the {pipeline} pipeline, {steps} env steps (bench training)"
+        described = fields.get("description") or default
+        mine = {**fields, "description": described.replace("{pipeline}", pipeline)}
         out.append(policy_submission(folders, name.format(pipeline=pipeline), mine))
     return out
 

@@ -104,6 +104,9 @@ def test_final_evaluation_is_evals_output_and_submits_one_entry_per_pipeline(loc
     fields = {"description": "", "url": None, "authors": []}
     subs = {s.method.name: s for s in sweep_submissions(out, "tiny-{pipeline}", fields)}
     assert sorted(subs) == ["tiny-replay", "tiny-rule"] and subs["tiny-rule"].seeds == [0]
+    assert subs["tiny-rule"].method.description == "TD3 trained by the rule pipeline, 120 env steps (bench training)"
+    described = sweep_submissions(out, "tiny-{pipeline}", {**fields, "description": "v2's {pipeline} runs"}, "rule")
+    assert [s.method.description for s in described] == ["v2's rule runs"]
     # The finished run ships its actor alone (actor.zip, named by actor.json): the entry's file for the seed.
     actor = json.loads((run / "actor.json").read_text())
     assert actor["source_sha256"] == ours["policy_sha256"] and (run / "actor.zip").is_file()
