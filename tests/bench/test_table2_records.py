@@ -172,10 +172,14 @@ def test_v2_contrasts_recompute_from_the_rows_by_hand():
             scenes = sorted(means[entry["a"]][entry["seeds"][0]])
             d = np.array([[means[entry["a"]][s][k] - means[entry["b"]][s][k] for k in scenes] for s in entry["seeds"]])
             got = entry["crash_rate"]
-            assert got["difference"] == pytest.approx(d.mean()) == pytest.approx(got["random_effects"]["difference"])
+            assert got["difference"] == pytest.approx(d.mean()) and got["n_pairs"] == d.size
+            assert got["random_effects"]["n_seeds"] == len(entry["seeds"])
+            if len(entry["seeds"]) < 2:  # a partial sweep's first seed: no seed variance, no model
+                assert got["random_effects"]["difference"] is None
+                continue
+            assert got["random_effects"]["difference"] == pytest.approx(d.mean())
             components = got["random_effects"]["components"]
             assert [components[k] for k in ("seed", "scene", "residual")] == pytest.approx(_anova_components(d))
-            assert got["random_effects"]["n_seeds"] == len(entry["seeds"]) and got["n_pairs"] == d.size
     for entries in families.values():
         p = np.array([e["crash_rate"]["p_value"] for e in entries])
         order = np.argsort(p, kind="stable")
