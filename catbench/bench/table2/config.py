@@ -83,9 +83,13 @@ class SweepConfig:
         dense = range(self.dense_from + self.dense_every, self.steps, self.dense_every)
         return tuple(sorted({*sparse, *dense, self.steps}))
 
+    def design(self) -> dict[str, tuple[int, ...]] | None:
+        """The protocol's pre-registered runs (`DESIGNS`; a "+custom" protocol keeps its preset's), else None."""
+        return DESIGNS.get(self.protocol.split("+")[0])
+
     def runs(self) -> list[tuple[str, int]]:
-        """The (pipeline, seed) runs asked for: `pipelines` x `seeds`, within the protocol's design (`DESIGNS`)."""
-        design = DESIGNS.get(self.protocol.split("+")[0], {})
+        """The (pipeline, seed) runs asked for: `pipelines` x `seeds`, within the protocol's design."""
+        design = self.design() or {}
         return [(p, s) for p in self.pipelines for s in self.seeds if p not in design or s in design[p]]
 
     def checkpoint_every(self) -> int:

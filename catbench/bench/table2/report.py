@@ -25,7 +25,7 @@ from catbench.bench.table2.analysis import (
     versus_baseline,
     versus_markdown,
 )
-from catbench.bench.table2.config import DESIGNS, LAST_EVALS, METRICS, PAPER_TABLE2, SweepConfig
+from catbench.bench.table2.config import LAST_EVALS, METRICS, PAPER_TABLE2, SweepConfig
 from catbench.errors import CatbenchError
 from catbench.scenario.bank import Bank
 
@@ -163,7 +163,7 @@ def aggregate(runs: Sequence[Mapping[str, Any]], config: SweepConfig, bank: Bank
                            "executor": config.executor}  # fmt: skip
     summary["provenance"] = dict(provenance)  # the report's; each run's own commit is in `run_git_shas`
     summary["run_git_shas"] = sorted({str(r["metadata"].get("git_sha")) for r in runs})
-    design = DESIGNS.get(config.protocol.split("+")[0])
+    design = config.design()
     if design is not None:
         summary["design"] = {p: list(seeds) for p, seeds in design.items()}
     return summary
